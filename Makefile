@@ -1,0 +1,77 @@
+# colorglove: every target that needs the environment depends on `setup`,
+# so `make demo` and `make test` each work on a fresh Debian machine.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+CLI := $(VENV)/bin/colorglove
+STAMP := $(VENV)/.colorglove-installed
+PRESET ?= default
+ARTIFACTS ?= artifacts
+# One thread per library: torch-free, but faiss, OpenBLAS, numba and llvmpipe
+# each start their own pools and starve each other on 2 cores.
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export NUMBA_NUM_THREADS ?= 1
+export LP_NUM_THREADS ?= 0
+export PYOPENGL_PLATFORM ?= osmesa
+export MPLBACKEND ?= Agg
+
+.PHONY: setup system-deps demo build-database test bench bench-small lint clean
+
+setup: system-deps $(STAMP)
+
+# Debian's libosmesa6 (offscreen OpenGL) and python3-venv, installed when missing.
+system-deps:
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libOSMesa.so'; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing libosmesa6 (offscreen rendering)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libosmesa6 >/dev/null; \
+	  else \
+	    echo "libOSMesa is missing: install it with 'sudo apt-get install libosmesa6' (offscreen rendering needs it)"; exit 1; \
+	  fi; \
+	fi
+	@if ! $(PYTHON) -c 'import ensurepip, venv' 2>/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing python3-venv"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv >/dev/null; \
+	  else \
+	    echo "Python's venv module is missing: install it with 'sudo apt-get install python3-venv'"; exit 1; \
+	  fi; \
+	fi
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[build,dev]'
+	@# pyrender 0.1.45 pins PyOpenGL 3.1.0, which has no OSMesa context creation; 3.1.10 works.
+	$(PY) -m pip install -q 'PyOpenGL==3.1.10' 2>&1 | grep -v 'dependency conflicts\|pyrender 0.1.45 requires' || true
+	@$(PY) -c 'import OpenGL; assert OpenGL.__version__ == "3.1.10", OpenGL.__version__'
+	@touch $(STAMP)
+
+# The small embedded preset end to end: glove, poses, database, codes,
+# a synthetic clip tracked against its ground truth.
+demo: setup
+	$(CLI) demo --out out/demo
+
+# Every pipeline stage in order; each skips work whose output is current.
+build-database: setup
+	$(CLI) build-database --config $(PRESET) --artifacts $(ARTIFACTS)
+
+test: setup
+	$(PY) -m pytest -q
+
+# The benchmark report of the default preset (long: builds the full database).
+bench: setup
+	$(CLI) bench --config $(PRESET) --out bench-out/$(PRESET)
+
+bench-small: setup
+	$(CLI) bench --config small --out bench-out/small
+
+lint: setup
+	$(VENV)/bin/ruff check runtime pipeline tests
+
+clean:
+	rm -rf out bench-out .pytest_cache
+	find $(ARTIFACTS) -mindepth 1 ! -name README.md -delete 2>/dev/null || true
