@@ -75,7 +75,10 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "n_bits": Option(192, "bits per database code (multiple of 8)", 8, 1024),
         "n_pairs": Option(10_000, "GentleBoost training pairs", 10, 10_000_000),
         "positive_fraction": Option(0.5, "fraction of training pairs that are nearest neighbours", 0.0, 1.0),
-        "feature_subsample": Option(2000, "features scored per boosting round (0: all)", 0, 1_000_000),
+        "feature_subsample": Option(0, "features scored per boosting round (0: all 16,000)", 0, 1_000_000),
+        "pair_subset": Option(
+            10_000, "database entries searched exhaustively for each training query's true neighbour", 10, 10_000_000
+        ),
     },
     "search": {
         "shortlist": Option(300, "Hamming neighbours re-ranked with the exact image distance", 1, 100_000),

@@ -1,0 +1,69 @@
+"""Chaining the stages: `build-database` and `demo`.
+
+``build_database`` runs every offline stage in order, each skipping work
+whose output is current, and returns the per-stage time and peak memory.
+The colour table and the tracking priors need footage: the build renders
+short synthetic training clips (seeded apart from any test clip) into
+``ARTIFACTS/training/`` and calibrates on them; a user with a real glove
+re-runs ``calibrate-colors`` on their own labelled frames instead.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from pipeline import stages
+from runtime.config import Config
+
+log = logging.getLogger("colorglove")
+
+#: Synthetic clips the build trains colours and priors on: (motion, background, seconds).
+TRAINING_CLIPS = (("free", "plain", 4.0), ("jiggle", "cluttered", 4.0))
+
+
+def build_database(
+    cfg: Config, artifacts: Path | str, *, stb: Path | str | None = None, overwrite: bool = False
+) -> dict[str, stages.StageStats]:
+    """Every stage in order; returns {stage: StageStats}."""
+    from pipeline import (
+        calibrate_colors,
+        collect_poses,
+        design_glove,
+        features,
+        learn_priors,
+        render,
+        sample_poses,
+        synth,
+        train_codes,
+    )
+
+    folder = Path(artifacts)
+    stats: dict[str, stages.StageStats] = {}
+    with stages.measured("design-glove", stats):
+        design_glove.run(cfg, folder, overwrite=overwrite)
+    if stb is not None:
+        from pipeline import fit_keypoints
+
+        with stages.measured("fit-keypoints", stats):
+            fit_keypoints.run(cfg, folder, stb, overwrite=overwrite)
+    with stages.measured("collect-poses", stats):
+        collect_poses.run(cfg, folder, overwrite=overwrite)
+    with stages.measured("sample-poses", stats):
+        sample_poses.run(cfg, folder, overwrite=overwrite)
+    with stages.measured("render", stats):
+        render.run(cfg, folder, overwrite=overwrite)
+    with stages.measured("features", stats):
+        features.run(cfg, folder, overwrite=overwrite)
+    with stages.measured("train-codes", stats):
+        train_codes.run(cfg, folder, overwrite=overwrite)
+    clips = []
+    with stages.measured("synth-training", stats):
+        for motion, background, seconds in TRAINING_CLIPS:
+            clips.append(synth.run(cfg, folder, folder / "training" / f"{motion}-{background}", motion=motion,
+                                   background=background, seconds=seconds, overwrite=overwrite))
+    with stages.measured("calibrate-colors", stats):
+        calibrate_colors.run(cfg, folder, clips, overwrite=overwrite)
+    with stages.measured("learn-priors", stats):
+        learn_priors.run(cfg, folder, clips, overwrite=overwrite)
+    return stats

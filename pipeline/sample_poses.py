@@ -1,0 +1,238 @@
+"""Stage `sample-poses`: low-dispersion finger configurations x orientations -> database poses.
+
+Finger configurations: greedy farthest-point selection (SPEC section 2) under
+the RMS distance between corresponding skinned vertices, computed on a fixed
+subset of ``poses.n_vertices`` well-spread mesh vertices (the RMS over such a
+subset is within 3% of the all-vertex RMS at the median, and keeps
+18,000 x 2,000 distance updates in memory and in seconds).
+
+Orientations (the hand at a fixed point ``render.distance_mm`` in front of the
+virtual camera, rotating about its palm centre): what a desk user's hand does
+in front of a webcam.  Starting from the hand upright with the palm towards
+the camera, the range is
+
+- yaw about the hand's long axis: the full circle (palm-facing, side-on and
+  back-facing views all occur);
+- roll about the viewing axis: -90..+90 degrees (fingers up to fingers
+  sideways either way; hanging-down hands are rare at a desk);
+- pitch (tilt towards or away from the camera): -60..+60 degrees.
+
+A low-dispersion set of ``poses.n_orientations`` rotations is chosen from a
+dense uniform sample of that range by farthest-point selection under the
+rotation angle.  Every selected configuration is combined with every
+orientation, each jittered by a random rotation of up to a third of the
+orientation set's dispersion so that the union of all entries covers the
+range more densely than the set alone; the first ``poses.n_database`` entries
+in configuration-major order are kept.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from pipeline import stages
+from runtime import artifacts as art
+from runtime.config import Config, seed_for
+from runtime.rotations import matrix_to_rotvec, quat_multiply, quat_to_matrix, random_quaternions, rotvec_to_quat
+
+log = logging.getLogger("colorglove")
+
+YAW_RANGE_DEG = (-180.0, 180.0)
+ROLL_RANGE_DEG = (-90.0, 90.0)
+PITCH_RANGE_DEG = (-60.0, 60.0)
+
+#: Rotation taking the hand frame (+y fingers, +z palm normal) to the camera
+#: frame (x right, y down, z forward) for an upright hand whose palm faces the
+#: camera: fingers point up (-y camera), palm normal towards the camera (-z).
+#: The thumb (+x) then points to the camera's right (+x): a right hand held
+#: up with its palm away from the user shows its thumb on the user's left.
+UPRIGHT_PALM_TO_CAMERA = np.diag([1.0, -1.0, -1.0])
+
+
+def farthest_point_selection(
+    points: np.ndarray, k: int, *, first: int = 0, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy farthest-point (low-dispersion) selection under Euclidean distance.
+
+    points: (N, D) float.  Returns (indices (k,) int64, dispersion (k,) float):
+    dispersion[l] is the largest distance from any point to the first l+1
+    chosen ones (the covering radius after step l), which never increases.
+    Ties go to the lowest index (np.argmax), so the result is deterministic.
+    """
+    points = np.asarray(points, dtype=np.float32)
+    n = len(points)
+    if not 1 <= k <= n:
+        raise ValueError(f"k must be in [1, {n}], got {k}")
+    sq = np.einsum("nd,nd->n", points, points)
+    chosen = np.empty(k, dtype=np.int64)
+    dispersion = np.empty(k, dtype=np.float64)
+    nearest = np.full(n, np.inf, dtype=np.float64)
+    nxt = int(first)
+    it = range(k)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="farthest-point selection", unit="pose", leave=False)
+    for step in it:
+        chosen[step] = nxt
+        d2 = sq + sq[nxt] - 2.0 * (points @ points[nxt])
+        np.minimum(nearest, np.maximum(d2, 0.0), out=nearest)
+        nearest[nxt] = 0.0
+        nxt = int(np.argmax(nearest))
+        dispersion[step] = np.sqrt(nearest[nxt])
+    return chosen, dispersion
+
+
+def orientation_candidates(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 4) unit quaternions (w, x, y, z), hand -> camera, uniform over the desk range.
+
+    Rejection sampling of uniformly distributed rotations: a rotation is kept
+    when, relative to the upright palm-facing pose, its yaw-roll-pitch
+    decomposition lies in the documented range.
+    """
+    out = []
+    base = UPRIGHT_PALM_TO_CAMERA
+    while sum(len(o) for o in out) < n:
+        q = random_quaternions(4 * n, rng)
+        rel = np.einsum("ij,njk->nik", base.T, quat_to_matrix(q))  # rotation relative to upright
+        yaw, roll, pitch = _yaw_roll_pitch(rel)
+        ok = (
+            (roll >= np.deg2rad(ROLL_RANGE_DEG[0])) & (roll <= np.deg2rad(ROLL_RANGE_DEG[1]))
+            & (pitch >= np.deg2rad(PITCH_RANGE_DEG[0])) & (pitch <= np.deg2rad(PITCH_RANGE_DEG[1]))
+        )
+        out.append(q[ok])
+    return np.concatenate(out)[:n]
+
+
+def _yaw_roll_pitch(rel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Decompose hand-frame rotations rel = Rz(roll) Rx(pitch) Ry(yaw) (angles in radians).
+
+    In the upright hand's frame: y is the long axis (yaw spins the hand about
+    it), x the lateral axis (pitch tilts the fingers towards/away from the
+    camera), z the viewing axis (roll).  Where the fingers point is
+    rel @ (0,1,0) = (-sin(roll) cos(pitch), cos(roll) cos(pitch), sin(pitch)).
+    """
+    fy = rel[:, :, 1]
+    pitch = np.arcsin(np.clip(fy[:, 2], -1, 1))
+    roll = np.arctan2(-fy[:, 0], fy[:, 1])
+    # yaw: the remaining spin about the finger axis, from the palm normal's direction
+    yaw = np.arctan2(rel[:, 2, 0], rel[:, 2, 2])
+    return yaw, roll, pitch
+
+
+def quaternion_fps(quats: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Farthest-point selection of rotations under the rotation angle (radians).
+
+    quats: (N, 4) unit.  Returns (indices (k,), dispersion (k,) radians).
+    """
+    n = len(quats)
+    chosen = np.empty(k, dtype=np.int64)
+    disp = np.empty(k)
+    nearest = np.full(n, np.inf)
+    nxt = 0
+    for step in range(k):
+        chosen[step] = nxt
+        ang = 2.0 * np.arccos(np.clip(np.abs(quats @ quats[nxt]), 0.0, 1.0))
+        np.minimum(nearest, ang, out=nearest)
+        nxt = int(np.argmax(nearest))
+        disp[step] = nearest[nxt]
+    return chosen, disp
+
+
+def palm_centre(rest_keypoints: np.ndarray) -> np.ndarray:
+    """(3,) mm, hand frame: the mean of the wrist and the four finger MCP joints."""
+    from runtime.hand import Keypoint as K
+
+    idx = [K.WRIST, K.INDEX_MCP, K.MIDDLE_MCP, K.RING_MCP, K.LITTLE_MCP]
+    return np.asarray(rest_keypoints)[idx].mean(axis=0)
+
+
+def combine(
+    finger_configs: np.ndarray,
+    orientations: np.ndarray,
+    jitter_rad: float,
+    n_database: int,
+    centre_hand: np.ndarray,
+    distance_mm: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(n_database, 26) poses: each configuration at each (jittered) orientation.
+
+    The translation puts ``centre_hand`` (hand frame, mm) at (0, 0, distance_mm)
+    in the camera frame whatever the rotation.
+    """
+    k, o = len(finger_configs), len(orientations)
+    cfg_idx = np.repeat(np.arange(k), o)[:n_database]
+    ori_idx = np.tile(np.arange(o), k)[:n_database]
+    jitter = random_quaternions(n_database, rng, max_angle=jitter_rad)
+    quats = quat_multiply(jitter, orientations[ori_idx])
+    rot = quat_to_matrix(quats)
+    poses = np.zeros((n_database, 26))
+    poses[:, 0:3] = np.array([0.0, 0.0, distance_mm]) - rot @ centre_hand
+    poses[:, 3:6] = matrix_to_rotvec(rot)
+    poses[:, 6:26] = finger_configs[cfg_idx]
+    return poses
+
+
+def finger_vertices_flat(configs: np.ndarray, glove, vertex_subset: np.ndarray) -> np.ndarray:
+    """(M, 3*V') skinned vertex coordinates of finger configurations (global pose identity),
+    scaled by 1/sqrt(V') so that the Euclidean distance between two rows is the RMS vertex distance in mm."""
+    from runtime.hand import skinned_finger_vertices
+
+    out = []
+    for start in range(0, len(configs), 2000):
+        v = skinned_finger_vertices(
+            configs[start : start + 2000], glove.rest_vertices[vertex_subset], glove.weights[vertex_subset],
+            glove.skeleton,
+        )
+        out.append(v.reshape(len(v), -1).astype(np.float32))
+    return np.concatenate(out) / np.sqrt(len(vertex_subset))
+
+
+def run(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
+    """Select configurations and orientations; write database_poses.h5."""
+    p = stages.plan(
+        cfg, artifacts, "colorglove.database_poses",
+        inputs={"glove": "colorglove.glove", "collection": "colorglove.pose_collection"},
+        sections=("poses", "render"), overwrite=overwrite,
+    )
+    if p.current:
+        return p.out
+    from runtime.glove import Glove
+
+    pc = cfg["poses"]
+    glove = Glove.load(p.inputs["glove"])
+    with art.open_artifact(p.inputs["collection"], "colorglove.pose_collection") as a:
+        configs = a["finger_configs"].astype(np.float64)
+    rng = np.random.default_rng(seed_for(cfg, "sample-poses"))
+    from runtime.hand import select_vertex_subset
+
+    vsub = select_vertex_subset(glove.rest_vertices, min(pc["n_vertices"], len(glove.rest_vertices)))
+    flat = finger_vertices_flat(configs, glove, vsub)  # (M, 3*n_vertices) scaled so Euclidean = RMS mm
+    chosen, dispersion = farthest_point_selection(flat, pc["n_configs"], progress=True)
+    log.info("selected %d configurations; dispersion %.1f mm -> %.1f mm", len(chosen), dispersion[0], dispersion[-1])
+    cands = orientation_candidates(max(20 * pc["n_orientations"], 2000), rng)
+    o_idx, o_disp = quaternion_fps(cands, pc["n_orientations"])
+    orientations = cands[o_idx]
+    jitter = o_disp[-1] / 3.0
+    poses = combine(
+        configs[chosen], orientations, jitter, pc["n_database"], palm_centre(glove.rest_keypoints),
+        cfg["render"]["distance_mm"], rng,
+    )
+    art.write_artifact(
+        p.out, "colorglove.database_poses", config=cfg, inputs=p.inputs, depends=p.depends,
+        datasets={
+            "poses": poses.astype(np.float64),
+            "config_index": chosen,
+            "config_of_entry": np.repeat(np.arange(len(chosen)), len(orientations))[: pc["n_database"]],
+            "dispersion_mm": dispersion,
+            "orientations": orientations,
+            "orientation_dispersion_rad": o_disp,
+            "vertex_subset": vsub,
+        },
+        attrs={"jitter_rad": jitter},
+    )
+    return p.out

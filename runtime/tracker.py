@@ -1,0 +1,271 @@
+"""The live tracker: camera frame -> 26-DOF hand pose.
+
+    with Tracker.from_artifacts("artifacts") as tracker:
+        result = tracker.process(frame_bgr)
+        if result.found:
+            result.pose, result.keypoints_mm, result.keypoints_px
+
+Per frame (SPEC sections 3, 5, 7): bilateral filter, colour classification
+by the baked table, mean-shift crop, 40x40 tiny image; Hamming shortlist and
+exact re-rank of the database; Gaussian-kernel blend of the 10 nearest
+entries' poses, each first carried into the query camera (``Database.
+pose_for_query``), rotations averaged as quaternions; then inverse
+kinematics on patch-centroid correspondences with the blended pose as prior
+and, with smoothing on, the previous frame's pose as the temporal term.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from runtime import artifacts as art
+from runtime.camera import Camera
+from runtime.database import Database, load_dts
+from runtime.errors import InputError
+from runtime.glove import Glove
+from runtime.hand import forward_kinematics
+from runtime.ik import Priors, solve
+from runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
+from runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
+from runtime.search import BitEncoder, Searcher
+
+#: Largest distance, tiny pixels, between a query blob and the neighbour's patch it is matched to.
+MATCH_GATE_TINY = 8.0
+#: Smallest blob, as a fraction of the crop's area, used as an IK correspondence.
+MIN_BLOB_FRACTION = 0.002
+
+
+@dataclass
+class TrackResult:
+    """What one frame gave.
+
+    found: a hand was seen.  pose: (26,) the final pose (runtime.hand layout).
+    pose_nn: (26,) the blended neighbours' pose before IK.
+    keypoints_mm: (21, 3) camera frame.  keypoints_px: (21, 2) OpenCV pixels.
+    reprojection_px: RMS distance between observed patch centroids and the
+    projected corresponding vertices after the fit (nan without correspondences).
+    neighbours / neighbour_distances: (k,) database indices and image distances.
+    timings_ms: per stage.
+    """
+
+    found: bool
+    pose: np.ndarray | None = None
+    pose_nn: np.ndarray | None = None
+    keypoints_mm: np.ndarray | None = None
+    keypoints_px: np.ndarray | None = None
+    reprojection_px: float = float("nan")
+    n_correspondences: int = 0
+    neighbours: np.ndarray | None = None
+    neighbour_distances: np.ndarray | None = None
+    tiny: np.ndarray | None = None
+    crop: Crop | None = None
+    labels: np.ndarray | None = field(default=None, repr=False)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+def blend_poses(poses: np.ndarray, distances: np.ndarray) -> np.ndarray:
+    """Gaussian radial-basis blend (SPEC section 5) of poses (k, 26) at image distances (k,).
+
+    s is the mean distance; weights exp(-d^2 / s^2); rotations are averaged
+    as quaternions, the rest component-wise.
+    """
+    d = np.asarray(distances, dtype=np.float64)
+    s = max(float(d.mean()), 1e-6)
+    w = np.exp(-(d**2) / s**2)
+    w /= w.sum()
+    out = (poses * w[:, None]).sum(axis=0)
+    out[3:6] = quat_to_rotvec(average_quaternions(rotvec_to_quat(poses[:, 3:6]), w))
+    return out
+
+
+def match_patches(
+    blobs_tiny: list[tuple[int, np.ndarray]],
+    patch_color: np.ndarray,
+    patch_centroid: np.ndarray,
+    patch_visible: np.ndarray,
+    gate: float = MATCH_GATE_TINY,
+) -> list[tuple[int, int]]:
+    """Pair query blobs with the neighbour's patches of the same colour.
+
+    blobs_tiny: (colour, centroid (2,) tiny coords) per query blob.
+    patch_color (P,), patch_centroid (P, 2), patch_visible (P,) of the neighbour.
+    Returns (blob index, patch index) pairs: per colour the assignment with the
+    smallest total distance, pairs farther apart than ``gate`` dropped.
+    """
+    pairs = []
+    for color in sorted({c for c, _ in blobs_tiny}):
+        bi = [i for i, (c, _) in enumerate(blobs_tiny) if c == color]
+        pi = [int(p) for p in np.flatnonzero((patch_color == color) & patch_visible)]
+        if not pi:
+            continue
+        d = np.array([[np.linalg.norm(blobs_tiny[b][1] - patch_centroid[p]) for p in pi] for b in bi])
+        best, best_cost = [], np.inf
+        if len(bi) == 2 and len(pi) == 2:
+            options = [[(0, 0), (1, 1)], [(0, 1), (1, 0)]]
+        else:
+            options = [[(i, j)] for i in range(len(bi)) for j in range(len(pi))]
+            if len(bi) >= 2 and len(pi) >= 2:
+                options += [[(0, 0), (1, 1)], [(0, 1), (1, 0)]]
+        for opt in options:
+            cost = sum(d[i, j] for i, j in opt) - 1e3 * len(opt)  # prefer more pairs, then shorter
+            if cost < best_cost:
+                best, best_cost = opt, cost
+        pairs += [(bi[i], pi[j]) for i, j in best if d[i, j] <= gate]
+    return pairs
+
+
+class Tracker:
+    """Frame-by-frame hand tracking against a built database.
+
+    Build with ``Tracker.from_artifacts(folder)``; ``ik`` and ``smooth``
+    switch the inverse kinematics and its temporal term (for comparisons).
+    """
+
+    def __init__(
+        self,
+        *,
+        glove: Glove,
+        database: Database,
+        searcher: Searcher,
+        table: ColorTable,
+        camera: Camera,
+        priors: Priors,
+        k: int = 10,
+        shortlist: int = 300,
+        ik: bool = True,
+        smooth: bool = True,
+        ik_iterations: int = 10,
+        bilateral: bool = True,
+    ):
+        self.glove = glove
+        self.database = database
+        self.searcher = searcher
+        self.table = table
+        self.camera = camera
+        self.priors = priors
+        self.k = k
+        self.shortlist = shortlist
+        self.ik = ik
+        self.smooth = smooth
+        self.ik_iterations = ik_iterations
+        self.bilateral = bilateral
+        self._previous: np.ndarray | None = None
+        self._skeleton = glove.skeleton
+
+    @classmethod
+    def from_artifacts(cls, folder: Path | str, *, priors: Priors | None = None, **options) -> Tracker:
+        """Load glove, database, codes, colour table, camera (default webcam if absent) and priors
+        (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``)."""
+        folder = Path(folder)
+        glove = Glove.load(art.default_path(folder, "colorglove.glove"))
+        database = Database.load(art.default_path(folder, "colorglove.database"))
+        searcher = load_searcher(folder, database)
+        with art.open_artifact(art.default_path(folder, "colorglove.colors"), "colorglove.colors") as a:
+            table = ColorTable(a["table"])
+        cam_path = art.default_path(folder, "colorglove.camera")
+        camera = Camera.load(cam_path) if cam_path.exists() else Camera.default()
+        pri_path = art.default_path(folder, "colorglove.tracking_priors")
+        if priors is not None:
+            pass
+        elif pri_path.exists():
+            with art.open_artifact(pri_path, "colorglove.tracking_priors") as a:
+                priors = Priors(float(a["r_px2"]), a["q_var"], a["p_var"])
+        else:
+            priors = Priors.default()
+        return cls(glove=glove, database=database, searcher=searcher, table=table, camera=camera,
+                   priors=priors, **options)
+
+    def reset(self) -> None:
+        """Forget the previous frame (start of a new clip)."""
+        self._previous = None
+
+    def __enter__(self) -> Tracker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.reset()
+
+    def process(self, frame_bgr: np.ndarray) -> TrackResult:
+        """Track one frame: (H, W, 3) uint8 BGR of the calibrated camera's size."""
+        if not isinstance(frame_bgr, np.ndarray) or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3 \
+                or frame_bgr.dtype != np.uint8:
+            shape = getattr(frame_bgr, "shape", None)
+            dtype = getattr(frame_bgr, "dtype", type(frame_bgr).__name__)
+            raise InputError(f"expected an HxWx3 uint8 BGR image, got shape {shape} and dtype {dtype}")
+        if frame_bgr.shape[:2] != (self.camera.height, self.camera.width):
+            raise InputError(
+                f"expected a {self.camera.width}x{self.camera.height} frame (the calibrated camera), "
+                f"got {frame_bgr.shape[1]}x{frame_bgr.shape[0]}"
+            )
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        norm, labels = frame_to_tiny(frame_bgr, self.table, filter=self.bilateral)
+        t1 = time.perf_counter()
+        timings["normalize"] = (t1 - t0) * 1e3
+        if norm is None:
+            self._previous = None
+            timings["total"] = timings["normalize"]
+            return TrackResult(found=False, labels=labels, timings_ms=timings)
+        idx, dist = self.searcher.search(norm.tiny, k=self.k, shortlist=self.shortlist)
+        t2 = time.perf_counter()
+        timings["search"] = (t2 - t1) * 1e3
+        carried = np.stack([self.database.pose_for_query(int(i), norm.crop, self.camera) for i in idx])
+        pose_nn = blend_poses(carried, dist)
+        t3 = time.perf_counter()
+        timings["blend"] = (t3 - t2) * 1e3
+        pose, reproj, n_corr = pose_nn, float("nan"), 0
+        if self.ik:
+            vids, targets = self.correspondences(labels, norm.crop, int(idx[0]))
+            n_corr = len(vids)
+            previous = self._previous if self.smooth else None
+            res = solve(
+                pose_nn, vids, targets, rest_vertices=self.glove.rest_vertices, weights=self.glove.weights,
+                skeleton=self._skeleton, camera=self.camera, priors=self.priors, q_prior=pose_nn,
+                q_previous=previous, iterations=self.ik_iterations,
+            )
+            pose, reproj = res.pose, res.residual_px
+        t4 = time.perf_counter()
+        timings["ik"] = (t4 - t3) * 1e3
+        self._previous = pose
+        kp = forward_kinematics(pose, self._skeleton)
+        timings["total"] = (time.perf_counter() - t0) * 1e3
+        return TrackResult(
+            found=True, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
+            reprojection_px=reproj, n_correspondences=n_corr, neighbours=idx, neighbour_distances=dist,
+            tiny=norm.tiny, crop=norm.crop, labels=labels, timings_ms=timings,
+        )
+
+    def correspondences(self, labels: np.ndarray, crop: Crop, neighbour: int) -> tuple[np.ndarray, np.ndarray]:
+        """(vertex ids (M,), observed pixels (M, 2) OpenCV) from the query's blobs and a neighbour's patches."""
+        x0 = max(int(crop.cx - crop.half_size), 0)
+        y0 = max(int(crop.cy - crop.half_size), 0)
+        x1 = min(int(np.ceil(crop.cx + crop.half_size)), labels.shape[1])
+        y1 = min(int(np.ceil(crop.cy + crop.half_size)), labels.shape[0])
+        region = labels[y0:y1, x0:x1]
+        min_px = max(4, int(MIN_BLOB_FRACTION * (2 * crop.half_size) ** 2))
+        blobs = color_blobs(region, min_pixels=min_px)
+        if not blobs:
+            return np.zeros(0, np.int64), np.zeros((0, 2))
+        image_xy = np.array([b.centroid for b in blobs]) + np.array([x0, y0])
+        tiny_xy = crop.to_tiny(image_xy)
+        db = self.database
+        pairs = match_patches(
+            [(b.color, t) for b, t in zip(blobs, tiny_xy)], self.glove.patch_color,
+            db.patch_centroid[neighbour], db.patch_visible[neighbour],
+        )
+        vids = np.array([db.patch_vertex[neighbour][p] for _, p in pairs], dtype=np.int64)
+        targets = np.array([image_xy[b] - PIXEL_CENTRE_OFFSET for b, _ in pairs]).reshape(-1, 2)
+        return vids, targets
+
+
+def load_searcher(folder: Path, database: Database) -> Searcher:
+    """The Hamming index and re-rank store from codes.h5 and features.h5 (memory-mapped when possible)."""
+    with art.open_artifact(art.default_path(folder, "colorglove.codes"), "colorglove.codes") as a:
+        encoder = BitEncoder.from_arrays(a["encoder/feature_index"], a["encoder/thresholds"])
+        codes = a["codes"]
+    dts = load_dts(art.default_path(folder, "colorglove.features"))
+    return Searcher(codes, database.tiny, dts, encoder)
