@@ -18,8 +18,9 @@ from runtime.config import Config
 
 log = logging.getLogger("colorglove")
 
-#: Synthetic clips the build trains colours and priors on: (motion, background, seconds).
-TRAINING_CLIPS = (("free", "plain", 4.0), ("jiggle", "cluttered", 4.0))
+#: Synthetic clips the build trains colours and priors on: (motion, background), each
+#: ``synth.training_seconds`` long.
+TRAINING_CLIPS = (("free", "plain"), ("jiggle", "cluttered"))
 
 
 def build_database(
@@ -59,9 +60,10 @@ def build_database(
         train_codes.run(cfg, folder, overwrite=overwrite)
     clips = []
     with stages.measured("synth-training", stats):
-        for motion, background, seconds in TRAINING_CLIPS:
+        for motion, background in TRAINING_CLIPS:
             clips.append(synth.run(cfg, folder, folder / "training" / f"{motion}-{background}", motion=motion,
-                                   background=background, seconds=seconds, overwrite=overwrite))
+                                   background=background, seconds=cfg["synth"]["training_seconds"],
+                                   overwrite=overwrite))
     with stages.measured("calibrate-colors", stats):
         calibrate_colors.run(cfg, folder, clips, overwrite=overwrite)
     with stages.measured("learn-priors", stats):

@@ -67,8 +67,14 @@ COLOR_COMPONENTS = 3
 BACKGROUND_COMPONENTS = 8
 #: Training pixels sampled per class (bounds EM cost; ~1 s per 20k pixels).
 MAX_PIXELS_PER_CLASS = 20_000
-#: Boundary pixels dropped from each class mask before training (pixels).
-ERODE_PX = 2
+#: Boundary pixels dropped from each class mask before training (pixels).  0: keep
+#: them.  Measured on synthetic MJPG footage (4:2:0 chroma blurs every colour edge
+#: by ~2 px): eroding by 2 px trained the glove mixtures on patch interiors only,
+#: so edge pixels fell to background and the hand came out thinner than in the
+#: database renders (held-out glove-pixel accuracy 0.74, crops ~10% small, i.e.
+#: depth ~10% too far); without erosion glove-pixel accuracy rose to 0.82 at a
+#: background false-positive rate of 0.08% (scattered pixels the crop ignores).
+ERODE_PX = 0
 #: Fewest training pixels a class may have after erosion.
 MIN_PIXELS_PER_CLASS = 50
 #: Added to each mixture covariance diagonal (Chong units squared): keeps

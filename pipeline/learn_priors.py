@@ -7,8 +7,9 @@ covariances):
 
 - Q: the blended-neighbour pose minus the true pose, per degree of freedom
   (rotation as the rotation vector of the relative rotation);
-- P: the true pose's change from one frame to the next (the temporal term
-  weighs the last frame's pose by how far a hand really moves in a frame);
+- P: as the paper, the covariance of the IK pose (without the temporal term)
+  about its own 5-frame local average: how much the unsmoothed estimate
+  jitters, which is what the temporal term should damp;
 - R: the observed patch centroids minus the projections of their
   corresponding vertices at the true pose (pixels^2, a robust variance), i.e.
   the error of the centroid-vertex correspondence itself.
@@ -45,6 +46,14 @@ def pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return d
 
 
+def r_px2_of(resid: list[np.ndarray]) -> float:
+    """Robust variance per image coordinate, px^2: (1.4826 * median absolute residual)^2, mean of x and y."""
+    if not resid:
+        return 9.0
+    res = np.concatenate(resid)
+    return float(np.mean((1.4826 * np.median(np.abs(res), axis=0)) ** 2))
+
+
 def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrite: bool = False) -> Path:
     """Measure R, Q, P on synth clips; write priors.h5."""
     from pipeline.synth import read_truth
@@ -61,19 +70,21 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
     if p.current:
         return p.out
     tracker = Tracker.from_artifacts(artifacts, priors=Priors.default(), ik=False, smooth=False)
-    q_err, motion, resid = [], [], []
+    q_err, resid, frames = [], [], []
     for clip in clips:
         truth = np.array([r["pose"] for r in read_truth(clip)])
-        motion.append(pose_difference(truth[1:], truth[:-1]))
         tracker.reset()
         for i, _, frame in open_source(str(Path(clip) / "video.avi")):
             if i >= len(truth):
                 break
             r = tracker.process(frame)
+            frames.append((clip, i, frame if r.found else None))
             if not r.found:
                 continue
             q_err.append(pose_difference(r.pose_nn[None], truth[i : i + 1])[0])
-            vids, targets = tracker.correspondences(r.labels, r.crop, int(r.neighbours[0]))
+            from runtime.tracker import find_blobs
+
+            vids, targets = tracker.correspondences(find_blobs(r.labels, r.crop), r.crop, int(r.neighbours[0]))
             if len(vids):
                 proj = project_vertices(truth[i : i + 1], tracker.glove.rest_vertices[vids],
                                         tracker.glove.weights[vids], tracker.glove.skeleton, tracker.camera)[0]
@@ -83,19 +94,30 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
 
         raise ColorgloveError("no hand was found in any training clip: check colors.h5 and the clips")
     q_err = np.array(q_err)
-    motion = np.concatenate(motion)
     floor = np.r_[np.full(3, FLOOR_MM2), np.full(23, FLOOR_RAD2)]
     q_var = np.maximum(np.mean(q_err**2, axis=0), floor)
-    p_var = np.maximum(np.mean(motion**2, axis=0), floor)
+    # P: jitter of the IK estimate (measured Q and R, no temporal term) about its local average
+    ik = Tracker.from_artifacts(artifacts, priors=Priors(max(r_px2_of(resid), FLOOR_PX2), q_var, q_var),
+                                ik=True, smooth=False)
+    jitter = []
+    for clip in clips:
+        ik.reset()
+        poses = [ik.process(f).pose if f is not None else None for c, _, f in frames if c == clip]
+        for t in range(2, len(poses) - 2):
+            win = poses[t - 2 : t + 3]
+            if all(p is not None for p in win):
+                w = np.array(win)
+                avg = w.mean(axis=0)
+                jitter.append(pose_difference(w[2:3], avg[None])[0])
+    p_var = np.maximum(np.mean(np.array(jitter) ** 2, axis=0), floor) if jitter else q_var
     res = np.concatenate(resid) if resid else np.zeros((0, 2))
-    # robust variance per coordinate: (1.4826 * median absolute deviation)^2, averaged over x and y
-    r_px2 = float(max(FLOOR_PX2, np.mean((1.4826 * np.median(np.abs(res), axis=0)) ** 2))) if len(res) else 9.0
+    r_px2 = float(max(FLOOR_PX2, r_px2_of(resid)))
     log.info("priors: R %.1f px^2; Q sd %.0f mm / %.1f deg (global), %.1f deg (fingers); P sd %.1f mm, %.1f deg",
              r_px2, np.sqrt(q_var[:3].mean()), np.rad2deg(np.sqrt(q_var[3:6].mean())),
              np.rad2deg(np.sqrt(q_var[6:].mean())), np.sqrt(p_var[:3].mean()), np.rad2deg(np.sqrt(p_var[6:].mean())))
     art.write_artifact(
         p.out, "colorglove.tracking_priors", config=cfg, inputs=p.inputs, depends=p.depends,
         datasets={"r_px2": np.float64(r_px2), "q_var": q_var, "p_var": p_var},
-        attrs={"frames": int(len(q_err)), "correspondences": int(len(res))},
+        attrs={"frames": int(len(q_err)), "correspondences": int(len(res)), "jitter_windows": int(len(jitter))},
     )
     return p.out

@@ -124,10 +124,14 @@ def make_motion(name: str, n: int, fps: float, rng: np.random.Generator, rest_ke
         fingers = key_pose_sequence(keys, n, hold=0.6)
         c, r = global_trajectory(n, fps, rng, amount=0.3, spin=0.5)
     elif name == "medley":
+        # Finger motion of each part in turn, cross-faded over a second; one continuous global
+        # trajectory, so the hand never jumps between parts (the alphabet keeps its letters'
+        # shapes but not their signing orientations here).
         parts = ("rigid", "open-close", "jiggle", "alphabet", "poses")
         sizes = np.diff(np.linspace(0, n, len(parts) + 1).astype(int))
-        segs = [make_motion(p, int(s), fps, rng, rest_keypoints) for p, s in zip(parts, sizes)]
-        return _join(segs, fps)
+        segs = [make_motion(p, int(s), fps, rng, rest_keypoints)[:, FINGER_SLICE] for p, s in zip(parts, sizes)]
+        fingers = _join_fingers(segs, int(fps))
+        c, r = global_trajectory(n, fps, rng, amount=0.7, spin=0.7)
     else:
         raise ValueError(f"unknown motion {name!r}; known: {', '.join(MOTIONS)}")
     return assemble(fingers, c, r, rest_keypoints)
@@ -142,16 +146,15 @@ def _key_rotations(rots: list[np.ndarray], n: int, hold: float) -> np.ndarray:
     return base[None] @ rotvec_to_matrix(seq)
 
 
-def _join(segments: list[np.ndarray], fps: float, blend_s: float = 0.3) -> np.ndarray:
-    """Concatenate pose sequences, cross-fading each boundary over ``blend_s`` seconds."""
+def _join_fingers(segments: list[np.ndarray], blend_frames: int) -> np.ndarray:
+    """Concatenate finger-angle sequences, cross-fading (smoothstep) each boundary over ``blend_frames``."""
     out = segments[0]
-    m = int(blend_s * fps)
     for seg in segments[1:]:
-        k = min(m, len(out), len(seg))
+        k = min(blend_frames, len(out), len(seg))
         if k > 1:
             w = np.linspace(0, 1, k)[:, None]
+            w = w * w * (3 - 2 * w)
             seg = seg.copy()
             seg[:k] = out[-k:] * (1 - w) + seg[:k] * w
-            seg[:k, 3:6] = [matrix_to_rotvec(rotvec_to_matrix(a)) for a in seg[:k, 3:6]]
         out = np.concatenate([out, seg])
     return out

@@ -40,6 +40,18 @@ MIN_BLOB_FRACTION = 0.002
 
 
 @dataclass
+class Prepared:
+    """The image half of a frame: what ``Tracker.estimate`` needs (small enough to pass between processes,
+    except ``labels``, which is kept for pictures and may be dropped)."""
+
+    tiny: np.ndarray | None
+    crop: Crop | None
+    blobs: list[tuple[int, np.ndarray]]
+    labels: np.ndarray | None
+    normalize_ms: float
+
+
+@dataclass
 class TrackResult:
     """What one frame gave.
 
@@ -191,6 +203,13 @@ class Tracker:
 
     def process(self, frame_bgr: np.ndarray) -> TrackResult:
         """Track one frame: (H, W, 3) uint8 BGR of the calibrated camera's size."""
+        return self.estimate(self.prepare(frame_bgr))
+
+    def prepare(self, frame_bgr: np.ndarray) -> Prepared:
+        """The image half of a frame (filter, classify, crop, tiny image, patch blobs).
+
+        Stateless, so it can run in another process than ``estimate`` (see runtime.pipelined).
+        """
         if not isinstance(frame_bgr, np.ndarray) or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3 \
                 or frame_bgr.dtype != np.uint8:
             shape = getattr(frame_bgr, "shape", None)
@@ -201,25 +220,31 @@ class Tracker:
                 f"expected a {self.camera.width}x{self.camera.height} frame (the calibrated camera), "
                 f"got {frame_bgr.shape[1]}x{frame_bgr.shape[0]}"
             )
-        timings: dict[str, float] = {}
         t0 = time.perf_counter()
         norm, labels = frame_to_tiny(frame_bgr, self.table, filter=self.bilateral)
-        t1 = time.perf_counter()
-        timings["normalize"] = (t1 - t0) * 1e3
-        if norm is None:
+        blobs = find_blobs(labels, norm.crop) if norm is not None else []
+        ms = (time.perf_counter() - t0) * 1e3
+        return Prepared(tiny=None if norm is None else norm.tiny, crop=None if norm is None else norm.crop,
+                        blobs=blobs, labels=labels, normalize_ms=ms)
+
+    def estimate(self, prep: Prepared) -> TrackResult:
+        """The database half of a frame: search, blend, IK (uses and updates the previous pose)."""
+        timings: dict[str, float] = {"normalize": prep.normalize_ms}
+        if prep.tiny is None:
             self._previous = None
-            timings["total"] = timings["normalize"]
-            return TrackResult(found=False, labels=labels, timings_ms=timings)
-        idx, dist = self.searcher.search(norm.tiny, k=self.k, shortlist=self.shortlist)
+            timings["total"] = prep.normalize_ms
+            return TrackResult(found=False, labels=prep.labels, timings_ms=timings)
+        t1 = time.perf_counter()
+        idx, dist = self.searcher.search(prep.tiny, k=self.k, shortlist=self.shortlist)
         t2 = time.perf_counter()
         timings["search"] = (t2 - t1) * 1e3
-        carried = np.stack([self.database.pose_for_query(int(i), norm.crop, self.camera) for i in idx])
+        carried = np.stack([self.database.pose_for_query(int(i), prep.crop, self.camera) for i in idx])
         pose_nn = blend_poses(carried, dist)
         t3 = time.perf_counter()
         timings["blend"] = (t3 - t2) * 1e3
         pose, reproj, n_corr = pose_nn, float("nan"), 0
         if self.ik:
-            vids, targets = self.correspondences(labels, norm.crop, int(idx[0]))
+            vids, targets = self.correspondences(prep.blobs, prep.crop, int(idx[0]))
             n_corr = len(vids)
             previous = self._previous if self.smooth else None
             res = solve(
@@ -232,34 +257,40 @@ class Tracker:
         timings["ik"] = (t4 - t3) * 1e3
         self._previous = pose
         kp = forward_kinematics(pose, self._skeleton)
-        timings["total"] = (time.perf_counter() - t0) * 1e3
+        timings["total"] = prep.normalize_ms + (time.perf_counter() - t1) * 1e3
         return TrackResult(
             found=True, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
             reprojection_px=reproj, n_correspondences=n_corr, neighbours=idx, neighbour_distances=dist,
-            tiny=norm.tiny, crop=norm.crop, labels=labels, timings_ms=timings,
+            tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
         )
 
-    def correspondences(self, labels: np.ndarray, crop: Crop, neighbour: int) -> tuple[np.ndarray, np.ndarray]:
+    def correspondences(
+        self, blobs: list[tuple[int, np.ndarray]], crop: Crop, neighbour: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(vertex ids (M,), observed pixels (M, 2) OpenCV) from the query's blobs and a neighbour's patches."""
-        x0 = max(int(crop.cx - crop.half_size), 0)
-        y0 = max(int(crop.cy - crop.half_size), 0)
-        x1 = min(int(np.ceil(crop.cx + crop.half_size)), labels.shape[1])
-        y1 = min(int(np.ceil(crop.cy + crop.half_size)), labels.shape[0])
-        region = labels[y0:y1, x0:x1]
-        min_px = max(4, int(MIN_BLOB_FRACTION * (2 * crop.half_size) ** 2))
-        blobs = color_blobs(region, min_pixels=min_px)
         if not blobs:
             return np.zeros(0, np.int64), np.zeros((0, 2))
-        image_xy = np.array([b.centroid for b in blobs]) + np.array([x0, y0])
+        image_xy = np.array([xy for _, xy in blobs])
         tiny_xy = crop.to_tiny(image_xy)
         db = self.database
         pairs = match_patches(
-            [(b.color, t) for b, t in zip(blobs, tiny_xy)], self.glove.patch_color,
+            [(c, t) for (c, _), t in zip(blobs, tiny_xy)], self.glove.patch_color,
             db.patch_centroid[neighbour], db.patch_visible[neighbour],
         )
         vids = np.array([db.patch_vertex[neighbour][p] for _, p in pairs], dtype=np.int64)
         targets = np.array([image_xy[b] - PIXEL_CENTRE_OFFSET for b, _ in pairs]).reshape(-1, 2)
         return vids, targets
+
+
+def find_blobs(labels: np.ndarray, crop: Crop) -> list[tuple[int, np.ndarray]]:
+    """The query's patch blobs inside the crop: (colour, centroid (2,) in continuous image pixels)."""
+    x0 = max(int(crop.cx - crop.half_size), 0)
+    y0 = max(int(crop.cy - crop.half_size), 0)
+    x1 = min(int(np.ceil(crop.cx + crop.half_size)), labels.shape[1])
+    y1 = min(int(np.ceil(crop.cy + crop.half_size)), labels.shape[0])
+    min_px = max(4, int(MIN_BLOB_FRACTION * (2 * crop.half_size) ** 2))
+    blobs = color_blobs(labels[y0:y1, x0:x1], min_pixels=min_px)
+    return [(b.color, np.array(b.centroid) + np.array([x0, y0])) for b in blobs]
 
 
 def load_searcher(folder: Path, database: Database) -> Searcher:

@@ -1,0 +1,48 @@
+"""Shared fixtures: a tiny database built once per test session in a temporary folder.
+
+``tiny_artifacts`` runs the whole offline pipeline (glove, poses, render,
+features, codes, training clips, colour table, priors) on a preset far
+smaller than ``small`` so that tests of the stages downstream of it (the
+tracker, the benchmark, finger spelling) have real artifacts to load.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+TINY_OVERRIDES = [
+    "hand.mesh_faces=1500",
+    "poses.n_collection=400",
+    "poses.n_configs=40",
+    "poses.n_orientations=12",
+    "poses.n_database=480",
+    "render.size=64",
+    "render.chunk=120",
+    "codes.n_bits=64",
+    "codes.n_pairs=300",
+    "codes.pair_subset=480",
+    "synth.seconds=1.0",
+    "synth.training_seconds=1.0",
+]
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    from runtime.config import resolve
+
+    return resolve("small", TINY_OVERRIDES)
+
+
+@pytest.fixture(scope="session")
+def tiny_artifacts(tmp_path_factory, tiny_config):
+    """A built artifacts folder (a few hundred entries); do not modify it in tests."""
+    from pipeline.build import build_database
+
+    folder = tmp_path_factory.mktemp("tiny_artifacts")
+    build_database(tiny_config, folder)
+    return folder
