@@ -208,6 +208,24 @@ def calibrate_colors_cmd(
                                     overwrite=overwrite))
 
 
+@command("calibrate-camera")
+def calibrate_camera_cmd(
+    source: Annotated[str | None, typer.Argument(help="folder of checkerboard images, a video file, or a camera index; omit to write the default 640x480 webcam")] = None,
+    pattern: Annotated[str, typer.Option(help="inner corners COLSxROWS")] = "9x6",
+    square_mm: Annotated[float, typer.Option(help="side of one square, mm")] = 25.0,
+    desk_view: Annotated[int | None, typer.Option(help="index of the frame showing the board flat on the desk (gives the desk plane)")] = None,
+    step: Annotated[int, typer.Option(help="video/camera: keep every k-th frame")] = 10,
+    max_frames: Annotated[int, typer.Option(help="video/camera: at most this many frames")] = 60,
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Calibrate intrinsics and distortion (and optionally the desk plane) from checkerboard views; writes camera.h5."""
+    from pipeline import calibrate_camera as cc
+
+    typer.echo(cc.run(_cfg(config, set_), artifacts, source, pattern=cc.parse_pattern(pattern), square_mm=square_mm,
+                      desk_view=desk_view, step=step, max_frames=max_frames, overwrite=overwrite))
+
+
 @command("learn-priors")
 def learn_priors_cmd(
     clips: Annotated[list[Path], typer.Argument(help="synth clip folders to measure on")],

@@ -100,3 +100,44 @@ def glove_sheet(glove: Glove, path: Path | str) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def dispersion_plot(dispersion_mm: np.ndarray, path: Path | str) -> Path:
+    """Dispersion (covering radius, mm) after each farthest-point selection step, log-log."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    k = np.arange(1, len(dispersion_mm) + 1)
+    ax.loglog(k, dispersion_mm)
+    ax.set_xlabel("finger configurations selected")
+    ax.set_ylabel("dispersion (mm, RMS vertex distance)")
+    ax.set_title("low-dispersion selection of finger configurations")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def pose_contact_sheet(glove: Glove, finger_configs: np.ndarray, path: Path | str, *, columns: int = 8,
+                       titles: list[str] | None = None) -> Path:
+    """Meshes of finger configurations (N, 20) seen from a three-quarter palm view, in a grid."""
+    from runtime.hand import bone_transforms, skin
+
+    n = len(finger_configs)
+    rows = int(np.ceil(n / columns))
+    fig, axes = plt.subplots(rows, columns, figsize=(1.8 * columns, 2.2 * rows))
+    axes = np.atleast_1d(axes).ravel()
+    view = rotation_to_view(forward=(0.35, -0.25, -1.0), up=(0, 1, 0))
+    face_rgb = glove.palette_rgb[glove.face_color].astype(float) / 255.0
+    q = np.zeros((n, 26))
+    q[:, 6:] = finger_configs
+    verts = skin(glove.rest_vertices, glove.weights, bone_transforms(q, glove.skeleton))
+    for i, ax in enumerate(axes):
+        ax.axis("off")
+        if i < n:
+            draw_mesh(ax, verts[i], glove.faces, face_rgb, view)
+            if titles is not None:
+                ax.set_title(titles[i], fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return Path(path)

@@ -36,7 +36,7 @@ import numpy as np
 from pipeline import stages
 from runtime import artifacts as art
 from runtime.config import Config, seed_for
-from runtime.rotations import matrix_to_rotvec, quat_multiply, quat_to_matrix, random_quaternions, rotvec_to_quat
+from runtime.rotations import matrix_to_rotvec, quat_multiply, quat_to_matrix, random_quaternions
 
 log = logging.getLogger("colorglove")
 
@@ -235,4 +235,85 @@ def run(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
         },
         attrs={"jitter_rad": jitter},
     )
+    try:  # pictures for people (matplotlib is a build extra)
+        from pipeline.pictures import dispersion_plot, pose_contact_sheet
+
+        folder = Path(artifacts)
+        dispersion_plot(dispersion, folder / "dispersion.png")
+        pick = np.linspace(0, len(chosen) - 1, min(40, len(chosen))).astype(int)
+        with art.open_artifact(p.inputs["collection"], "colorglove.pose_collection") as a:
+            sources = a["source"]
+        pose_contact_sheet(glove, configs[chosen[pick]], folder / "selected_configurations.png",
+                           titles=[f"#{i} {sources[chosen[i]]}" for i in pick])
+    except ImportError:
+        log.warning("matplotlib is missing: no dispersion.png / selected_configurations.png")
     return p.out
+
+
+def posed_vertices_centred(poses: np.ndarray, glove, vertex_subset: np.ndarray, chunk: int = 5000) -> np.ndarray:
+    """(N, 3V') float32: vertices of full poses with the palm centre moved to the origin,
+    scaled by 1/sqrt(V') so that Euclidean row distances are RMS vertex distances (mm)."""
+    from runtime.hand import bone_transforms, skin
+    from runtime.rotations import rotvec_to_matrix
+
+    pc = palm_centre(glove.rest_keypoints)
+    rv, w = glove.rest_vertices[vertex_subset], glove.weights[vertex_subset]
+    out = np.empty((len(poses), 3 * len(vertex_subset)), np.float32)
+    for s in range(0, len(poses), chunk):
+        q = np.array(poses[s : s + chunk], dtype=np.float64)
+        q[:, 0:3] = -(rotvec_to_matrix(q[:, 3:6]) @ pc)
+        out[s : s + chunk] = skin(rv, w, bone_transforms(q, glove.skeleton)).reshape(len(q), -1)
+    return out / np.sqrt(len(vertex_subset))
+
+
+def nearest_distances(queries: np.ndarray, database: np.ndarray, chunk: int = 20000) -> np.ndarray:
+    """(Q,) Euclidean distance from each query row to its nearest database row."""
+    qq = np.einsum("qd,qd->q", queries, queries).astype(np.float64)
+    best = np.full(len(queries), np.inf)
+    for s in range(0, len(database), chunk):
+        d = database[s : s + chunk]
+        d2 = qq[:, None] + np.einsum("nd,nd->n", d, d)[None] - 2.0 * (queries @ d.T)
+        best = np.minimum(best, d2.min(axis=1))
+    return np.sqrt(np.maximum(best, 0.0))
+
+
+def split_coverage(
+    configs: np.ndarray,
+    glove,
+    n_database: int,
+    splits: list[tuple[int, int]],
+    rng: np.random.Generator,
+    *,
+    n_held_out: int = 500,
+    n_vertices: int = 100,
+) -> list[dict]:
+    """Coverage of held-out full poses for several (configurations x orientations) splits of one N.
+
+    ``n_held_out`` configurations are drawn at random from the collection (so
+    from every source in proportion) and removed from it; each gets a random
+    orientation from the desk range.  For each split the database is built as
+    ``run`` builds it; the figure is the RMS vertex distance (mm, palm centres
+    aligned) from each held-out pose to its nearest database pose.
+    """
+    held = rng.choice(len(configs), size=n_held_out, replace=False)
+    rest = np.setdiff1d(np.arange(len(configs)), held)
+    from runtime.hand import select_vertex_subset
+
+    vsub = select_vertex_subset(glove.rest_vertices, n_vertices)
+    flat = finger_vertices_flat(configs[rest], glove, select_vertex_subset(glove.rest_vertices, 300))
+    order, _ = farthest_point_selection(flat, max(k for k, _ in splits))
+    q_held = np.zeros((n_held_out, 26))
+    q_held[:, 6:] = configs[held]
+    q_held[:, 3:6] = matrix_to_rotvec(quat_to_matrix(orientation_candidates(n_held_out, rng)))
+    held_v = posed_vertices_centred(q_held, glove, vsub)
+    pc = palm_centre(glove.rest_keypoints)
+    out = []
+    cands = orientation_candidates(20000, rng)
+    for k, o in splits:
+        o_idx, o_disp = quaternion_fps(cands, o)
+        poses = combine(configs[rest][order[:k]], cands[o_idx], o_disp[-1] / 3.0, n_database, pc, 0.0, rng)
+        d = nearest_distances(held_v, posed_vertices_centred(poses, glove, vsub))
+        out.append({"n_configs": k, "n_orientations": o, "database_size": n_database,
+                    "mean_mm": float(d.mean()), "p95_mm": float(np.percentile(d, 95)),
+                    "orientation_dispersion_deg": float(np.rad2deg(o_disp[-1]))})
+    return out

@@ -61,28 +61,33 @@ class Database:
         return len(self.tiny)
 
     def pose_for_query(self, index: int, query_crop: Crop, camera: Camera) -> np.ndarray:
-        """Entry ``index``'s pose carried into the query camera's frame: (26,).
+        """Entry ``index``'s pose carried into the query camera's frame: (26,) (see ``poses_for_query``)."""
+        return self.poses_for_query(np.array([index]), query_crop, camera)[0]
 
-        The entry's palm centre (on the render axis) maps through its crop to
+    def poses_for_query(self, indices: np.ndarray, query_crop: Crop, camera: Camera) -> np.ndarray:
+        """Entries' poses carried into the query camera's frame: (k, 26).
+
+        Each entry's palm centre (on the render axis) maps through its crop to
         tiny coordinates, and from there through the query crop to a query
         pixel; its depth follows from the ratio of the two crops' scales;
         the rotation is the entry's, turned by the rotation that takes the
         render axis onto the query's line of sight (so an off-centre hand is
         seen from the same side as in the render).
         """
-        q = np.array(self.poses[index], dtype=np.float64)
+        idx = np.asarray(indices, dtype=np.int64)
+        q = np.array(self.poses[idx], dtype=np.float64)
+        crops = np.asarray(self.crop[idx], dtype=np.float64)  # (k, 4): cx, cy, half_size, size
         c_r = self.render_centre_px + PIXEL_CENTRE_OFFSET
-        crop_d = Crop.from_array(self.crop[index])
-        t = crop_d.to_tiny(np.array([c_r, c_r]))
+        # render pixel -> tiny (Crop.to_tiny) -> query pixel (Crop.to_image), vectorized over entries
+        t = (c_r - (crops[:, :2] - crops[:, 2:3])) * (crops[:, 3:4] / (2.0 * crops[:, 2:3]))
         u = query_crop.to_image(t) - PIXEL_CENTRE_OFFSET
         fq = 0.5 * (camera.fx + camera.fy)
-        z = self.distance_mm * (fq / self.render_focal_px) * (crop_d.half_size / query_crop.half_size)
+        z = self.distance_mm * (fq / self.render_focal_px) * (crops[:, 2] / query_crop.half_size)
         centre = camera.backproject(u, z)
-        ray = centre / np.linalg.norm(centre)
-        r_ray = _rotation_between(np.array([0.0, 0.0, 1.0]), ray)
-        r = r_ray @ rotvec_to_matrix(q[3:6])
-        q[3:6] = matrix_to_rotvec(r)
-        q[0:3] = centre - r @ self.palm_centre
+        r = _rotations_between(np.array([0.0, 0.0, 1.0]), centre / np.linalg.norm(centre, axis=1, keepdims=True))
+        r = r @ rotvec_to_matrix(q[:, 3:6])
+        q[:, 3:6] = matrix_to_rotvec(r)
+        q[:, 0:3] = centre - r @ self.palm_centre
         return q
 
 
@@ -92,14 +97,14 @@ def _palm_centre_of(pose: np.ndarray, distance_mm: float) -> np.ndarray:
     return r.T @ (np.array([0.0, 0.0, distance_mm]) - np.asarray(pose[0:3], dtype=np.float64))
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation (3, 3) taking unit vector a onto unit vector b."""
+def _rotations_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotations (k, 3, 3) taking unit vector a (3,) onto unit vectors b (k, 3)
+    (the query's line of sight is never opposite to the render axis, so no special case)."""
     v = np.cross(a, b)
-    s = np.linalg.norm(v)
-    c = float(np.dot(a, b))
-    if s < 1e-12:
-        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    return rotvec_to_matrix(v / s * np.arctan2(s, c))
+    s = np.linalg.norm(v, axis=1, keepdims=True)
+    c = b @ a
+    axis = v / np.where(s > 1e-12, s, 1.0)
+    return rotvec_to_matrix(axis * np.arctan2(s[:, 0], c)[:, None])
 
 
 def load_dts(path: Path | str) -> np.ndarray:

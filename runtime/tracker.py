@@ -238,7 +238,7 @@ class Tracker:
         idx, dist = self.searcher.search(prep.tiny, k=self.k, shortlist=self.shortlist)
         t2 = time.perf_counter()
         timings["search"] = (t2 - t1) * 1e3
-        carried = np.stack([self.database.pose_for_query(int(i), prep.crop, self.camera) for i in idx])
+        carried = self.database.poses_for_query(idx, prep.crop, self.camera)
         pose_nn = blend_poses(carried, dist)
         t3 = time.perf_counter()
         timings["blend"] = (t3 - t2) * 1e3

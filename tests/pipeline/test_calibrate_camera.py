@@ -1,0 +1,197 @@
+"""pipeline.calibrate_camera: checkerboard detection, calibration, desk plane, camera.h5."""
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.calibrate_camera import (
+    MIN_VIEWS,
+    board_points,
+    calibrate,
+    desk_plane_from_pose,
+    find_checkerboard,
+    frames_from,
+    load_desk_plane,
+    parse_pattern,
+    random_board_poses,
+    render_checkerboard,
+    run,
+)
+from runtime import artifacts as art
+from runtime.camera import Camera
+from runtime.config import resolve
+from runtime.errors import InputError
+
+PATTERN = (9, 6)
+SQUARE_MM = 25.0
+N_VIEWS = 12
+DESK_VIEW = 3
+TRUE = Camera(640, 480, 600.0, 590.0, 330.0, 235.0, np.array([-0.1, 0.0, 0.0, 0.0, 0.0]))
+
+
+@pytest.fixture(scope="module")
+def poses():
+    return random_board_poses(TRUE, PATTERN, SQUARE_MM, N_VIEWS, np.random.default_rng(7))
+
+
+@pytest.fixture(scope="module")
+def views(poses):
+    rng = np.random.default_rng(8)
+    return [render_checkerboard(TRUE, PATTERN, SQUARE_MM, r, t, rng) for r, t in poses]
+
+
+@pytest.fixture(scope="module")
+def result(views):
+    return calibrate(views, PATTERN, SQUARE_MM, desk_view=DESK_VIEW)
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return resolve("small")
+
+
+def _write_folder(folder, images):
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, im in enumerate(images):
+        cv2.imwrite(str(folder / f"view_{i:02d}.png"), im)
+    return folder
+
+
+def test_detected_corners_match_projection(views, poses):
+    obj = board_points(PATTERN, SQUARE_MM)
+    r, t = poses[0]
+    truth, _ = cv2.projectPoints(obj.astype(np.float64), r, t, TRUE.K, TRUE.distortion)
+    truth = truth.reshape(-1, 2)
+    corners = find_checkerboard(views[0], PATTERN)
+    assert corners is not None and corners.shape == (54, 2) and corners.dtype == np.float32
+    # the detector may start from either end of the board
+    err = min(np.linalg.norm(corners - truth, axis=1).max(), np.linalg.norm(corners[::-1] - truth, axis=1).max())
+    assert err < 0.5
+
+
+def test_calibration_recovers_known_camera(result):
+    c = result.camera
+    assert result.n_used == N_VIEWS and result.used == tuple(range(N_VIEWS))
+    assert (c.width, c.height) == (640, 480)
+    assert abs(c.fx / TRUE.fx - 1) < 0.01
+    assert abs(c.fy / TRUE.fy - 1) < 0.01
+    assert abs(c.cx - TRUE.cx) < 3.0 and abs(c.cy - TRUE.cy) < 3.0
+    assert abs(c.distortion[0] - TRUE.distortion[0]) < 0.03
+    assert c.distortion.shape == (5,)
+    assert result.rms_px < 0.5
+    assert result.per_view_errors.shape == (N_VIEWS,) and np.all(result.per_view_errors < 0.5)
+
+
+def test_desk_plane_matches_the_desk_view_pose(result, poses):
+    truth = desk_plane_from_pose(*poses[DESK_VIEW])
+    plane = result.desk_plane
+    assert plane is not None
+    assert abs(np.linalg.norm(plane.normal) - 1) < 1e-9
+    angle = np.degrees(np.arccos(np.clip(plane.normal @ truth.normal, -1, 1)))
+    assert angle < 1.0
+    assert plane.offset_mm > 0 and abs(plane.offset_mm / truth.offset_mm - 1) < 0.01
+    # the board's own corners lie on the plane (within a millimetre)
+    r, t = poses[DESK_VIEW]
+    R, _ = cv2.Rodrigues(r)
+    corners_cam = board_points(PATTERN, SQUARE_MM) @ R.T + t
+    assert np.abs(plane.distance_mm(corners_cam)).max() < 2.0
+
+
+def test_run_writes_camera_h5_that_camera_load_reads(tmp_path, views, result, cfg):
+    src = _write_folder(tmp_path / "views", views)
+    out = run(cfg, tmp_path / "art", src, pattern=PATTERN, square_mm=SQUARE_MM, desk_view=DESK_VIEW)
+    assert out == art.default_path(tmp_path / "art", "colorglove.camera")
+    cam = Camera.load(out)
+    # PNG is lossless, so the stage sees exactly the views calibrate() saw
+    assert cam.fx == pytest.approx(result.camera.fx, rel=1e-6)
+    np.testing.assert_allclose(cam.distortion, result.camera.distortion, rtol=1e-6, atol=1e-9)
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-150, 150, 50), rng.uniform(-100, 100, 50), rng.uniform(400, 900, 50)])
+    np.testing.assert_allclose(cam.project(pts), result.camera.project(pts), atol=1e-6)
+    # Camera.project applies the stored distortion exactly as OpenCV does
+    ref, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), cam.K, cam.distortion)
+    np.testing.assert_allclose(cam.project(pts), ref.reshape(-1, 2), atol=1e-6)
+    with art.open_artifact(out, "colorglove.camera") as a:
+        assert a["rms_px"] == pytest.approx(result.rms_px)
+        assert a.attrs["n_frames_read"] == N_VIEWS and a.attrs["n_views_used"] == N_VIEWS
+        assert a.attrs["pattern"] == "9x6"
+    plane = load_desk_plane(out)
+    assert plane is not None and plane.offset_mm == pytest.approx(result.desk_plane.offset_mm)
+
+    # a rerun on the same frames and settings is skipped; a changed setting or --overwrite rebuilds
+    stamp = out.stat().st_mtime_ns
+    run(cfg, tmp_path / "art", src, pattern=PATTERN, square_mm=SQUARE_MM, desk_view=DESK_VIEW)
+    assert out.stat().st_mtime_ns == stamp
+    run(cfg, tmp_path / "art", src, pattern=PATTERN, square_mm=SQUARE_MM)
+    assert out.stat().st_mtime_ns != stamp
+    assert load_desk_plane(out) is None
+
+
+def test_no_source_writes_the_default_webcam(tmp_path, cfg, caplog):
+    with caplog.at_level("INFO", logger="colorglove"):
+        out = run(cfg, tmp_path)
+    assert "default webcam" in caplog.text
+    cam = Camera.load(out)
+    assert (cam.width, cam.height) == (640, 480)
+    assert cam.fx == pytest.approx(533.333, abs=1e-2) and cam.fy == pytest.approx(533.333, abs=1e-2)
+    assert cam.cx == pytest.approx(319.5) and cam.cy == pytest.approx(239.5)
+    assert not np.any(cam.distortion)
+    with art.open_artifact(out, "colorglove.camera") as a:
+        assert np.isnan(a["rms_px"]) and a.attrs["source"] == "default"
+    assert load_desk_plane(out) is None
+
+
+def test_folder_without_boards_names_the_counts(tmp_path, cfg):
+    rng = np.random.default_rng(3)
+    blanks = [cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 3) for _ in range(6)]
+    src = _write_folder(tmp_path / "blank", blanks)
+    with pytest.raises(InputError, match=r"blank: read 6 frames, 0 had a 9x6 checkerboard"):
+        run(cfg, tmp_path / "art", src)
+    assert not art.default_path(tmp_path / "art", "colorglove.camera").exists()
+
+
+def test_too_few_boards_is_an_input_error(views):
+    with pytest.raises(InputError, match=rf"read {MIN_VIEWS - 1} frames, {MIN_VIEWS - 1} had .* at least {MIN_VIEWS}"):
+        calibrate(views[: MIN_VIEWS - 1], PATTERN, SQUARE_MM, source_name="four views")
+
+
+def test_desk_view_without_board_or_out_of_range(views):
+    blank = np.full_like(views[0], 128)
+    with pytest.raises(InputError, match="desk view 0 has no detectable"):
+        calibrate([blank, *views[:6]], PATTERN, SQUARE_MM, desk_view=0)
+    with pytest.raises(InputError, match="desk_view 9 is out of range"):
+        calibrate(views[:6], PATTERN, SQUARE_MM, desk_view=9)
+
+
+def test_video_source(tmp_path, poses, cfg):
+    path = tmp_path / "board.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    assert writer.isOpened()
+    rng = np.random.default_rng(11)
+    for r, t in poses:
+        frame = render_checkerboard(TRUE, PATTERN, SQUARE_MM, r, t, rng)
+        for _ in range(3):  # each pose held for 3 frames; step=3 keeps one of each
+            writer.write(frame)
+    writer.release()
+    frames = frames_from(path, step=3, max_frames=100)
+    assert len(frames) == N_VIEWS and frames[0].shape == (480, 640, 3)
+    assert len(frames_from(path, step=3, max_frames=5)) == 5
+    out = run(cfg, tmp_path / "art", path, step=3)
+    cam = Camera.load(out)
+    assert abs(cam.fx / TRUE.fx - 1) < 0.02 and abs(cam.fy / TRUE.fy - 1) < 0.02
+    assert abs(cam.cx - TRUE.cx) < 5.0 and abs(cam.cy - TRUE.cy) < 5.0
+
+
+def test_missing_source_and_bad_inputs(tmp_path, cfg):
+    with pytest.raises(InputError, match="nowhere"):
+        run(cfg, tmp_path, tmp_path / "nowhere")
+    with pytest.raises(InputError, match="COLSxROWS"):
+        parse_pattern("9by6")
+    assert parse_pattern("9x6") == (9, 6)
+    with pytest.raises(InputError, match="at least 2 x 2"):
+        board_points((1, 6), SQUARE_MM)
+    with pytest.raises(InputError, match="square_mm must be positive"):
+        board_points(PATTERN, 0.0)
+    with pytest.raises(InputError, match=r"uint8 BGR .* got shape \(480, 640, 3\) float"):
+        find_checkerboard(np.zeros((480, 640, 3), dtype=np.float32), PATTERN)
+    assert find_checkerboard(np.full((480, 640), 128, dtype=np.uint8), PATTERN) is None
