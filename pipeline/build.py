@@ -68,4 +68,8 @@ def build_database(
         calibrate_colors.run(cfg, folder, clips, overwrite=overwrite)
     with stages.measured("learn-priors", stats):
         learn_priors.run(cfg, folder, clips, overwrite=overwrite)
+    from pipeline.fingerspell_bench import write_letter_library
+
+    with stages.measured("letter-library", stats):
+        write_letter_library(cfg, folder, overwrite=overwrite)
     return stats

@@ -238,6 +238,34 @@ def learn_priors_cmd(
     typer.echo(learn_priors.run(_cfg(config, set_), artifacts, clips, overwrite=overwrite))
 
 
+@command("letter-library")
+def letter_library_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """The finger-spelling letter library (one hand shape per ASL letter). Reads glove.h5; writes letters.h5."""
+    from pipeline.fingerspell_bench import write_letter_library
+
+    typer.echo(write_letter_library(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("fingerspell")
+def fingerspell_cmd(
+    source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
+    artifacts: ArtifactsOpt = Path("artifacts"),
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
+    max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+) -> None:
+    """Transcribe American Sign Language finger spelling; prints letters as they register.
+
+    Reads the tracker's artifacts and letters.h5."""
+    from runtime.fingerspell import fingerspell_source
+
+    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames)
+    typer.echo("")
+    typer.echo(text)
+
+
 @command("build-database")
 def build_database_cmd(
     stb: Annotated[Path | None, typer.Option(help="an STB .mat to fit and add as real motion")] = None,

@@ -1,0 +1,511 @@
+"""Finger-spelling benchmark: signed words rendered, tracked, transcribed and scored (issue 9).
+
+* ``write_letter_library(cfg, artifacts)``: the stage that writes
+  ``letters.h5`` (schema ``colorglove.letters``), the letter library the
+  runtime recognizer reads (``runtime.fingerspell.LetterLibrary``): the
+  canonical letters of ``pipeline.pose_library.ASL_LETTERS`` posed on the
+  glove's skeleton, with their signing orientations.
+* ``WORDS``: English words covering all 26 letters, with doubled letters and
+  the letters the paper could not spell (E M N S T J Z) often.
+* ``word_motion``: one word signed at a natural pace (about 2.5 letters per
+  second): each letter held 0.22-0.32 s, smoothstep transitions of the finger
+  angles and the signing orientation between letters, doubled letters by a
+  short sideways slide of the hand (or, now and then, a relaxation between),
+  J and Z by moving and turning the whole hand so that the little / index
+  fingertip traces the letter, the palm centre about 550 mm from the camera
+  with a slight natural drift and wobble.
+* ``run_bench``: renders each word with ``pipeline.synth`` (a saved (T, 26)
+  .npy replayed as it is) on each background, tracks it with
+  ``Tracker.from_artifacts``, transcribes it (``runtime.fingerspell``) and
+  scores it; ``use_tracker=False`` is the oracle mode: the ground-truth poses
+  with noise, no rendering, which separates recognizer errors from tracker
+  errors.
+
+Scoring: per word, the transcribed letters are aligned to the true letters by
+edit distance (Levenshtein, unit costs); over all words,
+``letter_accuracy = 1 - (S + D + I) / N`` with S substitutions, D deletions,
+I insertions and N true letters (it can drop below 0 when a transcript
+babbles); ``matched_fraction = matches / N`` is reported too.  A true letter
+counts as right in ``per_letter`` when it is aligned to itself.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import pose_library as lib
+from pipeline import stages
+from pipeline.motions import assemble, global_trajectory
+from runtime import artifacts as art
+from runtime.config import Config, seed_for
+from runtime.errors import InputError
+from runtime.fingerspell import MOTION_TIP, SCHEMA, LetterLibrary, transcribe
+from runtime.hand import FINGER_SLICE, Skeleton, default_skeleton, forward_kinematics, rotvec_to_matrix
+
+log = logging.getLogger("colorglove")
+
+#: At least 30 words, all 26 letters; doubled letters (HELLO, JAZZ, ...) and E M N S T J Z often.
+WORDS: tuple[str, ...] = (
+    "HELLO", "JAZZ", "PIZZA", "QUICK", "BROWN", "FOX", "JUMPS", "OVER", "LAZY", "DOG",
+    "MOMENT", "SUNSET", "NEST", "STEM", "MEET", "TENT", "JEST", "ZEST", "JUNE", "MAZE",
+    "WAVY", "KNEW", "QUEST", "GLYPH", "VEX", "FJORD", "WALTZ", "SIXTEEN", "MISSES", "EMBERS",
+    "JAM", "ZONE", "MINT", "SEEM", "BUZZ", "TEAM",
+)
+#: Gestures of ``pose_library.GESTURES`` put into the letter library as non-letters: the
+#: relaxed hand a signer passes through (it resembles C, and would vote for it otherwise).
+NON_LETTER_SHAPES = ("rest",)
+#: The letters the paper failed on, reported separately.
+HARD_LETTERS = ("E", "M", "N", "S", "T", "J", "Z")
+
+# -- signing pace, seconds ---------------------------------------------------
+HOLD_S = (0.22, 0.32)  # each static letter held
+TRANSITION_S = (0.14, 0.2)  # smoothstep between two letters
+REST_S = 0.35  # relaxed hand before the first and after the last letter
+SLIDE_S = 0.2  # a doubled letter: the hand slides sideways ...
+SLIDE_MM = 40.0  # ... this far, mm (towards the signer's right, image left)
+RELAX_PROBABILITY = 0.3  # or, instead, relaxes towards the rest shape and back:
+RELAX_DEPTH = 0.7  # this fraction of the way to the rest shape ...
+RELAX_S = 0.2  # ... in this long, and as long back
+MOTION_PRE_S = 0.1  # J, Z: start shape held before the trace
+MOTION_POST_S = 0.12  # ... and after it
+J_TRACE_S = 0.7
+Z_TRACE_S = 0.9
+Z_RETURN_S = 0.3  # a doubled Z: back to the start before the second trace
+#: J: the little fingertip strokes this far down, mm, then hooks with this radius, mm,
+#: towards the thumb side while the hand twists about the forearm by up to this, degrees.
+J_DOWN_MM = 55.0
+J_HOOK_MM = 18.0
+J_TWIST_DEG = 35.0
+#: Z: width and height of the traced Z, mm (camera image plane).
+Z_SIZE_MM = (60.0, 55.0)
+#: Palm centre, camera frame, mm, and the drift / wobble amounts of ``global_trajectory``
+#: (fractions of the capture volume and of the rotation range).
+PALM_CENTRE_MM = (0.0, 0.0, 550.0)
+DRIFT_AMOUNT = 0.08
+WOBBLE_SPIN = 0.08
+#: Oracle noise levels: iid per-frame noise of the finger angles, degrees.
+ORACLE_NOISE_DEG = (0.0, 4.0, 8.0)
+#: Oracle noise of the global pose per frame: translation, mm, and rotation, degrees.
+ORACLE_GLOBAL_NOISE = (2.0, 1.5)
+
+
+# ---------------------------------------------------------------------------
+# The letter library stage
+# ---------------------------------------------------------------------------
+
+
+def letter_library(skeleton: Skeleton) -> LetterLibrary:
+    """The canonical ASL letters (``ASL_LETTERS``, signing orientations) on ``skeleton``, and the
+    non-letter shapes of ``NON_LETTER_SHAPES`` (palm towards the camera)."""
+    letters = sorted(lib.ASL_LETTERS)
+    configs = [lib.ASL_LETTERS[x] for x in letters] + [lib.GESTURES[g] for g in NON_LETTER_SHAPES]
+    rotvecs = [lib.asl_global_rotation(x) for x in letters] + [lib.PALM_FACING_CAMERA_ROTVEC] * len(NON_LETTER_SHAPES)
+    return LetterLibrary.from_poses(
+        letters + list(NON_LETTER_SHAPES), np.stack(configs), np.stack(rotvecs), skeleton,
+        motion_letters=lib.MOTION_LETTERS,
+    )
+
+
+def write_letter_library(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
+    """Write ``letters.h5`` (the runtime letter library) from the pose library and the glove's skeleton."""
+    from runtime.glove import Glove
+
+    p = stages.plan(cfg, artifacts, SCHEMA, inputs={"glove": "colorglove.glove"}, overwrite=overwrite)
+    if p.current:
+        return p.out
+    glove = Glove.load(p.inputs["glove"])
+    library = letter_library(glove.skeleton)
+    return art.write_artifact(p.out, SCHEMA, config=cfg, depends=p.depends, inputs=p.inputs,
+                              datasets=library.datasets())
+
+
+def _library_for(artifacts: Path | str) -> LetterLibrary:
+    path = art.default_path(artifacts, SCHEMA)
+    if path.exists():
+        return LetterLibrary.load(path)
+    from runtime.glove import Glove
+
+    return letter_library(Glove.load(art.default_path(artifacts, "colorglove.glove")).skeleton)
+
+
+# ---------------------------------------------------------------------------
+# Signed words
+# ---------------------------------------------------------------------------
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def _polyline_at(points: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Points (K, 2) of a polyline at arc-length fractions ``u`` (n,) -> (n, 2)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)]) / seg.sum()
+    return np.stack([np.interp(u, s, points[:, 0]), np.interp(u, s, points[:, 1])], axis=1)
+
+
+def _j_path(n: int, scale: float) -> np.ndarray:
+    """(n, 2) mm, image plane: the J of the little fingertip, from (0, 0)."""
+    down, r = J_DOWN_MM * scale, J_HOOK_MM * scale
+    a = np.linspace(0.0, 0.8 * math.pi, 24)
+    pts = np.concatenate([np.stack([np.zeros(8), np.linspace(0, down, 8)], 1),
+                          np.stack([r - r * np.cos(a), down + r * np.sin(a)], 1)[1:]])
+    return _polyline_at(pts, _smoothstep(np.linspace(0, 1, n)))
+
+
+def _z_path(n: int, scale: float) -> np.ndarray:
+    """(n, 2) mm, image plane: the Z of the index fingertip as the camera sees it, from (0, 0)."""
+    w, h = Z_SIZE_MM[0] * scale, Z_SIZE_MM[1] * scale
+    pts = np.array([[0.0, 0.0], [-w, 0.0], [0.0, h], [-w, h]])
+    # A slight ease at both ends only: a drawn Z keeps its pace through the corners.
+    u = np.linspace(0, 1, n)
+    u = 0.7 * u + 0.3 * _smoothstep(u)
+    return _polyline_at(pts, u)
+
+
+class _Timeline:
+    """Per-frame finger configuration, relative orientation, twist and tip offset being built."""
+
+    def __init__(self, fps: float):
+        self.fps = fps
+        self.fingers: list[np.ndarray] = []
+        self.orient: list[np.ndarray] = []  # (3,) rotvec relative to palm-facing, hand frame
+        self.twist: list[float] = []  # radians about the hand's +y
+        self.offset: list[np.ndarray] = []  # (3,) mm, camera frame: tip displacement wanted
+        self.tip: list[int] = []  # keypoint whose position the offset moves (-1: palm)
+
+    def n(self, seconds: float) -> int:
+        return max(1, int(round(seconds * self.fps)))
+
+    def last(self) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, int]:
+        return self.fingers[-1], self.orient[-1], self.twist[-1], self.offset[-1], self.tip[-1]
+
+    def hold(self, frames: int, fingers=None, orient=None) -> None:
+        f, o, tw, off, tip = self.last() if self.fingers else (fingers, orient, 0.0, np.zeros(3), -1)
+        f = f if fingers is None else fingers
+        o = o if orient is None else orient
+        for _ in range(frames):
+            self.fingers.append(np.asarray(f, dtype=np.float64))
+            self.orient.append(np.asarray(o, dtype=np.float64))
+            self.twist.append(tw)
+            self.offset.append(off)
+            self.tip.append(tip)
+
+    def blend(self, frames: int, fingers, orient, *, offset=None, twist: float | None = 0.0) -> None:
+        """Smoothstep from the current state to the given one over ``frames`` frames."""
+        f0, o0, tw0, off0, tip = self.last()
+        off1 = np.zeros(3) if offset is None else offset
+        tw1 = tw0 if twist is None else twist
+        for s in _smoothstep(np.arange(1, frames + 1) / frames):
+            self.fingers.append((1 - s) * f0 + s * np.asarray(fingers))
+            self.orient.append((1 - s) * o0 + s * np.asarray(orient))
+            self.twist.append((1 - s) * tw0 + s * tw1)
+            self.offset.append((1 - s) * off0 + s * off1)
+            self.tip.append(tip)
+
+
+def word_motion(
+    word: str,
+    fps: float,
+    rng: np.random.Generator,
+    rest_keypoints: np.ndarray,
+    *,
+    skeleton: Skeleton | None = None,
+) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
+    """``word`` signed at a natural pace: (poses (T, 26), letter_spans).
+
+    poses: float64 in the ``runtime.hand`` layout, camera frame, palm centre
+    about ``PALM_CENTRE_MM``.  letter_spans: (letter, start_frame,
+    end_frame) inclusive: the hold of a static letter, the trace of J and Z.
+    rest_keypoints: (21, 3) mm of the hand (``glove.rest_keypoints``);
+    ``skeleton`` (default: those keypoints with the default joint axes) is
+    used to place the tracing fingertip of J and Z.
+    """
+    word = str(word).upper()
+    if not word or any(c not in lib.ASL_LETTERS for c in word):
+        raise InputError(f"word must be letters A-Z, got {word!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+    rest_kp = np.asarray(rest_keypoints, dtype=np.float64)
+    sk = skeleton or Skeleton(rest_kp, default_skeleton().axes)
+    tl = _Timeline(fps)
+    rest = lib.GESTURES["rest"]
+    tl.hold(tl.n(REST_S), fingers=rest, orient=np.zeros(3))
+    spans: list[tuple[str, int, int]] = []
+    prev = None
+    base = np.zeros(3)  # mm: where the slides of doubled letters have moved the hand (it stays there)
+    for letter in word:
+        shape, orient = lib.ASL_LETTERS[letter], lib.ASL_ORIENTATION[letter]
+        if letter in lib.MOTION_LETTERS:
+            tip = int(MOTION_TIP[letter])
+            repeat = prev == letter
+            if repeat and letter == "Z":
+                # Back to where the first Z started (the offset decays to zero), shape kept.
+                tl.blend(tl.n(Z_RETURN_S), shape, orient, offset=base)
+            elif not repeat:
+                tl.blend(tl.n(rng.uniform(*TRANSITION_S)), shape, orient, offset=base)
+            else:  # JJ: relax between
+                tl.blend(tl.n(0.2), RELAX_DEPTH * rest + (1 - RELAX_DEPTH) * shape, orient, offset=base)
+                tl.blend(tl.n(0.2), shape, orient, offset=base)
+            start = len(tl.fingers)
+            tl.hold(tl.n(MOTION_PRE_S))
+            scale = rng.uniform(0.85, 1.15)
+            m = tl.n(J_TRACE_S if letter == "J" else Z_TRACE_S)
+            path = _j_path(m, scale) if letter == "J" else _z_path(m, scale)
+            for k in range(m):
+                tl.fingers.append(np.asarray(shape, dtype=np.float64))
+                tl.orient.append(np.asarray(orient, dtype=np.float64))
+                tl.twist.append(-math.radians(J_TWIST_DEG) * (k / max(1, m - 1)) if letter == "J" else 0.0)
+                tl.offset.append(base + np.array([path[k, 0], path[k, 1], 0.0]))
+                tl.tip.append(tip)
+            spans.append((letter, start, len(tl.fingers) - 1))
+            tl.hold(tl.n(MOTION_POST_S))
+        else:
+            if prev == letter:
+                if rng.uniform() < RELAX_PROBABILITY:
+                    relaxed = RELAX_DEPTH * rest + (1 - RELAX_DEPTH) * np.asarray(shape)
+                    tl.blend(tl.n(RELAX_S), relaxed, orient, offset=base, twist=None)
+                    tl.blend(tl.n(RELAX_S), shape, orient, offset=base, twist=None)
+                else:
+                    tl.tip[-1] = -1
+                    base = base + np.array([-SLIDE_MM, rng.uniform(-5.0, 5.0), 0.0])
+                    tl.blend(tl.n(SLIDE_S), shape, orient, offset=base, twist=None)
+            else:
+                # The displacement of a J or Z trace decays during the transition.
+                tl.blend(tl.n(rng.uniform(*TRANSITION_S)), shape, orient, offset=base)
+            start = len(tl.fingers)
+            tl.hold(tl.n(rng.uniform(*HOLD_S)))
+            spans.append((letter, start, len(tl.fingers) - 1))
+        prev = letter
+    tl.blend(tl.n(REST_S), rest, np.zeros(3), offset=base)
+    tl.hold(tl.n(REST_S))
+
+    n = len(tl.fingers)
+    centres, wobble = global_trajectory(n, fps, rng, amount=DRIFT_AMOUNT, spin=WOBBLE_SPIN)
+    centres = centres - centres.mean(axis=0) + np.asarray(PALM_CENTRE_MM)
+    wobble_rel = lib.PALM_FACING_CAMERA.T[None] @ wobble  # (n, 3, 3): small, hand frame
+    base_rot = lib.PALM_FACING_CAMERA[None] @ rotvec_to_matrix(np.stack(tl.orient)) @ wobble_rel
+    tw = np.stack(tl.twist)
+    twist = rotvec_to_matrix(np.stack([np.zeros(n), tw, np.zeros(n)], axis=1))
+    fingers = np.stack(tl.fingers)
+    q_plain = assemble(fingers, centres, base_rot, rest_kp)
+    q = assemble(fingers, centres, base_rot @ twist, rest_kp)
+    # Translate so that the tracing fingertip sits where the untwisted hand's would, plus the offset.
+    tips = np.array(tl.tip)
+    kp_plain = forward_kinematics(q_plain, sk)
+    kp_twist = forward_kinematics(q, sk)
+    idx = np.where(tips >= 0, tips, 0)
+    shift = kp_plain[np.arange(n), idx] - kp_twist[np.arange(n), idx]
+    q[:, 0:3] += shift + np.stack(tl.offset)
+    return q, spans
+
+
+# ---------------------------------------------------------------------------
+# Scoring
+# ---------------------------------------------------------------------------
+
+
+def align(truth: str, text: str) -> list[tuple[str | None, str | None]]:
+    """Levenshtein alignment (unit costs) as pairs (true letter or None, transcribed letter or None)."""
+    n, m = len(truth), len(text)
+    d = np.zeros((n + 1, m + 1), dtype=np.int64)
+    d[:, 0] = np.arange(n + 1)
+    d[0, :] = np.arange(m + 1)
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            d[i, j] = min(d[i - 1, j] + 1, d[i, j - 1] + 1, d[i - 1, j - 1] + (truth[i - 1] != text[j - 1]))
+    pairs: list[tuple[str | None, str | None]] = []
+    i, j = n, m
+    while i > 0 or j > 0:
+        if i > 0 and j > 0 and d[i, j] == d[i - 1, j - 1] + (truth[i - 1] != text[j - 1]):
+            pairs.append((truth[i - 1], text[j - 1]))
+            i, j = i - 1, j - 1
+        elif i > 0 and d[i, j] == d[i - 1, j] + 1:
+            pairs.append((truth[i - 1], None))
+            i -= 1
+        else:
+            pairs.append((None, text[j - 1]))
+            j -= 1
+    return pairs[::-1]
+
+
+def score(results: Sequence[tuple[str, str]]) -> dict[str, Any]:
+    """Scores of (true word, transcribed text) pairs (see the module notes)."""
+    letters = [chr(ord("A") + i) for i in range(26)]
+    conf = np.zeros((27, 27), dtype=np.int64)  # rows: true A..Z, insertion; cols: A..Z, deletion
+    s = d = ins = hits = n = 0
+    for truth, text in results:
+        for a, b in align(truth, text):
+            if a is None:
+                ins += 1
+                conf[26, letters.index(b)] += 1
+                continue
+            n += 1
+            if b is None:
+                d += 1
+                conf[letters.index(a), 26] += 1
+            else:
+                conf[letters.index(a), letters.index(b)] += 1
+                if a == b:
+                    hits += 1
+                else:
+                    s += 1
+    per_letter = {}
+    for i, x in enumerate(letters):
+        total = int(conf[i].sum())
+        if total:
+            per_letter[x] = round(float(conf[i, i] / total), 4)
+    return {
+        "letter_accuracy": round(1.0 - (s + d + ins) / max(n, 1), 4),
+        "matched_fraction": round(hits / max(n, 1), 4),
+        "n_letters": n, "substitutions": s, "deletions": d, "insertions": ins,
+        "per_letter": per_letter,
+        "hard_letters": {x: per_letter.get(x) for x in HARD_LETTERS},
+        "words_correct": int(sum(t == x for t, x in results)), "n_words": len(results),
+        "confusion": conf.tolist(),
+    }
+
+
+def confusion_png(conf: np.ndarray, path: Path | str, title: str) -> Path:
+    """Draw the (27, 27) confusion counts (true rows, transcribed columns; last row
+    insertions, last column deletions) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    conf = np.asarray(conf, dtype=np.float64)
+    rows = conf.sum(axis=1, keepdims=True)
+    frac = conf / np.maximum(rows, 1.0)
+    labels = [chr(ord("A") + i) for i in range(26)]
+    fig, ax = plt.subplots(figsize=(8.5, 8))
+    ax.imshow(frac, cmap="Blues", vmin=0, vmax=1)
+    for i, j in zip(*np.nonzero(conf), strict=True):
+        ax.text(j, i, str(int(conf[i, j])), ha="center", va="center", fontsize=6,
+                color="white" if frac[i, j] > 0.6 else "black")
+    ax.set_xticks(range(27), labels + ["del"], fontsize=7)
+    ax.set_yticks(range(27), labels + ["ins"], fontsize=7)
+    for k, x in enumerate(labels):
+        if x in HARD_LETTERS:
+            ax.get_xticklabels()[k].set_color("tab:red")
+            ax.get_yticklabels()[k].set_color("tab:red")
+    ax.set_xlabel("transcribed")
+    ax.set_ylabel("signed")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------
+# The benchmark
+# ---------------------------------------------------------------------------
+
+
+def noisy_poses(poses: np.ndarray, rng: np.random.Generator, noise_deg: float) -> np.ndarray:
+    """Ground-truth poses (T, 26) with iid noise: finger angles ``noise_deg`` degrees and the
+    global pose ``ORACLE_GLOBAL_NOISE`` (mm, degrees) when ``noise_deg`` > 0."""
+    q = np.array(poses, dtype=np.float64)
+    if noise_deg <= 0:
+        return q
+    q[:, FINGER_SLICE] += np.deg2rad(noise_deg) * rng.standard_normal((len(q), 20))
+    q[:, 0:3] += ORACLE_GLOBAL_NOISE[0] * rng.standard_normal((len(q), 3))
+    q[:, 3:6] += np.deg2rad(ORACLE_GLOBAL_NOISE[1]) * rng.standard_normal((len(q), 3))
+    q[:, FINGER_SLICE] = lib.clip_fingers(q[:, FINGER_SLICE])
+    return q
+
+
+def run_bench(
+    artifacts: Path | str,
+    out_dir: Path | str,
+    cfg: Config,
+    *,
+    words: Sequence[str] = WORDS,
+    backgrounds: Sequence[str] = ("plain", "cluttered"),
+    use_tracker: bool = True,
+    noise_deg: float = ORACLE_NOISE_DEG[1],
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Sign, (render, track,) transcribe and score ``words``; writes ``fingerspelling.json`` and
+    ``confusion.png`` in ``out_dir`` and returns the report.
+
+    use_tracker=True: each word is rendered by ``pipeline.synth`` per background (clips under
+    ``out_dir/clips``, reused when current unless ``overwrite``) and tracked.  False: the
+    oracle: the ground-truth poses with ``noise_deg`` of finger-angle noise (backgrounds are
+    irrelevant and ignored).
+    """
+    from runtime.glove import Glove
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
+    library = _library_for(artifacts)
+    fps = float(cfg["synth"]["fps"])
+    tracker = None
+    if use_tracker:
+        from runtime.tracker import Tracker
+
+        tracker = Tracker.from_artifacts(artifacts)
+    rows, pairs = [], []
+    for bg in (backgrounds if use_tracker else ("none",)):
+        for word in words:
+            rng = np.random.default_rng(seed_for(cfg, f"fingerspell:{word}"))
+            poses, spans = word_motion(word, fps, rng, glove.rest_keypoints, skeleton=glove.skeleton)
+            if use_tracker:
+                observations = _track_word(cfg, artifacts, out_dir, word, bg, poses, tracker, overwrite)
+            else:
+                nrng = np.random.default_rng(seed_for(cfg, f"fingerspell-noise:{word}:{noise_deg}"))
+                observations = list(noisy_poses(poses, nrng, noise_deg))
+            text, events = transcribe(observations, library, fps=fps)
+            pairs.append((word, text))
+            rows.append({"word": word, "background": bg, "text": text, "correct": text == word,
+                         "events": [[e.letter, round(e.start_s, 3), round(e.end_s, 3), e.how] for e in events]})
+            log.info("fingerspell %s/%s: %s", word, bg, text)
+    report = score(pairs)
+    report.update(mode="tracked" if use_tracker else "oracle", noise_deg=None if use_tracker else noise_deg,
+                  backgrounds=list(backgrounds) if use_tracker else [], words=rows,
+                  scoring="letter_accuracy = 1 - (S + D + I) / N over Levenshtein alignments")
+    title = (f"finger spelling, {'tracked' if use_tracker else f'oracle {noise_deg:g} deg noise'}: "
+             f"letter accuracy {report['letter_accuracy']:.3f} over {report['n_letters']} letters")
+    confusion_png(np.array(report["confusion"]), out_dir / "confusion.png", title)
+    (out_dir / "fingerspelling.json").write_text(json.dumps({"fingerspelling": report}, indent=1))
+    return report
+
+
+def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overwrite) -> list:
+    """Render (``pipeline.synth``) and track one signed word; returns per frame the tracked
+    keypoints (21, 3) mm or None.  The tracked keypoints are kept in the clip folder
+    (``tracked.npz``) and reused while the clip and the database are unchanged."""
+    from pipeline import synth
+    from runtime.video import open_source
+
+    clips = out_dir / "clips"
+    clips.mkdir(parents=True, exist_ok=True)
+    npy = clips / f"{word.lower()}.npy"
+    np.save(npy, poses)
+    clip = synth.run(cfg, artifacts, clips / f"{word.lower()}-{background}", background=background,
+                     poses_file=npy, overwrite=overwrite)
+    cache = clip / "tracked.npz"
+    db_hash = art.read_content_hash(art.default_path(artifacts, "colorglove.database"))
+    stamp = f"{db_hash}:{(clip / 'meta.json').read_text()}"
+    if cache.exists() and not overwrite:
+        with np.load(cache) as z:
+            if str(z["stamp"]) == stamp:
+                return [kp if ok else None for kp, ok in zip(z["keypoints_mm"], z["found"], strict=True)]
+    tracker.reset()
+    results = [tracker.process(frame) for _, _, frame in open_source(str(clip / "video.avi"))]
+    found = np.array([r.found for r in results])
+    kps = np.stack([r.keypoints_mm if r.found else np.full((21, 3), np.nan) for r in results])
+    np.savez(cache, keypoints_mm=kps, found=found, stamp=np.array(stamp))
+    return [kp if ok else None for kp, ok in zip(kps, found, strict=True)]
