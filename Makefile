@@ -64,10 +64,10 @@ test: setup
 
 # The benchmark report of the default preset (long: builds the full database).
 bench: setup
-	$(CLI) bench --config $(PRESET) --out bench-out/$(PRESET)
+	$(CLI) bench --config $(PRESET) --artifacts $(ARTIFACTS) --out bench-out/$(PRESET)
 
 bench-small: setup
-	$(CLI) bench --config small --out bench-out/small
+	$(CLI) bench --config small --quick --artifacts artifacts/small --out bench-out/small
 
 lint: setup
 	$(VENV)/bin/ruff check runtime pipeline tests

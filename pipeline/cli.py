@@ -280,6 +280,21 @@ def build_database_cmd(
         typer.echo(f"{name:18s} {st.seconds:8.1f} s  peak {st.peak_mb:7.0f} MB")
 
 
+@command("bench")
+def bench_cmd(
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for report.md, report.json and the PNGs")] = Path("bench-out"),
+    quick: Annotated[bool, typer.Option("--quick", help="fewer poses, shorter clips: minutes")] = False,
+    artifacts: Annotated[Path | None, typer.Option("--artifacts", "-a", help="built artifacts (default OUT/artifacts; current stages are skipped)")] = None,
+    config: ConfigOpt = "default", set_: SetOpt = None,
+) -> None:
+    """Build the preset's database, measure everything and write OUT/report.md and OUT/report.json."""
+    from pipeline.bench import run_bench
+
+    r = run_bench(_cfg(config, set_), out, artifacts=artifacts, quick=quick)
+    failed = r.get("errors") or {}
+    typer.echo(f"{out / 'report.md'}" + (f" ({len(failed)} sections failed: {', '.join(failed)})" if failed else ""))
+
+
 @command("demo")
 def demo_cmd(
     out: Annotated[Path, typer.Option("--out", "-o", help="folder for the clip, tracking results and overlay")] = Path("out/demo"),

@@ -178,7 +178,7 @@ def run(
     chunk_dir = p.out.with_name(p.out.name + ".chunks")
     # Chunks are only reusable for the same inputs and settings: key the folder by them.
     key = art.read_content_hash(p.inputs["poses"])[:16] + art.read_content_hash(p.inputs["glove"])[:16]
-    stamp = chunk_dir / f"key_{key}_{rc['size']}_{rc['chunk']}_{cfg['tiny']['size']}"
+    stamp = chunk_dir / f"key_{key}_{rc['size']}_{rc['chunk']}_{cfg['tiny']['size']}_{rc['distance_mm']:g}"
     if overwrite or (chunk_dir.exists() and not stamp.exists()):
         shutil.rmtree(chunk_dir, ignore_errors=True)
     chunk_dir.mkdir(parents=True, exist_ok=True)

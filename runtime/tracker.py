@@ -28,7 +28,8 @@ from runtime.database import Database, load_dts
 from runtime.errors import InputError
 from runtime.glove import Glove
 from runtime.hand import forward_kinematics
-from runtime.ik import Priors, solve
+from runtime.ik import Priors
+from runtime.ik_fast import solve_fast, warm_up
 from runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
 from runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
 from runtime.search import BitEncoder, Searcher
@@ -37,6 +38,10 @@ from runtime.search import BitEncoder, Searcher
 MATCH_GATE_TINY = 8.0
 #: Smallest blob, as a fraction of the crop's area, used as an IK correspondence.
 MIN_BLOB_FRACTION = 0.002
+#: Largest share of the frame the glove may cover.  A hand at the near end of the
+#: capture volume covers under 15% of a 640x480 frame; a frame where the colour table
+#: calls far more "glove" is noise, a colour-filled scene or a lens cap, not a hand.
+MAX_GLOVE_FRACTION = 0.3
 
 
 @dataclass
@@ -167,6 +172,8 @@ class Tracker:
         self.bilateral = bilateral
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
+        if ik:
+            warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
 
     @classmethod
     def from_artifacts(cls, folder: Path | str, *, priors: Priors | None = None, **options) -> Tracker:
@@ -222,6 +229,8 @@ class Tracker:
             )
         t0 = time.perf_counter()
         norm, labels = frame_to_tiny(frame_bgr, self.table, filter=self.bilateral)
+        if norm is not None and np.count_nonzero(labels) > MAX_GLOVE_FRACTION * labels.size:
+            norm = None  # "no hand": see MAX_GLOVE_FRACTION
         blobs = find_blobs(labels, norm.crop) if norm is not None else []
         ms = (time.perf_counter() - t0) * 1e3
         return Prepared(tiny=None if norm is None else norm.tiny, crop=None if norm is None else norm.crop,
@@ -247,7 +256,7 @@ class Tracker:
             vids, targets = self.correspondences(prep.blobs, prep.crop, int(idx[0]))
             n_corr = len(vids)
             previous = self._previous if self.smooth else None
-            res = solve(
+            res = solve_fast(
                 pose_nn, vids, targets, rest_vertices=self.glove.rest_vertices, weights=self.glove.weights,
                 skeleton=self._skeleton, camera=self.camera, priors=self.priors, q_prior=pose_nn,
                 q_previous=previous, iterations=self.ik_iterations,

@@ -8,8 +8,10 @@ frames read so far have been yielded, so the caller keeps what it tracked.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
@@ -19,6 +21,28 @@ import numpy as np
 from runtime.errors import InputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+# OpenCV and its FFmpeg backend print their own warnings to stderr for the very
+# failures this module reports as one InputError ("can't open camera by index",
+# "[mjpeg] overread" on a truncated file), which would turn the CLI's one-line
+# message into several.  FFmpeg reads this level (-8: quiet) at its first use;
+# a user who wants the codec's chatter back sets it in the environment.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
+
+@contextmanager
+def _quiet_opencv():
+    """Silence OpenCV's own log while opening or reading a source (its failures become our InputError)."""
+    logging = getattr(getattr(cv2, "utils", None), "logging", None)
+    if logging is None:
+        yield
+        return
+    previous = logging.getLogLevel()
+    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        logging.setLogLevel(previous)
 
 
 def open_source(source: str | int) -> Iterator[tuple[int, float, np.ndarray]]:
@@ -34,7 +58,8 @@ def open_source(source: str | int) -> Iterator[tuple[int, float, np.ndarray]]:
 
 
 def _video(path: Path) -> Iterator[tuple[int, float, np.ndarray]]:
-    cap = cv2.VideoCapture(str(path))
+    with _quiet_opencv():
+        cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         raise InputError(f"cannot read video {path}: not a video file OpenCV can decode")
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
@@ -60,14 +85,16 @@ def _folder(path: Path) -> Iterator[tuple[int, float, np.ndarray]]:
     if not files:
         raise InputError(f"folder {path} holds no images ({', '.join(IMAGE_SUFFIXES)})")
     for i, f in enumerate(files):
-        frame = cv2.imread(str(f), cv2.IMREAD_COLOR)
+        with _quiet_opencv():
+            frame = cv2.imread(str(f), cv2.IMREAD_COLOR)
         if frame is None:
             raise InputError(f"cannot read image {f}; {i} frames before it were tracked")
         yield i, i / 30.0, frame
 
 
 def _camera(index: int) -> Iterator[tuple[int, float, np.ndarray]]:
-    cap = cv2.VideoCapture(index)
+    with _quiet_opencv():
+        cap = cv2.VideoCapture(index)
     if not cap.isOpened():
         raise InputError(f"no camera at index {index} (is one connected, and free?)")
     t0 = time.perf_counter()

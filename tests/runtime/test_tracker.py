@@ -1,0 +1,151 @@
+"""The tracker end to end on the session's ``tiny_artifacts``: no hand, bad input, IK against the blend, timings.
+
+Synthetic frames come from ``pipeline.synth`` replaying database poses
+(entries whose forearm points away from the camera, so it hides no glove),
+each pose held for two frames and the second one used: its motion-blur
+sub-frame is then the same pose.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runtime import artifacts as art
+from runtime.errors import InputError
+from runtime.rotations import rotvec_to_matrix
+
+#: Database entries replayed (every 11th entry with the forearm pointing away).
+N_POSES = 8
+#: Stage timings every found frame reports (ms).
+FOUND_STAGES = {"normalize", "search", "blend", "ik", "total"}
+
+
+@pytest.fixture(scope="module")
+def replay(tiny_config, tiny_artifacts, tmp_path_factory):
+    """(frames, truth records, label masks) of the chosen entries' synthetic frames."""
+    from pipeline import synth
+    from pipeline.calibrate_colors import read_label_png
+    from pipeline.synth_effects import read_video
+
+    with art.open_artifact(art.default_path(tiny_artifacts, "colorglove.database_poses"),
+                           "colorglove.database_poses") as a:
+        poses = a["poses"]
+    forearm_z = np.array([(rotvec_to_matrix(q[3:6]) @ np.array([0.0, -1.0, 0.0]))[2] for q in poses])
+    chosen = np.flatnonzero(forearm_z > 0.3)[::11][:N_POSES]
+    folder = tmp_path_factory.mktemp("tracker")
+    np.save(folder / "entries.npy", np.repeat(poses[chosen], 2, axis=0))
+    clip = synth.run(tiny_config, tiny_artifacts, folder / "clip", poses_file=folder / "entries.npy")
+    frames = read_video(clip / "video.avi")[1::2]
+    truth = synth.read_truth(clip)[1::2]
+    labels = [read_label_png(clip / "labels" / f"{i:06d}.png") for i in range(1, 2 * len(chosen), 2)]
+    return frames, truth, labels
+
+
+@pytest.fixture(scope="module")
+def tracker(tiny_artifacts):
+    from runtime.tracker import Tracker
+
+    return Tracker.from_artifacts(tiny_artifacts)
+
+
+def test_plain_background_is_no_hand_and_the_next_glove_frame_is_found(tracker, replay):
+    from pipeline.synth_effects import make_background
+
+    frames, _, _ = replay
+    background = make_background("plain", np.random.default_rng(3), 640, 480)
+    result = tracker.process(background)
+    assert result.found is False
+    assert result.pose is None and result.keypoints_px is None
+    assert set(result.timings_ms) == {"normalize", "total"}
+    after = tracker.process(frames[0])
+    assert after.found
+    assert set(after.timings_ms) >= FOUND_STAGES
+
+
+def test_random_noise_is_no_hand(tracker, replay):
+    frames, _, _ = replay
+    noise = np.random.default_rng(4).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    assert tracker.process(noise).found is False
+    assert tracker.process(frames[0]).found
+
+
+@pytest.mark.parametrize(
+    "frame, message",
+    [
+        (np.zeros((480, 640), np.uint8), r"expected an HxWx3 uint8 BGR image, got shape \(480, 640\)"),
+        (np.zeros((480, 640, 3), np.float32), r"expected an HxWx3 uint8 BGR image, got shape \(480, 640, 3\) and dtype float32"),
+        (np.zeros((480, 640, 4), np.uint8), r"expected an HxWx3 uint8 BGR image, got shape \(480, 640, 4\)"),
+        ([[0, 0, 0]], r"expected an HxWx3 uint8 BGR image, got shape None and dtype list"),
+        (np.zeros((240, 320, 3), np.uint8), r"expected a 640x480 frame \(the calibrated camera\), got 320x240"),
+    ],
+)
+def test_bad_frames_raise_input_error(tracker, frame, message):
+    with pytest.raises(InputError, match=message):
+        tracker.process(frame)
+
+
+def _errors(result, record) -> tuple[float, float]:
+    """(mean 2-D keypoint error px, mean 3-D keypoint error mm) of a result against a truth record."""
+    e2 = np.linalg.norm(result.keypoints_px - np.array(record["keypoints_px"]), axis=1).mean()
+    e3 = np.linalg.norm(result.keypoints_mm - np.array(record["keypoints_mm"]), axis=1).mean()
+    return float(e2), float(e3)
+
+
+def _track_all(tiny_artifacts, inputs, *, ik: bool, exact: bool):
+    from runtime.normalize import normalize_labels
+    from runtime.tracker import Prepared, Tracker, find_blobs
+
+    tr = Tracker.from_artifacts(tiny_artifacts, ik=ik, smooth=False)
+    frames, truth, labels = inputs
+    out = []
+    for frame, rec, lab in zip(frames, truth, labels, strict=True):
+        tr.reset()  # each frame on its own: no temporal term
+        if exact:
+            norm = normalize_labels(lab)
+            result = tr.estimate(Prepared(norm.tiny, norm.crop, find_blobs(lab, norm.crop), lab, 0.0))
+        else:
+            result = tr.process(frame)
+        assert result.found
+        if ik:
+            assert result.n_correspondences >= 4
+        out.append(_errors(result, rec))
+    return np.array(out)  # (n, 2)
+
+
+def test_ik_beats_the_blended_neighbours_on_exact_labels(tiny_artifacts, replay):
+    # The synth's exact label masks stand in for a perfect colour classifier, so this isolates
+    # search, blend and IK.  Measured (tiny fixture): 2-D 17.1 px -> 7.5 px, 3-D 67 mm -> 31 mm,
+    # IK better on every frame in 2-D.
+    nn = _track_all(tiny_artifacts, replay, ik=False, exact=True)
+    ik = _track_all(tiny_artifacts, replay, ik=True, exact=True)
+    print(f"exact labels: 2-D px NN {nn[:, 0].mean():.1f} IK {ik[:, 0].mean():.1f}; "
+          f"3-D mm NN {nn[:, 1].mean():.1f} IK {ik[:, 1].mean():.1f}")
+    assert ik[:, 0].mean() < 0.6 * nn[:, 0].mean()
+    assert (ik[:, 0] < nn[:, 0]).mean() >= 0.75
+    assert ik[:, 1].mean() < nn[:, 1].mean()
+
+
+def test_ik_beats_the_blended_neighbours_on_camera_frames(tiny_artifacts, replay):
+    # Through the colour table, whose misses on the tiny fixture (whole colours under some
+    # lightings) make some searches fail.  Measured: 2-D mean 21.7 px (NN) -> 12.7 px (IK),
+    # median 22.9 -> 11.0 px; 3-D 72 mm -> 40 mm.
+    nn = _track_all(tiny_artifacts, replay, ik=False, exact=False)
+    ik = _track_all(tiny_artifacts, replay, ik=True, exact=False)
+    print(f"camera frames: 2-D px NN mean {nn[:, 0].mean():.1f} median {np.median(nn[:, 0]):.1f}, "
+          f"IK mean {ik[:, 0].mean():.1f} median {np.median(ik[:, 0]):.1f}; "
+          f"3-D mm NN {nn[:, 1].mean():.1f} IK {ik[:, 1].mean():.1f}")
+    assert ik[:, 0].mean() < 0.8 * nn[:, 0].mean()
+    assert np.median(ik[:, 0]) < np.median(nn[:, 0])
+    assert ik[:, 1].mean() < nn[:, 1].mean()
+
+
+def test_every_result_has_per_stage_timings(tracker, replay):
+    frames, _, _ = replay
+    tracker.reset()
+    for frame in frames:
+        result = tracker.process(frame)
+        assert set(result.timings_ms) >= (FOUND_STAGES if result.found else {"normalize", "total"})
+        assert all(np.isfinite(v) and v >= 0 for v in result.timings_ms.values())
+        parts = sum(v for k, v in result.timings_ms.items() if k != "total")
+        assert result.timings_ms["total"] >= 0.99 * parts - 1e-3  # the stages add up to no more than the total
