@@ -335,13 +335,15 @@ def track_cmd(
     ik: Annotated[bool, typer.Option("--ik/--no-ik", help="refine by inverse kinematics")] = True,
     smooth: Annotated[bool, typer.Option("--smooth/--no-smooth", help="temporal term in the IK")] = True,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+    pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
     Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5 and priors.h5 if present)."""
     from runtime.track_loop import track_source
 
-    summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames)
+    summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
+                           pipelined=pipelined)
     typer.echo(summary)
 
 

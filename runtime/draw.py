@@ -18,15 +18,18 @@ def tiny_to_bgr(tiny: np.ndarray, scale: int = 3) -> np.ndarray:
     return cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
 
 
-def draw_result(frame: np.ndarray, result, glove=None, matched_tiny: np.ndarray | None = None) -> np.ndarray:
-    """A copy of ``frame`` with the result drawn on it: skeleton, model outline, crop, insets."""
+def draw_result(frame: np.ndarray, result, glove=None, matched_tiny: np.ndarray | None = None,
+                camera=None) -> np.ndarray:
+    """A copy of ``frame`` with the result drawn on it: skeleton, the glove model's outline (with
+    ``glove`` and ``camera``), the crop, and the query and matched tiny images inset."""
     out = frame.copy()
     h, w = out.shape[:2]
     if not result.found:
         cv2.putText(out, "no hand", (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (0, 0, 255), 2, cv2.LINE_AA)
         return out
-    if glove is not None and result.pose is not None and hasattr(result, "outline_px") and result.outline_px is not None:
-        cv2.polylines(out, [np.round(result.outline_px).astype(np.int32)], True, (255, 255, 255), 1, cv2.LINE_AA)
+    if glove is not None and camera is not None and result.pose is not None:
+        outline = model_outline(camera.project(glove.skin(result.pose).astype(np.float64)))
+        cv2.polylines(out, [np.round(outline).astype(np.int32)], True, (255, 255, 0), 1, cv2.LINE_AA)
     kp = result.keypoints_px
     for i in range(1, len(kp)):
         a, b = kp[i], kp[KEYPOINT_PARENT[i]]
