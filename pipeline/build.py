@@ -19,8 +19,10 @@ from runtime.config import Config
 log = logging.getLogger("colorglove")
 
 #: Synthetic clips the build trains colours and priors on: (motion, background), each
-#: ``synth.training_seconds`` long.
-TRAINING_CLIPS = (("free", "plain"), ("jiggle", "cluttered"))
+#: ``synth.training_seconds`` long and seeded apart from every test clip.  Medleys,
+#: because they hold every kind of motion (the temporal prior learned on slow
+#: clips alone let fast motion lag).
+TRAINING_CLIPS = (("medley", "plain"), ("medley", "cluttered"))
 
 
 def build_database(
@@ -63,7 +65,7 @@ def build_database(
         for motion, background in TRAINING_CLIPS:
             clips.append(synth.run(cfg, folder, folder / "training" / f"{motion}-{background}", motion=motion,
                                    background=background, seconds=cfg["synth"]["training_seconds"],
-                                   overwrite=overwrite))
+                                   seed_name=f"training:{motion}:{background}", overwrite=overwrite))
     with stages.measured("calibrate-colors", stats):
         calibrate_colors.run(cfg, folder, clips, overwrite=overwrite)
     with stages.measured("learn-priors", stats):

@@ -86,9 +86,15 @@ def run(
     poses_file: Path | str | None = None,
     background_image: Path | str | None = None,
     seconds: float | None = None,
+    seed_name: str | None = None,
     overwrite: bool = False,
 ) -> Path:
-    """Render one clip into folder ``out``; returns it."""
+    """Render one clip into folder ``out``; returns it.
+
+    The clip's randomness (motion, lighting, background, noise) is seeded from
+    the config's seed and ``seed_name`` (default ``synth:<motion>:<background>``),
+    so training clips pass their own name and never repeat a test clip.
+    """
     from pipeline.gl import ShadedRenderer, random_lighting
 
     out = Path(out)
@@ -101,7 +107,7 @@ def run(
     fps = cfg["synth"]["fps"]
     n = int(round((seconds or cfg["synth"]["seconds"]) * fps))
     name = Path(poses_file).stem if poses_file else motion
-    seed = seed_for(cfg, f"synth:{name}:{background}")
+    seed = seed_for(cfg, seed_name or f"synth:{name}:{background}")
     meta = {
         "motion": name, "background": background, "fps": fps, "frames": n, "seed": seed,
         "camera": {"width": camera.width, "height": camera.height, "fx": camera.fx, "fy": camera.fy,

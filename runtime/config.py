@@ -89,7 +89,7 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "height": Option(480, "camera image height, pixels", 48, 4096),
         "fps": Option(30.0, "frames per second", 1.0, 240.0),
         "seconds": Option(10.0, "length of each synthetic clip, s", 0.1, 3600.0),
-        "training_seconds": Option(4.0, "length of each training clip the build calibrates colours and priors on, s", 0.1, 3600.0),
+        "training_seconds": Option(6.0, "length of each training clip the build calibrates colours and priors on, s", 0.1, 3600.0),
         "focal_mm": Option(4.0, "lens focal length, mm", 1.0, 50.0),
         "sensor_width_mm": Option(4.8, "sensor width, mm (1/3-inch webcam sensor)", 1.0, 50.0),
         "background": Option("plain", "background kind", choices=("plain", "cluttered", "image")),
