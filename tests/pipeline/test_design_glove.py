@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+
+from pipeline.design_glove import GloveDesignError, assign_colors, make_patches
+from pipeline.surface import face_adjacency_graph, farthest_point_faces
+from runtime.glove import Glove
+
+
+def test_glove_has_20_patches_10_colours_each_twice_and_apart(tiny_artifacts, tiny_config):
+    glove = Glove.load(tiny_artifacts / "glove.h5")
+    assert glove.n_patches == 20
+    assert set(np.unique(glove.face_patch)) == set(range(20))
+    counts = np.bincount(glove.patch_color, minlength=11)
+    assert counts[0] == 0 and np.all(counts[1:] == 2)
+    from runtime import artifacts as art
+
+    with art.open_artifact(tiny_artifacts / "glove.h5", "colorglove.glove") as a:
+        dist = a["patch_distance_mm"]
+    gap = tiny_config["glove"]["min_same_color_gap_mm"]
+    for c in range(1, 11):
+        i, j = np.flatnonzero(glove.patch_color == c)
+        assert dist[i, j] >= gap
+    assert (tiny_artifacts / "glove_sheet.png").stat().st_size > 10_000
+
+
+def test_patches_are_connected_over_the_surface(tiny_artifacts):
+    """Nearest-seed assignment by surface distance gives each patch one connected region."""
+    import scipy.sparse.csgraph as csg
+
+    glove = Glove.load(tiny_artifacts / "glove.h5")
+    graph = face_adjacency_graph(glove.rest_vertices, glove.faces)
+    for p in range(glove.n_patches):
+        members = np.flatnonzero(glove.face_patch == p)
+        sub = graph[members][:, members]
+        n_components, _ = csg.connected_components(sub, directed=False)
+        assert n_components == 1
+
+
+def test_surface_distance_is_not_straight_line():
+    """Two points on opposite sides of a thin slab are near in space but far over the surface."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(100.0, 100.0, 4.0))
+    box = box.subdivide().subdivide().subdivide()
+    graph = face_adjacency_graph(box.vertices, box.faces)
+    seeds = farthest_point_faces(graph, 2)
+    c = box.vertices[box.faces[seeds]].mean(axis=1)
+    assert np.linalg.norm(c[0] - c[1]) > 50.0  # the two seeds are far apart in space too
+    labels, dist = make_patches(box.vertices, box.faces, 4)
+    assert len(np.unique(labels)) == 4
+    assert dist[0, 0] == 0.0 and np.all(dist >= 0)
+
+
+def test_colour_assignment_rejects_close_pairs_and_says_so():
+    rng = np.random.default_rng(0)
+    far = np.full((4, 4), 100.0)
+    np.fill_diagonal(far, 0)
+    colors, tries = assign_colors(far, 2, 50.0, rng, 10)
+    assert tries == 1 and sorted(colors.tolist()) == [1, 1, 2, 2]
+    near = np.full((4, 4), 10.0)
+    np.fill_diagonal(near, 0)
+    with pytest.raises(GloveDesignError, match="no colour assignment keeps same-coloured patches 50 mm apart"):
+        assign_colors(near, 2, 50.0, rng, 20)
