@@ -52,7 +52,7 @@ def assign_colors(
     n_patches = len(patch_distances)
     per_color = n_patches // n_colors
     base = np.repeat(np.arange(1, n_colors + 1), per_color).astype(np.uint8)
-    best, best_gap = None, -1.0
+    best_gap = -1.0
     for attempt in range(1, max_tries + 1):
         colors = rng.permutation(base)
         gap = min(
@@ -61,8 +61,7 @@ def assign_colors(
         )
         if gap >= min_gap_mm:
             return colors, attempt
-        if gap > best_gap:
-            best, best_gap = colors, gap
+        best_gap = max(best_gap, gap)
     raise GloveDesignError(
         f"no colour assignment keeps same-coloured patches {min_gap_mm:.0f} mm apart after {max_tries} tries "
         f"(best found: {best_gap:.1f} mm); lower glove.min_same_color_gap_mm or raise glove.max_tries"

@@ -58,7 +58,7 @@ def global_trajectory(
     yaw = np.deg2rad(80) * spin * _smooth_signal(n, fps, rng, freq=(0.03, 0.2))
     roll = np.deg2rad(45) * spin * _smooth_signal(n, fps, rng, freq=(0.03, 0.2))
     pitch = np.deg2rad(35) * spin * _smooth_signal(n, fps, rng, freq=(0.03, 0.2))
-    rots = np.stack([UPRIGHT_PALM_TO_CAMERA @ _rzxy(r, p, w) for r, p, w in zip(roll, pitch, yaw)])
+    rots = np.stack([UPRIGHT_PALM_TO_CAMERA @ _rzxy(r, p, w) for r, p, w in zip(roll, pitch, yaw, strict=True)])
     return np.stack([x, y, z], axis=1), rots
 
 
@@ -129,7 +129,7 @@ def make_motion(name: str, n: int, fps: float, rng: np.random.Generator, rest_ke
         # shapes but not their signing orientations here).
         parts = ("rigid", "open-close", "jiggle", "alphabet", "poses")
         sizes = np.diff(np.linspace(0, n, len(parts) + 1).astype(int))
-        segs = [make_motion(p, int(s), fps, rng, rest_keypoints)[:, FINGER_SLICE] for p, s in zip(parts, sizes)]
+        segs = [make_motion(p, int(s), fps, rng, rest_keypoints)[:, FINGER_SLICE] for p, s in zip(parts, sizes, strict=True)]
         fingers = _join_fingers(segs, int(fps))
         c, r = global_trajectory(n, fps, rng, amount=0.7, spin=0.7)
     else:

@@ -77,7 +77,7 @@ def glove_sheet(glove: Glove, path: Path | str) -> Path:
     """The reference sheet: palm, back and both sides at rest, patch numbers, colour legend."""
     face_rgb = glove.palette_rgb[glove.face_color].astype(float) / 255.0
     fig, axes = plt.subplots(1, 5, figsize=(17, 6), gridspec_kw={"width_ratios": [1, 1, 0.6, 0.6, 0.7]})
-    for ax, (name, view) in zip(axes[:4], VIEWS.items()):
+    for ax, (name, view) in zip(axes[:4], VIEWS.items(), strict=True):
         draw_mesh(ax, glove.rest_vertices, glove.faces, face_rgb, view)
         _patch_labels(ax, glove, view)
         ax.set_title(name)

@@ -133,7 +133,7 @@ def _init_worker(glove_path: str, size: int, focal_px: float, tiny_size: int, pl
 
 def _render_chunk(poses: np.ndarray) -> EntryArrays:
     rows = [render_entry(_W["renderer"], _W["glove"], _W["camera"], q, _W["tiny"]) for q in poses]
-    cols = list(zip(*rows))
+    cols = list(zip(*rows, strict=True))
     return EntryArrays(*(np.stack(c) for c in cols))
 
 
@@ -193,7 +193,7 @@ def run(
         done = 0
         with spawn_render_pool(rc["workers"], _init_worker, init, platform=rc["platform"]) as pool, \
                 tqdm(total=sum(len(b) for b in batches), desc="render", unit="entry") as bar:
-            for i, arrays in zip(todo, pool.imap(_render_chunk, batches)):
+            for i, arrays in zip(todo, pool.imap(_render_chunk, batches), strict=True):
                 _save_chunk(_chunk_path(chunk_dir, i), arrays)
                 bar.update(len(arrays.tiny))
                 done += 1

@@ -130,7 +130,7 @@ def run(
     # fine for the few degrees between frames.
     earlier = np.concatenate([poses[:1], poses[1:] - (poses[1:] - poses[:-1]) / 3.0])
     fa_v, fa_f, fa_w = forearm_mesh(glove)
-    n_glove_v, n_glove_f = len(glove.rest_vertices), len(glove.faces)
+    n_glove_v = len(glove.rest_vertices)
     rest = np.concatenate([glove.rest_vertices, fa_v])
     weights = np.concatenate([glove.weights, fa_w])
     faces = np.concatenate([glove.faces, fa_f + n_glove_v])

@@ -101,7 +101,7 @@ def solve(
     sigma = np.sqrt(priors.r_px2)
     residual = np.nan
     it = 0
-    for it in range(1, iterations + 1):
+    for it in range(1, iterations + 1):  # noqa: B007 - `it`, the iterations run, is returned
         if len(vids) == 0:
             break
         batch = np.repeat(q[None], N_DOF + 1, axis=0)

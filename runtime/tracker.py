@@ -283,7 +283,7 @@ class Tracker:
         tiny_xy = crop.to_tiny(image_xy)
         db = self.database
         pairs = match_patches(
-            [(c, t) for (c, _), t in zip(blobs, tiny_xy)], self.glove.patch_color,
+            [(c, t) for (c, _), t in zip(blobs, tiny_xy, strict=True)], self.glove.patch_color,
             db.patch_centroid[neighbour], db.patch_visible[neighbour],
         )
         vids = np.array([db.patch_vertex[neighbour][p] for _, p in pairs], dtype=np.int64)
