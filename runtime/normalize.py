@@ -337,6 +337,8 @@ def mean_shift_crop(
     max_iter: int = MEAN_SHIFT_MAX_ITER,
     tol: float = MEAN_SHIFT_TOL,
     size: int = TINY_SIZE,
+    start: Crop | None = None,
+    max_half: float | None = None,
 ) -> Crop | None:
     """Find the glove by mean-shift with a uniform, variable-bandwidth kernel.
 
@@ -356,6 +358,8 @@ def mean_shift_crop(
         window can alternate between two pixel sets differing by a few pixels).
     tol: convergence threshold, source pixels.
     size: tiny-image side the returned crop maps to.
+    start: start from this window instead of the whole image (``robust_crop``).
+    max_half: cap on the window's half side, pixels (``robust_crop``).
     Returns: the ``Crop``, or None when there is no hand (too few glove pixels)
         or the window degenerates (all pixels on a line or a point).
     """
@@ -375,6 +379,8 @@ def mean_shift_crop(
         return None
     cx, cy = width / 2.0, height / 2.0
     half = max(width, height) / 2.0  # the first window spans the whole image
+    if start is not None:
+        cx, cy, half = start.cx, start.cy, start.half_size
     for _ in range(max_iter):
         col0 = max(0, int(np.ceil(cx - half - PIXEL_CENTRE_OFFSET)))
         col1 = min(width, int(np.floor(cx + half - PIXEL_CENTRE_OFFSET)) + 1)
@@ -390,6 +396,8 @@ def mean_shift_crop(
         new_cy = moments["m01"] / count + row0 + PIXEL_CENTRE_OFFSET
         spread = float(np.sqrt(max(moments["mu20"], moments["mu02"]) / count))
         new_half = bandwidth_factor * spread
+        if max_half is not None:
+            new_half = min(new_half, max_half)
         if not new_half >= MIN_HALF_SIZE:
             return None
         moved = max(abs(new_cx - cx), abs(new_cy - cy), abs(new_half - half))
@@ -421,6 +429,52 @@ def _interp_integrals(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> 
     fx = (xs - x0)[None, None, :]
     along_y = integrals[:, y0, :] * (1.0 - fy) + integrals[:, y1, :] * fy
     return along_y[:, :, x0] * (1.0 - fx) + along_y[:, :, x1] * fx
+
+
+#: Clutter rejection (``robust_crop``): a glove pixel counts towards locating the hand
+#: only if at least CLUTTER_MIN_COLORS glove colours occur within CLUTTER_WINDOW_PX of it
+#: (the glove's patches are small and many-coloured; a poster or a mug of one glove-like
+#: colour is not), computed at 1/CLUTTER_SCALE resolution; the final window may then grow
+#: to CLUTTER_MAX_GROWTH times the located hand's.
+CLUTTER_MIN_COLORS = 3
+CLUTTER_WINDOW_PX = 36
+CLUTTER_SCALE = 4
+CLUTTER_MAX_GROWTH = 1.5
+
+
+def multicolour_mask(labels: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 labels keeping only glove pixels with CLUTTER_MIN_COLORS colours nearby."""
+    _check_labels(labels)
+    small = labels[::CLUTTER_SCALE, ::CLUTTER_SCALE]
+    k = max(1, CLUTTER_WINDOW_PX // CLUTTER_SCALE) | 1
+    count = np.zeros(small.shape, np.uint8)
+    present = np.bincount(small.ravel(), minlength=N_LABELS)
+    for c in range(1, N_LABELS):
+        if present[c]:
+            near = cv2.boxFilter((small == c).astype(np.uint8), -1, (k, k), normalize=False)
+            count += (near > 0).astype(np.uint8)
+    keep = ((count >= CLUTTER_MIN_COLORS) & (small > 0)).astype(np.uint8)
+    keep = np.repeat(np.repeat(keep, CLUTTER_SCALE, axis=0), CLUTTER_SCALE, axis=1)[: labels.shape[0], : labels.shape[1]]
+    return labels * keep
+
+
+def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
+                bandwidth_factor: float = BANDWIDTH_FACTOR, size: int = TINY_SIZE) -> Crop | None:
+    """``mean_shift_crop`` that ignores glove-coloured clutter (camera frames).
+
+    First the hand is located by mean-shift over the many-coloured glove
+    pixels only (``multicolour_mask``); then the same mean-shift over all
+    glove pixels starts from that window, its half side capped at
+    CLUTTER_MAX_GROWTH times it, so fingertips (often one colour) are kept
+    while a large one-coloured distractor beside the hand cannot pull the
+    window open.  On a clean image it converges to ``mean_shift_crop``'s crop.
+    """
+    located = mean_shift_crop(multicolour_mask(labels), min_pixels=min_pixels,
+                              bandwidth_factor=bandwidth_factor, size=size)
+    if located is None:
+        return None
+    return mean_shift_crop(labels, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size,
+                           start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
 
 
 def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.ndarray:
@@ -493,6 +547,7 @@ def normalize_labels(
     *,
     min_pixels: int = MIN_GLOVE_PIXELS,
     bandwidth_factor: float = BANDWIDTH_FACTOR,
+    robust: bool = False,
 ) -> NormalizedImage | None:
     """Label image -> tiny image: ``mean_shift_crop`` then ``tiny_image``.
 
@@ -500,9 +555,12 @@ def normalize_labels(
 
     labels: (H, W) uint8 label image.
     size: tiny side, pixels.
+    robust: locate the hand with ``robust_crop`` first (camera frames, where
+        glove-coloured clutter can occur; renders have none).
     Returns: ``NormalizedImage`` or None when no hand is found.
     """
-    crop = mean_shift_crop(labels, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size)
+    crop_fn = robust_crop if robust else mean_shift_crop
+    crop = crop_fn(labels, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size)
     if crop is None:
         return None
     return NormalizedImage(tiny=tiny_image(labels, crop), crop=crop)
@@ -615,5 +673,6 @@ def frame_to_tiny(
     labels = table.classify(work)
     if half_resolution:
         labels = cv2.resize(labels, (width, height), interpolation=cv2.INTER_NEAREST)
-    normalized = normalize_labels(labels, size, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor)
+    normalized = normalize_labels(labels, size, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor,
+                                  robust=True)
     return normalized, labels

@@ -336,3 +336,28 @@ def test_frame_to_tiny_matches_true_labels(half):
     assert abs(normalized.crop.cx - expected.crop.cx) < 2.0
     none, labels = frame_to_tiny(np.full((480, 640, 3), 128, np.uint8), table)
     assert none is None and not labels.any()
+
+
+def test_robust_crop_ignores_a_large_one_coloured_distractor():
+    """A many-coloured 'hand' beside a big single-colour poster: the robust crop stays on the hand."""
+    import numpy as np
+
+    from runtime.normalize import mean_shift_crop, robust_crop
+
+    labels = np.zeros((480, 640), np.uint8)
+    rng = np.random.default_rng(0)
+    # the hand: a 120 px square of 20 px patches in random colours, centred at (200, 240)
+    for y in range(180, 300, 20):
+        for x in range(140, 260, 20):
+            labels[y : y + 20, x : x + 20] = rng.integers(1, 11)
+    labels[60:260, 420:620] = 10  # a pink poster, larger than the hand
+    naive = mean_shift_crop(labels)
+    robust = robust_crop(labels)
+    assert abs(robust.cx - 200) < 10 and abs(robust.cy - 240) < 10
+    assert robust.half_size < 130
+    assert abs(naive.cx - 200) > 40  # the plain mean-shift is dragged towards the poster
+    # on a clean image both agree
+    clean = labels.copy()
+    clean[60:260, 420:620] = 0
+    a, b = mean_shift_crop(clean), robust_crop(clean)
+    assert abs(a.cx - b.cx) < 0.5 and abs(a.cy - b.cy) < 0.5 and abs(a.half_size - b.half_size) < 0.5
