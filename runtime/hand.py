@@ -38,6 +38,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from runtime import rotations as _rotations
+
 N_DOF = 26
 TRANSLATION = slice(0, 3)  # mm, camera frame
 ROTATION = slice(3, 6)  # axis-angle, radians
@@ -267,48 +269,10 @@ def _rot_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return R
 
 
-def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
-    """Axis-angle ``(..., 3)`` radians -> rotation matrices ``(..., 3, 3)``."""
-    rotvec = np.asarray(rotvec, dtype=np.float64)
-    theta = np.linalg.norm(rotvec, axis=-1)
-    axis = rotvec / np.where(theta > 1e-12, theta, 1.0)[..., None]
-    return _rot_about(axis, theta)
-
-
-def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` -> axis-angle ``(..., 3)`` radians, angle in [0, pi]."""
-    R = np.asarray(R, dtype=np.float64)
-    # Through the quaternion: stable for every angle, including near pi.
-    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    q = np.stack(
-        [
-            1.0 + tr,
-            1.0 + R[..., 0, 0] - R[..., 1, 1] - R[..., 2, 2],
-            1.0 - R[..., 0, 0] + R[..., 1, 1] - R[..., 2, 2],
-            1.0 - R[..., 0, 0] - R[..., 1, 1] + R[..., 2, 2],
-        ],
-        axis=-1,
-    )
-    k = np.argmax(q, axis=-1)
-    w = np.empty(R.shape[:-2] + (4,))
-    s = np.sqrt(np.maximum(np.take_along_axis(q, k[..., None], -1)[..., 0], 1e-300)) * 2.0
-    r = R
-    cand = [
-        np.stack([0.25 * s, (r[..., 2, 1] - r[..., 1, 2]) / s, (r[..., 0, 2] - r[..., 2, 0]) / s,
-                  (r[..., 1, 0] - r[..., 0, 1]) / s], -1),
-        np.stack([(r[..., 2, 1] - r[..., 1, 2]) / s, 0.25 * s, (r[..., 0, 1] + r[..., 1, 0]) / s,
-                  (r[..., 0, 2] + r[..., 2, 0]) / s], -1),
-        np.stack([(r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 0, 1] + r[..., 1, 0]) / s, 0.25 * s,
-                  (r[..., 1, 2] + r[..., 2, 1]) / s], -1),
-        np.stack([(r[..., 1, 0] - r[..., 0, 1]) / s, (r[..., 0, 2] + r[..., 2, 0]) / s,
-                  (r[..., 1, 2] + r[..., 2, 1]) / s, 0.25 * s], -1),
-    ]
-    for i in range(4):
-        w = np.where((k == i)[..., None], cand[i], w)
-    w = w * np.where(w[..., :1] < 0, -1.0, 1.0)  # w >= 0: angle in [0, pi]
-    vec_norm = np.linalg.norm(w[..., 1:], axis=-1)
-    angle = 2.0 * np.arctan2(vec_norm, w[..., 0])
-    return w[..., 1:] * (angle / np.where(vec_norm > 1e-12, vec_norm, 1.0))[..., None]
+# Axis-angle <-> matrix conversions live in runtime.rotations (re-exported here, where
+# the pose vector's rotation part is defined).
+rotvec_to_matrix = _rotations.rotvec_to_matrix
+matrix_to_rotvec = _rotations.matrix_to_rotvec
 
 
 @dataclass(frozen=True)
