@@ -571,22 +571,6 @@ def section_coverage(ctx: Context) -> None:
 # --------------------------------------------------------------------------- 3. retrieval
 
 
-def training_pairs_like_train_codes(cfg: Config, tiny: np.ndarray, dts: np.ndarray):
-    """The pairs ``train_codes.run`` trains on (same seeds, same order): (features_a, features_b, z)."""
-    from pipeline.train_codes import make_training_pairs, perturb_tiny
-
-    c = cfg["codes"]
-    rng = np.random.default_rng(seed_for(cfg, "train-codes"))
-    subset = min(len(tiny), c["pair_subset"])
-    half = c["n_pairs"] // 2
-    plain = make_training_pairs(tiny, dts, n_pairs=c["n_pairs"] - half, rng=rng, perturb=None,
-                                positive_fraction=c["positive_fraction"], subset_size=subset)
-    noisy = make_training_pairs(tiny, dts, n_pairs=half, rng=rng, perturb=perturb_tiny,
-                                positive_fraction=c["positive_fraction"], subset_size=subset)
-    return (np.concatenate([plain.features_a, noisy.features_a]),
-            np.concatenate([plain.features_b, noisy.features_b]), np.concatenate([plain.z, noisy.z]))
-
-
 def _retrieval_queries(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
     """(tiny (Q, 40, 40), kind (Q,) str 'heldout' | 'frame')."""
     from pipeline.train_codes import perturb_tiny
@@ -658,7 +642,9 @@ def section_retrieval(ctx: Context) -> None:
     # Figure 9: one long model; its first B bits are the B-bit model
     n_long = max(max(CODE_LENGTHS), int(ctx.cfg["codes"]["n_bits"]))
     t0 = time.perf_counter()
-    fa, fb, z = training_pairs_like_train_codes(ctx.cfg, db["tiny"], db["dts"])
+    from pipeline.train_codes import stage_training_pairs
+
+    fa, fb, z = stage_training_pairs(ctx.cfg, db["tiny"], db["dts"])
     c = ctx.cfg["codes"]
     model = BoostSSC(n_bits=n_long, random_state=seed_for(ctx.cfg, "boost"),
                      feature_subsample=c["feature_subsample"] or None).fit(fa, fb, z)

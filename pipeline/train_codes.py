@@ -622,6 +622,26 @@ def synthetic_tiny_images(
 # ---------------------------------------------------------------------------
 
 
+def stage_training_pairs(cfg, tiny: np.ndarray, dts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs the `train-codes` stage trains on (seeded by the config): (features_a, features_b, z).
+
+    Half from database entries as they are, half from ``perturb_tiny`` copies;
+    the benchmark calls this too, to train longer codes on exactly these pairs.
+    """
+    c = cfg["codes"]
+    from runtime.config import seed_for
+
+    rng = np.random.default_rng(seed_for(cfg, "train-codes"))
+    subset = min(len(tiny), c["pair_subset"])
+    half = c["n_pairs"] // 2
+    plain = make_training_pairs(tiny, dts, n_pairs=c["n_pairs"] - half, rng=rng, perturb=None,
+                                positive_fraction=c["positive_fraction"], subset_size=subset)
+    noisy = make_training_pairs(tiny, dts, n_pairs=half, rng=rng, perturb=perturb_tiny,
+                                positive_fraction=c["positive_fraction"], subset_size=subset)
+    return (np.concatenate([plain.features_a, noisy.features_a]),
+            np.concatenate([plain.features_b, noisy.features_b]), np.concatenate([plain.z, noisy.z]))
+
+
 def run(cfg, artifacts, *, overwrite: bool = False):
     """Learn the codes from database.h5 + features.h5 and encode the whole database; writes codes.h5.
 
@@ -654,18 +674,9 @@ def run(cfg, artifacts, *, overwrite: bool = False):
     with art.open_artifact(p.inputs["database"], "colorglove.database") as a:
         tiny = a["tiny"]
     dts = load_dts(p.inputs["features"])
-    rng = np.random.default_rng(seed_for(cfg, "train-codes"))
-    subset = min(len(tiny), c["pair_subset"])
-    half = c["n_pairs"] // 2
     t0 = time.perf_counter()
-    plain = make_training_pairs(tiny, dts, n_pairs=c["n_pairs"] - half, rng=rng, perturb=None,
-                                positive_fraction=c["positive_fraction"], subset_size=subset)
-    noisy = make_training_pairs(tiny, dts, n_pairs=half, rng=rng, perturb=perturb_tiny,
-                                positive_fraction=c["positive_fraction"], subset_size=subset)
+    fa, fb, z = stage_training_pairs(cfg, tiny, dts)
     pair_seconds = time.perf_counter() - t0
-    fa = np.concatenate([plain.features_a, noisy.features_a])
-    fb = np.concatenate([plain.features_b, noisy.features_b])
-    z = np.concatenate([plain.z, noisy.z])
     model = BoostSSC(n_bits=c["n_bits"], random_state=seed_for(cfg, "boost"),
                      feature_subsample=c["feature_subsample"] or None).fit(fa, fb, z)
     del fa, fb
