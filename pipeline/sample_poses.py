@@ -24,11 +24,23 @@ orientation, each jittered by a random rotation of up to a third of the
 orientation set's dispersion so that the union of all entries covers the
 range more densely than the set alone; the first ``poses.n_database`` entries
 in configuration-major order are kept.
+
+Anchors (``poses.anchors = "asl"``, the default): before any farthest-point
+pick, the selection takes the canonical shape of every ASL letter and the
+relaxed hand, and the orientation set takes the letters' distinct signing
+orientations (palm to the camera, side-on, sideways, hanging down).  Without
+them the upright palm-facing hand, the commonest of all, was 15 degrees from
+every orientation of the set, P and Q 50 and 90 degrees, and each letter
+shape 3-9 mm from its nearest pick.  The anchors leave the dispersion where
+it was (10.7 against 10.8 mm, 26.9 against 27.2 degrees) and, measured side
+by side on the full preset, bring the medley from 14.6 to 12.3 mm MPJPE and
+the alphabet clip from 29.1 to 20.1 mm.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +48,7 @@ import numpy as np
 from pipeline import stages
 from runtime import artifacts as art
 from runtime.config import Config, seed_for
+from runtime.errors import InputError
 from runtime.rotations import matrix_to_rotvec, quat_multiply, quat_to_matrix, random_quaternions
 
 log = logging.getLogger("colorglove")
@@ -53,7 +66,7 @@ UPRIGHT_PALM_TO_CAMERA = np.diag([1.0, -1.0, -1.0])
 
 
 def farthest_point_selection(
-    points: np.ndarray, k: int, *, first: int = 0, progress: bool = False
+    points: np.ndarray, k: int, *, first: int = 0, seeds: Sequence[int] = (), progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Greedy farthest-point (low-dispersion) selection under Euclidean distance.
 
@@ -61,22 +74,29 @@ def farthest_point_selection(
     dispersion[l] is the largest distance from any point to the first l+1
     chosen ones (the covering radius after step l), which never increases.
     Ties go to the lowest index (np.argmax), so the result is deterministic.
+    ``seeds``: indices chosen first, in order (the anchors); the greedy
+    selection continues from them (``first`` is used only without seeds).
     """
     points = np.asarray(points, dtype=np.float32)
     n = len(points)
     if not 1 <= k <= n:
         raise ValueError(f"k must be in [1, {n}], got {k}")
+    seeds = [int(i) for i in seeds][:k]
+    if any(not 0 <= i < n for i in seeds) or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct indices in [0, {n}), got {seeds}")
     sq = np.einsum("nd,nd->n", points, points)
     chosen = np.empty(k, dtype=np.int64)
     dispersion = np.empty(k, dtype=np.float64)
     nearest = np.full(n, np.inf, dtype=np.float64)
-    nxt = int(first)
+    nxt = seeds[0] if seeds else int(first)
     it = range(k)
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, desc="farthest-point selection", unit="pose", leave=False)
     for step in it:
+        if step < len(seeds):
+            nxt = seeds[step]
         chosen[step] = nxt
         d2 = sq + sq[nxt] - 2.0 * (points @ points[nxt])
         np.minimum(nearest, np.maximum(d2, 0.0), out=nearest)
@@ -123,10 +143,11 @@ def _yaw_roll_pitch(rel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return yaw, roll, pitch
 
 
-def quaternion_fps(quats: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def quaternion_fps(quats: np.ndarray, k: int, *, n_seeds: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Farthest-point selection of rotations under the rotation angle (radians).
 
-    quats: (N, 4) unit.  Returns (indices (k,), dispersion (k,) radians).
+    quats: (N, 4) unit; the first ``n_seeds`` are chosen first (the anchors).
+    Returns (indices (k,), dispersion (k,) radians).
     """
     n = len(quats)
     chosen = np.empty(k, dtype=np.int64)
@@ -134,12 +155,52 @@ def quaternion_fps(quats: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     nearest = np.full(n, np.inf)
     nxt = 0
     for step in range(k):
+        if step < n_seeds:
+            nxt = step
         chosen[step] = nxt
         ang = 2.0 * np.arccos(np.clip(np.abs(quats @ quats[nxt]), 0.0, 1.0))
         np.minimum(nearest, ang, out=nearest)
         nxt = int(np.argmax(nearest))
         disp[step] = nearest[nxt]
     return chosen, disp
+
+
+def anchor_configs(configs: np.ndarray, sources: Sequence[str], anchors: str) -> np.ndarray:
+    """Indices into the collection of the configurations ``poses.anchors`` puts in the
+    database before any farthest-point pick: "asl", the canonical shape of every ASL
+    letter and the relaxed hand (what finger spelling must tell apart: FPS alone
+    leaves each 3-9 mm from its nearest pick); "none", nothing."""
+    if anchors == "none":
+        return np.zeros(0, dtype=np.int64)
+    from pipeline import pose_library as lib
+
+    named = [(f"asl:{x}", lib.ASL_LETTERS[x]) for x in sorted(lib.ASL_LETTERS)] + [("gesture:rest", lib.GESTURES["rest"])]
+    src = np.asarray([x.decode() if isinstance(x, bytes) else str(x) for x in sources])
+    out = []
+    for name, shape in named:
+        hit = np.flatnonzero((src == name) & np.all(np.abs(configs - shape) < 1e-6, axis=1))
+        if hit.size == 0:
+            raise InputError(f"the pose collection lacks the canonical {name} shape; rebuild it: colorglove collect-poses --overwrite")
+        out.append(int(hit[0]))
+    return np.array(out, dtype=np.int64)
+
+
+def anchor_orientations(anchors: str) -> np.ndarray:
+    """(M, 4) quaternions the orientation set holds before any farthest-point pick: for
+    "asl", the distinct signing orientations of the letters (palm to the camera, side-on
+    for C and O, sideways for G and H, hanging down for P and Q: the last two lie outside
+    the desk range and would otherwise be 50-90 degrees from every database entry)."""
+    if anchors == "none":
+        return np.zeros((0, 4))
+    from pipeline import pose_library as lib
+    from runtime.rotations import rotvec_to_quat
+
+    quats: list[np.ndarray] = []
+    for x in sorted(lib.ASL_LETTERS):
+        q = rotvec_to_quat(lib.asl_global_rotation(x)[None])[0]
+        if all(2.0 * np.arccos(min(1.0, abs(float(q @ p)))) > np.deg2rad(1.0) for p in quats):
+            quats.append(q)
+    return np.stack(quats)
 
 
 def palm_centre(rest_keypoints: np.ndarray) -> np.ndarray:
@@ -207,15 +268,19 @@ def run(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
     glove = Glove.load(p.inputs["glove"])
     with art.open_artifact(p.inputs["collection"], "colorglove.pose_collection") as a:
         configs = a["finger_configs"].astype(np.float64)
+        sources = a["source"]
+    seeds = anchor_configs(configs, sources, pc["anchors"])
     rng = np.random.default_rng(seed_for(cfg, "sample-poses"))
     from runtime.hand import select_vertex_subset
 
     vsub = select_vertex_subset(glove.rest_vertices, min(pc["n_vertices"], len(glove.rest_vertices)))
     flat = finger_vertices_flat(configs, glove, vsub)  # (M, 3*n_vertices) scaled so Euclidean = RMS mm
-    chosen, dispersion = farthest_point_selection(flat, pc["n_configs"], progress=True)
-    log.info("selected %d configurations; dispersion %.1f mm -> %.1f mm", len(chosen), dispersion[0], dispersion[-1])
-    cands = orientation_candidates(max(20 * pc["n_orientations"], 2000), rng)
-    o_idx, o_disp = quaternion_fps(cands, pc["n_orientations"])
+    chosen, dispersion = farthest_point_selection(flat, pc["n_configs"], seeds=seeds, progress=True)
+    log.info("selected %d configurations (%d anchors); dispersion %.1f mm -> %.1f mm", len(chosen),
+             min(len(seeds), len(chosen)), dispersion[0], dispersion[-1])
+    anchor_q = anchor_orientations(pc["anchors"])
+    cands = np.concatenate([anchor_q, orientation_candidates(max(20 * pc["n_orientations"], 2000), rng)])
+    o_idx, o_disp = quaternion_fps(cands, pc["n_orientations"], n_seeds=min(len(anchor_q), pc["n_orientations"]))
     orientations = cands[o_idx]
     jitter = o_disp[-1] / 3.0
     poses = combine(

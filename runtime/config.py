@@ -60,6 +60,11 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "n_orientations": Option(50, "global orientations per configuration", 1, 100_000),
         "n_database": Option(100_000, "database entries N (= n_configs x n_orientations, truncated)", 10, 10_000_000),
         "n_vertices": Option(500, "mesh vertices used by the pose distance during sampling", 10, 100_000),
+        "anchors": Option(
+            "asl", "shapes and orientations put in the database before farthest-point sampling "
+            "(asl: the letters' canonical shapes, the relaxed hand and the signing orientations)",
+            choices=("asl", "none"),
+        ),
     },
     "render": {
         "size": Option(128, "side of the square label render before normalization, pixels", 40, 1024),
@@ -98,6 +103,12 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "ik": Option(True, "refine the blended pose by inverse kinematics"),
         "smooth": Option(True, "add the temporal term to the inverse kinematics"),
         "ik_iterations": Option(10, "Gauss-Newton iterations per frame", 0, 1000),
+    },
+    "fingerspell": {
+        "training_repeats": Option(
+            4, "times each letter is signed, rendered and tracked in the build so that the letter "
+            "library learns how the tracker sees it (0: canonical shapes only)", 0, 100,
+        ),
     },
 }
 
