@@ -16,10 +16,20 @@ def test_blend_weights_favour_the_nearest_and_average_rotations():
     poses[:, 3:6] = rv
     poses[:, 6] = [0.1, 0.5, 0.9]
     out = blend_poses(poses, np.array([1.0, 2.0, 3.0]))
-    # s = 2: weights exp(-1/4), exp(-1), exp(-9/4): closer neighbours count more
-    w = np.exp(-np.array([1, 4, 9]) / 4.0)
+    # s = the nearest distance, 1: weights exp(0), exp(-3), exp(-8): closer neighbours count more
+    w = np.exp(-np.array([0, 3, 8]) / 1.0)
     assert out[6] == pytest.approx((w * [0.1, 0.5, 0.9]).sum() / w.sum())
     np.testing.assert_allclose(out[3:6], rv, atol=1e-9)
+
+
+def test_equally_near_neighbours_share_the_weight_a_clear_winner_takes_most():
+    poses = np.zeros((4, 26))
+    poses[:, 6] = [0.0, 1.0, 1.0, 1.0]
+    # all at the same distance, whatever its size: a plain average
+    for d in (0.5, 4.0):
+        assert blend_poses(poses, np.full(4, d))[6] == pytest.approx(0.75)
+    # the nearest at 2.0, the others at 3.6: the nearest dominates (the paper's mean kernel gave 0.56)
+    assert blend_poses(poses, np.array([2.0, 3.6, 3.6, 3.6]))[6] < 0.3
 
 
 def test_blending_rotations_as_rotations_not_components():
