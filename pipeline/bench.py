@@ -122,9 +122,6 @@ TIMING_WARMUP_FRAMES = 2  # first frames compile kernels: left out of the timing
 RSS_SAMPLE_S = 0.1  # sampling period of the render workers' RSS, s
 GL_PLATFORMS = ("osmesa", "egl")
 QUICK_CLIP_S = 0.34  # clip length of a quick run, s (10 frames at 30 fps: two full jitter windows)
-#: Words signed in the full benchmark: a pangram (all 26 letters) plus words heavy in the
-#: letters the paper could not spell (E M N S T, and J Z by motion).
-FULL_WORDS = ("QUICK", "BROWN", "FOX", "JUMPS", "OVER", "LAZY", "DOG", "JAZZ", "NEST", "STEM", "MEET", "MINT")
 N_GL_RENDERS = 60  # renders per GL micro-benchmark (the first is not timed: shader compile)
 
 
@@ -1051,10 +1048,10 @@ def section_fingerspelling(ctx: Context) -> None:
         return
     from pipeline import fingerspell_bench
 
-    # quick: the shortest word, plain background only.  Full: FULL_WORDS on both backgrounds
-    # (every word of fingerspell_bench.WORDS on two backgrounds is about an hour of rendering).
+    # quick: the shortest word, plain background only.  Full: every word of
+    # fingerspell_bench.WORDS (36, all 26 letters) on both backgrounds, about 16 minutes.
     quick = {"words": (min(fingerspell_bench.WORDS, key=len),), "backgrounds": ("plain",)}
-    full = {"words": FULL_WORDS, "backgrounds": ("plain", "cluttered")}
+    full = {"words": fingerspell_bench.WORDS, "backgrounds": ("plain", "cluttered")}
     res = fingerspell_bench.run_bench(ctx.artifacts, ctx.out / "fingerspelling", ctx.cfg, **(quick if ctx.quick else full))
     fs = ctx.report["fingerspelling"]
     fs.update({k: v for k, v in res.items() if k not in ("words", "confusion")})

@@ -275,6 +275,21 @@ def write_markdown(r: dict, path: Path) -> Path:
             L.append(f"\n2 spawned OSMesa workers: {_f(gl['pool'].get('pool_face_id_128x128_ms_per_image'), '.2f')} ms per image.")
         L += ["", "![render workers' memory](render_rss.png)", "", "![one frame per clip](contact_sheet.png)", ""]
 
+    fs = r.get("fingerspelling", {})
+    if fs.get("letter_accuracy") is not None:
+        L += ["## Finger spelling (SPEC section 9)", "",
+              f"{fs.get('n_words')} signed words ({fs.get('n_letters')} letters) on {', '.join(fs.get('backgrounds', []))} "
+              f"backgrounds, rendered, tracked and transcribed.  Letter accuracy "
+              f"**{_f(fs.get('letter_accuracy'), '.3f')}** (1 - (S + D + I) / N: {fs.get('substitutions')} substitutions, "
+              f"{fs.get('deletions')} deletions, {fs.get('insertions')} insertions; target >= 0.90); "
+              f"{fs.get('words_correct')} of {fs.get('n_words')} words exactly right.  With the canonical "
+              f"shapes alone (no tracked exemplars): {_f(fs.get('letter_accuracy_canonical_only'), '.3f')}.", "",
+              "| letters the paper failed on | " + " | ".join(fs.get("hard_letters", {})) + " |",
+              "|---|" + "---|" * len(fs.get("hard_letters", {})),
+              "| per-letter accuracy | " + " | ".join(_f(v, '.2f') for v in fs.get("hard_letters", {}).values()) + " |", "",
+              "Every letter: " + ", ".join(f"{k} {_f(v, '.2f')}" for k, v in sorted(fs.get("per_letter", {}).items())) + ".",
+              "", "![confusion](fingerspelling/confusion.png)", ""]
+
     if r["notes"]:
         L += ["## Notes", ""] + [f"- {k}: {v}" for k, v in r["notes"].items()] + [""]
     L += ["## Section wall times", "", "| section | seconds | ok |", "|---|---|---|"]

@@ -113,17 +113,79 @@ def letter_library(skeleton: Skeleton) -> LetterLibrary:
     )
 
 
+#: What the tracker reads: the letter library's exemplars depend on all of it.
+_TRACKER_INPUTS = {
+    "database": "colorglove.database", "codes": "colorglove.codes", "colors": "colorglove.colors",
+    "priors": "colorglove.tracking_priors",
+}
+#: Backgrounds the training strings are signed on.
+TRAINING_BACKGROUNDS = ("plain", "cluttered")
+
+
 def write_letter_library(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
-    """Write ``letters.h5`` (the runtime letter library) from the pose library and the glove's skeleton."""
+    """Write ``letters.h5`` (the runtime letter library): the canonical letters on the glove's
+    skeleton and, with ``fingerspell.training_repeats`` > 0, tracked exemplars of each letter:
+    ``training_words`` signed (``word_motion``), rendered on ``TRAINING_BACKGROUNDS``
+    (clips under ``artifacts/training/letters``) and tracked by the artifacts' tracker."""
     from runtime.glove import Glove
 
-    p = stages.plan(cfg, artifacts, SCHEMA, inputs={"glove": "colorglove.glove"}, overwrite=overwrite)
+    repeats = int(cfg["fingerspell"]["training_repeats"])
+    inputs = {"glove": "colorglove.glove", **(_TRACKER_INPUTS if repeats else {})}
+    p = stages.plan(cfg, artifacts, SCHEMA, inputs=inputs, sections=("fingerspell", "synth", "track"),
+                    overwrite=overwrite)
     if p.current:
         return p.out
     glove = Glove.load(p.inputs["glove"])
     library = letter_library(glove.skeleton)
+    if repeats:
+        words = training_words(repeats, np.random.default_rng(seed_for(cfg, "fingerspell-training")))
+        kp, labels = tracked_exemplars(cfg, artifacts, words, Path(artifacts) / "training" / "letters",
+                                       overwrite=overwrite)
+        library = library.with_exemplars(kp, labels)
+        log.info("letter library: %d tracked exemplars from %d training strings x %d backgrounds",
+                 len(labels), len(words), len(TRAINING_BACKGROUNDS))
     return art.write_artifact(p.out, SCHEMA, config=cfg, depends=p.depends, inputs=p.inputs,
                               datasets=library.datasets())
+
+
+def tracked_exemplars(
+    cfg: Config,
+    artifacts: Path | str,
+    words: Sequence[str],
+    folder: Path | str,
+    *,
+    backgrounds: Sequence[str] = TRAINING_BACKGROUNDS,
+    overwrite: bool = False,
+) -> tuple[np.ndarray, list[str]]:
+    """Sign each of ``words`` (seeded apart from the benchmark's), render it on each background
+    into ``folder``, track it, and return the tracked hands of every static letter's hold and
+    of the relaxed hand before and after: (keypoints (M, 21, 3) mm camera frame, labels (M,)).
+    J and Z are left out: they are told by their motion, not their shape."""
+    from runtime.glove import Glove
+    from runtime.tracker import Tracker
+
+    glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
+    tracker = Tracker.from_artifacts(artifacts)
+    fps = float(cfg["synth"]["fps"])
+    n_rest = max(1, int(round(REST_S * fps)))
+    keypoints, labels = [], []
+    for i, word in enumerate(words):
+        rng = np.random.default_rng(seed_for(cfg, f"fingerspell-training:{i}:{word}"))
+        poses, spans = word_motion(word, fps, rng, glove.rest_keypoints, skeleton=glove.skeleton)
+        truth: dict[int, str] = {f: "rest" for f in [*range(n_rest), *range(len(poses) - n_rest, len(poses))]}
+        for letter, a, b in spans:
+            if letter not in lib.MOTION_LETTERS:
+                truth.update({f: letter for f in range(a, b + 1)})
+        for bg in backgrounds:
+            observed = _track_word(cfg, artifacts, Path(folder), f"t{i:02d}-{word}", bg, poses, tracker, overwrite,
+                                   seed_name=f"training:letters:{i}:{word}:{bg}")
+            for f, label in sorted(truth.items()):
+                if observed[f] is not None:
+                    keypoints.append(observed[f])
+                    labels.append(label)
+    if not keypoints:
+        return np.zeros((0, 21, 3)), []
+    return np.stack(keypoints), labels
 
 
 def _library_for(artifacts: Path | str) -> LetterLibrary:
@@ -308,6 +370,22 @@ def word_motion(
     return q, spans
 
 
+def training_words(n_repeats: int, rng: np.random.Generator, *, length: int = 5) -> list[str]:
+    """Letter strings the recognizer learns the tracker's letter shapes from: every letter
+    ``n_repeats`` times in a seeded random order, cut into strings of ``length`` letters
+    (no letter twice in a row, so every hold is a fresh arrival).  They are not words on
+    purpose: the benchmark's words are never seen in training."""
+    letters = [chr(ord("A") + i) for i in range(26)] * int(n_repeats)
+    order = list(rng.permutation(letters))
+    for i in range(1, len(order)):  # break up doubled letters by swapping with a later one
+        if order[i] == order[i - 1]:
+            for j in range(i + 1, len(order)):
+                if order[j] != order[i - 1] and (j + 1 >= len(order) or order[j + 1] != order[i]):
+                    order[i], order[j] = order[j], order[i]
+                    break
+    return ["".join(order[i:i + length]) for i in range(0, len(order), length)]
+
+
 # ---------------------------------------------------------------------------
 # Scoring
 # ---------------------------------------------------------------------------
@@ -457,7 +535,9 @@ def run_bench(
         from runtime.tracker import Tracker
 
         tracker = Tracker.from_artifacts(artifacts)
-    rows, pairs = [], []
+    # The ablation: the canonical shapes alone (no tracked exemplars), on the same observations.
+    canonical = letter_library(glove.skeleton) if len(library.exemplars) else None
+    rows, pairs, pairs_canonical = [], [], []
     for bg in (backgrounds if use_tracker else ("none",)):
         for word in words:
             rng = np.random.default_rng(seed_for(cfg, f"fingerspell:{word}"))
@@ -469,10 +549,15 @@ def run_bench(
                 observations = list(noisy_poses(poses, nrng, noise_deg))
             text, events = transcribe(observations, library, fps=fps)
             pairs.append((word, text))
+            if canonical is not None:
+                pairs_canonical.append((word, transcribe(observations, canonical, fps=fps)[0]))
             rows.append({"word": word, "background": bg, "text": text, "correct": text == word,
                          "events": [[e.letter, round(e.start_s, 3), round(e.end_s, 3), e.how] for e in events]})
             log.info("fingerspell %s/%s: %s", word, bg, text)
     report = score(pairs)
+    report["n_exemplars"] = int(len(library.exemplars))
+    report["letter_accuracy_canonical_only"] = (score(pairs_canonical)["letter_accuracy"] if canonical is not None
+                                                else report["letter_accuracy"])
     report.update(mode="tracked" if use_tracker else "oracle", noise_deg=None if use_tracker else noise_deg,
                   backgrounds=list(backgrounds) if use_tracker else [], words=rows,
                   scoring="letter_accuracy = 1 - (S + D + I) / N over Levenshtein alignments")
@@ -483,10 +568,10 @@ def run_bench(
     return report
 
 
-def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overwrite) -> list:
+def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overwrite, seed_name=None) -> list:
     """Render (``pipeline.synth``) and track one signed word; returns per frame the tracked
     keypoints (21, 3) mm or None.  The tracked keypoints are kept in the clip folder
-    (``tracked.npz``) and reused while the clip and the database are unchanged."""
+    (``tracked.npz``) and reused while the clip and the tracker's artifacts are unchanged."""
     from pipeline import synth
     from runtime.video import open_source
 
@@ -495,10 +580,11 @@ def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overw
     npy = clips / f"{word.lower()}.npy"
     np.save(npy, poses)
     clip = synth.run(cfg, artifacts, clips / f"{word.lower()}-{background}", background=background,
-                     poses_file=npy, overwrite=overwrite)
+                     poses_file=npy, seed_name=seed_name, overwrite=overwrite)
     cache = clip / "tracked.npz"
-    db_hash = art.read_content_hash(art.default_path(artifacts, "colorglove.database"))
-    stamp = f"{db_hash}:{(clip / 'meta.json').read_text()}"
+    hashes = [art.read_content_hash(art.default_path(artifacts, schema)) for schema in _TRACKER_INPUTS.values()
+              if art.default_path(artifacts, schema).exists()]
+    stamp = f"{':'.join(hashes)}:{cfg.section('track')}:{(clip / 'meta.json').read_text()}"
     if cache.exists() and not overwrite:
         with np.load(cache) as z:
             if str(z["stamp"]) == stamp:

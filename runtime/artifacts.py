@@ -65,7 +65,7 @@ SCHEMAS: dict[str, Schema] = {
         Schema("colorglove.camera", 1, "camera.h5", "colorglove calibrate-camera"),
         Schema("colorglove.tracking_priors", 1, "priors.h5", "colorglove learn-priors"),
         Schema("colorglove.test_artifact", 1, "test.h5", "colorglove test"),
-        Schema("colorglove.letters", 1, "letters.h5", "colorglove letter-library"),
+        Schema("colorglove.letters", 2, "letters.h5", "colorglove letter-library"),
     )
 }
 

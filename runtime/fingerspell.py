@@ -16,6 +16,12 @@ This module keeps the majority vote and adds what those letters need:
   told apart by the hand's orientation in the camera frame, nearest to each
   letter's signing orientation.  J has the shape of I and Z the shape of a
   pointing index: those two are recognized only by their motion.
+* Tracked exemplars: the build signs training strings (seeded apart from
+  the benchmark's words), renders and tracks them, and adds the tracked hands
+  of every letter hold to the library (``LetterLibrary.with_exemplars``): a
+  letter's distance is the smallest over its canonical shape and its
+  exemplars, so the tracker's consistent errors (an O that comes out looking
+  like an E) are learned rather than fought.
 * ``FingerSpeller``: the streaming recognizer.  Per frame the best letter is a
   *vote* when it is close (``accept_mm``) and clearly closer than the best
   other shape (``margin_fraction``); a letter registers when it holds
@@ -101,9 +107,12 @@ _SIZE_KEYPOINTS = (_K.INDEX_MCP, _K.MIDDLE_MCP, _K.RING_MCP, _K.LITTLE_MCP)
 TWIN_MM = 6.0
 
 #: A frame votes for its best letter when the distance is at most this, mm ...
-ACCEPT_MM = 22.0
+#: (ACCEPT_MM and MARGIN_FRACTION were chosen by two-fold cross-validation on the build's
+#: tracked training strings, never on the benchmark's words, as the most permissive pair
+#: under which a pose half-way between two letters still votes for neither.)
+ACCEPT_MM = 30.0
 #: ... and the best other shape is farther by at least this fraction of it ...
-MARGIN_FRACTION = 0.45
+MARGIN_FRACTION = 0.35
 #: ... and by at least this much, mm.
 MIN_MARGIN_MM = 2.0
 #: Frames whose hand-frame shapes are averaged before a frame votes (tracker jitter).
@@ -135,7 +144,8 @@ MOTION_MIN_PATH_MM = {"J": 45.0, "Z": 90.0}
 MOTION_MAX_MISMATCH = 0.085
 #: Rotations of the template tried, degrees: the hand is never held quite square to the camera.
 MOTION_ROTATIONS_DEG = (-24.0, -12.0, 0.0, 12.0, 24.0)
-#: Fraction of a trace's frames that must show the motion letter's start shape (or no vote).
+#: Fraction of a trace's frames whose nearest shape (within ACCEPT_MM, clear or not: a
+#: moving hand is tracked less sharply than a held one) is the motion letter's start shape.
 MOTION_SHAPE_FRACTION = 0.6
 #: Points of the arc-length resampling of traces and templates.
 _TRACE_POINTS = 32
@@ -238,6 +248,13 @@ class LetterLibrary:
     (twins are told apart by it).  motion: (N,) bool, letters recognized by
     their motion (J, Z); their keypoints are the start shape.  skeleton: the
     hand the keypoints were made with, used to turn poses into keypoints.
+    exemplars: (M, 21, 3) float64 mm, hand frame at the library's size
+    (``hand_local_keypoints(kp, size_mm)``): tracked hands known to show letter
+    ``letters[exemplar_of[m]]``.  A letter's distance is the smallest over its
+    canonical shape and its exemplars, so the recognizer knows how the tracker
+    renders each letter (its consistent errors: a tracked O that looks like an
+    E to the canonical shapes is still nearest the tracked O's).  Twin groups
+    are defined by the canonical shapes alone.
     """
 
     letters: tuple[str, ...]
@@ -245,8 +262,11 @@ class LetterLibrary:
     rotations: np.ndarray
     motion: np.ndarray
     skeleton: Skeleton
+    exemplars: np.ndarray | None = None
+    exemplar_of: np.ndarray | None = None
     size_mm: float = field(init=False)
     descriptors: np.ndarray = field(init=False, repr=False)
+    exemplar_descriptors: np.ndarray = field(init=False, repr=False)
     group: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -270,6 +290,17 @@ class LetterLibrary:
         object.__setattr__(self, "size_mm", size)
         desc = _descriptor(hand_local_keypoints(kp, size))
         object.__setattr__(self, "descriptors", desc)
+        ex = np.zeros((0, N_KEYPOINTS, 3)) if self.exemplars is None else np.asarray(self.exemplars, dtype=np.float64)
+        of = np.zeros(0, dtype=np.int64) if self.exemplar_of is None else np.asarray(self.exemplar_of, dtype=np.int64)
+        if ex.ndim != 3 or ex.shape[1:] != (N_KEYPOINTS, 3) or of.shape != (len(ex),):
+            raise InputError(f"exemplars must be (M, 21, 3) mm with exemplar_of (M,), got {ex.shape} and {of.shape}")
+        if of.size and (of.min() < 0 or of.max() >= n):
+            raise InputError(f"exemplar_of must index the {n} letters, got values in [{of.min()}, {of.max()}]")
+        if not np.all(np.isfinite(ex)):
+            raise InputError("exemplars hold NaN or infinite values")
+        object.__setattr__(self, "exemplars", ex)
+        object.__setattr__(self, "exemplar_of", of)
+        object.__setattr__(self, "exemplar_descriptors", _descriptor(ex) if len(ex) else np.zeros((0, desc.shape[1])))
         # Twin groups: connected components of "closer than TWIN_MM".
         d = self._pairwise(desc, desc)
         group = np.arange(n)
@@ -311,7 +342,26 @@ class LetterLibrary:
                 letters=tuple(str(x) for x in a["letters"]), keypoints=a["keypoints"],
                 rotations=a["rotations"], motion=a["motion"],
                 skeleton=Skeleton(a["skeleton/rest_keypoints"], a["skeleton/axes"]),
+                exemplars=a["exemplars"], exemplar_of=a["exemplar_of"],
             )
+
+    def with_exemplars(self, keypoints: np.ndarray, labels: Sequence[str]) -> LetterLibrary:
+        """This library plus tracked exemplars: keypoints ``(M, 21, 3)`` mm in any frame
+        (camera frame as tracked) showing ``labels[m]``; added to the exemplars already held."""
+        kp, _ = _as_keypoints(keypoints)
+        labels = list(labels)
+        if len(labels) != len(kp):
+            raise InputError(f"{len(kp)} exemplar hands but {len(labels)} labels")
+        unknown = sorted(set(labels) - set(self.letters))
+        if unknown:
+            raise InputError(f"exemplar labels {unknown} are not letters of the library")
+        local = hand_local_keypoints(kp, self.size_mm) if len(kp) else np.zeros((0, N_KEYPOINTS, 3))
+        of = np.array([self.letters.index(x) for x in labels], dtype=np.int64)
+        return LetterLibrary(
+            letters=self.letters, keypoints=self.keypoints, rotations=self.rotations, motion=self.motion,
+            skeleton=self.skeleton, exemplars=np.concatenate([self.exemplars, local]),
+            exemplar_of=np.concatenate([self.exemplar_of, of]),
+        )
 
     @classmethod
     def from_artifacts(cls, folder: Path | str) -> LetterLibrary:
@@ -326,7 +376,18 @@ class LetterLibrary:
             "rotations": self.rotations,
             "motion": self.motion,
             "skeleton": {"rest_keypoints": self.skeleton.rest_keypoints, "axes": self.skeleton.axes},
+            "exemplars": self.exemplars,
+            "exemplar_of": self.exemplar_of,
         }
+
+    def _letter_distances(self, desc: np.ndarray) -> np.ndarray:
+        """Descriptors (T, D) -> (T, N) mm: to each letter's canonical shape or its nearest exemplar."""
+        d = self._pairwise(desc, self.descriptors)
+        if len(self.exemplar_descriptors):
+            de = self._pairwise(desc, self.exemplar_descriptors)
+            for i in np.unique(self.exemplar_of):
+                np.minimum(d[:, i], de[:, self.exemplar_of == i].min(axis=1), out=d[:, i])
+        return d
 
     # -- matching -----------------------------------------------------------
     @staticmethod
@@ -347,7 +408,7 @@ class LetterLibrary:
     def shape_distances(self, observation: np.ndarray) -> np.ndarray:
         """Descriptor distances ``(T, N)`` mm from observations to every letter."""
         kp = self.keypoints_of(observation)
-        return self._pairwise(_descriptor(hand_local_keypoints(kp, self.size_mm)), self.descriptors)
+        return self._letter_distances(_descriptor(hand_local_keypoints(kp, self.size_mm)))
 
     def match(self, observation: np.ndarray) -> LetterMatch:
         """The nearest letter of one pose ``(26,)`` or keypoints ``(21, 3)`` mm, camera frame.
@@ -367,7 +428,7 @@ class LetterLibrary:
     def match_local(self, local: np.ndarray, rotations: np.ndarray) -> list[LetterMatch]:
         """``match`` of hand-frame keypoints ``(T, 21, 3)`` at the library's size
         (``hand_local_keypoints(kp, library.size_mm)``) and hand-to-camera rotations ``(T, 3, 3)``."""
-        d = self._pairwise(_descriptor(np.asarray(local, dtype=np.float64)), self.descriptors)
+        d = self._letter_distances(_descriptor(np.asarray(local, dtype=np.float64)))
         R = np.asarray(rotations, dtype=np.float64)
         out = []
         for t in range(len(d)):
@@ -459,6 +520,7 @@ class _Frame:
     index: int
     time_s: float
     label: str | None  # the frame's vote (None: no hand, or no confident letter)
+    nearest: str | None  # the nearest shape within accept_mm, clear or not (what motion traces look at)
     palm: np.ndarray | None  # (3,) mm camera frame: mean of wrist and MCPs
     tips: dict[str, np.ndarray]  # motion letter -> (3,) mm camera frame of its tracing fingertip
 
@@ -562,11 +624,13 @@ class FingerSpeller:
         kp = self._keypoints(observation)
         if kp is None:
             self._recent_local.clear()
-            frame = _Frame(int(frame_index), float(time_s), None, None, {})
+            frame = _Frame(int(frame_index), float(time_s), None, None, None, {})
         else:
-            label, _ = self.classify(kp)
+            label, match = self.classify(kp)
+            nearest = match.letter if match.distance <= self.accept_mm else None
             palm = kp[[_K.WRIST, _K.INDEX_MCP, _K.MIDDLE_MCP, _K.RING_MCP, _K.LITTLE_MCP]].mean(axis=0)
-            frame = _Frame(int(frame_index), float(time_s), label, palm, {m: kp[MOTION_TIP[m]] for m in self._motion})
+            frame = _Frame(int(frame_index), float(time_s), label, nearest, palm,
+                           {m: kp[MOTION_TIP[m]] for m in self._motion})
         self._history.append(frame)
         new: list[LetterEvent] = []
         new += self._step_motion(frame)
@@ -691,14 +755,14 @@ class FingerSpeller:
         new = []
         for m in self._motion:
             start_labels = self._start_labels[m]
-            if frame.label not in start_labels and frame.label is not None:
+            if frame.nearest not in start_labels and frame.nearest is not None:
                 continue
             best = None
             for n in range(lo, min(hi, len(hist)) + 1, 2):
                 win = hist[-n:]
                 if win[0].index <= self._motion_after[m]:
                     break
-                if sum(f.label in start_labels for f in win) < MOTION_SHAPE_FRACTION * n:
+                if sum(f.nearest in start_labels for f in win) < MOTION_SHAPE_FRACTION * n:
                     continue
                 tips = [f.tips[m] for f in win if m in f.tips]
                 if len(tips) < 0.8 * n:

@@ -28,6 +28,8 @@ TINY_OVERRIDES = [
     "codes.pair_subset=480",
     "synth.seconds=1.0",
     "synth.training_seconds=1.0",
+    # Tracked letter exemplars cost minutes of rendering; one test builds a few itself.
+    "fingerspell.training_repeats=0",
 ]
 
 

@@ -116,3 +116,54 @@ def _glove_skeleton(folder):
     from runtime.glove import Glove
 
     return Glove.load(art.default_path(folder, "colorglove.glove")).skeleton
+
+
+#: Letters the tiny database (40 shapes x 12 orientations, 64-bit codes) tracks half-way to a
+#: neighbour: M comes out between M and N (5 of 9 frames N).  The full database's figure for it
+#: is in the benchmark report.
+TINY_DATABASE_MISSES = {"M"}
+
+
+def test_each_canonical_letter_rendered_and_tracked_is_recognized_as_itself(tmp_path, tiny_artifacts, tiny_config):
+    """The whole chain on the tiny database: the letter library learns tracked exemplars from
+    training strings (seeded apart, signed with transitions), then each static letter's
+    canonical pose, held at its signing orientation (the database entry of that shape nearest
+    it: the asl anchors put both in every database), is rendered, tracked and matched."""
+    from collections import Counter
+
+    import h5py
+
+    from pipeline import synth
+    from runtime.glove import Glove
+    from runtime.rotations import rotvec_to_matrix
+    from runtime.tracker import Tracker
+    from runtime.video import open_source
+
+    glove = Glove.load(art.default_path(tiny_artifacts, "colorglove.glove"))
+    words = fb.training_words(1, np.random.default_rng(7))
+    assert sorted("".join(words)) == sorted("ABCDEFGHIJKLMNOPQRSTUVWXYZ")
+    kp, labels = fb.tracked_exemplars(tiny_config, tiny_artifacts, words, tmp_path / "training", backgrounds=("plain",))
+    assert kp.shape == (len(labels), 21, 3) and np.all(np.isfinite(kp))
+    assert set(labels) <= set(lib.ASL_LETTERS) - lib.MOTION_LETTERS | {"rest"} and "rest" in labels
+    library = fb.letter_library(glove.skeleton).with_exemplars(kp, labels)
+
+    with h5py.File(art.default_path(tiny_artifacts, "colorglove.database_poses"), "r") as f:
+        db = f["poses"][:]
+    static = [x for x in sorted(lib.ASL_LETTERS) if x not in lib.MOTION_LETTERS]
+    held = []
+    for letter in static:
+        same = np.flatnonzero(np.all(np.abs(db[:, 6:] - lib.ASL_LETTERS[letter]) < 1e-6, axis=1))
+        signing = rotvec_to_matrix(lib.asl_global_rotation(letter))
+        best = same[np.argmax(np.einsum("nij,ij->n", rotvec_to_matrix(db[same, 3:6]), signing))]
+        held += [db[best]] * 10
+    np.save(tmp_path / "letters.npy", np.stack(held))
+    clip = synth.run(tiny_config, tiny_artifacts, tmp_path / "letters", background="plain",
+                     poses_file=tmp_path / "letters.npy")
+    tracker = Tracker.from_artifacts(tiny_artifacts)
+    results = [tracker.process(frame) for _, _, frame in open_source(str(clip / "video.avi"))]
+    wrong = {}
+    for i, letter in enumerate(static):
+        votes = Counter(library.match(r.keypoints_mm).letter for r in results[10 * i:10 * i + 10] if r.found)
+        if not votes or votes.most_common(1)[0][0] != letter:
+            wrong[letter] = dict(votes)
+    assert set(wrong) <= TINY_DATABASE_MISSES, wrong

@@ -216,3 +216,47 @@ def test_library_round_trip(tmp_path, library):
     assert back.letters == library.letters
     np.testing.assert_allclose(back.descriptors, library.descriptors)
     assert list(back.group) == list(library.group)
+
+
+def _distorted_o(skeleton, rng, n):
+    """A tracker's consistent error: O seen with its fingers two-thirds of the way to E."""
+    shape = lib.ASL_LETTERS["O"] + 0.65 * (lib.ASL_LETTERS["E"] - lib.ASL_LETTERS["O"])
+    rot = rotvec_to_matrix(lib.asl_global_rotation("O"))
+    return np.stack([_noisy_keypoints(shape, rot, skeleton, rng) for _ in range(n)])
+
+
+def test_tracked_exemplars_teach_the_library_a_consistent_error(tmp_path, library, skeleton):
+    from runtime import artifacts as art
+    from runtime.fingerspell import SCHEMA
+
+    rng = np.random.default_rng(21)
+    seen_o = _distorted_o(skeleton, rng, 12)
+    assert library.match(seen_o[0]).letter != "O"  # the canonical shapes alone misread it
+    taught = library.with_exemplars(seen_o[:8], ["O"] * 8)
+    assert len(taught.exemplars) == 8 and set(taught.exemplar_of.tolist()) == {taught.letters.index("O")}
+    for kp in seen_o[8:]:  # unseen instances of the same error
+        assert taught.match(kp).letter == "O"
+    # the letters it was confused with keep their own shapes
+    rot = rotvec_to_matrix(lib.asl_global_rotation("E"))
+    assert taught.match(_noisy_keypoints(lib.ASL_LETTERS["E"], rot, skeleton, rng, angle_deg=1.0)).letter == "E"
+    # the exemplars survive letters.h5
+    path = art.write_artifact(tmp_path / "letters.h5", SCHEMA, config={}, datasets=taught.datasets())
+    back = LetterLibrary.load(path)
+    np.testing.assert_allclose(back.exemplars, taught.exemplars)
+    assert back.match(seen_o[9]).letter == "O"
+    with pytest.raises(InputError, match="not letters of the library"):
+        library.with_exemplars(seen_o[:1], ["?"])
+    with pytest.raises(InputError, match="labels"):
+        library.with_exemplars(seen_o[:2], ["O"])
+
+
+def test_a_motion_trace_counts_frames_whose_shape_is_near_but_not_a_clear_vote(library, skeleton):
+    """J and Z look at the nearest shape, not at the confident votes: a Z drawn with a shape
+    that never makes a clear vote still registers as Z (and nothing else does)."""
+    rng = np.random.default_rng(4)
+    for word in ("Z", "J"):
+        poses, _ = fb.word_motion(word, FPS, rng, skeleton.rest_keypoints, skeleton=skeleton)
+        noisy = list(fb.noisy_poses(poses, rng, 3.0))
+        strict = FingerSpeller(library, min_margin_mm=1e3)  # no frame can vote
+        assert all(strict.classify(strict.library.keypoints_of(q)[0])[0] is None for q in noisy)
+        assert transcribe(noisy, library, fps=FPS, min_margin_mm=1e3)[0] == word
