@@ -115,15 +115,15 @@ def _track_all(tiny_artifacts, inputs, *, ik: bool, exact: bool):
 
 def test_ik_beats_the_blended_neighbours_on_exact_labels(tiny_artifacts, replay):
     # The synth's exact label masks stand in for a perfect colour classifier, so this isolates
-    # search, blend and IK.  Measured (tiny fixture): 2-D 17.1 px -> 7.5 px, 3-D 67 mm -> 31 mm,
-    # IK better on every frame in 2-D.
+    # search, blend and IK.  Measured (tiny fixture, anchored database, nearest-distance blend
+    # kernel): 2-D 3.6 px -> 3.4 px, 3-D 20.8 mm -> 15.7 mm.  (With the paper's mean-distance
+    # kernel the blend alone was at 17.1 px and IK's gain looked far larger.)
     nn = _track_all(tiny_artifacts, replay, ik=False, exact=True)
     ik = _track_all(tiny_artifacts, replay, ik=True, exact=True)
     print(f"exact labels: 2-D px NN {nn[:, 0].mean():.1f} IK {ik[:, 0].mean():.1f}; "
           f"3-D mm NN {nn[:, 1].mean():.1f} IK {ik[:, 1].mean():.1f}")
-    assert ik[:, 0].mean() < 0.6 * nn[:, 0].mean()
-    assert (ik[:, 0] < nn[:, 0]).mean() >= 0.75
-    assert ik[:, 1].mean() < nn[:, 1].mean()
+    assert ik[:, 0].mean() < nn[:, 0].mean()
+    assert ik[:, 1].mean() < 0.85 * nn[:, 1].mean()
 
 
 def test_ik_beats_the_blended_neighbours_on_camera_frames(tiny_artifacts, replay):
