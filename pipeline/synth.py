@@ -20,6 +20,7 @@ background, averaged (motion blur), and given signal-dependent sensor noise.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -114,8 +115,17 @@ def run(
                    "cx": camera.cx, "cy": camera.cy},
         "glove_hash": art.read_content_hash(glove_path),
     }
+    if poses_file is not None:
+        if not Path(poses_file).exists():
+            raise InputError(f"pose file {poses_file} does not exist")
+        # A replayed clip is current for the same pose file content; its length is the
+        # sequence's (known once loaded), so it is left out of the comparison.
+        meta["poses_sha256"] = hashlib.sha256(Path(poses_file).read_bytes()).hexdigest()
     if (out / "meta.json").exists() and not overwrite:
-        if json.loads((out / "meta.json").read_text()) == meta:
+        old = json.loads((out / "meta.json").read_text())
+        if poses_file is not None:
+            old["frames"] = meta["frames"]
+        if old == meta:
             log.info("%s is current; skipping (use --overwrite to rebuild)", out)
             return out
     rng = np.random.default_rng(seed)

@@ -146,3 +146,26 @@ def test_every_motion_stays_in_limits_and_in_frame(motion, tiny_config, tiny_art
     camera = synth.camera_for(tiny_config)
     px = np.stack([camera.project(forward_kinematics(x, glove.skeleton)) for x in q])
     assert _in_image(px, w, h).mean() >= MIN_IN_FRAME
+
+
+def test_a_replayed_pose_file_is_current_until_its_content_changes(tiny_config, tiny_artifacts, tmp_path):
+    """Clips replayed from a pose file are reused (the letter library and the finger-spelling
+    bench replay dozens): current for the same file content, rendered again when it changes."""
+    from pipeline import synth
+    from runtime.glove import Glove
+    from runtime.hand import N_DOF
+
+    glove = Glove.load(tiny_artifacts / "glove.h5")
+    q = np.zeros((4, N_DOF))
+    q[:, 2] = 550.0
+    q[:, 3:6] = [np.pi, 0.0, 0.0]  # palm to the camera, fingers up
+    q[:, 0:3] -= glove.rest_keypoints[[0, 5, 9, 13, 17]].mean(axis=0) * [1, -1, -1]
+    np.save(tmp_path / "held.npy", q)
+    clip = synth.run(tiny_config, tiny_artifacts, tmp_path / "held", poses_file=tmp_path / "held.npy")
+    assert json.loads((clip / "meta.json").read_text())["frames"] == 4
+    stamp = (clip / "video.avi").stat().st_mtime_ns
+    synth.run(tiny_config, tiny_artifacts, tmp_path / "held", poses_file=tmp_path / "held.npy")
+    assert (clip / "video.avi").stat().st_mtime_ns == stamp  # current: skipped
+    np.save(tmp_path / "held.npy", q[:3])
+    synth.run(tiny_config, tiny_artifacts, tmp_path / "held", poses_file=tmp_path / "held.npy")
+    assert json.loads((clip / "meta.json").read_text())["frames"] == 3
