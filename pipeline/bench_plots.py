@@ -283,7 +283,9 @@ def write_markdown(r: dict, path: Path) -> Path:
               f"**{_f(fs.get('letter_accuracy'), '.3f')}** (1 - (S + D + I) / N: {fs.get('substitutions')} substitutions, "
               f"{fs.get('deletions')} deletions, {fs.get('insertions')} insertions; target >= 0.90); "
               f"{fs.get('words_correct')} of {fs.get('n_words')} words exactly right.  With the canonical "
-              f"shapes alone (no tracked exemplars): {_f(fs.get('letter_accuracy_canonical_only'), '.3f')}.", "",
+              f"shapes alone (no tracked exemplars): {_f(fs.get('letter_accuracy_canonical_only'), '.3f')}.  By background: "
+              + ", ".join(f"{bg} {_f(v.get('letter_accuracy'), '.3f')} ({v.get('words_correct')}/{v.get('n_words')} words)"
+                          for bg, v in sorted(fs.get("by_background", {}).items())) + ".", "",
               "| letters the paper failed on | " + " | ".join(fs.get("hard_letters", {})) + " |",
               "|---|" + "---|" * len(fs.get("hard_letters", {})),
               "| per-letter accuracy | " + " | ".join(_f(v, '.2f') for v in fs.get("hard_letters", {}).values()) + " |", "",
