@@ -557,7 +557,7 @@ def run_bench(
     report = score(pairs)
     report["n_exemplars"] = int(len(library.exemplars))
     report["by_background"] = {}
-    for bg in {r["background"] for r in rows}:
+    for bg in sorted({r["background"] for r in rows}):
         part = score([(r["word"], r["text"]) for r in rows if r["background"] == bg])
         report["by_background"][bg] = {k: part[k] for k in ("letter_accuracy", "words_correct", "n_words", "per_letter")}
     report["letter_accuracy_canonical_only"] = (score(pairs_canonical)["letter_accuracy"] if canonical is not None

@@ -175,7 +175,7 @@ def anchor_configs(configs: np.ndarray, sources: Sequence[str], anchors: str) ->
     from pipeline import pose_library as lib
 
     named = [(f"asl:{x}", lib.ASL_LETTERS[x]) for x in sorted(lib.ASL_LETTERS)] + [("gesture:rest", lib.GESTURES["rest"])]
-    src = np.asarray([x.decode() if isinstance(x, bytes) else str(x) for x in sources])
+    src = np.asarray(sources, dtype=str)  # the artifact reader already decodes stored strings
     out = []
     for name, shape in named:
         hit = np.flatnonzero((src == name) & np.all(np.abs(configs - shape) < 1e-6, axis=1))
@@ -306,8 +306,6 @@ def run(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
         folder = Path(artifacts)
         dispersion_plot(dispersion, folder / "dispersion.png")
         pick = np.linspace(0, len(chosen) - 1, min(40, len(chosen))).astype(int)
-        with art.open_artifact(p.inputs["collection"], "colorglove.pose_collection") as a:
-            sources = a["source"]
         pose_contact_sheet(glove, configs[chosen[pick]], folder / "selected_configurations.png",
                            titles=[f"#{i} {sources[chosen[i]]}" for i in pick])
     except ImportError:

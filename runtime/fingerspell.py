@@ -201,13 +201,19 @@ def hand_local_keypoints(keypoints: np.ndarray, size_mm: float | None = None) ->
     the middle MCP, +x to the index side).  With ``size_mm`` the result is
     scaled so that the mean wrist-to-MCP distance equals it.
     """
+    return _local_and_rotations(keypoints, size_mm)[0]
+
+
+def _local_and_rotations(keypoints: np.ndarray, size_mm: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """``hand_local_keypoints`` and the hand-to-camera rotations ``(T, 3, 3)`` of the same palm
+    frames (matching needs both; the frames are estimated once)."""
     kp, _ = _as_keypoints(keypoints)
     T = hand_frames(kp)
     local = np.einsum("tji,tkj->tki", T[:, :3, :3], kp - T[:, None, :3, 3])
     if size_mm is not None:
         size = np.linalg.norm(local[:, list(_SIZE_KEYPOINTS)], axis=-1).mean(axis=1)
         local = local * (size_mm / np.maximum(size, 1e-6))[:, None, None]
-    return local
+    return local, T[:, :3, :3]
 
 
 def _descriptor(local: np.ndarray) -> np.ndarray:
@@ -267,6 +273,7 @@ class LetterLibrary:
     size_mm: float = field(init=False)
     descriptors: np.ndarray = field(init=False, repr=False)
     exemplar_descriptors: np.ndarray = field(init=False, repr=False)
+    _exemplar_runs: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)
     group: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -298,8 +305,14 @@ class LetterLibrary:
             raise InputError(f"exemplar_of must index the {n} letters, got values in [{of.min()}, {of.max()}]")
         if not np.all(np.isfinite(ex)):
             raise InputError("exemplars hold NaN or infinite values")
+        # Kept sorted by letter (stable): the nearest exemplar of every letter is then one
+        # np.minimum.reduceat over contiguous runs, not a mask per letter per frame.
+        order = np.argsort(of, kind="stable")
+        ex, of = ex[order], of[order]
+        starts = np.flatnonzero(np.r_[True, of[1:] != of[:-1]]) if of.size else np.zeros(0, dtype=np.int64)
         object.__setattr__(self, "exemplars", ex)
         object.__setattr__(self, "exemplar_of", of)
+        object.__setattr__(self, "_exemplar_runs", (starts, of[starts]))
         object.__setattr__(self, "exemplar_descriptors", _descriptor(ex) if len(ex) else np.zeros((0, desc.shape[1])))
         # Twin groups: connected components of "closer than TWIN_MM".
         d = self._pairwise(desc, desc)
@@ -384,9 +397,9 @@ class LetterLibrary:
         """Descriptors (T, D) -> (T, N) mm: to each letter's canonical shape or its nearest exemplar."""
         d = self._pairwise(desc, self.descriptors)
         if len(self.exemplar_descriptors):
-            de = self._pairwise(desc, self.exemplar_descriptors)
-            for i in np.unique(self.exemplar_of):
-                np.minimum(d[:, i], de[:, self.exemplar_of == i].min(axis=1), out=d[:, i])
+            starts, letters = self._exemplar_runs
+            nearest = np.minimum.reduceat(self._pairwise(desc, self.exemplar_descriptors), starts, axis=1)
+            d[:, letters] = np.minimum(d[:, letters], nearest)
         return d
 
     # -- matching -----------------------------------------------------------
@@ -423,7 +436,7 @@ class LetterLibrary:
     def match_many(self, observation: np.ndarray) -> list[LetterMatch]:
         """``match`` for a batch: poses (T, 26) or keypoints (T, 21, 3)."""
         kp = self.keypoints_of(observation)
-        return self.match_local(hand_local_keypoints(kp, self.size_mm), hand_frames(kp)[:, :3, :3])
+        return self.match_local(*_local_and_rotations(kp, self.size_mm))
 
     def match_local(self, local: np.ndarray, rotations: np.ndarray) -> list[LetterMatch]:
         """``match`` of hand-frame keypoints ``(T, 21, 3)`` at the library's size
@@ -603,10 +616,11 @@ class FingerSpeller:
         close and clear.  The shape compared is the mean hand-frame shape of this frame and the
         ``smooth - 1`` before it (when the hand was seen in all of them)."""
         kp = self.library.keypoints_of(keypoints)
-        local = hand_local_keypoints(kp, self.library.size_mm)[0]
+        local, rotation = _local_and_rotations(kp, self.library.size_mm)
+        local = local[0]
         self._recent_local.append(local)
         shape = np.mean(np.stack(self._recent_local), axis=0)
-        m = self.library.match_local(shape[None], hand_frames(kp)[:, :3, :3])[0]
+        m = self.library.match_local(shape[None], rotation)[0]
         ok = (is_letter(m.letter) and m.distance <= self.accept_mm and m.margin >= self.min_margin_mm
               and m.margin >= self.margin_fraction * m.distance)
         return (m.letter if ok else None), m
