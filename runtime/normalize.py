@@ -440,11 +440,22 @@ CLUTTER_MIN_COLORS = 3
 CLUTTER_WINDOW_PX = 36
 CLUTTER_SCALE = 4
 CLUTTER_MAX_GROWTH = 1.5
+#: Glove pixels further than CLUTTER_REACH * h (h: the located window's half side) from
+#: the hand's many-coloured pixels are not the hand's.  A one-coloured fingertip lies
+#: within it; most of a glove-coloured poster the hand is held against does not.
+CLUTTER_REACH = 0.35
+#: A one-coloured connected region holding more than CLUTTER_MAX_PATCH of the hand
+#: region's glove pixels is clutter: in the true labels of the finger-spelling training
+#: clips and the medley clip, no glove patch holds more than 26% of its hand's pixels.
+#: Both values were chosen on those training clips (``letter-library``), never on the
+#: benchmark's words.
+CLUTTER_MAX_PATCH = 0.3
+
+_BRIDGE = np.ones((3, 3), np.uint8)
 
 
-def multicolour_mask(labels: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 labels keeping only glove pixels with CLUTTER_MIN_COLORS colours nearby."""
-    _check_labels(labels)
+def _multicolour_small(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(labels at 1/CLUTTER_SCALE, uint8 mask of its many-coloured glove pixels), both (h, w)."""
     small = labels[::CLUTTER_SCALE, ::CLUTTER_SCALE]
     k = max(1, CLUTTER_WINDOW_PX // CLUTTER_SCALE) | 1
     count = np.zeros(small.shape, np.uint8)
@@ -453,27 +464,78 @@ def multicolour_mask(labels: np.ndarray) -> np.ndarray:
         if present[c]:
             near = cv2.boxFilter((small == c).astype(np.uint8), -1, (k, k), normalize=False)
             count += (near > 0).astype(np.uint8)
-    keep = ((count >= CLUTTER_MIN_COLORS) & (small > 0)).astype(np.uint8)
-    keep = np.repeat(np.repeat(keep, CLUTTER_SCALE, axis=0), CLUTTER_SCALE, axis=1)[: labels.shape[0], : labels.shape[1]]
-    return labels * keep
+    return small, ((count >= CLUTTER_MIN_COLORS) & (small > 0)).astype(np.uint8)
+
+
+def _full_size(mask_small: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A 1/CLUTTER_SCALE mask replicated back to ``shape`` (uint8 0/1)."""
+    full = np.repeat(np.repeat(mask_small, CLUTTER_SCALE, axis=0), CLUTTER_SCALE, axis=1)
+    return full[: shape[0], : shape[1]]
+
+
+def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
+    """(h, w) bool: one-coloured 8-connected regions of ``small`` with more than max_area pixels."""
+    large = np.zeros(small.shape, bool)
+    for c in range(1, N_LABELS):
+        mask = (small == c).astype(np.uint8)
+        if cv2.countNonZero(mask) <= max_area:
+            continue
+        n, regions, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        ids = np.nonzero(stats[1:, cv2.CC_STAT_AREA] > max_area)[0] + 1
+        if ids.size:
+            large |= np.isin(regions, ids)
+    return large
+
+
+def multicolour_mask(labels: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 labels keeping only glove pixels with CLUTTER_MIN_COLORS colours nearby."""
+    _check_labels(labels)
+    _, keep = _multicolour_small(labels)
+    return labels * _full_size(keep, labels.shape)
 
 
 def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
                 bandwidth_factor: float = BANDWIDTH_FACTOR, size: int = TINY_SIZE) -> Crop | None:
     """``mean_shift_crop`` that ignores glove-coloured clutter (camera frames).
 
-    First the hand is located by mean-shift over the many-coloured glove
-    pixels only (``multicolour_mask``); then the same mean-shift over all
-    glove pixels starts from that window, its half side capped at
-    CLUTTER_MAX_GROWTH times it, so fingertips (often one colour) are kept
-    while a large one-coloured distractor beside the hand cannot pull the
-    window open.  On a clean image it converges to ``mean_shift_crop``'s crop.
+    All at 1/CLUTTER_SCALE resolution:
+    1. The hand is the connected glove region (gaps of one pixel bridged)
+       holding the most many-coloured pixels (``multicolour_mask``); other
+       regions, however many-coloured, are clutter elsewhere in the scene.
+    2. It is located by mean-shift over that region's many-coloured pixels.
+    3. The final mean-shift, over the region's glove pixels, starts from that
+       window with its half side capped at CLUTTER_MAX_GROWTH times it, and
+       drops pixels further than CLUTTER_REACH * h from the many-coloured
+       core and one-coloured regions larger than any glove patch
+       (CLUTTER_MAX_PATCH).  So fingertips, often one colour, are kept, while
+       a poster touching the hand, or one beside it, cannot pull the window
+       open.
+    On a clean image it gives ``mean_shift_crop``'s crop, up to pixels the
+    reach excludes.
     """
-    located = mean_shift_crop(multicolour_mask(labels), min_pixels=min_pixels,
-                              bandwidth_factor=bandwidth_factor, size=size)
+    _check_labels(labels)
+    small, multi = _multicolour_small(labels)
+    glove = (small > 0).astype(np.uint8)
+    n_regions, regions = cv2.connectedComponents(cv2.dilate(glove, _BRIDGE), connectivity=8)
+    votes = np.bincount(regions[multi > 0], minlength=n_regions)
+    votes[0] = 0
+    if n_regions <= 1 or votes.max() == 0:
+        return None
+    hand = regions == int(np.argmax(votes))
+    core = (multi > 0) & hand
+    # Dilating by one small pixel before upsampling keeps the full-resolution edge
+    # pixels a replicated 1/4-scale mask would cut off.
+    located = mean_shift_crop(labels * _full_size(cv2.dilate(core.astype(np.uint8), _BRIDGE), labels.shape),
+                              min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size)
     if located is None:
         return None
-    return mean_shift_crop(labels, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size,
+    reach = max(1, int(round(CLUTTER_REACH * located.half_size / CLUTTER_SCALE)))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    near = cv2.dilate(core.astype(np.uint8), disc) > 0
+    patch_limit = CLUTTER_MAX_PATCH * np.count_nonzero(hand & (glove > 0))
+    keep = (hand & near & ~_large_one_coloured(small, patch_limit)).astype(np.uint8)
+    keep = _full_size(cv2.dilate(keep, _BRIDGE), labels.shape)
+    return mean_shift_crop(labels * keep, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size,
                            start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
 
 

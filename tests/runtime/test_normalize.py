@@ -331,7 +331,8 @@ def test_frame_to_tiny_matches_true_labels(half):
     normalized, labels = frame_to_tiny(frame, table, half_resolution=half)
     assert labels.shape == (480, 640) and labels.dtype == np.uint8
     assert (labels == truth).mean() > 0.98
-    expected = normalize_labels(truth)
+    # the same (robust) crop of the true labels: this checks filtering and classification
+    expected = normalize_labels(truth, robust=True)
     assert (normalized.tiny == expected.tiny).mean() > 0.95
     assert abs(normalized.crop.cx - expected.crop.cx) < 2.0
     none, labels = frame_to_tiny(np.full((480, 640, 3), 128, np.uint8), table)
@@ -361,3 +362,48 @@ def test_robust_crop_ignores_a_large_one_coloured_distractor():
     clean[60:260, 420:620] = 0
     a, b = mean_shift_crop(clean), robust_crop(clean)
     assert abs(a.cx - b.cx) < 0.5 and abs(a.cy - b.cy) < 0.5 and abs(a.half_size - b.half_size) < 0.5
+
+
+def _patch_hand(labels: np.ndarray, rng: np.random.Generator, x0: int = 140, y0: int = 180) -> None:
+    """A 120 px square 'hand' of 20 px patches in random glove colours, top-left at (x0, y0)."""
+    for y in range(y0, y0 + 120, 20):
+        for x in range(x0, x0 + 120, 20):
+            labels[y : y + 20, x : x + 20] = rng.integers(1, 11)
+
+
+def test_robust_crop_ignores_a_poster_the_hand_touches():
+    """A one-coloured poster larger than any patch, touching the hand's edge, is dropped whole."""
+    from runtime.normalize import mean_shift_crop, robust_crop
+
+    labels = np.zeros((480, 640), np.uint8)
+    _patch_hand(labels, np.random.default_rng(1))  # centre (200, 240)
+    hand_only = mean_shift_crop(labels)
+    labels[120:360, 260:460] = np.where(labels[120:360, 260:460] == 0, 3, labels[120:360, 260:460])
+    crop = robust_crop(labels)
+    assert abs(crop.cx - hand_only.cx) < 8 and abs(crop.cy - hand_only.cy) < 8
+    assert abs(crop.half_size / hand_only.half_size - 1) < 0.1
+
+
+def test_robust_crop_picks_the_hand_over_smaller_many_coloured_clutter():
+    """Stripes of three glove colours far from the hand (a printed poster) are another region: ignored."""
+    from runtime.normalize import mean_shift_crop, robust_crop
+
+    labels = np.zeros((480, 640), np.uint8)
+    _patch_hand(labels, np.random.default_rng(2))
+    hand_only = mean_shift_crop(labels)
+    for i, y in enumerate(range(60, 120, 6)):
+        labels[y : y + 6, 480:560] = (4, 7, 9)[i % 3]
+    crop = robust_crop(labels)
+    assert abs(crop.cx - hand_only.cx) < 3 and abs(crop.cy - hand_only.cy) < 3
+    assert abs(crop.half_size / hand_only.half_size - 1) < 0.05
+
+
+def test_robust_crop_keeps_a_one_coloured_fingertip():
+    """A finger of one colour sticking 30 px out of the hand is the hand's: the crop matches the plain one."""
+    from runtime.normalize import mean_shift_crop, robust_crop
+
+    labels = np.zeros((480, 640), np.uint8)
+    _patch_hand(labels, np.random.default_rng(3))
+    labels[150:180, 190:205] = 6
+    plain, robust = mean_shift_crop(labels), robust_crop(labels)
+    assert abs(plain.cy - robust.cy) < 1.0 and abs(plain.half_size - robust.half_size) < 1.0
