@@ -31,6 +31,7 @@ counts as right in ``per_letter`` when it is aligned to itself.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -572,6 +573,17 @@ def run_bench(
     return report
 
 
+def _tracker_code_hash() -> str:
+    """sha256 of the runtime package's sources: a tracked clip is stale once the code that
+    tracked it changes, not only its artifacts (a new crop rule changes every frame)."""
+    import runtime
+
+    digest = hashlib.sha256()
+    for source in sorted(Path(runtime.__file__).parent.glob("*.py")):
+        digest.update(source.name.encode() + b"\0" + source.read_bytes())
+    return digest.hexdigest()
+
+
 def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overwrite, seed_name=None) -> list:
     """Render (``pipeline.synth``) and track one signed word; returns per frame the tracked
     keypoints (21, 3) mm or None.  The tracked keypoints are kept in the clip folder
@@ -588,7 +600,7 @@ def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overw
     cache = clip / "tracked.npz"
     hashes = [art.read_content_hash(art.default_path(artifacts, schema)) for schema in _TRACKER_INPUTS.values()
               if art.default_path(artifacts, schema).exists()]
-    stamp = f"{':'.join(hashes)}:{cfg.section('track')}:{(clip / 'meta.json').read_text()}"
+    stamp = f"{':'.join(hashes)}:{_tracker_code_hash()}:{cfg.section('track')}:{(clip / 'meta.json').read_text()}"
     if cache.exists() and not overwrite:
         with np.load(cache) as z:
             if str(z["stamp"]) == stamp:
