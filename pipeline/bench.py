@@ -76,7 +76,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,6 +85,7 @@ from typing import Any
 import numpy as np
 
 from runtime.config import Config, seed_for
+from runtime.errors import InputError
 
 log = logging.getLogger("colorglove")
 
@@ -270,7 +271,7 @@ def empty_report(cfg: Config) -> dict:
         "build": {"seconds": {}, "peak_mb": {}}, "coverage": [],
         "retrieval": {k: None for k in ("bits", "mean_rank", "std_rank", "recall_at_300", "lookup_ms",
                                         "bruteforce_ms", "speedup")},
-        "tracking": {},
+        "tracking": {}, "crop": {},
         "timing": {k: None for k in ("frame_ms_median", "frame_ms_p95", "pipelined_fps",
                                      "pipelined_latency_ms")} | {"stage_ms": {}},
         "memory": {"runtime_rss_mb": None}, "rendering": {}, "fingerspelling": {"letter_accuracy": None},
@@ -291,7 +292,8 @@ def _run_section(name: str, fn: Callable[[Context], None], ctx: Context) -> None
         ctx.report["sections"].setdefault(name, {})["traceback"] = traceback.format_exc(limit=8)
         log.error("bench: %s failed: %s", name, exc)
     dt = time.perf_counter() - t0
-    ctx.report["sections"].setdefault(name, {}).update(seconds=dt, ok=ok)
+    commit, dirty = git_commit()
+    ctx.report["sections"].setdefault(name, {}).update(seconds=dt, ok=ok, git_commit=commit, git_dirty=dirty)
     log.info("bench: %s took %.1f s", name, dt)
 
 
@@ -974,15 +976,19 @@ def stb_clip(ctx: Context) -> Path | None:
 
 
 def section_tracking(ctx: Context) -> None:
-    """Figure 11 and errors against ground truth on every motion, cluttered runs and STB."""
+    """Figure 11 and errors against ground truth on every motion, cluttered runs and STB; how
+    well each clip's camera-frame crop agrees with its true labels' (``report["crop"]``)."""
     from pipeline import bench_plots
+    from pipeline.evaluate import crop_agreement
     from pipeline.motions import MOTIONS
 
     tr = ctx.report["tracking"]
     runs = [(m, "plain") for m in MOTIONS] + [(m, "cluttered") for m in ctx.sizes.cluttered]
     for motion, bg in runs:
         name = motion if bg == "plain" else f"{motion}-{bg}"
-        tr[name] = evaluate_clip_all(ctx, _clip(ctx, motion, bg))
+        clip = _clip(ctx, motion, bg)
+        tr[name] = evaluate_clip_all(ctx, clip)
+        ctx.report["crop"][name] = crop_agreement([clip], _tracker(ctx).table)
     clip = stb_clip(ctx)
     if clip is None:
         tr["stb"] = None
@@ -1057,6 +1063,11 @@ def section_fingerspelling(ctx: Context) -> None:
     fs.update({k: v for k, v in res.items() if k not in ("words", "confusion")})
     fs["letter_accuracy"] = res.get("letter_accuracy")
     fs["details"] = "fingerspelling/fingerspelling.json, fingerspelling/confusion.png"
+    from pipeline.evaluate import crop_agreement
+
+    clips = ctx.out / "fingerspelling" / "clips"
+    fs["crop"] = {bg: crop_agreement(sorted(clips.glob(f"*-{bg}")), _tracker(ctx).table)
+                  for bg in (quick if ctx.quick else full)["backgrounds"]}
 
 
 # --------------------------------------------------------------------------- the bench
@@ -1072,30 +1083,64 @@ SECTIONS: tuple[tuple[str, Callable[[Context], None]], ...] = (
 )
 
 
-def run_bench(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False) -> dict:
+def _previous_report(out: Path, cfg: Config, quick: bool) -> dict:
+    """The report in ``out`` that ``--only`` updates; refused unless it is this bench's (schema, preset, quick)."""
+    path = out / "report.json"
+    if not path.is_file():
+        raise InputError(f"{path} does not exist: --only re-runs sections of an earlier full bench; run it without --only first")
+    r = json.loads(path.read_text())
+    if r.get("schema") != SCHEMA or r.get("schema_version") != SCHEMA_VERSION:
+        raise InputError(f"{path} is a {r.get('schema')} version {r.get('schema_version')} report, not "
+                         f"{SCHEMA} version {SCHEMA_VERSION}: run the whole bench again without --only")
+    if r.get("preset") != cfg.preset or bool(r.get("quick")) != quick:
+        raise InputError(f"{path} was measured for preset {r.get('preset')!r}{' (quick)' if r.get('quick') else ''}, "
+                         f"not {cfg.preset!r}{' (quick)' if quick else ''}: use another --out or drop --only")
+    if json.loads(json.dumps(_clean(cfg.to_dict()))) != r.get("config"):
+        raise InputError(f"{path} was measured with another configuration: its figures and new ones would not "
+                         "compare; run the whole bench again without --only")
+    return empty_report(cfg) | {k: v for k, v in r.items() if k not in ("git_commit", "git_dirty", "machine")} | {
+        "git_commit": r.get("git_commit"), "git_dirty": r.get("git_dirty"), "machine": r.get("machine")}
+
+
+def run_bench(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False,
+              only: Sequence[str] | None = None) -> dict:
     """Build (or verify) the database, measure every section, write DIR/report.md and DIR/report.json.
 
     artifacts: the artifacts folder (default ``DIR/artifacts``); stages that
     are current there are skipped.  quick: fewer held-out poses, shorter
-    clips, one cluttered run (minutes on the small preset).  Returns the
-    report as written to JSON (nested dicts, NaN as None).
+    clips, one cluttered run (minutes on the small preset).  only: re-run
+    just these sections (names of ``SECTIONS``) and update the report
+    already in DIR, keeping the others' figures; each section records the
+    commit it was measured at.  Returns the report as written to JSON
+    (nested dicts, NaN as None).
     """
     out = Path(out_dir)
+    names = [n for n, _ in SECTIONS]
+    if only is not None:
+        unknown = sorted(set(only) - set(names))
+        if unknown or not only:
+            raise InputError(f"unknown bench section(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(names)}")
     out.mkdir(parents=True, exist_ok=True)
+    report = _previous_report(out, cfg, quick) if only is not None else empty_report(cfg)
     ctx = Context(cfg=cfg, out=out, artifacts=Path(artifacts) if artifacts is not None else out / "artifacts",
-                  quick=quick, sizes=BenchSizes.for_run(cfg, quick), report=empty_report(cfg))
+                  quick=quick, sizes=BenchSizes.for_run(cfg, quick), report=report)
     ctx.report["quick"] = quick
     ctx.report["artifacts"] = str(ctx.artifacts)
     t0 = time.perf_counter()
     for name, fn in SECTIONS:
+        if only is not None and name not in only:
+            continue
+        ctx.report["errors"].pop(name, None)
         _run_section(name, fn, ctx)
         if name == "build" and not ctx.report["sections"]["build"]["ok"] and not ctx.report["build"]["seconds"]:
             if not (ctx.artifacts / "database.h5").exists():
                 break  # nothing to measure without a database
     if "db" in ctx.cache:
         ctx.report["database_size"] = int(len(ctx.cache["db"]["tiny"]))
-    ctx.report["total_seconds"] = time.perf_counter() - t0
-    ctx.report["plots"] = [Path(p).name for p in ctx.plots if p]
+    if only is None:
+        ctx.report["total_seconds"] = time.perf_counter() - t0
+    ctx.report["plots"] = sorted(set(ctx.report["plots"]) | {Path(p).name for p in ctx.plots if p}) if only is not None \
+        else [Path(p).name for p in ctx.plots if p]
     report = _clean(ctx.report)
     (out / "report.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     from pipeline.bench_plots import write_markdown

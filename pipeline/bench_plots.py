@@ -180,6 +180,11 @@ def write_markdown(r: dict, path: Path) -> Path:
           f"Date {m['date']}; commit `{r['git_commit']}`{' (with uncommitted changes)' if r.get('git_dirty') else ''}.  ",
           f"Database {r['database_size']:,} entries, {r['code_bits']}-bit codes; bench took "
           f"{_f(r.get('total_seconds'), '.0f')} s.", ""]
+    later = {k: v for k, v in r["sections"].items() if v.get("git_commit") and v.get("git_commit") != r["git_commit"]}
+    if later:
+        L += ["Re-run later (`colorglove bench --only`): " + ", ".join(
+            f"{k} at `{v['git_commit']}`{' (with uncommitted changes)' if v.get('git_dirty') else ''}"
+            for k, v in later.items()) + ".", ""]
     if r["errors"]:
         L += ["**Sections that failed:**", ""] + [f"- {k}: `{v}`" for k, v in r["errors"].items()] + [""]
 
@@ -245,6 +250,18 @@ def write_markdown(r: dict, path: Path) -> Path:
                      f"{_f(x.get('depth_mm'))} | {_f(x.get('jitter_mm'))} | {_f(x.get('reprojection'), '.2f')} | "
                      f"{_f(x.get('found_rate'), '.2f')} |")
     L += ["", "![figure 11](figure11.png)", "", "![errors against truth](tracking_truth.png)", ""]
+    if r.get("crop"):
+        L += ["Crop against the true labels' crop (every 5th frame): *off* when the centre is more than "
+              "0.25 of the true half side away or the size differs by more than 25%.", "",
+              "| clip | frames | crop off | centre error median / p90 (of half side) | abs log size ratio median / p90 |",
+              "|---|---|---|---|---|"]
+        crops = list(r["crop"].items()) + [(f"finger spelling, {bg}", v)
+                                           for bg, v in (r.get("fingerspelling", {}).get("crop") or {}).items()]
+        for name, c in crops:
+            L.append(f"| {name} | {c.get('frames')} | {_f(c.get('off_rate'), '.3f')} | "
+                     f"{_f(c.get('centre_error_median'), '.3f')} / {_f(c.get('centre_error_p90'), '.3f')} | "
+                     f"{_f(c.get('size_error_median'), '.3f')} / {_f(c.get('size_error_p90'), '.3f')} |")
+        L.append("")
 
     L += ["## Timing", "", "| stage | median ms | p95 ms | paper ms |", "|---|---|---|---|"]
     for s, v in tm.get("stage_ms", {}).items():

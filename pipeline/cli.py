@@ -286,11 +286,13 @@ def bench_cmd(
     quick: Annotated[bool, typer.Option("--quick", help="fewer poses, shorter clips: minutes")] = False,
     artifacts: Annotated[Path | None, typer.Option("--artifacts", "-a", help="built artifacts (default OUT/artifacts; current stages are skipped)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None,
+    only: Annotated[list[str] | None, typer.Option("--only", help="re-run only this section (repeatable: build, "
+                    "coverage, retrieval, tracking, rendering, timing, fingerspelling) and update OUT's report")] = None,
 ) -> None:
     """Build the preset's database, measure everything and write OUT/report.md and OUT/report.json."""
     from pipeline.bench import run_bench
 
-    r = run_bench(_cfg(config, set_), out, artifacts=artifacts, quick=quick)
+    r = run_bench(_cfg(config, set_), out, artifacts=artifacts, quick=quick, only=only)
     failed = r.get("errors") or {}
     typer.echo(f"{out / 'report.md'}" + (f" ({len(failed)} sections failed: {', '.join(failed)})" if failed else ""))
 

@@ -111,3 +111,50 @@ def evaluate_clip(artifacts: Path | str, clip: Path | str, variants=("nn", "ik",
         base.ik, base.smooth = VARIANTS[v]["ik"], VARIANTS[v]["smooth"]
         out[v] = clip_metrics(track_clip(base, clip, max_frames=max_frames), truth)
     return out
+
+
+#: A camera-frame crop is *off* when its centre is further than CROP_OFF_CENTRE of the true
+#: crop's half side from the true centre, or its size differs from it by more than a factor
+#: CROP_OFF_SIZE: the tiny image then shows a hand the database never holds at that place or
+#: scale, whatever the search does.
+CROP_OFF_CENTRE = 0.25
+CROP_OFF_SIZE = 1.25
+
+
+def crop_agreement(clips: list[Path], table, *, step: int = 5) -> dict:
+    """How well the crop of camera frames matches the crop of the true labels (``runtime.normalize``).
+
+    clips: synth clip folders (``video.avi`` and ``labels/``); every ``step``-th frame is used.
+    table: the ``ColorTable`` the tracker classifies with.
+    Returns ``frames``, ``off_rate`` (no crop at all counts as off), and the median and 90th
+    percentile of the centre error (fraction of the true half side) and of |log size ratio|.
+    """
+    from pipeline.calibrate_colors import read_label_png
+    from runtime.normalize import frame_to_tiny, mean_shift_crop
+
+    centre, size, off = [], [], []
+    for clip in clips:
+        clip = Path(clip)
+        for i, _, frame in open_source(str(clip / "video.avi")):
+            if i % step:
+                continue
+            truth = mean_shift_crop(read_label_png(clip / "labels" / f"{i:06d}.png"))
+            if truth is None:
+                continue  # no hand in view: nothing to agree with
+            normalized, _ = frame_to_tiny(frame, table)
+            if normalized is None:
+                off.append(True)
+                continue
+            crop = normalized.crop
+            c = float(np.hypot(crop.cx - truth.cx, crop.cy - truth.cy) / truth.half_size)
+            s = float(abs(np.log(crop.half_size / truth.half_size)))
+            centre.append(c)
+            size.append(s)
+            off.append(c > CROP_OFF_CENTRE or s > np.log(CROP_OFF_SIZE))
+
+    def pct(values: list[float], q: float) -> float | None:
+        return float(np.percentile(values, q)) if values else None
+
+    return {"frames": len(off), "off_rate": float(np.mean(off)) if off else None,
+            "centre_error_median": pct(centre, 50), "centre_error_p90": pct(centre, 90),
+            "size_error_median": pct(size, 50), "size_error_p90": pct(size, 90)}

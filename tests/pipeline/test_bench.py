@@ -106,3 +106,34 @@ def test_helpers():
     d = np.array([[5.0, 3.0, 4.0, 1.0]])
     assert bench.prefix_minima(d, [1, 2, 4]).tolist() == [[5.0, 3.0, 1.0]]
     assert bench._clean({"a": float("nan"), "b": np.float32(2.0), "c": [np.int64(3)]}) == {"a": None, "b": 2.0, "c": [3]}
+
+
+def test_crop_agreement_is_measured_per_clip(quick_report):
+    _, report = quick_report
+    crop = report["crop"]["medley"]
+    assert crop["frames"] > 0 and 0.0 <= crop["off_rate"] <= 1.0
+    # a plain background: the camera-frame crop is the true labels' crop up to a few pixels
+    assert crop["centre_error_median"] < 0.1 and crop["size_error_median"] < 0.1
+    assert "medley-cluttered" in report["crop"]
+
+
+def test_only_reruns_one_section_and_keeps_the_rest(quick_report, tmp_path, tiny_config, tiny_artifacts):
+    import shutil
+
+    from runtime.errors import InputError
+
+    out, report = quick_report
+    again = tmp_path / "bench"
+    shutil.copytree(out, again)
+    updated = bench.run_bench(tiny_config, again, artifacts=tiny_artifacts, quick=True, only=["timing"])
+    assert updated["retrieval"] == report["retrieval"] and updated["tracking"] == report["tracking"]
+    assert updated["sections"]["timing"]["git_commit"] == bench.git_commit()[0]
+    assert updated["timing"]["frame_ms_median"] > 0.0
+    assert updated["sections"]["timing"]["seconds"] != report["sections"]["timing"]["seconds"]
+    assert json.loads((again / "report.json").read_text()) == updated
+    with pytest.raises(InputError, match="unknown bench section"):
+        bench.run_bench(tiny_config, again, artifacts=tiny_artifacts, quick=True, only=["speed"])
+    with pytest.raises(InputError, match="report.json does not exist"):
+        bench.run_bench(tiny_config, tmp_path / "empty", artifacts=tiny_artifacts, quick=True, only=["timing"])
+    with pytest.raises(InputError, match="measured for preset"):
+        bench.run_bench(tiny_config, again, artifacts=tiny_artifacts, quick=False, only=["timing"])
