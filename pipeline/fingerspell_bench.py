@@ -35,6 +35,7 @@ import hashlib
 import json
 import logging
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -142,11 +143,37 @@ def write_letter_library(cfg: Config, artifacts: Path | str, *, overwrite: bool 
         words = training_words(repeats, np.random.default_rng(seed_for(cfg, "fingerspell-training")))
         kp, labels = tracked_exemplars(cfg, artifacts, words, Path(artifacts) / "training" / "letters",
                                        overwrite=overwrite)
+        prune_training_clips(Path(artifacts) / "training" / "letters" / "clips",
+                             [f"t{i:02d}-{word}" for i, word in enumerate(words)])
         library = library.with_exemplars(kp, labels)
         log.info("letter library: %d tracked exemplars from %d training strings x %d backgrounds",
                  len(labels), len(words), len(TRAINING_BACKGROUNDS))
     return art.write_artifact(p.out, SCHEMA, config=cfg, depends=p.depends, inputs=p.inputs,
                               datasets=library.datasets())
+
+
+_TRAINING_CLIP = re.compile(r"^(t\d{2}-[a-z]+)(?:-(?:plain|cluttered)|\.npy)$")
+
+
+def prune_training_clips(clips: Path | str, names: Sequence[str]) -> list[Path]:
+    """Delete training clips of strings no longer signed (another ``training_repeats`` or
+    seed leaves the old ones behind, 3-4 MB each); other files are never touched.
+    names: the current strings' clip stems (``t00-kvgpf``).  Returns what was deleted."""
+    import shutil
+
+    keep = {n.lower() for n in names}
+    gone = []
+    for entry in sorted(Path(clips).glob("t*")) if Path(clips).is_dir() else []:
+        m = _TRAINING_CLIP.match(entry.name)
+        if m and m.group(1) not in keep:
+            if entry.is_dir():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+            gone.append(entry)
+    if gone:
+        log.info("letter library: deleted %d stale training clips from %s", len(gone), clips)
+    return gone
 
 
 def tracked_exemplars(

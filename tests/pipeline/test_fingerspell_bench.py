@@ -167,3 +167,16 @@ def test_each_canonical_letter_rendered_and_tracked_is_recognized_as_itself(tmp_
         if not votes or votes.most_common(1)[0][0] != letter:
             wrong[letter] = dict(votes)
     assert set(wrong) <= TINY_DATABASE_MISSES, wrong
+
+
+def test_prune_training_clips_deletes_only_stale_training_clips(tmp_path):
+    for name in ("t00-abc-plain", "t00-abc-cluttered", "t01-old-plain", "t01-old-cluttered"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "video.avi").write_bytes(b"x")
+    for name in ("t00-abc.npy", "t01-old.npy", "notes.txt", "t02-mine-extra"):
+        (tmp_path / name).write_bytes(b"x")
+    gone = fb.prune_training_clips(tmp_path, ["t00-ABC"])
+    assert sorted(p.name for p in gone) == ["t01-old-cluttered", "t01-old-plain", "t01-old.npy"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "t00-abc-cluttered", "t00-abc-plain",
+                                                         "t00-abc.npy", "t02-mine-extra"]
+    assert fb.prune_training_clips(tmp_path / "absent", ["t00-abc"]) == []
