@@ -600,14 +600,21 @@ def run_bench(
     return report
 
 
+#: Runtime modules that read tracked hands but take no part in making them: editing them
+#: leaves tracked clips current.
+_NOT_TRACKER_CODE = ("fingerspell.py",)
+
+
 def _tracker_code_hash() -> str:
-    """sha256 of the runtime package's sources: a tracked clip is stale once the code that
-    tracked it changes, not only its artifacts (a new crop rule changes every frame)."""
+    """sha256 of the runtime package's sources (but ``_NOT_TRACKER_CODE``): a tracked clip is
+    stale once the code that tracked it changes, not only its artifacts (a new crop rule
+    changes every frame)."""
     import runtime
 
     digest = hashlib.sha256()
     for source in sorted(Path(runtime.__file__).parent.glob("*.py")):
-        digest.update(source.name.encode() + b"\0" + source.read_bytes())
+        if source.name not in _NOT_TRACKER_CODE:
+            digest.update(source.name.encode() + b"\0" + source.read_bytes())
     return digest.hexdigest()
 
 

@@ -180,3 +180,16 @@ def test_prune_training_clips_deletes_only_stale_training_clips(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "t00-abc-cluttered", "t00-abc-plain",
                                                          "t00-abc.npy", "t02-mine-extra"]
     assert fb.prune_training_clips(tmp_path / "absent", ["t00-abc"]) == []
+
+
+def test_tracker_code_hash_follows_tracker_code_but_not_the_recognizer(tmp_path, monkeypatch):
+    import runtime
+
+    for name in ("__init__.py", "normalize.py", "fingerspell.py"):
+        (tmp_path / name).write_text(f"# {name}\n")
+    monkeypatch.setattr(runtime, "__file__", str(tmp_path / "__init__.py"))
+    before = fb._tracker_code_hash()
+    (tmp_path / "fingerspell.py").write_text("# a new matching rule\n")
+    assert fb._tracker_code_hash() == before
+    (tmp_path / "normalize.py").write_text("# a new crop rule\n")
+    assert fb._tracker_code_hash() != before
