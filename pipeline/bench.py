@@ -1066,8 +1066,7 @@ def section_fingerspelling(ctx: Context) -> None:
     from pipeline.evaluate import crop_agreement
 
     clips = ctx.out / "fingerspelling" / "clips"
-    fs["crop"] = {bg: crop_agreement(sorted(clips.glob(f"*-{bg}")), _tracker(ctx).table)
-                  for bg in (quick if ctx.quick else full)["backgrounds"]}
+    fs["crop"] = {bg: crop_agreement(sorted(clips.glob(f"*-{bg}")), _tracker(ctx).table) for bg in res["backgrounds"]}
 
 
 # --------------------------------------------------------------------------- the bench
@@ -1098,8 +1097,7 @@ def _previous_report(out: Path, cfg: Config, quick: bool) -> dict:
     if json.loads(json.dumps(_clean(cfg.to_dict()))) != r.get("config"):
         raise InputError(f"{path} was measured with another configuration: its figures and new ones would not "
                          "compare; run the whole bench again without --only")
-    return empty_report(cfg) | {k: v for k, v in r.items() if k not in ("git_commit", "git_dirty", "machine")} | {
-        "git_commit": r.get("git_commit"), "git_dirty": r.get("git_dirty"), "machine": r.get("machine")}
+    return empty_report(cfg) | r  # keys a newer bench adds start empty; the report's commit stays its own
 
 
 def run_bench(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False,
@@ -1139,8 +1137,8 @@ def run_bench(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None 
         ctx.report["database_size"] = int(len(ctx.cache["db"]["tiny"]))
     if only is None:
         ctx.report["total_seconds"] = time.perf_counter() - t0
-    ctx.report["plots"] = sorted(set(ctx.report["plots"]) | {Path(p).name for p in ctx.plots if p}) if only is not None \
-        else [Path(p).name for p in ctx.plots if p]
+    plots = [Path(p).name for p in ctx.plots if p]
+    ctx.report["plots"] = plots if only is None else sorted(set(ctx.report["plots"]) | set(plots))
     report = _clean(ctx.report)
     (out / "report.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     from pipeline.bench_plots import write_markdown

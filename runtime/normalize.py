@@ -487,20 +487,13 @@ def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
     return large
 
 
-def multicolour_mask(labels: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 labels keeping only glove pixels with CLUTTER_MIN_COLORS colours nearby."""
-    _check_labels(labels)
-    _, keep = _multicolour_small(labels)
-    return labels * _full_size(keep, labels.shape)
-
-
 def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
                 bandwidth_factor: float = BANDWIDTH_FACTOR, size: int = TINY_SIZE) -> Crop | None:
     """``mean_shift_crop`` that ignores glove-coloured clutter (camera frames).
 
     All at 1/CLUTTER_SCALE resolution:
     1. The hand is the connected glove region (gaps of one pixel bridged)
-       holding the most many-coloured pixels (``multicolour_mask``); other
+       holding the most many-coloured pixels (``_multicolour_small``); other
        regions, however many-coloured, are clutter elsewhere in the scene.
     2. It is located by mean-shift over that region's many-coloured pixels.
     3. The final mean-shift, over the region's glove pixels, starts from that
@@ -522,16 +515,16 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
     if n_regions <= 1 or votes.max() == 0:
         return None
     hand = regions == int(np.argmax(votes))
-    core = (multi > 0) & hand
+    core = ((multi > 0) & hand).astype(np.uint8)
     # Dilating by one small pixel before upsampling keeps the full-resolution edge
     # pixels a replicated 1/4-scale mask would cut off.
-    located = mean_shift_crop(labels * _full_size(cv2.dilate(core.astype(np.uint8), _BRIDGE), labels.shape),
+    located = mean_shift_crop(labels * _full_size(cv2.dilate(core, _BRIDGE), labels.shape),
                               min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size)
     if located is None:
         return None
     reach = max(1, int(round(CLUTTER_REACH * located.half_size / CLUTTER_SCALE)))
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
-    near = cv2.dilate(core.astype(np.uint8), disc) > 0
+    near = cv2.dilate(core, disc) > 0
     patch_limit = CLUTTER_MAX_PATCH * np.count_nonzero(hand & (glove > 0))
     keep = (hand & near & ~_large_one_coloured(small, patch_limit)).astype(np.uint8)
     keep = _full_size(cv2.dilate(keep, _BRIDGE), labels.shape)

@@ -339,18 +339,30 @@ def test_frame_to_tiny_matches_true_labels(half):
     assert none is None and not labels.any()
 
 
-def test_robust_crop_ignores_a_large_one_coloured_distractor():
-    """A many-coloured 'hand' beside a big single-colour poster: the robust crop stays on the hand."""
-    import numpy as np
+def _patch_hand(labels: np.ndarray, rng: np.random.Generator, x0: int = 140, y0: int = 180) -> None:
+    """A 120 px square 'hand' of 20 px patches in random glove colours, top-left at (x0, y0)."""
+    for y in range(y0, y0 + 120, 20):
+        for x in range(x0, x0 + 120, 20):
+            labels[y : y + 20, x : x + 20] = rng.integers(1, 11)
 
+
+def _crops_with_clutter(seed: int, add_clutter) -> tuple:
+    """(robust crop with ``add_clutter(labels)`` drawn, plain crop of the hand alone) for a patch hand."""
     from runtime.normalize import mean_shift_crop, robust_crop
 
     labels = np.zeros((480, 640), np.uint8)
-    rng = np.random.default_rng(0)
-    # the hand: a 120 px square of 20 px patches in random colours, centred at (200, 240)
-    for y in range(180, 300, 20):
-        for x in range(140, 260, 20):
-            labels[y : y + 20, x : x + 20] = rng.integers(1, 11)
+    _patch_hand(labels, np.random.default_rng(seed))  # centre (200, 240)
+    hand_only = mean_shift_crop(labels)
+    add_clutter(labels)
+    return robust_crop(labels), hand_only
+
+
+def test_robust_crop_ignores_a_large_one_coloured_distractor():
+    """A many-coloured 'hand' beside a big single-colour poster: the robust crop stays on the hand."""
+    from runtime.normalize import mean_shift_crop, robust_crop
+
+    labels = np.zeros((480, 640), np.uint8)
+    _patch_hand(labels, np.random.default_rng(0))  # centre (200, 240)
     labels[60:260, 420:620] = 10  # a pink poster, larger than the hand
     naive = mean_shift_crop(labels)
     robust = robust_crop(labels)
@@ -364,36 +376,25 @@ def test_robust_crop_ignores_a_large_one_coloured_distractor():
     assert abs(a.cx - b.cx) < 0.5 and abs(a.cy - b.cy) < 0.5 and abs(a.half_size - b.half_size) < 0.5
 
 
-def _patch_hand(labels: np.ndarray, rng: np.random.Generator, x0: int = 140, y0: int = 180) -> None:
-    """A 120 px square 'hand' of 20 px patches in random glove colours, top-left at (x0, y0)."""
-    for y in range(y0, y0 + 120, 20):
-        for x in range(x0, x0 + 120, 20):
-            labels[y : y + 20, x : x + 20] = rng.integers(1, 11)
-
-
 def test_robust_crop_ignores_a_poster_the_hand_touches():
     """A one-coloured poster larger than any patch, touching the hand's edge, is dropped whole."""
-    from runtime.normalize import mean_shift_crop, robust_crop
 
-    labels = np.zeros((480, 640), np.uint8)
-    _patch_hand(labels, np.random.default_rng(1))  # centre (200, 240)
-    hand_only = mean_shift_crop(labels)
-    labels[120:360, 260:460] = np.where(labels[120:360, 260:460] == 0, 3, labels[120:360, 260:460])
-    crop = robust_crop(labels)
+    def poster(labels):
+        labels[120:360, 260:460] = np.where(labels[120:360, 260:460] == 0, 3, labels[120:360, 260:460])
+
+    crop, hand_only = _crops_with_clutter(1, poster)
     assert abs(crop.cx - hand_only.cx) < 8 and abs(crop.cy - hand_only.cy) < 8
     assert abs(crop.half_size / hand_only.half_size - 1) < 0.1
 
 
 def test_robust_crop_picks_the_hand_over_smaller_many_coloured_clutter():
     """Stripes of three glove colours far from the hand (a printed poster) are another region: ignored."""
-    from runtime.normalize import mean_shift_crop, robust_crop
 
-    labels = np.zeros((480, 640), np.uint8)
-    _patch_hand(labels, np.random.default_rng(2))
-    hand_only = mean_shift_crop(labels)
-    for i, y in enumerate(range(60, 120, 6)):
-        labels[y : y + 6, 480:560] = (4, 7, 9)[i % 3]
-    crop = robust_crop(labels)
+    def stripes(labels):
+        for i, y in enumerate(range(60, 120, 6)):
+            labels[y : y + 6, 480:560] = (4, 7, 9)[i % 3]
+
+    crop, hand_only = _crops_with_clutter(2, stripes)
     assert abs(crop.cx - hand_only.cx) < 3 and abs(crop.cy - hand_only.cy) < 3
     assert abs(crop.half_size / hand_only.half_size - 1) < 0.05
 
