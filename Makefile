@@ -18,7 +18,7 @@ export LP_NUM_THREADS ?= 0
 export PYOPENGL_PLATFORM ?= osmesa
 export MPLBACKEND ?= Agg
 
-.PHONY: setup system-deps demo build-database test bench bench-small lint clean
+.PHONY: setup system-deps demo build-database test test-fast bench bench-small lint clean
 
 setup: system-deps $(STAMP)
 
@@ -62,6 +62,10 @@ build-database: setup
 test: setup
 	$(PY) -m pytest -q
 
+# Everything but the tests that build a database or render video (marked `slow`): under a minute.
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow"
+
 # The benchmark report of the default preset (long: builds the full database).
 bench: setup
 	$(CLI) bench --config $(PRESET) --artifacts $(ARTIFACTS) --out bench-out/$(PRESET)
@@ -70,7 +74,7 @@ bench-small: setup
 	$(CLI) bench --config small --quick --artifacts artifacts/small --out bench-out/small
 
 lint: setup
-	$(VENV)/bin/ruff check runtime pipeline tests
+	$(VENV)/bin/ruff check .
 
 clean:
 	rm -rf out bench-out .pytest_cache

@@ -1,11 +1,12 @@
-"""Chaining the stages: `build-database` and `demo`.
+"""Chaining the pipeline's stages into a database.
 
 ``build_database`` runs every offline stage in order, each skipping work
 whose output is current, and returns the per-stage time and peak memory.
 The colour table and the tracking priors need footage: the build renders
 short synthetic training clips (seeded apart from any test clip) into
 ``ARTIFACTS/training/`` and calibrates on them; a user with a real glove
-re-runs ``calibrate-colors`` on their own labelled frames instead.
+re-runs ``calibrate-colors`` on their own labelled frames instead.  The applications'
+own stages (the finger-spelling letter library) follow in ``colorglove.apps.build``.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from pipeline import stages
-from runtime.config import Config
+from colorglove.pipeline import stages
+from colorglove.runtime.config import Config
 
 log = logging.getLogger("colorglove")
 
@@ -29,7 +30,7 @@ def build_database(
     cfg: Config, artifacts: Path | str, *, stb: Path | str | None = None, overwrite: bool = False
 ) -> dict[str, stages.StageStats]:
     """Every stage in order; returns {stage: StageStats}."""
-    from pipeline import (
+    from colorglove.pipeline.stages import (
         calibrate_colors,
         collect_poses,
         design_glove,
@@ -46,7 +47,7 @@ def build_database(
     with stages.measured("design-glove", stats):
         design_glove.run(cfg, folder, overwrite=overwrite)
     if stb is not None:
-        from pipeline import fit_keypoints
+        from colorglove.pipeline.stages import fit_keypoints
 
         with stages.measured("fit-keypoints", stats):
             fit_keypoints.run(cfg, folder, stb, overwrite=overwrite)
@@ -70,8 +71,4 @@ def build_database(
         calibrate_colors.run(cfg, folder, clips, overwrite=overwrite)
     with stages.measured("learn-priors", stats):
         learn_priors.run(cfg, folder, clips, overwrite=overwrite)
-    from pipeline.fingerspell_bench import write_letter_library
-
-    with stages.measured("letter-library", stats):
-        write_letter_library(cfg, folder, overwrite=overwrite)
     return stats

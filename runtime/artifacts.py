@@ -36,8 +36,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from runtime import __version__
-from runtime.errors import ColorgloveError
+from colorglove import __version__
+from colorglove.runtime.errors import ColorgloveError
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 Convention: OpenCV's.  Camera frame x right, y down, z forward, millimetres;
 pixel coordinates with the centre of pixel (0, 0) at (0, 0), so a point
-projects to u = fx * x / z + cx.  (``runtime.normalize`` uses continuous
+projects to u = fx * x / z + cx.  (``colorglove.runtime.normalize`` uses continuous
 coordinates with pixel centres at +0.5; convert with its
 ``PIXEL_CENTRE_OFFSET``.)
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime import artifacts as art
+from colorglove.runtime import artifacts as art
 
 DEFAULT_WIDTH = 640  # pixels
 DEFAULT_HEIGHT = 480  # pixels

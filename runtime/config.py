@@ -17,13 +17,20 @@ import copy
 import json
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from runtime.errors import ConfigError
+from colorglove.runtime.errors import ConfigError
 
-#: Where the preset files live, relative to the repository (and installed beside the package).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+#: The shipped presets: package data of ``colorglove`` (``configs/*.toml``), the same folder
+#: in a source checkout and in an installed wheel.
+PRESETS_PACKAGE = "colorglove"
+
+
+def presets_dir() -> Path:
+    """The folder of the shipped preset files."""
+    return Path(str(resources.files(PRESETS_PACKAGE).joinpath("configs")))
 
 
 @dataclass(frozen=True)
@@ -125,9 +132,9 @@ def preset_path(preset: str) -> Path:
         if not path.is_file():
             raise ConfigError(f"config file {path} does not exist")
         return path
-    candidate = CONFIG_DIR / f"{preset}.toml"
+    candidate = presets_dir() / f"{preset}.toml"
     if not candidate.is_file():
-        known = sorted(p.stem for p in CONFIG_DIR.glob("*.toml"))
+        known = sorted(p.stem for p in presets_dir().glob("*.toml"))
         raise ConfigError(f"unknown preset {preset!r}; known presets: {', '.join(known) or 'none'}")
     return candidate
 

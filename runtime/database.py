@@ -1,7 +1,7 @@
 """The rendered database as the runtime holds it (read from ``database.h5``).
 
 The database camera is square and centred; every entry's palm centre sits
-on its optical axis at ``distance_mm`` (see ``pipeline.sample_poses``), so
+on its optical axis at ``distance_mm`` (see ``colorglove.pipeline.stages.sample_poses``), so
 one entry's global pose can be carried over to any query crop by scale and
 viewing direction alone (``Database.pose_for_query``).
 """
@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime import artifacts as art
-from runtime.camera import Camera
-from runtime.normalize import PIXEL_CENTRE_OFFSET, Crop
-from runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, Crop
+from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 
 @dataclass(frozen=True)

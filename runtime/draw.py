@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from runtime.glove import PALETTE_RGB
-from runtime.hand import KEYPOINT_PARENT
+from colorglove.runtime.glove import PALETTE_RGB
+from colorglove.runtime.hand import KEYPOINT_PARENT
 
 _PALETTE_BGR = PALETTE_RGB[:, ::-1].copy()
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime import artifacts as art
+from colorglove.runtime import artifacts as art
 
 
 class GloveColor(IntEnum):
@@ -67,7 +67,7 @@ class Glove:
     face_patch: (F,) int16 patch index 0..n_patches-1.
     patch_color: (n_patches,) uint8 GloveColor 1..n_colors.
     rest_keypoints: (21, 3) float64 mm, hand frame; joint_axes: (5, 4, 3): the
-    skeleton the mesh was built for (``runtime.hand.Skeleton``).
+    skeleton the mesh was built for (``colorglove.runtime.hand.Skeleton``).
     """
 
     rest_vertices: np.ndarray
@@ -81,14 +81,14 @@ class Glove:
 
     @property
     def skeleton(self):
-        """The ``runtime.hand.Skeleton`` of this glove."""
-        from runtime.hand import Skeleton
+        """The ``colorglove.runtime.hand.Skeleton`` of this glove."""
+        from colorglove.runtime.hand import Skeleton
 
         return Skeleton(self.rest_keypoints, self.joint_axes)
 
     def skin(self, q: np.ndarray) -> np.ndarray:
         """Mesh vertices of poses q (N, 26) or (26,): (N, V, 3) or (V, 3) float32, mm, camera frame."""
-        from runtime.hand import bone_transforms, skin
+        from colorglove.runtime.hand import bone_transforms, skin
 
         single = np.ndim(q) == 1
         v = skin(self.rest_vertices, self.weights, bone_transforms(np.atleast_2d(q), self.skeleton))

@@ -38,7 +38,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from runtime import rotations as _rotations
+from colorglove.runtime import rotations as _rotations
 
 N_DOF = 26
 TRANSLATION = slice(0, 3)  # mm, camera frame
@@ -269,7 +269,7 @@ def _rot_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return R
 
 
-# Axis-angle <-> matrix conversions live in runtime.rotations (re-exported here, where
+# Axis-angle <-> matrix conversions live in colorglove.runtime.rotations (re-exported here, where
 # the pose vector's rotation part is defined).
 rotvec_to_matrix = _rotations.rotvec_to_matrix
 matrix_to_rotvec = _rotations.matrix_to_rotvec
@@ -737,7 +737,7 @@ def calibrate_bone_lengths(keypoints: np.ndarray) -> Skeleton:
 
 @dataclass(frozen=True)
 class HandMesh:
-    """The skinned glove surface (built offline by ``pipeline.hand_mesh``).
+    """The skinned glove surface (built offline by ``colorglove.pipeline.geometry.hand_mesh``).
 
     rest_vertices: (V, 3) float32, mm, hand frame, rest pose.
     faces: (F, 3) int32 vertex indices, counter-clockwise seen from outside.

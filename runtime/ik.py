@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.camera import Camera
-from runtime.hand import LOWER_LIMITS, N_DOF, UPPER_LIMITS, Skeleton, bone_transforms, skin
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.hand import LOWER_LIMITS, N_DOF, UPPER_LIMITS, Skeleton, bone_transforms, skin
 
 #: Finite-difference steps: 0.05 mm for translation, 1e-3 rad for angles.
 _STEP = np.r_[np.full(3, 0.05), np.full(N_DOF - 3, 1e-3)]

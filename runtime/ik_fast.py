@@ -1,15 +1,15 @@
-"""Compiled inverse kinematics: ``runtime.ik.solve`` as one numba loop (SPEC section 7).
+"""Compiled inverse kinematics: ``colorglove.runtime.ik.solve`` as one numba loop (SPEC section 7).
 
-``solve_fast`` has the signature and the semantics of ``runtime.ik.solve``:
+``solve_fast`` has the signature and the semantics of ``colorglove.runtime.ik.solve``:
 the same Gauss-Newton update, the same numeric Jacobian (forward differences
-with ``runtime.ik._STEP``: 27 skinnings of the M corresponded vertices per
+with ``colorglove.runtime.ik._STEP``: 27 skinnings of the M corresponded vertices per
 iteration), the same Huber weights, the same convergence rule, the same
 projection onto the joint limits and the same ``IKResult``.  Only the
 arithmetic moved: the Python loops over fingers and segments of
-``runtime.hand.bone_transforms`` and the small batched numpy products became
+``colorglove.runtime.hand.bone_transforms`` and the small batched numpy products became
 scalar loops compiled by numba (about 30x faster for 20 correspondences).
 
-The compiled forward kinematics follows ``runtime.hand`` line by line:
+The compiled forward kinematics follows ``colorglove.runtime.hand`` line by line:
 
 - per finger, Rodrigues rotations about the skeleton's four joint axes;
   ``D1 = AB @ F1`` for the fingers but ``D1 = F1 @ AB`` for the thumb
@@ -18,19 +18,19 @@ The compiled forward kinematics follows ``runtime.hand`` line by line:
   ``[D | j_s - D @ j_s^rest]`` (the palm is the identity), then the global
   ``[R(q[3:6]) | q[0:3]]`` in front;
 - linear blend skinning: the weight-blended 3x4 matrix applied to the vertex;
-- ``runtime.camera.Camera.project``: pinhole plus OpenCV's k1 k2 p1 p2 k3
+- ``colorglove.runtime.camera.Camera.project``: pinhole plus OpenCV's k1 k2 p1 p2 k3
   distortion when any term is non-zero.
 
-One deliberate difference: ``runtime.hand.skin`` blends in float32, this
+One deliberate difference: ``colorglove.runtime.hand.skin`` blends in float32, this
 module in float64 (from the same float32-rounded vertices and weights).
 Float32 rounding (a few ulps, ~1e-4 mm at 400 mm) is what the numpy solver's
-finite differences see, and it alone moves ``runtime.ik.solve`` by ~1e-4 rad
+finite differences see, and it alone moves ``colorglove.runtime.ik.solve`` by ~1e-4 rad
 after 10 iterations and keeps it from meeting its convergence rule; in
 float64 the two solvers agree to ~1e-12 rad (tests/runtime/test_ik_fast.py
-patches runtime.ik to float64 to show it), and against the shipped float32
+patches colorglove.runtime.ik to float64 to show it), and against the shipped float32
 solver this one reaches an objective no worse and often stops earlier.
 
-Frames and units as in ``runtime.hand``: rest vertices mm in the hand frame,
+Frames and units as in ``colorglove.runtime.hand``: rest vertices mm in the hand frame,
 skinned vertices mm in the camera frame, pixels in OpenCV's convention.
 
 The first call of a process compiles the kernels (~10-20 s on this machine,
@@ -45,26 +45,26 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from runtime.camera import Camera
-from runtime.errors import InputError
-from runtime.hand import LOWER_LIMITS, N_DOF, N_PARTS, UPPER_LIMITS, Skeleton
-from runtime.ik import _STEP, HUBER_K, IKResult, Priors
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.hand import LOWER_LIMITS, N_DOF, N_PARTS, UPPER_LIMITS, Skeleton
+from colorglove.runtime.ik import _STEP, HUBER_K, IKResult, Priors
 
 #: Rows of a part's skinning matrix that are stored: the top 3x4 block of the 4x4 transform.
 _N_ROWS = 3
 #: Global pose parameters (translation, rotation) at the front of q: a step in one moves every part.
 _N_GLOBAL = 6
-#: Convergence rule of runtime.ik.solve: stop when every angle step is below this (radians) ...
+#: Convergence rule of colorglove.runtime.ik.solve: stop when every angle step is below this (radians) ...
 _CONVERGED_RAD = 1e-5
 #: ... and every translation step below this (mm).
 _CONVERGED_MM = 1e-2
-#: Ridge added to the Gauss-Newton matrix, as in runtime.ik.solve (keeps it invertible with flat priors).
+#: Ridge added to the Gauss-Newton matrix, as in colorglove.runtime.ik.solve (keeps it invertible with flat priors).
 _RIDGE = 1e-9
 #: Smallest depth, mm, used in the perspective division (as Camera.project).
 _MIN_DEPTH_MM = 1e-6
-#: Smallest rotation angle, radians, whose axis is normalised (as runtime.hand.rotvec_to_matrix).
+#: Smallest rotation angle, radians, whose axis is normalised (as colorglove.runtime.hand.rotvec_to_matrix).
 _SMALL_ANGLE = 1e-12
-#: Smallest residual norm in the Huber weight's division (as runtime.ik.solve), in sigmas.
+#: Smallest residual norm in the Huber weight's division (as colorglove.runtime.ik.solve), in sigmas.
 _HUBER_EPS = 1e-12
 
 
@@ -98,7 +98,7 @@ def _matmul3(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
 
 @numba.njit(cache=True, error_model="numpy")
 def _palm_transform(q: np.ndarray, T: np.ndarray, Rg: np.ndarray) -> None:
-    """The global rotation Rg (3, 3) of pose q (26,) (runtime.hand.rotvec_to_matrix) and T[0], the palm's [Rg | t]."""
+    """The global rotation Rg (3, 3) of pose q (26,) (colorglove.runtime.hand.rotvec_to_matrix) and T[0], the palm's [Rg | t]."""
     rx, ry, rz = q[3], q[4], q[5]
     theta = np.sqrt(rx * rx + ry * ry + rz * rz)
     div = theta if theta > _SMALL_ANGLE else 1.0
@@ -173,7 +173,7 @@ def _finger_transforms(
 def _bone_transforms(
     q: np.ndarray, rest: np.ndarray, axes: np.ndarray, T: np.ndarray, scratch: np.ndarray
 ) -> None:
-    """Skinning transforms of one pose, as runtime.hand.bone_transforms.
+    """Skinning transforms of one pose, as colorglove.runtime.hand.bone_transforms.
 
     q: (26,) float64 pose.  rest: (21, 3) float64 mm rest keypoints, hand
     frame; axes: (5, 4, 3) unit joint axes.  T: (16, 3, 4) float64 output,
@@ -188,7 +188,7 @@ def _bone_transforms(
 
 @numba.njit(cache=True, error_model="numpy")
 def _skin_vertex(T: np.ndarray, rv: np.ndarray, w: np.ndarray, v: int, out: np.ndarray) -> None:
-    """Linear blend skinning of vertex v, as runtime.hand.skin but in float64.
+    """Linear blend skinning of vertex v, as colorglove.runtime.hand.skin but in float64.
 
     T: (16, 3, 4) float64 from _bone_transforms; rv: (M, 3) float64 mm rest
     vertices, hand frame; w: (M, 16) float64 weights.  out: (M, 3) float64
@@ -320,7 +320,7 @@ def _gauss_newton(
     iterations: int,
     huber_k: float,
 ) -> tuple[np.ndarray, int, float]:
-    """The loop of runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px)."""
+    """The loop of colorglove.runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px)."""
     m = rv.shape[0]
     nd = q.shape[0]
     T = np.empty((N_PARTS, _N_ROWS, 4))
@@ -346,7 +346,7 @@ def _gauss_newton(
     sigma = np.sqrt(r_px2)
     it = 0
     for _ in range(iterations):
-        it += 1  # counted as runtime.ik.solve does: an empty problem stops at iteration 1
+        it += 1  # counted as colorglove.runtime.ik.solve does: an empty problem stops at iteration 1
         if m == 0:
             break
         _pixels(q, rest, axes, rv, w, cam, distort, T0, scratch, P, f0)
@@ -362,7 +362,7 @@ def _gauss_newton(
                 continue
             # A finger step moves only that finger's three parts: recompute those (the same
             # arithmetic as a full _bone_transforms, so the same bits) and only the vertices
-            # they weigh on; every other vertex has exactly zero difference, as in runtime.ik.
+            # they weigh on; every other vertex has exactly zero difference, as in colorglove.runtime.ik.
             f = (k - _N_GLOBAL) // 4
             T[:, :, :] = T0
             _finger_transforms(f, qk, rest, axes, Rg0, T, scratch)
@@ -402,7 +402,7 @@ def _gauss_newton(
             qa = q[a] + dq[a]
             q[a] = min(max(qa, lo[a]), hi[a])
             tol = _CONVERGED_MM if a < 3 else _CONVERGED_RAD
-            if not abs(dq[a]) < tol:  # a NaN step does not count as converged (as in runtime.ik)
+            if not abs(dq[a]) < tol:  # a NaN step does not count as converged (as in colorglove.runtime.ik)
                 small = False
         if small:
             break
@@ -483,7 +483,7 @@ def _mesh_arrays(
         if ids.size and (ids.min() < 0 or ids.max() >= rv.shape[0]):
             raise InputError(f"vertex_ids must lie in 0..{rv.shape[0] - 1}, got {ids.min()}..{ids.max()}")
         rv, w = rv[ids], w[ids]
-    # rounded to float32 first, as runtime.hand.skin does, then blended in float64
+    # rounded to float32 first, as colorglove.runtime.hand.skin does, then blended in float64
     if rv.dtype != np.float32:
         rv = rv.astype(np.float32)
     if w.dtype != np.float32:
@@ -511,7 +511,7 @@ def _inverse_variances(var: np.ndarray, name: str) -> np.ndarray:
 
 
 def bone_transforms_fast(q: np.ndarray, skeleton: Skeleton) -> np.ndarray:
-    """Compiled runtime.hand.bone_transforms: poses q (N, 26) or (26,) -> (N, 16, 4, 4) or (16, 4, 4) float64.
+    """Compiled colorglove.runtime.hand.bone_transforms: poses q (N, 26) or (26,) -> (N, 16, 4, 4) or (16, 4, 4) float64.
 
     Maps rest-pose points of each part (mm, hand frame) to posed points (mm, camera frame).
     """
@@ -527,7 +527,7 @@ def bone_transforms_fast(q: np.ndarray, skeleton: Skeleton) -> np.ndarray:
 def skin_fast(
     q: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray, skeleton: Skeleton
 ) -> np.ndarray:
-    """Compiled runtime.hand.skin(rest_vertices, weights, bone_transforms(q, skeleton)).
+    """Compiled colorglove.runtime.hand.skin(rest_vertices, weights, bone_transforms(q, skeleton)).
 
     q: (N, 26) or (26,) poses.  rest_vertices: (M, 3) mm hand frame and
     weights (M, 16) of the few chosen vertices (any M; the solver uses <= 40).
@@ -545,7 +545,7 @@ def skin_fast(
 def project_vertices_fast(
     q: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray, skeleton: Skeleton, camera: Camera
 ) -> np.ndarray:
-    """Compiled runtime.ik.project_vertices: pixels (N, M, 2) float64 of M rest vertices at poses q (N, 26)."""
+    """Compiled colorglove.runtime.ik.project_vertices: pixels (N, M, 2) float64 of M rest vertices at poses q (N, 26)."""
     q2, _ = _poses(q, "q")
     rest, axes = _skeleton_arrays(skeleton)
     rv, w = _mesh_arrays(rest_vertices, weights)
@@ -567,7 +567,7 @@ def solve_fast(
     q_previous: np.ndarray | None = None,
     iterations: int = 10,
 ) -> IKResult:
-    """Gauss-Newton IK from ``q_init``: ``runtime.ik.solve`` compiled, same arguments and result.
+    """Gauss-Newton IK from ``q_init``: ``colorglove.runtime.ik.solve`` compiled, same arguments and result.
 
     q_init: (26,) pose.  vertex_ids: (M,) mesh vertex indices; targets_px:
     (M, 2) their observed pixels (OpenCV convention).  rest_vertices (V, 3)
@@ -627,7 +627,7 @@ def solve_fast(
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel with a tiny problem: call once at start-up."""
-    from runtime.hand import default_skeleton
+    from colorglove.runtime.hand import default_skeleton
 
     sk = default_skeleton()
     rv = np.array([[0.0, 50.0, 0.0], [10.0, 120.0, 0.0]], np.float32)

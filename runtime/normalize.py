@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from runtime.colorspace import bgr_to_chong
+from colorglove.runtime.colorspace import bgr_to_chong
 
 # ---------------------------------------------------------------------------
 # Constants

@@ -11,9 +11,9 @@
 halves run concurrently on two cores:
 
 - stage A, a child process (``spawn`` context), owns the source (camera
-  index, video file or image folder through ``runtime.video.open_source``),
+  index, video file or image folder through ``colorglove.runtime.video.open_source``),
   reads a frame, resizes it to the calibrated camera if needed (as
-  ``runtime.track_loop`` does) and runs ``Tracker.prepare`` (bilateral
+  ``colorglove.runtime.track_loop`` does) and runs ``Tracker.prepare`` (bilateral
   filter, colour table, mean-shift crop, tiny image, patch blobs).  It needs
   only the colour table and the camera, which the parent sends it, so the
   database is loaded once, in the parent.
@@ -77,11 +77,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from runtime.camera import Camera
-from runtime.errors import ColorgloveError, ConfigError, InputError
-from runtime.normalize import ColorTable, Crop
-from runtime.tracker import Prepared, Tracker, TrackResult
-from runtime.video import open_source
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.errors import ColorgloveError, ConfigError, InputError
+from colorglove.runtime.normalize import ColorTable, Crop
+from colorglove.runtime.tracker import Prepared, Tracker, TrackResult
+from colorglove.runtime.video import open_source
 
 # ---------------------------------------------------------------------------
 # Constants
@@ -204,7 +204,7 @@ class _Preparer:
 
 
 def _is_camera(source: str | int) -> bool:
-    """Same rule as ``runtime.video.open_source``."""
+    """Same rule as ``colorglove.runtime.video.open_source``."""
     return isinstance(source, int) or (isinstance(source, str) and source.isdigit())
 
 

@@ -1,7 +1,7 @@
 """Binary codes of tiny images and the nearest-neighbour search (SPEC 6).
 
 Bit ``n`` of an image's code is ``D(r)[k_n] > T_n``: one component of the
-flattened squared distance transform (``runtime.distance``, 16,000 features,
+flattened squared distance transform (``colorglove.runtime.distance``, 16,000 features,
 pixels^2) against a learned threshold.  Codes are packed the way faiss reads
 binary vectors: bit ``n`` is bit ``n % 8`` (least significant first) of byte
 ``n // 8``, so ``(N, B // 8)`` uint8 rows go straight into
@@ -17,7 +17,7 @@ from __future__ import annotations
 import faiss
 import numpy as np
 
-from runtime.distance import (
+from colorglove.runtime.distance import (
     N_COLORS,
     N_FEATURES,
     TINY_SIZE,

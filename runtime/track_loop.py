@@ -8,10 +8,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from runtime.draw import draw_result
-from runtime.errors import InputError
-from runtime.tracker import Tracker
-from runtime.video import JsonlWriter, open_source, result_record
+from colorglove.runtime.draw import draw_result
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.tracker import Tracker
+from colorglove.runtime.video import JsonlWriter, open_source, result_record
 
 log = logging.getLogger("colorglove")
 
@@ -33,7 +33,7 @@ def track_source(
     truncated video, an unreadable image) keeps every frame tracked before
     the failure; the error is raised after the file is closed.
     ``pipelined`` (default: for camera indices) runs capture and image
-    processing in a second process (``runtime.pipelined``): frames that
+    processing in a second process (``colorglove.runtime.pipelined``): frames that
     arrive while busy are dropped, so latency stays bounded on a live camera.
     """
     live = isinstance(source, int) or str(source).isdigit()
@@ -63,7 +63,7 @@ def track_source(
         if pipelined:
             from contextlib import closing
 
-            from runtime.pipelined import PipelinedTracker
+            from colorglove.runtime.pipelined import PipelinedTracker
 
             with PipelinedTracker(artifacts, ik=ik, smooth=smooth) as pt:
                 results = pt.track(source, max_frames=max_frames, drop=True, with_frames=overlay is not None)

@@ -22,17 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime import artifacts as art
-from runtime.camera import Camera
-from runtime.database import Database, load_dts
-from runtime.errors import InputError
-from runtime.glove import Glove
-from runtime.hand import forward_kinematics
-from runtime.ik import Priors
-from runtime.ik_fast import solve_fast, warm_up
-from runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
-from runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
-from runtime.search import BitEncoder, Searcher
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.database import Database, load_dts
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.glove import Glove
+from colorglove.runtime.hand import forward_kinematics
+from colorglove.runtime.ik import Priors
+from colorglove.runtime.ik_fast import solve_fast, warm_up
+from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
+from colorglove.runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
+from colorglove.runtime.search import BitEncoder, Searcher
 
 #: Largest distance, tiny pixels, between a query blob and the neighbour's patch it is matched to.
 MATCH_GATE_TINY = 8.0
@@ -60,7 +60,7 @@ class Prepared:
 class TrackResult:
     """What one frame gave.
 
-    found: a hand was seen.  pose: (26,) the final pose (runtime.hand layout).
+    found: a hand was seen.  pose: (26,) the final pose (colorglove.runtime.hand layout).
     pose_nn: (26,) the blended neighbours' pose before IK.
     keypoints_mm: (21, 3) camera frame.  keypoints_px: (21, 2) OpenCV pixels.
     reprojection_px: RMS distance between observed patch centroids and the
@@ -220,7 +220,7 @@ class Tracker:
     def prepare(self, frame_bgr: np.ndarray) -> Prepared:
         """The image half of a frame (filter, classify, crop, tiny image, patch blobs).
 
-        Stateless, so it can run in another process than ``estimate`` (see runtime.pipelined).
+        Stateless, so it can run in another process than ``estimate`` (see colorglove.runtime.pipelined).
         """
         if not isinstance(frame_bgr, np.ndarray) or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3 \
                 or frame_bgr.dtype != np.uint8:

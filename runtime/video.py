@@ -18,7 +18,7 @@ from typing import IO
 import cv2
 import numpy as np
 
-from runtime.errors import InputError
+from colorglove.runtime.errors import InputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 

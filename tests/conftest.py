@@ -34,8 +34,14 @@ TINY_OVERRIDES = [
 
 
 @pytest.fixture(scope="session")
+def tiny_overrides() -> list[str]:
+    """The ``--set`` overrides of the tiny preset over ``small``."""
+    return list(TINY_OVERRIDES)
+
+
+@pytest.fixture(scope="session")
 def tiny_config():
-    from runtime.config import resolve
+    from colorglove.runtime.config import resolve
 
     return resolve("small", TINY_OVERRIDES)
 
@@ -43,8 +49,18 @@ def tiny_config():
 @pytest.fixture(scope="session")
 def tiny_artifacts(tmp_path_factory, tiny_config):
     """A built artifacts folder (a few hundred entries); do not modify it in tests."""
-    from pipeline.build import build_database
+    from colorglove.apps.build import build_all
 
     folder = tmp_path_factory.mktemp("tiny_artifacts")
-    build_database(tiny_config, folder)
+    build_all(tiny_config, folder)
     return folder
+
+
+#: Fixtures that build or render: a test using one is `slow` (left out of `make test-fast`).
+SLOW_FIXTURES = {"tiny_artifacts"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if SLOW_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)

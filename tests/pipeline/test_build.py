@@ -1,10 +1,10 @@
 import numpy as np
 
-from runtime import artifacts as art
+from colorglove.runtime import artifacts as art
 
 
 def test_build_writes_every_artifact_and_skips_when_current(tiny_artifacts, tiny_config):
-    from pipeline.build import build_database
+    from colorglove.pipeline.build import build_database
 
     for schema in ("colorglove.glove", "colorglove.pose_collection", "colorglove.database_poses",
                    "colorglove.database", "colorglove.features", "colorglove.codes", "colorglove.colors",

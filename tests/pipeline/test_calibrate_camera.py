@@ -1,10 +1,10 @@
-"""pipeline.calibrate_camera: checkerboard detection, calibration, desk plane, camera.h5."""
+"""colorglove.pipeline.stages.calibrate_camera: checkerboard detection, calibration, desk plane, camera.h5."""
 
 import cv2
 import numpy as np
 import pytest
 
-from pipeline.calibrate_camera import (
+from colorglove.pipeline.stages.calibrate_camera import (
     MIN_VIEWS,
     board_points,
     calibrate,
@@ -17,10 +17,10 @@ from pipeline.calibrate_camera import (
     render_checkerboard,
     run,
 )
-from runtime import artifacts as art
-from runtime.camera import Camera
-from runtime.config import resolve
-from runtime.errors import InputError
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.config import resolve
+from colorglove.runtime.errors import InputError
 
 PATTERN = (9, 6)
 SQUARE_MM = 25.0

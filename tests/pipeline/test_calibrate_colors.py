@@ -1,11 +1,11 @@
-"""pipeline.calibrate_colors: GMM colour models, baked table, label PNGs."""
+"""colorglove.pipeline.stages.calibrate_colors: GMM colour models, baked table, label PNGs."""
 
 import cv2
 import numpy as np
 import pytest
 from PIL import Image
 
-from pipeline.calibrate_colors import (
+from colorglove.pipeline.stages.calibrate_colors import (
     DEFAULT_LABEL_PALETTE_RGB,
     CalibrationError,
     bake_table,
@@ -14,8 +14,8 @@ from pipeline.calibrate_colors import (
     read_label_png,
     write_label_png,
 )
-from runtime.colorspace import srgb_to_linear
-from runtime.normalize import N_COLORS, bilateral
+from colorglove.runtime.colorspace import srgb_to_linear
+from colorglove.runtime.normalize import N_COLORS, bilateral
 
 _GLOVE_BGR = DEFAULT_LABEL_PALETTE_RGB[:, ::-1].astype(np.float64)
 # Background clutter: greys, skin tones, browns, desaturated colours (BGR).

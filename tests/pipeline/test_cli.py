@@ -7,7 +7,7 @@ import pytest
 
 def _cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "colorglove.cli", *args], capture_output=True, text=True, timeout=120
     )
 
 

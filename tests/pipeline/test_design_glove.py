@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from pipeline.design_glove import GloveDesignError, assign_colors, make_patches
-from pipeline.surface import face_adjacency_graph, farthest_point_faces
-from runtime.glove import Glove
+from colorglove.pipeline.geometry.surface import face_adjacency_graph, farthest_point_faces
+from colorglove.pipeline.stages.design_glove import GloveDesignError, assign_colors, make_patches
+from colorglove.runtime.glove import Glove
 
 
 def test_glove_has_20_patches_10_colours_each_twice_and_apart(tiny_artifacts, tiny_config):
@@ -12,7 +12,7 @@ def test_glove_has_20_patches_10_colours_each_twice_and_apart(tiny_artifacts, ti
     assert set(np.unique(glove.face_patch)) == set(range(20))
     counts = np.bincount(glove.patch_color, minlength=11)
     assert counts[0] == 0 and np.all(counts[1:] == 2)
-    from runtime import artifacts as art
+    from colorglove.runtime import artifacts as art
 
     with art.open_artifact(tiny_artifacts / "glove.h5", "colorglove.glove") as a:
         dist = a["patch_distance_mm"]

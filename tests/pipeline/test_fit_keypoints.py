@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.fit_keypoints import (
+from colorglove.pipeline.stages.fit_keypoints import (
     Calibration,
     fit_sequence,
     kabsch,
@@ -17,8 +17,8 @@ from pipeline.fit_keypoints import (
     read_keypoints_array,
     stb_measured_mask,
 )
-from runtime.errors import InputError
-from runtime.hand import (
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.hand import (
     FINGER_SLICE,
     LOWER_LIMITS,
     N_DOF,
@@ -78,7 +78,7 @@ def test_fit_rejects_bad_shapes():
 def test_kabsch():
     rng = np.random.default_rng(3)
     p = rng.normal(size=(6, 3))
-    from runtime.hand import rotvec_to_matrix
+    from colorglove.runtime.hand import rotvec_to_matrix
 
     R = rotvec_to_matrix(np.array([0.3, -1.0, 2.0]))
     R2, t2 = kabsch(p, p @ R.T + [1, 2, 3])

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline import gl
-from pipeline.synth_effects import color_temperature_rgb
+from colorglove.pipeline.rendering import gl
+from colorglove.pipeline.rendering.camera_effects import color_temperature_rgb
 
 W, H = 128, 128
 # Off-centre principal point and non-square pixels: a swapped axis or a

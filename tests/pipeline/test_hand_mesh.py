@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.hand_mesh import build_hand_mesh, example_poses, save_mesh_preview
-from runtime.hand import N_DOF, N_PARTS, Part, bone_transforms, default_skeleton, skin
+from colorglove.pipeline.geometry.hand_mesh import build_hand_mesh, example_poses, save_mesh_preview
+from colorglove.runtime.hand import N_DOF, N_PARTS, Part, bone_transforms, default_skeleton, skin
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ import string
 import numpy as np
 import pytest
 
-from pipeline import pose_library as pl
-from runtime.hand import Finger, FingerDof, default_skeleton
+from colorglove.pipeline.authoring import pose_library as pl
+from colorglove.runtime.hand import Finger, FingerDof, default_skeleton
 
 
 @pytest.fixture(scope="module")

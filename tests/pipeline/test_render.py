@@ -19,14 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime import artifacts as art
-from runtime.config import resolve
-from runtime.glove import Glove
-from runtime.normalize import N_COLORS, ColorTable, frame_to_tiny, normalize_labels
-from runtime.rotations import rotvec_to_matrix
-from tests.conftest import TINY_OVERRIDES
-
-REPO = Path(__file__).resolve().parents[2]
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.config import resolve
+from colorglove.runtime.glove import Glove
+from colorglove.runtime.normalize import N_COLORS, ColorTable, frame_to_tiny, normalize_labels
+from colorglove.runtime.rotations import rotvec_to_matrix
 
 #: Database entries the resumption tests render (a subset keeps three full renders cheap).
 N_RESUME_POSES = 96
@@ -60,8 +57,8 @@ def _union_agreement(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_every_render_pixel_decodes_to_a_palette_colour(tiny_config, tiny_artifacts):
-    from pipeline import render
-    from pipeline.gl import FaceIdRenderer
+    from colorglove.pipeline.rendering.gl import FaceIdRenderer
+    from colorglove.pipeline.stages import render
 
     glove = Glove.load(art.default_path(tiny_artifacts, "colorglove.glove"))
     poses = _poses(tiny_artifacts)[::2][:240]  # a few hundred renders
@@ -82,8 +79,8 @@ def test_every_render_pixel_decodes_to_a_palette_colour(tiny_config, tiny_artifa
 
 
 def test_database_tiny_images_hold_only_labels_and_match_render_entry(tiny_config, tiny_artifacts):
-    from pipeline import render
-    from pipeline.gl import FaceIdRenderer
+    from colorglove.pipeline.rendering.gl import FaceIdRenderer
+    from colorglove.pipeline.stages import render
 
     with art.open_artifact(art.default_path(tiny_artifacts, "colorglove.database"), "colorglove.database") as a:
         tiny, poses, found = a["tiny"], a["poses"], a["found"]
@@ -105,7 +102,7 @@ def test_database_tiny_images_hold_only_labels_and_match_render_entry(tiny_confi
 
 
 @pytest.fixture()
-def resume_setup(tmp_path, tiny_artifacts):
+def resume_setup(tmp_path, tiny_artifacts, tiny_overrides):
     """A folder with the fixture's glove and the first N_RESUME_POSES database poses, and its config."""
     folder = tmp_path / "art"
     folder.mkdir()
@@ -116,7 +113,7 @@ def resume_setup(tmp_path, tiny_artifacts):
         config = a.config
     art.write_artifact(folder / "database_poses.h5", "colorglove.database_poses", config=config,
                        datasets={"poses": poses})
-    cfg = resolve("small", [*TINY_OVERRIDES, f"render.chunk={RESUME_CHUNK}"])
+    cfg = resolve("small", [*tiny_overrides, f"render.chunk={RESUME_CHUNK}"])
     return cfg, folder
 
 
@@ -129,7 +126,7 @@ def _chunk_files(folder: Path) -> list[Path]:
 
 
 def test_render_stopped_midway_resumes_to_identical_bytes(resume_setup, caplog):
-    from pipeline import render
+    from colorglove.pipeline.stages import render
 
     cfg, folder = resume_setup
     out = folder / "database.h5"
@@ -148,8 +145,8 @@ def test_render_stopped_midway_resumes_to_identical_bytes(resume_setup, caplog):
         assert len(a["tiny"]) == N_RESUME_POSES
 
 
-def test_render_killed_hard_resumes_to_identical_bytes(resume_setup, tmp_path):
-    from pipeline import render
+def test_render_killed_hard_resumes_to_identical_bytes(resume_setup, tmp_path, tiny_overrides):
+    from colorglove.pipeline.stages import render
 
     cfg, folder = resume_setup
     out = folder / "database.h5"
@@ -158,12 +155,10 @@ def test_render_killed_hard_resumes_to_identical_bytes(resume_setup, tmp_path):
     out.unlink()
     script = tmp_path / "render_stage.py"
     script.write_text(textwrap.dedent(f"""
-        import sys
-        sys.path.insert(0, {str(REPO)!r})
         if __name__ == "__main__":
-            from pipeline import render
-            from runtime.config import resolve
-            render.run(resolve("small", {json.dumps([*TINY_OVERRIDES, f"render.chunk={RESUME_CHUNK}"])}),
+            from colorglove.pipeline.stages import render
+            from colorglove.runtime.config import resolve
+            render.run(resolve("small", {json.dumps([*tiny_overrides, f"render.chunk={RESUME_CHUNK}"])}),
                        {str(folder)!r})
     """))
     env = dict(os.environ, PYOPENGL_PLATFORM="osmesa", OMP_NUM_THREADS="1")
@@ -205,10 +200,10 @@ MIN_MEDIAN_FRAME_AGREEMENT = 0.6
 
 
 def test_database_render_and_synthetic_frame_normalize_alike(tiny_config, tiny_artifacts, tmp_path):
-    from pipeline import render, synth
-    from pipeline.calibrate_colors import read_label_png
-    from pipeline.gl import FaceIdRenderer
-    from pipeline.synth_effects import read_video
+    from colorglove.pipeline.rendering.camera_effects import read_video
+    from colorglove.pipeline.rendering.gl import FaceIdRenderer
+    from colorglove.pipeline.stages import render, synth
+    from colorglove.pipeline.stages.calibrate_colors import read_label_png
 
     glove = Glove.load(art.default_path(tiny_artifacts, "colorglove.glove"))
     poses = _poses(tiny_artifacts)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from pipeline import pose_library as lib
-from pipeline.sample_poses import (
+from colorglove.pipeline.authoring import pose_library as lib
+from colorglove.pipeline.stages.sample_poses import (
     UPRIGHT_PALM_TO_CAMERA,
     _yaw_roll_pitch,
     anchor_configs,
@@ -11,8 +11,8 @@ from pipeline.sample_poses import (
     orientation_candidates,
     quaternion_fps,
 )
-from runtime.errors import InputError
-from runtime.rotations import quat_to_matrix, rotvec_to_quat
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.rotations import quat_to_matrix, rotvec_to_quat
 
 
 def _brute_force_fps(points, k):
@@ -71,7 +71,7 @@ def test_seeded_selection_starts_with_the_seeds_then_stays_greedy():
 
 
 def test_asl_anchors_find_every_canonical_letter_and_signing_orientation(tiny_artifacts):
-    from runtime import artifacts as art
+    from colorglove.runtime import artifacts as art
 
     with art.open_artifact(art.default_path(tiny_artifacts, "colorglove.pose_collection"),
                            "colorglove.pose_collection") as a:

@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.motions import MOTIONS
-from runtime.hand import LOWER_LIMITS, N_KEYPOINTS, UPPER_LIMITS
+from colorglove.pipeline.authoring.motions import MOTIONS
+from colorglove.runtime.hand import LOWER_LIMITS, N_KEYPOINTS, UPPER_LIMITS
 
 #: Length of the shared test clip, s (15 frames at 30 fps).
 CLIP_SECONDS = 0.5
@@ -27,7 +27,7 @@ MIN_IN_FRAME = 0.9
 
 @pytest.fixture(scope="module")
 def clip(tiny_config, tiny_artifacts, tmp_path_factory):
-    from pipeline import synth
+    from colorglove.pipeline.stages import synth
 
     out = tmp_path_factory.mktemp("synth") / "medley"
     return synth.run(tiny_config, tiny_artifacts, out, motion="medley", background="plain", seconds=CLIP_SECONDS)
@@ -39,8 +39,8 @@ def _in_image(px: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def test_clip_files_and_frame_count(clip):
-    from pipeline import synth
-    from pipeline.synth_effects import read_video
+    from colorglove.pipeline.rendering.camera_effects import read_video
+    from colorglove.pipeline.stages import synth
 
     meta = json.loads((clip / "meta.json").read_text())
     n = int(round(CLIP_SECONDS * meta["fps"]))
@@ -55,7 +55,7 @@ def test_clip_files_and_frame_count(clip):
 
 
 def test_truth_2d_keypoints_are_projections_of_the_3d_keypoints(clip):
-    from pipeline import synth
+    from colorglove.pipeline.stages import synth
 
     meta = json.loads((clip / "meta.json").read_text())
     c = meta["camera"]
@@ -71,8 +71,8 @@ def test_truth_2d_keypoints_are_projections_of_the_3d_keypoints(clip):
 
 
 def test_label_masks_lie_on_the_glove_colours_of_the_frame(clip):
-    from pipeline.calibrate_colors import read_label_png
-    from pipeline.synth_effects import read_video
+    from colorglove.pipeline.rendering.camera_effects import read_video
+    from colorglove.pipeline.stages.calibrate_colors import read_label_png
 
     frames = read_video(clip / "video.avi")
     kernel = np.ones((5, 5), np.uint8)
@@ -94,9 +94,9 @@ def test_label_masks_lie_on_the_glove_colours_of_the_frame(clip):
     assert off_glove / off_glove_n <= 0.05
 
 
-def test_same_seed_gives_the_same_clip(clip, tiny_config, tiny_artifacts, tmp_path):
-    from pipeline import synth
-    from pipeline.synth_effects import read_video
+def test_same_seed_gives_the_same_clip(clip, tiny_config, tiny_artifacts, tmp_path, tiny_overrides):
+    from colorglove.pipeline.rendering.camera_effects import read_video
+    from colorglove.pipeline.stages import synth
 
     again = synth.run(tiny_config, tiny_artifacts, tmp_path / "again", motion="medley", background="plain",
                       seconds=CLIP_SECONDS)
@@ -109,10 +109,9 @@ def test_same_seed_gives_the_same_clip(clip, tiny_config, tiny_artifacts, tmp_pa
     for a, b in zip(read_video(clip / "video.avi"), read_video(again / "video.avi"), strict=True):
         np.testing.assert_array_equal(a, b)
     # and another seed gives another clip
-    from runtime.config import resolve
-    from tests.conftest import TINY_OVERRIDES
+    from colorglove.runtime.config import resolve
 
-    other = resolve("small", [*TINY_OVERRIDES, "project.seed=1"])
+    other = resolve("small", [*tiny_overrides, "project.seed=1"])
     third = synth.run(other, tiny_artifacts, tmp_path / "other", motion="medley", background="plain",
                       seconds=CLIP_SECONDS)
     assert (third / "truth.jsonl").read_bytes() != (clip / "truth.jsonl").read_bytes()
@@ -120,12 +119,12 @@ def test_same_seed_gives_the_same_clip(clip, tiny_config, tiny_artifacts, tmp_pa
 
 @pytest.mark.parametrize("motion", MOTIONS)
 def test_every_motion_stays_in_limits_and_in_frame(motion, tiny_config, tiny_artifacts, tmp_path):
-    from pipeline import synth
-    from pipeline.motions import make_motion
-    from runtime import artifacts as art
-    from runtime.config import seed_for
-    from runtime.glove import Glove
-    from runtime.hand import forward_kinematics
+    from colorglove.pipeline.authoring.motions import make_motion
+    from colorglove.pipeline.stages import synth
+    from colorglove.runtime import artifacts as art
+    from colorglove.runtime.config import seed_for
+    from colorglove.runtime.glove import Glove
+    from colorglove.runtime.hand import forward_kinematics
 
     out = synth.run(tiny_config, tiny_artifacts, tmp_path / motion, motion=motion, background="plain",
                     seconds=MOTION_CLIP_SECONDS)
@@ -151,9 +150,9 @@ def test_every_motion_stays_in_limits_and_in_frame(motion, tiny_config, tiny_art
 def test_a_replayed_pose_file_is_current_until_its_content_changes(tiny_config, tiny_artifacts, tmp_path):
     """Clips replayed from a pose file are reused (the letter library and the finger-spelling
     bench replay dozens): current for the same file content, rendered again when it changes."""
-    from pipeline import synth
-    from runtime.glove import Glove
-    from runtime.hand import N_DOF
+    from colorglove.pipeline.stages import synth
+    from colorglove.runtime.glove import Glove
+    from colorglove.runtime.hand import N_DOF
 
     glove = Glove.load(tiny_artifacts / "glove.h5")
     q = np.zeros((4, N_DOF))

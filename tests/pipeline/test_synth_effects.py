@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline import synth_effects as se
+from colorglove.pipeline.rendering import camera_effects as se
 
 
 @pytest.mark.parametrize("kind", ["plain", "cluttered"])

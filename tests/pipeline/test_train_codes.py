@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from pipeline import train_codes as T
-from runtime import distance as D
-from runtime.search import BitEncoder, Searcher
+from colorglove.pipeline.stages import train_codes as T
+from colorglove.runtime import distance as D
+from colorglove.runtime.search import BitEncoder, Searcher
 
 
 @pytest.fixture(scope="module")

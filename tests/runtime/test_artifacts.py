@@ -6,8 +6,8 @@ import h5py
 import numpy as np
 import pytest
 
-from runtime import artifacts as art
-from runtime.config import resolve
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.config import resolve
 
 SCHEMA = "colorglove.test_artifact"
 
@@ -106,7 +106,7 @@ def test_killed_write_leaves_no_complete_artifact(tmp_path):
     script = textwrap.dedent(
         f"""
         import os, numpy as np
-        from runtime import artifacts as art
+        from colorglove.runtime import artifacts as art
         with art.writing({str(p)!r}, {SCHEMA!r}, config={{}}) as f:
             f["x"] = np.arange(1000)
             f.flush()

@@ -1,9 +1,9 @@
-"""runtime.colorspace: sRGB decoding, XYZ, and the Chong transform."""
+"""colorglove.runtime.colorspace: sRGB decoding, XYZ, and the Chong transform."""
 
 import numpy as np
 import pytest
 
-from runtime.colorspace import (
+from colorglove.runtime.colorspace import (
     CHONG_A,
     CHONG_B,
     CHONG_EPS,

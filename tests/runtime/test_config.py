@@ -1,6 +1,6 @@
 import pytest
 
-from runtime.config import SCHEMA, ConfigError, defaults, parse_override, resolve, seed_for
+from colorglove.runtime.config import SCHEMA, ConfigError, defaults, parse_override, resolve, seed_for
 
 
 def test_presets_resolve_and_validate():

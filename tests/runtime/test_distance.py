@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from runtime import distance as D
+from colorglove.runtime import distance as D
 
 
 def _random_tiny(rng, n, density):

@@ -1,11 +1,11 @@
-"""Kinematics, skinning, pose distance and calibration of runtime.hand."""
+"""Kinematics, skinning, pose distance and calibration of colorglove.runtime.hand."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from runtime.hand import (
+from colorglove.runtime.hand import (
     FINGER_SLICE,
     LOWER_LIMITS,
     N_DOF,

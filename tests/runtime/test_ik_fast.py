@@ -1,13 +1,13 @@
-"""The compiled IK (runtime.ik_fast) against the numpy reference (runtime.ik, runtime.hand).
+"""The compiled IK (colorglove.runtime.ik_fast) against the numpy reference (colorglove.runtime.ik, colorglove.runtime.hand).
 
 A synthetic skinned point set (points along the default skeleton's bones,
 each weighted on one or two parts) stands in for the glove mesh: the
 kinematics and skinning only see vertices and weights.
 
-runtime.hand.skin rounds transforms and vertices to float32, and that
-rounding alone moves runtime.ik.solve by ~1e-4 rad after 10 iterations (the
+colorglove.runtime.hand.skin rounds transforms and vertices to float32, and that
+rounding alone moves colorglove.runtime.ik.solve by ~1e-4 rad after 10 iterations (the
 numeric Jacobian differences a few float32 ulps); ik_fast blends in float64.
-So the exact equality (1e-6 rad / 1e-4 mm) is checked against runtime.ik.solve
+So the exact equality (1e-6 rad / 1e-4 mm) is checked against colorglove.runtime.ik.solve
 with its skinning patched to float64, and against the shipped float32 solver
 the fast one must reach an objective no worse and a pose close by.
 """
@@ -17,10 +17,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import runtime.ik as ik
-from runtime.camera import Camera
-from runtime.errors import InputError
-from runtime.hand import (
+import colorglove.runtime.ik as ik
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.hand import (
     LOWER_LIMITS,
     N_DOF,
     N_PARTS,
@@ -30,8 +30,8 @@ from runtime.hand import (
     finger_keypoints,
     skin,
 )
-from runtime.ik import Priors
-from runtime.ik_fast import bone_transforms_fast, project_vertices_fast, skin_fast, solve_fast
+from colorglove.runtime.ik import Priors
+from colorglove.runtime.ik_fast import bone_transforms_fast, project_vertices_fast, skin_fast, solve_fast
 
 N_VERTICES = 300  # synthetic mesh size
 N_CORR = 20  # correspondences per IK problem, as in a tracked frame
@@ -80,7 +80,7 @@ def _random_poses(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def _skin64(rest_vertices, weights, transforms):
-    """runtime.hand.skin in float64 (inputs rounded to float32 first, like ik_fast)."""
+    """colorglove.runtime.hand.skin in float64 (inputs rounded to float32 first, like ik_fast)."""
     v = np.asarray(rest_vertices, np.float32).astype(np.float64)
     w = np.asarray(weights, np.float32).astype(np.float64)
     T = np.asarray(transforms, np.float64)
@@ -139,7 +139,7 @@ def _kwargs(skeleton, mesh, q_prior, q_previous, camera, iterations=10):
 
 
 def _objective(q, vids, c, skeleton, mesh, q_prior, q_previous, camera) -> float:
-    """The Huber objective whose IRLS Gauss-Newton runtime.ik runs, in float64 (dimensionless)."""
+    """The Huber objective whose IRLS Gauss-Newton colorglove.runtime.ik runs, in float64 (dimensionless)."""
     pri = Priors.default()
     pts = _skin64(mesh[0][vids], mesh[1][vids], bone_transforms(q, skeleton))
     e = np.linalg.norm(c - camera.project(pts), axis=1) / np.sqrt(pri.r_px2)
@@ -171,7 +171,7 @@ def test_skin_matches_runtime_hand(skeleton, mesh):
     got = skin_fast(q, rv, w, skeleton)
     T = bone_transforms(q, skeleton)
     assert got.dtype == np.float32 and got.shape == (64, 40, 3)
-    # float32 like runtime.hand.skin: within 1e-4 mm (a few float32 ulps at 400 mm)
+    # float32 like colorglove.runtime.hand.skin: within 1e-4 mm (a few float32 ulps at 400 mm)
     assert np.abs(got - skin(rv, w, T)).max() < 1e-4
     # and the float64 blend itself is exact
     pts = _skin64(rv, w, T)
@@ -200,7 +200,7 @@ def test_skin_rejects_bad_shapes(skeleton, mesh):
 
 
 def test_solve_fast_equals_solve_at_equal_precision(skeleton, mesh, monkeypatch):
-    """Same algorithm: with runtime.ik skinning in float64 the two solvers agree to rounding."""
+    """Same algorithm: with colorglove.runtime.ik skinning in float64 the two solvers agree to rounding."""
     monkeypatch.setattr(ik, "skin", _skin64)
     for q0, vids, c, qp, prev, cam in _problems(skeleton, mesh, 16, seed=3):
         kw = _kwargs(skeleton, mesh, qp, prev, cam)
@@ -270,7 +270,7 @@ def test_solve_fast_rejects_bad_input(skeleton, mesh):
 
 
 def test_warm_up_compiles_every_kernel():
-    from runtime import ik_fast
+    from colorglove.runtime import ik_fast
 
     ik_fast.warm_up()
     for kernel in (ik_fast._gauss_newton, ik_fast._pixels_batch, ik_fast._transforms_batch):

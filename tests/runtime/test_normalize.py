@@ -1,11 +1,11 @@
-"""runtime.normalize: colour table, mean-shift crop, tiny images, patch blobs."""
+"""colorglove.runtime.normalize: colour table, mean-shift crop, tiny images, patch blobs."""
 
 import cv2
 import numpy as np
 import pytest
 
-from runtime.colorspace import bgr_to_chong
-from runtime.normalize import (
+from colorglove.runtime.colorspace import bgr_to_chong
+from colorglove.runtime.normalize import (
     N_COLORS,
     N_LABELS,
     PIXEL_CENTRE_OFFSET,
@@ -348,7 +348,7 @@ def _patch_hand(labels: np.ndarray, rng: np.random.Generator, x0: int = 140, y0:
 
 def _crops_with_clutter(seed: int, add_clutter) -> tuple:
     """(robust crop with ``add_clutter(labels)`` drawn, plain crop of the hand alone) for a patch hand."""
-    from runtime.normalize import mean_shift_crop, robust_crop
+    from colorglove.runtime.normalize import mean_shift_crop, robust_crop
 
     labels = np.zeros((480, 640), np.uint8)
     _patch_hand(labels, np.random.default_rng(seed))  # centre (200, 240)
@@ -359,7 +359,7 @@ def _crops_with_clutter(seed: int, add_clutter) -> tuple:
 
 def test_robust_crop_ignores_a_large_one_coloured_distractor():
     """A many-coloured 'hand' beside a big single-colour poster: the robust crop stays on the hand."""
-    from runtime.normalize import mean_shift_crop, robust_crop
+    from colorglove.runtime.normalize import mean_shift_crop, robust_crop
 
     labels = np.zeros((480, 640), np.uint8)
     _patch_hand(labels, np.random.default_rng(0))  # centre (200, 240)
@@ -401,7 +401,7 @@ def test_robust_crop_picks_the_hand_over_smaller_many_coloured_clutter():
 
 def test_robust_crop_keeps_a_one_coloured_fingertip():
     """A finger of one colour sticking 30 px out of the hand is the hand's: the crop matches the plain one."""
-    from runtime.normalize import mean_shift_crop, robust_crop
+    from colorglove.runtime.normalize import mean_shift_crop, robust_crop
 
     labels = np.zeros((480, 640), np.uint8)
     _patch_hand(labels, np.random.default_rng(3))

@@ -1,4 +1,4 @@
-"""runtime.pipelined: two-process tracking equals the single-process tracker, drops under load,
+"""colorglove.runtime.pipelined: two-process tracking equals the single-process tracker, drops under load,
 and never leaves a child process behind."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from runtime.errors import ConfigError, InputError
-from runtime.pipelined import PipelinedTracker, run_pipelined
-from runtime.tracker import Tracker
-from runtime.video import open_source
+from colorglove.runtime.errors import ConfigError, InputError
+from colorglove.runtime.pipelined import PipelinedTracker, run_pipelined
+from colorglove.runtime.tracker import Tracker
+from colorglove.runtime.video import open_source
 
 #: Seconds stage B sleeps per frame in the dropping test: far slower than the 30 fps source.
 SLOW_B_S = 0.15

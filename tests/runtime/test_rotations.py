@@ -1,6 +1,6 @@
 import numpy as np
 
-from runtime import rotations as r
+from colorglove.runtime import rotations as r
 
 
 def test_round_trips():

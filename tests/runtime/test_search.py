@@ -4,8 +4,15 @@ import faiss
 import numpy as np
 import pytest
 
-from runtime import distance as D
-from runtime.search import BitEncoder, NotFittedError, Searcher, SearchError, hamming_distances, unpack_codes
+from colorglove.runtime import distance as D
+from colorglove.runtime.search import (
+    BitEncoder,
+    NotFittedError,
+    Searcher,
+    SearchError,
+    hamming_distances,
+    unpack_codes,
+)
 
 
 def _layouts(rng, n_layouts, n_blobs=10):

@@ -1,6 +1,6 @@
 """The tracker end to end on the session's ``tiny_artifacts``: no hand, bad input, IK against the blend, timings.
 
-Synthetic frames come from ``pipeline.synth`` replaying database poses
+Synthetic frames come from ``colorglove.pipeline.stages.synth`` replaying database poses
 (entries whose forearm points away from the camera, so it hides no glove),
 each pose held for two frames and the second one used: its motion-blur
 sub-frame is then the same pose.
@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime import artifacts as art
-from runtime.errors import InputError
-from runtime.rotations import rotvec_to_matrix
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.rotations import rotvec_to_matrix
 
 #: Database entries replayed (every 11th entry with the forearm pointing away).
 N_POSES = 8
@@ -24,9 +24,9 @@ FOUND_STAGES = {"normalize", "search", "blend", "ik", "total"}
 @pytest.fixture(scope="module")
 def replay(tiny_config, tiny_artifacts, tmp_path_factory):
     """(frames, truth records, label masks) of the chosen entries' synthetic frames."""
-    from pipeline import synth
-    from pipeline.calibrate_colors import read_label_png
-    from pipeline.synth_effects import read_video
+    from colorglove.pipeline.rendering.camera_effects import read_video
+    from colorglove.pipeline.stages import synth
+    from colorglove.pipeline.stages.calibrate_colors import read_label_png
 
     with art.open_artifact(art.default_path(tiny_artifacts, "colorglove.database_poses"),
                            "colorglove.database_poses") as a:
@@ -44,13 +44,13 @@ def replay(tiny_config, tiny_artifacts, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tracker(tiny_artifacts):
-    from runtime.tracker import Tracker
+    from colorglove.runtime.tracker import Tracker
 
     return Tracker.from_artifacts(tiny_artifacts)
 
 
 def test_plain_background_is_no_hand_and_the_next_glove_frame_is_found(tracker, replay):
-    from pipeline.synth_effects import make_background
+    from colorglove.pipeline.rendering.camera_effects import make_background
 
     frames, _, _ = replay
     background = make_background("plain", np.random.default_rng(3), 640, 480)
@@ -93,8 +93,8 @@ def _errors(result, record) -> tuple[float, float]:
 
 
 def _track_all(tiny_artifacts, inputs, *, ik: bool, exact: bool):
-    from runtime.normalize import normalize_labels
-    from runtime.tracker import Prepared, Tracker, find_blobs
+    from colorglove.runtime.normalize import normalize_labels
+    from colorglove.runtime.tracker import Prepared, Tracker, find_blobs
 
     tr = Tracker.from_artifacts(tiny_artifacts, ik=ik, smooth=False)
     frames, truth, labels = inputs

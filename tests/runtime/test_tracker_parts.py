@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from runtime.camera import Camera
-from runtime.database import Database, _palm_centre_of
-from runtime.hand import LOWER_LIMITS, UPPER_LIMITS, default_skeleton
-from runtime.ik import Priors, solve
-from runtime.normalize import Crop
-from runtime.rotations import quat_to_matrix, random_quaternions, rotvec_to_matrix
-from runtime.tracker import blend_poses, match_patches
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.database import Database, _palm_centre_of
+from colorglove.runtime.hand import LOWER_LIMITS, UPPER_LIMITS, default_skeleton
+from colorglove.runtime.ik import Priors, solve
+from colorglove.runtime.normalize import Crop
+from colorglove.runtime.rotations import quat_to_matrix, random_quaternions, rotvec_to_matrix
+from colorglove.runtime.tracker import blend_poses, match_patches
 
 
 def test_blend_weights_favour_the_nearest_and_average_rotations():
@@ -66,7 +66,7 @@ def test_pose_for_query_carries_position_and_scale():
     pc = np.array([0.0, 50.0, 0.0])
     r = quat_to_matrix(random_quaternions(1, np.random.default_rng(0)))[0]
     q = np.zeros(26)
-    from runtime.rotations import matrix_to_rotvec
+    from colorglove.runtime.rotations import matrix_to_rotvec
 
     q[3:6] = matrix_to_rotvec(r)
     q[0:3] = np.array([0, 0, 550.0]) - r @ pc
@@ -86,7 +86,7 @@ def test_pose_for_query_carries_position_and_scale():
 
 
 def test_ik_recovers_a_pose_from_exact_correspondences():
-    from pipeline.hand_mesh import build_hand_mesh
+    from colorglove.pipeline.geometry.hand_mesh import build_hand_mesh
 
     sk = default_skeleton()
     mesh = build_hand_mesh(sk, target_faces=2000)
@@ -97,7 +97,7 @@ def test_ik_recovers_a_pose_from_exact_correspondences():
     truth[3:6] = [0.2, np.pi - 0.3, 0.1]
     truth[6:] = rng.uniform(LOWER_LIMITS[6:], UPPER_LIMITS[6:]) * 0.5
     vids = rng.choice(len(mesh.rest_vertices), size=20, replace=False)
-    from runtime.ik import project_vertices
+    from colorglove.runtime.ik import project_vertices
 
     targets = project_vertices(truth[None], mesh.rest_vertices[vids], mesh.weights[vids], sk, cam)[0]
     start = truth.copy()

@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import pytest
 
-from runtime.errors import InputError
-from runtime.video import open_source
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.video import open_source
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -27,7 +27,7 @@ N_FRAMES = 12
 @pytest.fixture(scope="module")
 def sources(tmp_path_factory):
     """A valid .avi, the same cut in half, random bytes named .avi, and an image folder with one corrupt file."""
-    from pipeline.synth_effects import encode_video
+    from colorglove.pipeline.rendering.camera_effects import encode_video
 
     folder = tmp_path_factory.mktemp("sources")
     rng = np.random.default_rng(0)
@@ -94,7 +94,7 @@ def _lines(path) -> list[dict]:
 
 @pytest.mark.parametrize("name", ["truncated", "garbage", "images", "camera"])
 def test_track_source_keeps_the_frames_tracked_so_far(name, sources, tiny_artifacts, tmp_path):
-    from runtime.track_loop import track_source
+    from colorglove.runtime.track_loop import track_source
 
     source = 99 if name == "camera" else str(sources[name])
     readable, _ = _drain(source)
@@ -110,7 +110,7 @@ def test_track_source_keeps_the_frames_tracked_so_far(name, sources, tiny_artifa
 
 
 def test_track_source_on_a_good_video_tracks_every_frame(sources, tiny_artifacts, tmp_path):
-    from runtime.track_loop import track_source
+    from colorglove.runtime.track_loop import track_source
 
     out = tmp_path / "track.jsonl"
     summary = track_source(str(sources["good"]), tiny_artifacts, out)
@@ -123,7 +123,7 @@ def test_cli_track_on_broken_input_exits_2_with_one_line(name, sources, tiny_art
     source = "99" if name == "camera" else str(sources[name])
     out = tmp_path / "track.jsonl"
     r = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "track", source, "--artifacts", str(tiny_artifacts), "--out", str(out)],
+        [sys.executable, "-m", "colorglove.cli", "track", source, "--artifacts", str(tiny_artifacts), "--out", str(out)],
         capture_output=True, text=True, timeout=180, cwd=REPO,
     )
     assert r.returncode == 2, r.stderr

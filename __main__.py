@@ -1,0 +1,5 @@
+"""``python -m colorglove``: the same command as ``colorglove``."""
+
+from colorglove.cli import main
+
+main()

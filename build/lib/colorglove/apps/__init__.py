@@ -1,0 +1,1 @@
+"""Applications: consumers of a tracked hand through the runtime's public API."""

@@ -1,0 +1,27 @@
+"""The whole benchmark: the pipeline's sections, then every application's.
+
+``colorglove bench`` runs this, so the pipeline's report runner
+(``colorglove.pipeline.bench.report.run_bench``) never imports an application.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from colorglove.pipeline.bench import report
+from colorglove.runtime.config import Config
+
+
+def sections() -> tuple[tuple[str, object], ...]:
+    """Every section in report order: the pipeline's, then the applications'."""
+    from colorglove.apps.fingerspell import bench as fingerspelling
+
+    return (*report.SECTIONS, ("fingerspelling", fingerspelling.section))
+
+
+def run(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False,
+        only: Sequence[str] | None = None) -> dict:
+    """``report.run_bench`` over every section, building with ``colorglove.apps.build.build_all``."""
+    return report.run_bench(cfg, out_dir, artifacts=artifacts, quick=quick, only=only, sections=sections(),
+                            build="colorglove.apps.build:build_all")

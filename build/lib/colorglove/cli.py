@@ -1,0 +1,358 @@
+"""The ``colorglove`` command: one thin command per stage.
+
+Each command parses its options, resolves the configuration and calls the
+stage's ``run``; stage modules are imported inside the commands so that
+``colorglove track`` starts without loading OpenGL or scikit-learn.  Only
+``main`` turns a ``ColorgloveError`` (a user mistake: bad config, missing
+artifact, unreadable input) into a one-line message and exit code 2;
+``--verbose`` shows the traceback and debug logging instead.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from colorglove import __version__
+from colorglove.runtime.errors import ColorgloveError
+
+app = typer.Typer(
+    name="colorglove",
+    help="Real-time 26-DOF hand tracking from one camera with a colour glove.\n\n"
+    "Offline stages build the database under an artifacts folder; `track` uses it live.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+_state = {"verbose": False}
+
+ConfigOpt = Annotated[
+    str, typer.Option("--config", "-c", help="preset name in configs/ (default, small) or a TOML file")
+]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="override one key, section.key=value (repeatable), e.g. poses.n_database=5000"),
+]
+ArtifactsOpt = Annotated[Path, typer.Option("--artifacts", "-a", help="folder of the built artifacts")]
+OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="rebuild even when the output is current")]
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"colorglove {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="debug logging and full tracebacks")] = False,
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="print the version and exit")
+    ] = False,
+) -> None:
+    _state["verbose"] = verbose
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO, format="%(message)s", stream=sys.stderr, force=True
+    )
+    if not verbose:  # libraries that log chatter at INFO (faiss: "Successfully loaded faiss")
+        for name in ("faiss", "faiss.loader", "numba", "matplotlib", "PIL", "trimesh"):
+            logging.getLogger(name).setLevel(logging.WARNING)
+
+
+def _cfg(config: str, overrides: list[str] | None):
+    from colorglove.runtime.config import resolve
+
+    return resolve(config, overrides or [])
+
+
+def command(name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Register a command whose user errors end in one line and exit code 2 (no traceback)."""
+
+    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return fn(*args, **kwargs)
+            except ColorgloveError as exc:
+                if _state["verbose"]:
+                    raise
+                typer.echo(f"colorglove: error: {exc}", err=True)
+                raise typer.Exit(2) from None
+            except KeyboardInterrupt:
+                typer.echo("colorglove: interrupted", err=True)
+                raise typer.Exit(130) from None
+
+        return app.command(name)(wrapper)
+
+    return decorate
+
+
+@command("config")
+def config_cmd(config: ConfigOpt = "default", set_: SetOpt = None) -> None:
+    """Print the resolved configuration (defaults < preset < --set) as JSON."""
+    cfg = _cfg(config, set_)
+    typer.echo(json.dumps(cfg.to_dict(), indent=2, sort_keys=True))
+
+
+@command("design-glove")
+def design_glove_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Build the hand mesh and design the glove: writes glove.h5 and glove_sheet.png (the reference sheet)."""
+    from colorglove.pipeline.stages import design_glove
+
+    typer.echo(design_glove.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("fit-keypoints")
+def fit_keypoints_cmd(
+    source: Annotated[Path, typer.Argument(help="STB .mat file, or .npy/.json of (T, 21, 3) MediaPipe-order keypoints in mm")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="output artifact (default: ARTIFACTS/stb_poses.h5)")] = None,
+    calibrate: Annotated[bool, typer.Option("--calibrate/--no-calibrate", help="calibrate bone lengths first")] = True,
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Fit the 26-DOF hand model to a 3-D keypoint sequence (real motion into the project)."""
+    from colorglove.pipeline.stages import fit_keypoints
+
+    typer.echo(fit_keypoints.run(_cfg(config, set_), artifacts, source, out=out, calibrate=calibrate,
+                                 overwrite=overwrite))
+
+
+@command("collect-poses")
+def collect_poses_cmd(
+    fitted: Annotated[list[Path] | None, typer.Option("--fitted", help="fitted-poses artifact to add as real motion (repeatable; default: ARTIFACTS/stb_poses.h5 if present)")] = None,
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Collect natural finger configurations (ASL letters, gestures, jiggling, real motion).
+
+    Reads glove.h5; writes pose_collection.h5."""
+    from colorglove.pipeline.stages import collect_poses
+
+    typer.echo(collect_poses.run(_cfg(config, set_), artifacts, fitted=fitted, overwrite=overwrite))
+
+
+@command("sample-poses")
+def sample_poses_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Farthest-point selection of finger configurations x low-dispersion orientations.
+
+    Reads glove.h5 and pose_collection.h5; writes database_poses.h5."""
+    from colorglove.pipeline.stages import sample_poses
+
+    typer.echo(sample_poses.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("render")
+def render_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Render every database pose to a 40x40 label image (resumes a killed run).
+
+    Reads glove.h5 and database_poses.h5; writes database.h5."""
+    from colorglove.pipeline.stages import render
+
+    typer.echo(render.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("features")
+def features_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Distance-transform features of every database entry. Reads database.h5; writes features.h5."""
+    from colorglove.pipeline.stages import features
+
+    typer.echo(features.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("train-codes")
+def train_codes_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Learn the boosted binary codes (GentleBoost SSC) and encode the database.
+
+    Reads database.h5 and features.h5; writes codes.h5."""
+    from colorglove.pipeline.stages import train_codes
+
+    typer.echo(train_codes.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("calibrate-colors")
+def calibrate_colors_cmd(
+    sources: Annotated[list[Path], typer.Argument(help="synth clip folders (video.avi + labels/) or folders with images/ and masks/")],
+    n_train: Annotated[int, typer.Option(help="labelled frames to train on (the paper used 8)")] = 8,
+    n_test: Annotated[int, typer.Option(help="labelled frames held out to measure accuracy")] = 4,
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Fit the glove's colour mixtures in the Chong space and bake them into a lookup table; writes colors.h5."""
+    from colorglove.pipeline.stages import calibrate_colors
+
+    typer.echo(calibrate_colors.run(_cfg(config, set_), artifacts, sources, n_train=n_train, n_test=n_test,
+                                    overwrite=overwrite))
+
+
+@command("calibrate-camera")
+def calibrate_camera_cmd(
+    source: Annotated[str | None, typer.Argument(help="folder of checkerboard images, a video file, or a camera index; omit to write the default 640x480 webcam")] = None,
+    pattern: Annotated[str, typer.Option(help="inner corners COLSxROWS")] = "9x6",
+    square_mm: Annotated[float, typer.Option(help="side of one square, mm")] = 25.0,
+    desk_view: Annotated[int | None, typer.Option(help="index of the frame showing the board flat on the desk (gives the desk plane)")] = None,
+    step: Annotated[int, typer.Option(help="video/camera: keep every k-th frame")] = 10,
+    max_frames: Annotated[int, typer.Option(help="video/camera: at most this many frames")] = 60,
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Calibrate intrinsics and distortion (and optionally the desk plane) from checkerboard views; writes camera.h5."""
+    from colorglove.pipeline.stages import calibrate_camera as cc
+
+    typer.echo(cc.run(_cfg(config, set_), artifacts, source, pattern=cc.parse_pattern(pattern), square_mm=square_mm,
+                      desk_view=desk_view, step=step, max_frames=max_frames, overwrite=overwrite))
+
+
+@command("learn-priors")
+def learn_priors_cmd(
+    clips: Annotated[list[Path], typer.Argument(help="synth clip folders to measure on")],
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Measure the IK covariances R, Q, P against the clips' ground truth; writes priors.h5."""
+    from colorglove.pipeline.stages import learn_priors
+
+    typer.echo(learn_priors.run(_cfg(config, set_), artifacts, clips, overwrite=overwrite))
+
+
+@command("letter-library")
+def letter_library_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """The finger-spelling letter library (one hand shape per ASL letter). Reads glove.h5; writes letters.h5."""
+    from colorglove.apps.fingerspell.build import write_letter_library
+
+    typer.echo(write_letter_library(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("fingerspell")
+def fingerspell_cmd(
+    source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
+    artifacts: ArtifactsOpt = Path("artifacts"),
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
+    max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+) -> None:
+    """Transcribe American Sign Language finger spelling; prints letters as they register.
+
+    Reads the tracker's artifacts and letters.h5."""
+    from colorglove.apps.fingerspell.recognizer import fingerspell_source
+
+    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames)
+    typer.echo("")
+    typer.echo(text)
+
+
+@command("build-database")
+def build_database_cmd(
+    stb: Annotated[Path | None, typer.Option(help="an STB .mat to fit and add as real motion")] = None,
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Run every offline stage in order (each skips work that is current) and print their cost."""
+    from colorglove.apps.build import build_all
+
+    stats = build_all(_cfg(config, set_), artifacts, stb=stb, overwrite=overwrite)
+    for name, st in stats.items():
+        typer.echo(f"{name:18s} {st.seconds:8.1f} s  peak {st.peak_mb:7.0f} MB")
+
+
+@command("bench")
+def bench_cmd(
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for report.md, report.json and the PNGs")] = Path("bench-out"),
+    quick: Annotated[bool, typer.Option("--quick", help="fewer poses, shorter clips: minutes")] = False,
+    artifacts: Annotated[Path | None, typer.Option("--artifacts", "-a", help="built artifacts (default OUT/artifacts; current stages are skipped)")] = None,
+    config: ConfigOpt = "default", set_: SetOpt = None,
+    only: Annotated[list[str] | None, typer.Option("--only", help="re-run only this section (repeatable: build, "
+                    "coverage, retrieval, tracking, rendering, timing, fingerspelling) and update OUT's report")] = None,
+) -> None:
+    """Build the preset's database, measure everything and write OUT/report.md and OUT/report.json."""
+    from colorglove.apps import bench
+
+    r = bench.run(_cfg(config, set_), out, artifacts=artifacts, quick=quick, only=only)
+    failed = r.get("errors") or {}
+    typer.echo(f"{out / 'report.md'}" + (f" ({len(failed)} sections failed: {', '.join(failed)})" if failed else ""))
+
+
+@command("demo")
+def demo_cmd(
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for the clip, tracking results and overlay")] = Path("out/demo"),
+    config: ConfigOpt = "small", set_: SetOpt = None,
+    artifacts: ArtifactsOpt = Path("artifacts/small"),
+) -> None:
+    """Build the small preset, render a synthetic clip, track it, and print its accuracy."""
+    from colorglove.apps.demo import run_demo
+
+    typer.echo(run_demo(_cfg(config, set_), artifacts, out))
+
+
+@command("synth")
+def synth_cmd(
+    out: Annotated[Path, typer.Argument(help="folder to write video.avi, truth.jsonl, labels/ and meta.json into")],
+    motion: Annotated[str, typer.Option(help="rigid, open-close, free, jiggle, alphabet, poses or medley")] = "medley",
+    background: Annotated[str | None, typer.Option(help="plain, cluttered or image (default: synth.background)")] = None,
+    poses: Annotated[Path | None, typer.Option("--poses", help="replay a pose sequence (.npy or fit-keypoints .h5)")] = None,
+    background_image: Annotated[Path | None, typer.Option(help="image for --background image")] = None,
+    seconds: Annotated[float | None, typer.Option(help="clip length (default: synth.seconds)")] = None,
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Render synthetic 640x480 webcam footage of the glove with ground truth. Reads glove.h5."""
+    from colorglove.pipeline.stages import synth
+
+    typer.echo(synth.run(_cfg(config, set_), artifacts, out, motion=motion, background=background,
+                         poses_file=poses, background_image=background_image, seconds=seconds,
+                         overwrite=overwrite))
+
+
+@command("track")
+def track_cmd(
+    source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="JSONL file of per-frame results")] = Path("track.jsonl"),
+    overlay: Annotated[Path | None, typer.Option(help="also write an overlay video (.avi or .mp4)")] = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
+    ik: Annotated[bool, typer.Option("--ik/--no-ik", help="refine by inverse kinematics")] = True,
+    smooth: Annotated[bool, typer.Option("--smooth/--no-smooth", help="temporal term in the IK")] = True,
+    max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+    pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
+) -> None:
+    """Track a hand in a camera, video or image folder; writes one JSON line per frame.
+
+    Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5 and priors.h5 if present)."""
+    from colorglove.runtime.track_loop import track_source
+
+    summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
+                           pipelined=pipelined)
+    typer.echo(summary)
+
+
+def main() -> None:
+    """Console entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Pose content authored by the project: ASL letters, gestures, jiggle, motions."""

@@ -1,0 +1,318 @@
+"""The benchmark's pictures (matplotlib, Agg) and its Markdown report.
+
+Every plot function takes plain report data (``colorglove.pipeline.bench.report`` sections),
+writes one PNG and returns its path; ``write_markdown`` turns the JSON report
+into ``report.md`` with the paper's numbers beside ours.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+VARIANT_LABELS = {"nn": "blended NN", "ik": "+ IK", "ik_smooth": "+ IK + smoothing"}
+VARIANT_COLOURS = {"nn": "tab:gray", "ik": "tab:blue", "ik_smooth": "tab:green"}
+DPI = 110
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _num(x) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def coverage(rows: list[dict], path: Path) -> Path:
+    """Figure 8: mean NN pose distance (mm) and image distance against database size, log x."""
+    n = [r["database_size"] for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    axes[0].plot(n, [r["pose_nn_mm"] for r in rows], "o-", label="mean")
+    axes[0].plot(n, [r.get("pose_nn_mm_p95") for r in rows], "s--", alpha=0.6, label="95th percentile")
+    axes[0].set_ylabel("NN pose distance (RMS vertex, mm)")
+    axes[0].legend()
+    axes[1].plot(n, [_num(r["image_nn"]) for r in rows], "o-", color="tab:orange", label="mean")
+    axes[1].plot(n, [_num(r.get("image_nn_p95")) for r in rows], "s--", color="tab:orange", alpha=0.6,
+                 label="95th percentile")
+    axes[1].set_ylabel("NN image distance (tiny pixels)")
+    axes[1].legend()
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xlabel("database size")
+        ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle("Coverage of held-out poses (paper Figure 8)")
+    return _save(fig, path)
+
+
+def retrieval(ret: dict, paper: dict, n_database: int, path: Path) -> Path:
+    """Figure 9: mean (+- std) rank of the true neighbour against code length, log y, paper's point marked."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    bits = np.array(ret["bits"])
+    mean, std = np.array(ret["mean_rank"]), np.array(ret["std_rank"])
+    ax.errorbar(bits, mean, yerr=[np.minimum(std, mean - 1.0 + 1e-9), std], fmt="o-", capsize=3,
+                label=f"ours (N = {n_database:,})")
+    ax.errorbar([paper["retrieval_bits"]], [paper["retrieval_mean_rank"]], yerr=[[15.0], [paper["retrieval_std_rank"]]],
+                fmt="r*", markersize=12, capsize=3, label="paper (N = 100,000): 16 +- 78")
+    ax.axhline(paper["shortlist"], color="k", ls=":", lw=1, label="re-ranked shortlist (300)")
+    ax.set_yscale("log")
+    ax.set_xlabel("code length (bits)")
+    ax.set_ylabel("rank of the true neighbour")
+    ax.set_xticks(bits)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Code quality (paper Figure 9)")
+    return _save(fig, path)
+
+
+def _grouped_bars(ax, names: list[str], values: dict[str, list[float]], ylabel: str) -> None:
+    x = np.arange(len(names))
+    w = 0.8 / max(len(values), 1)
+    for i, (v, ys) in enumerate(values.items()):
+        ax.bar(x + (i - (len(values) - 1) / 2) * w, [_num(y) for y in ys], w, label=VARIANT_LABELS.get(v, v),
+               color=VARIANT_COLOURS.get(v))
+    ax.set_xticks(x)
+    ax.set_xticklabels(names, rotation=30, ha="right")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, axis="y", alpha=0.3)
+
+
+def _runs(tracking: dict) -> list[str]:
+    return [k for k, v in tracking.items() if isinstance(v, dict)]
+
+
+def figure11(tracking: dict, path: Path) -> Path:
+    """Figure 11: reprojection error and jitter per clip per variant."""
+    names = _runs(tracking)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for ax, metric, label in ((axes[0], "reprojection", "reprojection error (px)"),
+                              (axes[1], "jitter_mm", "jitter (mm, keypoints)")):
+        _grouped_bars(ax, names, {v: [tracking[n][v].get(metric) for n in names] for v in VARIANT_LABELS}, label)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Tracking on synthetic clips (paper Figure 11; lower is better)")
+    return _save(fig, path)
+
+
+def truth_errors(tracking: dict, path: Path) -> Path:
+    """What the paper could not measure: root-relative MPJPE, wrist and depth error against ground truth."""
+    names = _runs(tracking)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    for ax, metric, label in ((axes[0], "mpjpe_mm", "root-relative MPJPE (mm)"),
+                              (axes[1], "wrist_mm", "wrist position error (mm)"),
+                              (axes[2], "depth_mm", "wrist depth error (mm)")):
+        _grouped_bars(ax, names, {v: [tracking[n][v].get(metric) for n in names] for v in VARIANT_LABELS}, label)
+    axes[0].axhline(12.0, color="r", ls=":", lw=1, label="target on medley (12 mm)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Errors against synthetic ground truth")
+    return _save(fig, path)
+
+
+def timing(tm: dict, paper: dict, path: Path) -> Path:
+    """Median ms per frame and stage against the paper's 50/20/30 ms."""
+    stages = ["normalize", "search", "blend", "ik"]
+    ours = [tm["stage_ms"].get(s, 0.0) for s in stages]
+    theirs = [paper["stage_ms"].get(s, 0.0) for s in stages]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    x = np.arange(len(stages) + 1)
+    ax.bar(x - 0.2, ours + [tm["frame_ms_median"]], 0.4, label="ours (median)")
+    ax.bar(x + 0.2, theirs + [paper["frame_ms"]], 0.4, label="paper (2.4 GHz Core 2)")
+    ax.set_xticks(x)
+    ax.set_xticklabels(stages + ["frame"])
+    ax.set_ylabel("ms, one thread")
+    ax.set_yscale("log")
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Time per frame and stage")
+    return _save(fig, path)
+
+
+def render_rss(series: dict[str, list[tuple[float, float]]], path: Path) -> Path:
+    """RSS (MB) of each render worker over a long render."""
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for pid, s in series.items():
+        if s:
+            t, mb = zip(*s, strict=True)
+            ax.plot(t, mb, label=f"worker {pid}")
+    ax.set_xlabel("s")
+    ax.set_ylabel("RSS (MB)")
+    ax.set_ylim(bottom=0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Render workers' resident memory over a long render")
+    return _save(fig, path)
+
+
+def contact_sheet(frames: list[tuple[str, np.ndarray]], path: Path, cols: int = 4) -> Path:
+    """One frame (BGR) per clip in a grid with the clip's name."""
+    n = max(len(frames), 1)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.5 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, (name, bgr) in zip(axes.ravel(), frames, strict=False):
+        ax.imshow(bgr[..., ::-1])
+        ax.set_title(name, fontsize=9)
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------- Markdown
+
+
+def _f(x, fmt: str = ".1f") -> str:
+    return "n/a" if x is None else format(x, fmt)
+
+
+def write_markdown(r: dict, path: Path) -> Path:
+    """report.md from the JSON report: headline, every section's table next to the paper's numbers, plots."""
+    m, p = r["machine"], r["paper"]
+    L: list[str] = []
+    L += [f"# colorglove benchmark: preset `{r['preset']}`{' (quick)' if r.get('quick') else ''}", ""]
+    L += [f"Machine: {m['cpu']}, {m['cores']} cores, {_f(m.get('ram_gb'))} GB RAM; {m['os']}; "
+          f"Python {m['python']}, numpy {m['numpy']}, OMP_NUM_THREADS={m.get('omp_num_threads')}.  ",
+          f"Date {m['date']}; commit `{r['git_commit']}`{' (with uncommitted changes)' if r.get('git_dirty') else ''}.  ",
+          f"Database {r['database_size']:,} entries, {r['code_bits']}-bit codes; bench took "
+          f"{_f(r.get('total_seconds'), '.0f')} s.", ""]
+    later = {k: v for k, v in r["sections"].items() if v.get("git_commit") and v.get("git_commit") != r["git_commit"]}
+    if later:
+        L += ["Re-run later (`colorglove bench --only`): " + ", ".join(
+            f"{k} at `{v['git_commit']}`{' (with uncommitted changes)' if v.get('git_dirty') else ''}"
+            for k, v in later.items()) + ".", ""]
+    if r["errors"]:
+        L += ["**Sections that failed:**", ""] + [f"- {k}: `{v}`" for k, v in r["errors"].items()] + [""]
+
+    tr, tm, ret = r["tracking"], r["timing"], r["retrieval"]
+    L += ["## Headline", "", "| measure | ours | paper / target |", "|---|---|---|"]
+    med = tr.get("medley") or {}
+    if med:
+        L.append(f"| medley MPJPE, IK + smoothing (mm) | {_f(med['ik_smooth'].get('mpjpe_mm'))} | target <= 12 (aim 8) |")
+        L.append(f"| medley wrist / depth error (mm) | {_f(med['ik_smooth'].get('wrist_mm'))} / "
+                 f"{_f(med['ik_smooth'].get('depth_mm'))} | 50-100 mm depth (second camera) |")
+    L.append(f"| true NN in top 300 at {ret.get('recall_at_300_bits', r['code_bits'])} bits | "
+             f"{_f(ret.get('recall_at_300'), '.3f')} | target >= 0.99 |")
+    L.append(f"| search speed-up over brute force | {_f(ret.get('speedup'))}x | paper ~50x |")
+    L.append(f"| ms per frame, one thread (median / p95) | {_f(tm.get('frame_ms_median'))} / "
+             f"{_f(tm.get('frame_ms_p95'))} | paper ~150; target <= 16.7 (60 fps) |")
+    L.append(f"| runtime resident memory (MB) | {_f(r['memory'].get('runtime_rss_mb'), '.0f')} | |")
+    L.append(f"| finger-spelling letter accuracy | {_f(r['fingerspelling'].get('letter_accuracy'), '.2f')} | |")
+    L.append("")
+
+    b = r["build"]
+    L += ["## Build: time and peak memory per stage", "",
+          "| stage | seconds | peak RSS (MB) | rebuilt |", "|---|---|---|---|"]
+    for s, sec in b["seconds"].items():
+        L.append(f"| {s} | {_f(sec)} | {_f(b['peak_mb'].get(s), '.0f')} | {b.get('rebuilt', {}).get(s)} |")
+    if b.get("peak_mb_workers"):
+        L.append(f"\nRender workers' peak: {_f(b['peak_mb_workers'].get('render'), '.0f')} MB each (largest).")
+    L += ["", f"Peak memory: {b.get('peak_mb_method', 'n/a')}.", ""]
+
+    L += ["## Coverage (Figure 8)", "", "| database size | NN pose distance mean / p95 (mm) | NN image distance mean / p95 |",
+          "|---|---|---|"]
+    for c in r["coverage"]:
+        L.append(f"| {c['database_size']:,} | {_f(c['pose_nn_mm'])} / {_f(c.get('pose_nn_mm_p95'))} | "
+                 f"{_f(c['image_nn'], '.2f')} / {_f(c.get('image_nn_p95'), '.2f')} |")
+    L += ["", "The paper shows both falling steadily with database size (no table).", "", "![coverage](coverage.png)", ""]
+
+    L += ["## Code quality and search (Figure 9)", ""]
+    if ret.get("bits"):
+        L += ["| bits | mean rank | std rank | median rank | rank <= 300 | paper |", "|---|---|---|---|---|---|"]
+        for i, bits in enumerate(ret["bits"]):
+            paper = f"{p['retrieval_mean_rank']:.0f} +- {p['retrieval_std_rank']:.0f}" if bits == p["retrieval_bits"] else ""
+            L.append(f"| {bits} | {_f(ret['mean_rank'][i])} | {_f(ret['std_rank'][i])} | {_f(ret['median_rank'][i])} | "
+                     f"{_f(ret['recall_at_300_by_bits'][i], '.3f')} | {paper} |")
+        L += ["", f"Queries: {ret.get('n_queries')}. First B bits of one {max(ret['bits'])}-bit model "
+              f"(matches the database's codes: {ret.get('prefix_matches_database')}).", ""]
+    L += [f"Per query, one thread: lookup {_f(ret.get('lookup_ms'), '.2f')} ms, brute force "
+          f"{_f(ret.get('bruteforce_ms'), '.1f')} ms, speed-up {_f(ret.get('speedup'))}x (paper ~50x); "
+          f"the fast path returns the brute-force nearest neighbour for {_f(ret.get('fast_path_exact_rate'), '.3f')} of queries.",
+          "", "![retrieval](retrieval.png)", ""]
+
+    L += ["## Tracking against ground truth (Figure 11 and beyond)", "",
+          "Reprojection: RMS pixels between observed patch centroids and the pose's corresponding vertices "
+          "(the paper's Figure 11 uses the tiny-image distance, 0-6 px). Jitter: RMS distance of the keypoints "
+          "to their 5-frame local average (the paper: mesh vertices, 0-40 mm).", "",
+          "| clip | variant | MPJPE (mm) | wrist (mm) | depth (mm) | jitter (mm) | reprojection (px) | found |",
+          "|---|---|---|---|---|---|---|---|"]
+    for name, res in tr.items():
+        if not isinstance(res, dict):
+            L.append(f"| {name} | - | not run | | | | | |")
+            continue
+        for v in ("nn", "ik", "ik_smooth"):
+            x = res[v]
+            L.append(f"| {name} | {VARIANT_LABELS[v]} | {_f(x.get('mpjpe_mm'))} | {_f(x.get('wrist_mm'))} | "
+                     f"{_f(x.get('depth_mm'))} | {_f(x.get('jitter_mm'))} | {_f(x.get('reprojection'), '.2f')} | "
+                     f"{_f(x.get('found_rate'), '.2f')} |")
+    L += ["", "![figure 11](figure11.png)", "", "![errors against truth](tracking_truth.png)", ""]
+    if r.get("crop"):
+        L += ["Crop against the true labels' crop (every 5th frame): *off* when the centre is more than "
+              "0.25 of the true half side away or the size differs by more than 25%.", "",
+              "| clip | frames | crop off | centre error median / p90 (of half side) | abs log size ratio median / p90 |",
+              "|---|---|---|---|---|"]
+        crops = list(r["crop"].items()) + [(f"finger spelling, {bg}", v)
+                                           for bg, v in (r.get("fingerspelling", {}).get("crop") or {}).items()]
+        for name, c in crops:
+            L.append(f"| {name} | {c.get('frames')} | {_f(c.get('off_rate'), '.3f')} | "
+                     f"{_f(c.get('centre_error_median'), '.3f')} / {_f(c.get('centre_error_p90'), '.3f')} | "
+                     f"{_f(c.get('size_error_median'), '.3f')} / {_f(c.get('size_error_p90'), '.3f')} |")
+        L.append("")
+
+    L += ["## Timing", "", "| stage | median ms | p95 ms | paper ms |", "|---|---|---|---|"]
+    for s, v in tm.get("stage_ms", {}).items():
+        L.append(f"| {s} | {_f(v, '.2f')} | {_f(tm.get('stage_ms_p95', {}).get(s), '.2f')} | "
+                 f"{_f(p['stage_ms'].get(s) if s != 'total' else p['frame_ms'], '.0f')} |")
+    L += ["", f"Single thread: {_f(tm.get('fps_single'))} frames per second ({tm.get('note', '')}).  ",
+          f"Pipelined: {_f(tm.get('pipelined_fps'))} fps at {_f(tm.get('pipelined_latency_ms'))} ms latency "
+          f"(paper: {p['pipelined_fps']:.0f} Hz at {p['pipelined_latency_ms']:.0f} ms on four cores).", "",
+          "![timing](timing.png)", ""]
+
+    rd = r.get("rendering", {})
+    L += ["## Rendering", ""]
+    if rd:
+        lr = rd.get("long_render", {})
+        L += [f"Build render: {_f(rd.get('entries_per_s_build'))} entries/s; long render of {lr.get('entries')} entries "
+              f"with {lr.get('workers')} workers: {_f(lr.get('entries_per_s'))} entries/s, worker RSS max "
+              f"{_f(lr.get('rss_max_mb'), '.0f')} MB, growth first to last quarter {_f(lr.get('rss_growth_mb'), '.1f')} MB.", ""]
+        gl = rd.get("gl", {})
+        L += ["| platform | FaceId 128 ms | FaceId 160 ms | Shaded 640x480 ms |", "|---|---|---|---|"]
+        for plat in ("osmesa", "egl"):
+            g = gl.get(plat, {})
+            if "error" in g:
+                L.append(f"| {plat} | failed: {g['error'][:80]} | | |")
+            elif g:
+                L.append(f"| {plat} | {_f(g.get('face_id_128x128_ms'), '.2f')} | {_f(g.get('face_id_160x160_ms'), '.2f')} | "
+                         f"{_f(g.get('shaded_640x480_ms'), '.1f')} |")
+        if gl.get("pool"):
+            L.append(f"\n2 spawned OSMesa workers: {_f(gl['pool'].get('pool_face_id_128x128_ms_per_image'), '.2f')} ms per image.")
+        L += ["", "![render workers' memory](render_rss.png)", "", "![one frame per clip](contact_sheet.png)", ""]
+
+    fs = r.get("fingerspelling", {})
+    if fs.get("letter_accuracy") is not None:
+        L += ["## Finger spelling (SPEC section 9)", "",
+              f"{fs.get('n_words')} signed words ({fs.get('n_letters')} letters) on {', '.join(fs.get('backgrounds', []))} "
+              f"backgrounds, rendered, tracked and transcribed.  Letter accuracy "
+              f"**{_f(fs.get('letter_accuracy'), '.3f')}** (1 - (S + D + I) / N: {fs.get('substitutions')} substitutions, "
+              f"{fs.get('deletions')} deletions, {fs.get('insertions')} insertions; target >= 0.90); "
+              f"{fs.get('words_correct')} of {fs.get('n_words')} words exactly right.  With the canonical "
+              f"shapes alone (no tracked exemplars): {_f(fs.get('letter_accuracy_canonical_only'), '.3f')}.  By background: "
+              + ", ".join(f"{bg} {_f(v.get('letter_accuracy'), '.3f')} ({v.get('words_correct')}/{v.get('n_words')} words)"
+                          for bg, v in sorted(fs.get("by_background", {}).items())) + ".", "",
+              "| letters the paper failed on | " + " | ".join(fs.get("hard_letters", {})) + " |",
+              "|---|" + "---|" * len(fs.get("hard_letters", {})),
+              "| per-letter accuracy | " + " | ".join(_f(v, '.2f') for v in fs.get("hard_letters", {}).values()) + " |", "",
+              "Every letter: " + ", ".join(f"{k} {_f(v, '.2f')}" for k, v in sorted(fs.get("per_letter", {}).items())) + ".",
+              "", "![confusion](fingerspelling/confusion.png)", ""]
+
+    if r["notes"]:
+        L += ["## Notes", ""] + [f"- {k}: {v}" for k, v in r["notes"].items()] + [""]
+    L += ["## Section wall times", "", "| section | seconds | ok |", "|---|---|---|"]
+    L += [f"| {k} | {_f(v.get('seconds'))} | {v.get('ok')} |" for k, v in r["sections"].items()]
+    path = Path(path)
+    path.write_text("\n".join(L) + "\n")
+    return path

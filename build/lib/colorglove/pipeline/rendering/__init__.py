@@ -1,0 +1,1 @@
+"""Rendering: offscreen OpenGL contexts and renderers, camera effects, pictures."""

@@ -1,0 +1,251 @@
+"""Stage `synth`: synthetic webcam footage of the gloved hand, with ground truth.
+
+For one motion (``colorglove.pipeline.authoring.motions``) and one background kind it writes a
+folder:
+
+- ``video.avi``: 640x480 MJPG at 30 fps (what most webcams deliver);
+- ``truth.jsonl``: one line per frame: index, time, the 26 pose parameters,
+  the 21 keypoints in mm (camera frame) and in pixels, per-patch pixel
+  counts and visibility;
+- ``labels/NNNNNN.png``: the exact per-pixel label mask of each frame
+  (0 background, 1..10 glove colours), in the palette PNG format that
+  ``calibrate-colors`` reads (``colorglove.pipeline.stages.calibrate_colors``);
+- ``meta.json``: camera intrinsics, fps, motion, background, seed, glove hash.
+
+Each frame: the glove mesh (plus a skin-coloured forearm past the cuff) is
+skinned at two sub-frame poses spread over the exposure, shaded under a
+lighting that drifts slowly through the clip, composited over the
+background, averaged (motion blur), and given signal-dependent sensor noise.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from colorglove.pipeline.authoring.motions import MOTIONS, make_motion
+from colorglove.pipeline.rendering import camera_effects as fx
+from colorglove.pipeline.stages.calibrate_colors import write_label_png
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.config import Config, seed_for
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.glove import SKIN_RGB, Glove
+from colorglove.runtime.hand import Part, forward_kinematics
+
+log = logging.getLogger("colorglove")
+
+FOREARM_LENGTH_MM = 160.0
+MIN_VISIBLE_PIXELS = 3
+
+
+def camera_for(cfg: Config) -> Camera:
+    s = cfg["synth"]
+    return Camera.from_lens(s["width"], s["height"], s["focal_mm"], s["sensor_width_mm"])
+
+
+def forearm_mesh(glove: Glove, segments: int = 24) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A skin-coloured cylinder continuing the cuff proximally: (vertices, faces, weights) in the hand frame.
+
+    It starts 10 mm inside the cuff (so no gap shows) and is rigid with the palm.
+    """
+    v = glove.rest_vertices
+    y0 = float(v[:, 1].min())
+    ring = v[v[:, 1] < y0 + 12.0]
+    centre = ring[:, [0, 2]].mean(axis=0)
+    radii = np.linalg.norm(ring[:, [0, 2]] - centre, axis=1)
+    rx = float(np.abs(ring[:, 0] - centre[0]).max()) * 0.97
+    rz = float(np.abs(ring[:, 2] - centre[1]).max()) * 0.97
+    if not np.isfinite(radii).all():
+        raise InputError("glove mesh has no cuff to attach a forearm to")
+    ang = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    ys = [y0 + 10.0, y0 - FOREARM_LENGTH_MM]
+    verts = np.array([(centre[0] + rx * np.cos(a), y, centre[1] + rz * np.sin(a)) for y in ys for a in ang])
+    faces = []
+    for i in range(segments):
+        j = (i + 1) % segments
+        faces += [(i, j, segments + i), (j, segments + j, segments + i)]
+    weights = np.zeros((len(verts), 16), np.float32)
+    weights[:, Part.PALM] = 1.0
+    return verts.astype(np.float32), np.array(faces, np.int32), weights
+
+
+def run(
+    cfg: Config,
+    artifacts: Path | str,
+    out: Path | str,
+    *,
+    motion: str = "medley",
+    background: str | None = None,
+    poses_file: Path | str | None = None,
+    background_image: Path | str | None = None,
+    seconds: float | None = None,
+    seed_name: str | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Render one clip into folder ``out``; returns it.
+
+    The clip's randomness (motion, lighting, background, noise) is seeded from
+    the config's seed and ``seed_name`` (default ``synth:<motion>:<background>``),
+    so training clips pass their own name and never repeat a test clip.
+    """
+    from colorglove.pipeline.rendering.gl import ShadedRenderer, random_lighting
+
+    out = Path(out)
+    background = background or cfg["synth"]["background"]
+    if motion not in MOTIONS and poses_file is None:
+        raise InputError(f"unknown motion {motion!r}; known: {', '.join(MOTIONS)} (or give --poses FILE)")
+    glove_path = art.default_path(artifacts, "colorglove.glove")
+    glove = Glove.load(glove_path)
+    camera = camera_for(cfg)
+    fps = cfg["synth"]["fps"]
+    n = int(round((seconds or cfg["synth"]["seconds"]) * fps))
+    name = Path(poses_file).stem if poses_file else motion
+    seed = seed_for(cfg, seed_name or f"synth:{name}:{background}")
+    meta = {
+        "motion": name, "background": background, "fps": fps, "frames": n, "seed": seed,
+        "camera": {"width": camera.width, "height": camera.height, "fx": camera.fx, "fy": camera.fy,
+                   "cx": camera.cx, "cy": camera.cy},
+        "glove_hash": art.read_content_hash(glove_path),
+    }
+    if poses_file is not None:
+        if not Path(poses_file).exists():
+            raise InputError(f"pose file {poses_file} does not exist")
+        # A replayed clip is current for the same pose file content; its length is the
+        # sequence's (known once loaded), so it is left out of the comparison.
+        meta["poses_sha256"] = hashlib.sha256(Path(poses_file).read_bytes()).hexdigest()
+    if (out / "meta.json").exists() and not overwrite:
+        old = json.loads((out / "meta.json").read_text())
+        if poses_file is not None:
+            old["frames"] = meta["frames"]
+        if old == meta:
+            log.info("%s is current; skipping (use --overwrite to rebuild)", out)
+            return out
+    rng = np.random.default_rng(seed)
+    if poses_file is not None:
+        poses = load_pose_sequence(poses_file, n, fps, rng, glove)
+        n = len(poses)
+        meta["frames"] = n
+    else:
+        poses = make_motion(motion, n, fps, rng, glove.rest_keypoints)
+    # Sub-frame poses a third of a frame earlier: motion blur over an exposure of
+    # about 1/90 s (a webcam in a lit room); rotations interpolate component-wise,
+    # fine for the few degrees between frames.
+    earlier = np.concatenate([poses[:1], poses[1:] - (poses[1:] - poses[:-1]) / 3.0])
+    fa_v, fa_f, fa_w = forearm_mesh(glove)
+    n_glove_v = len(glove.rest_vertices)
+    rest = np.concatenate([glove.rest_vertices, fa_v])
+    weights = np.concatenate([glove.weights, fa_w])
+    faces = np.concatenate([glove.faces, fa_f + n_glove_v])
+    face_rgb = np.concatenate([glove.palette_rgb[glove.face_color], np.repeat(SKIN_RGB[None], len(fa_f), axis=0)])
+    face_label = np.concatenate([glove.face_color, np.zeros(len(fa_f), np.uint8)]).astype(np.uint8)
+    face_patch = np.concatenate([glove.face_patch, np.full(len(fa_f), -1, np.int16)])
+    image = cv2.imread(str(background_image)) if background_image else None
+    if background == "image" and image is None:
+        raise InputError(f"background 'image' needs a readable --background-image, got {background_image}")
+    bg = fx.make_background(background, rng, camera.width, camera.height, image=image)
+    light_a, light_b = random_lighting(rng), random_lighting(rng)
+
+    tmp = out.with_name(out.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "labels").mkdir(parents=True)
+    renderer = ShadedRenderer(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, faces)
+    from colorglove.pipeline.rendering.gl import Lighting
+    from colorglove.runtime.hand import bone_transforms, skin
+
+    skeleton = glove.skeleton
+    truth_lines = []
+
+    def frames():
+        from tqdm import tqdm
+
+        for i in tqdm(range(n), desc=f"synth {name}/{background}", unit="frame", leave=False):
+            s = i / max(1, n - 1)
+            light = Lighting(
+                key_direction=tuple(np.asarray(light_a.key_direction) * (1 - s) + np.asarray(light_b.key_direction) * s),
+                key_intensity=light_a.key_intensity * (1 - s) + light_b.key_intensity * s,
+                color_temperature_k=light_a.color_temperature_k * (1 - s) + light_b.color_temperature_k * s,
+                ambient=light_a.ambient * (1 - s) + light_b.ambient * s,
+                specular=light_a.specular,
+            )
+            subframes = []
+            ids_now = None
+            for q in (earlier[i], poses[i]):
+                verts = skin(rest, weights, bone_transforms(q, skeleton))
+                rgb, ids, mask = renderer.render(verts, face_rgb, light)
+                subframes.append(fx.composite(rgb, mask, bg, feather_px=0.6))
+                ids_now = ids
+            frame = fx.add_sensor_noise(fx.blend_subframes(subframes), rng)
+            labels = np.where(ids_now >= 0, face_label[np.maximum(ids_now, 0)], 0).astype(np.uint8)
+            write_label_png(tmp / "labels" / f"{i:06d}.png", labels, glove.palette_rgb[1:])
+            truth_lines.append(truth_record(i, fps, poses[i], ids_now, face_patch, glove.n_patches, skeleton, camera))
+            yield frame
+
+    fx.encode_video(frames(), tmp / "video.avi", fps=fps)
+    renderer.close()
+    with (tmp / "truth.jsonl").open("w") as f:
+        for line in truth_lines:
+            f.write(json.dumps(line) + "\n")
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
+    if out.exists():
+        shutil.rmtree(out)
+    os.replace(tmp, out)
+    return out
+
+
+def truth_record(i, fps, q, face_ids, face_patch, n_patches, skeleton, camera) -> dict:
+    """One line of truth.jsonl."""
+    kp = forward_kinematics(q, skeleton)
+    ids = face_ids[face_ids >= 0]
+    patch = face_patch[ids]
+    count = np.bincount(patch[patch >= 0].astype(np.int64), minlength=n_patches)
+    return {
+        "index": i,
+        "time_s": round(i / fps, 6),
+        "pose": [round(float(v), 6) for v in q],
+        "keypoints_mm": np.round(kp, 3).tolist(),
+        "keypoints_px": np.round(camera.project(kp), 3).tolist(),
+        "patch_pixels": count.tolist(),
+        "patch_visible": (count >= MIN_VISIBLE_PIXELS).tolist(),
+    }
+
+
+def load_pose_sequence(path: Path | str, n: int | None, fps: float, rng, glove: Glove) -> np.ndarray:
+    """Poses to replay: a fitted-poses artifact (``fit-keypoints``), or .npy of (T, 26) or (T, 20).
+
+    Finger-only sequences (T, 20) and fitted sequences (whose global pose is
+    in another camera's frame) get this project's global motion at a desk
+    distance; a (T, 26) .npy is replayed as it is.
+    """
+    from colorglove.pipeline.authoring.motions import assemble, global_trajectory
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"pose file {path} does not exist")
+    if path.suffix == ".h5":
+        with art.open_artifact(path, "colorglove.fitted_poses") as a:
+            fingers = a["poses"][:, 6:26]
+    else:
+        arr = np.load(path)
+        if arr.ndim != 2 or arr.shape[1] not in (20, 26):
+            raise InputError(f"{path}: expected a (T, 26) or (T, 20) array of poses, got shape {arr.shape}")
+        if arr.shape[1] == 26:
+            return arr.astype(np.float64)
+        fingers = arr
+    if n:
+        fingers = fingers[:n]
+    c, r = global_trajectory(len(fingers), fps, rng, amount=0.4, spin=0.5)
+    return assemble(fingers, c, r, glove.rest_keypoints)
+
+
+def read_truth(folder: Path | str) -> list[dict]:
+    """The records of a clip's truth.jsonl."""
+    with (Path(folder) / "truth.jsonl").open() as f:
+        return [json.loads(line) for line in f if line.strip()]

@@ -1,0 +1,1 @@
+"""colorglove runtime: everything live tracking needs (numpy, OpenCV, h5py, faiss, numba only)."""

@@ -1,0 +1,258 @@
+"""Configuration: defaults, named presets, command-line overrides, validation.
+
+A configuration is a two-level mapping ``section -> key -> value``.  The
+defaults below are the full preset; a preset file in ``configs/`` (TOML)
+changes some of them; ``--set section.key=value`` on the command line changes
+more.  ``resolve`` merges the three in that order and validates the result:
+an unknown section or key, a value of the wrong type or one out of range is a
+``ConfigError`` naming the key, the bad value and what is allowed.
+
+The resolved configuration is stored (as JSON) inside every artifact, so a
+file always says how it was made.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from colorglove.runtime.errors import ConfigError
+
+#: The shipped presets: package data of ``colorglove`` (``configs/*.toml``), the same folder
+#: in a source checkout and in an installed wheel.
+PRESETS_PACKAGE = "colorglove"
+
+
+def presets_dir() -> Path:
+    """The folder of the shipped preset files."""
+    return Path(str(resources.files(PRESETS_PACKAGE).joinpath("configs")))
+
+
+@dataclass(frozen=True)
+class Option:
+    """One configuration key: its default, allowed range or choices, and meaning."""
+
+    default: Any
+    help: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+
+
+# Every key the project knows.  Units are in the help text.
+SCHEMA: dict[str, dict[str, Option]] = {
+    "project": {
+        "seed": Option(0, "master seed; every stage derives its own seed from it", 0, 2**31 - 1),
+    },
+    "hand": {
+        "scale": Option(1.0, "global hand scale (1.0: 190 mm wrist to middle fingertip)", 0.5, 2.0),
+        "mesh_faces": Option(4000, "target triangle count of the generated hand mesh", 500, 20000),
+    },
+    "glove": {
+        "n_patches": Option(20, "number of glove patches", 2, 64),
+        "n_colors": Option(10, "number of distinct glove colours (each used n_patches/n_colors times)", 2, 16),
+        "min_same_color_gap_mm": Option(
+            40.0, "smallest surface distance allowed between two patches of one colour, mm", 0.0, 500.0
+        ),
+        "max_tries": Option(5000, "random colour assignments tried before giving up", 1, 10_000_000),
+    },
+    "poses": {
+        "n_collection": Option(18000, "finger configurations in the pose collection", 100, 1_000_000),
+        "n_configs": Option(2000, "finger configurations selected by farthest-point sampling (K)", 1, 100_000),
+        "n_orientations": Option(50, "global orientations per configuration", 1, 100_000),
+        "n_database": Option(100_000, "database entries N (= n_configs x n_orientations, truncated)", 10, 10_000_000),
+        "n_vertices": Option(500, "mesh vertices used by the pose distance during sampling", 10, 100_000),
+        "anchors": Option(
+            "asl", "shapes and orientations put in the database before farthest-point sampling "
+            "(asl: the letters' canonical shapes, the relaxed hand and the signing orientations)",
+            choices=("asl", "none"),
+        ),
+    },
+    "render": {
+        "size": Option(128, "side of the square label render before normalization, pixels", 40, 1024),
+        "distance_mm": Option(550.0, "distance of the hand from the virtual camera, mm", 100.0, 5000.0),
+        "workers": Option(2, "spawned render worker processes", 1, 64),
+        "chunk": Option(500, "entries rendered and written per chunk (resume granularity)", 1, 100_000),
+        "platform": Option("osmesa", "offscreen OpenGL platform", choices=("osmesa", "egl")),
+    },
+    "tiny": {
+        "size": Option(40, "side of the tiny label image, pixels", 8, 128),
+    },
+    "codes": {
+        "n_bits": Option(192, "bits per database code (multiple of 8)", 8, 1024),
+        "n_pairs": Option(10_000, "GentleBoost training pairs", 10, 10_000_000),
+        "positive_fraction": Option(0.5, "fraction of training pairs that are nearest neighbours", 0.0, 1.0),
+        "feature_subsample": Option(0, "features scored per boosting round (0: all 16,000)", 0, 1_000_000),
+        "pair_subset": Option(
+            10_000, "database entries searched exhaustively for each training query's true neighbour", 10, 10_000_000
+        ),
+    },
+    "search": {
+        "shortlist": Option(300, "Hamming neighbours re-ranked with the exact image distance", 1, 100_000),
+        "k": Option(10, "nearest neighbours blended", 1, 1000),
+    },
+    "synth": {
+        "width": Option(640, "camera image width, pixels", 64, 4096),
+        "height": Option(480, "camera image height, pixels", 48, 4096),
+        "fps": Option(30.0, "frames per second", 1.0, 240.0),
+        "seconds": Option(10.0, "length of each synthetic clip, s", 0.1, 3600.0),
+        "training_seconds": Option(6.0, "length of each training clip the build calibrates colours and priors on, s", 0.1, 3600.0),
+        "focal_mm": Option(4.0, "lens focal length, mm", 1.0, 50.0),
+        "sensor_width_mm": Option(4.8, "sensor width, mm (1/3-inch webcam sensor)", 1.0, 50.0),
+        "background": Option("plain", "background kind", choices=("plain", "cluttered", "image")),
+    },
+    "track": {
+        "ik": Option(True, "refine the blended pose by inverse kinematics"),
+        "smooth": Option(True, "add the temporal term to the inverse kinematics"),
+        "ik_iterations": Option(10, "Gauss-Newton iterations per frame", 0, 1000),
+    },
+    "fingerspell": {
+        "training_repeats": Option(
+            4, "times each letter is signed, rendered and tracked in the build so that the letter "
+            "library learns how the tracker sees it (0: canonical shapes only)", 0, 100,
+        ),
+    },
+}
+
+
+def defaults() -> dict[str, dict[str, Any]]:
+    """The default (full) configuration as a fresh nested dict."""
+    return {section: {key: opt.default for key, opt in keys.items()} for section, keys in SCHEMA.items()}
+
+
+def preset_path(preset: str) -> Path:
+    """Resolve a preset name (``default``, ``small``) or a path to a TOML file."""
+    path = Path(preset)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"config file {path} does not exist")
+        return path
+    candidate = presets_dir() / f"{preset}.toml"
+    if not candidate.is_file():
+        known = sorted(p.stem for p in presets_dir().glob("*.toml"))
+        raise ConfigError(f"unknown preset {preset!r}; known presets: {', '.join(known) or 'none'}")
+    return candidate
+
+
+def load_preset(preset: str) -> dict[str, dict[str, Any]]:
+    """Read a preset file as a nested dict (not yet merged or validated)."""
+    path = preset_path(preset)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """Parse ``section.key=value``; the value is read as TOML (so 3, 2.5, true, "x")."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise ConfigError(f"override {text!r} is not of the form section.key=value")
+    name, raw = text.split("=", 1)
+    section, key = name.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word such as egl is taken as a string
+    return section, key, value
+
+
+def _check(section: str, key: str, value: Any) -> Any:
+    if section not in SCHEMA:
+        raise ConfigError(f"unknown config section {section!r}; known: {', '.join(SCHEMA)}")
+    if key not in SCHEMA[section]:
+        raise ConfigError(
+            f"unknown config key {section}.{key}; known keys of [{section}]: {', '.join(SCHEMA[section])}"
+        )
+    opt = SCHEMA[section][key]
+    want = type(opt.default)
+    name = f"{section}.{key}"
+    if want is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if want is bool and not isinstance(value, bool) or want is not bool and isinstance(value, bool):
+        raise ConfigError(f"{name} must be {want.__name__}, got {value!r}")
+    if not isinstance(value, want):
+        raise ConfigError(f"{name} must be {want.__name__}, got {type(value).__name__} {value!r}")
+    if opt.choices is not None and value not in opt.choices:
+        raise ConfigError(f"{name} must be one of {', '.join(opt.choices)}, got {value!r}")
+    if opt.low is not None and value < opt.low or opt.high is not None and value > opt.high:
+        raise ConfigError(f"{name} = {value!r} is out of range [{opt.low}, {opt.high}]")
+    return value
+
+
+def resolve(preset: str | None = "default", overrides: list[str] | None = None) -> Config:
+    """Defaults, then the preset, then ``section.key=value`` overrides; validated."""
+    merged = defaults()
+    layers: list[tuple[str, str, Any]] = []
+    if preset:
+        for section, keys in load_preset(preset).items():
+            if not isinstance(keys, dict):
+                raise ConfigError(f"config entry {section!r} must be a [section] table")
+            layers += [(section, key, value) for key, value in keys.items()]
+    layers += [parse_override(text) for text in overrides or []]
+    for section, key, value in layers:
+        merged.setdefault(section, {})
+        merged[section][key] = _check(section, key, value)
+    cfg = Config(merged, preset=str(preset or "default"))
+    cfg.validate()
+    return cfg
+
+
+class Config:
+    """A resolved, validated configuration: ``cfg["poses"]["n_database"]`` or ``cfg.get("poses.n_database")``."""
+
+    def __init__(self, values: dict[str, dict[str, Any]], preset: str = "default"):
+        self._values = copy.deepcopy(values)
+        self.preset = preset
+
+    def __getitem__(self, section: str) -> dict[str, Any]:
+        return self._values[section]
+
+    def get(self, name: str) -> Any:
+        section, key = name.split(".", 1)
+        return self._values[section][key]
+
+    def section(self, *names: str) -> dict[str, dict[str, Any]]:
+        """A copy of some sections: what a stage depends on, to decide whether it is current."""
+        return {n: copy.deepcopy(self._values[n]) for n in names}
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return copy.deepcopy(self._values)
+
+    def to_json(self) -> str:
+        return json.dumps(self._values, sort_keys=True)
+
+    def validate(self) -> None:
+        """Checks across keys."""
+        g = self._values["glove"]
+        if g["n_patches"] % g["n_colors"]:
+            raise ConfigError(
+                f"glove.n_patches ({g['n_patches']}) must be a multiple of glove.n_colors ({g['n_colors']})"
+            )
+        if self._values["codes"]["n_bits"] % 8:
+            raise ConfigError(f"codes.n_bits must be a multiple of 8, got {self._values['codes']['n_bits']}")
+        p = self._values["poses"]
+        if p["n_configs"] * p["n_orientations"] < p["n_database"]:
+            raise ConfigError(
+                f"poses.n_configs x poses.n_orientations ({p['n_configs']} x {p['n_orientations']}) "
+                f"is smaller than poses.n_database ({p['n_database']})"
+            )
+        if p["n_configs"] > p["n_collection"]:
+            raise ConfigError(
+                f"poses.n_configs ({p['n_configs']}) exceeds poses.n_collection ({p['n_collection']})"
+            )
+
+    def __repr__(self) -> str:
+        return f"Config(preset={self.preset!r})"
+
+
+def seed_for(cfg: Config, stage: str) -> int:
+    """A stage's own seed, derived from the master seed and the stage name (stable across runs)."""
+    import zlib
+
+    return (cfg["project"]["seed"] * 1_000_003 + zlib.crc32(stage.encode())) % (2**31 - 1)

@@ -1,0 +1,123 @@
+"""The rendered database as the runtime holds it (read from ``database.h5``).
+
+The database camera is square and centred; every entry's palm centre sits
+on its optical axis at ``distance_mm`` (see ``colorglove.pipeline.stages.sample_poses``), so
+one entry's global pose can be carried over to any query crop by scale and
+viewing direction alone (``Database.pose_for_query``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, Crop
+from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
+
+
+@dataclass(frozen=True)
+class Database:
+    """tiny: (N, 40, 40) uint8.  poses: (N, 26) in the render camera's frame.
+    crop: (N, 4) Crop arrays in render pixels.  patch_centroid: (N, P, 2) tiny coords (nan: hidden).
+    patch_visible: (N, P) bool.  patch_vertex: (N, P) int32 (-1: hidden).
+    render_focal_px, render_centre_px: the render camera (OpenCV convention).
+    distance_mm: depth of the palm centre in every render.  palm_centre: (3,) mm hand frame."""
+
+    tiny: np.ndarray
+    poses: np.ndarray
+    crop: np.ndarray
+    patch_centroid: np.ndarray
+    patch_visible: np.ndarray
+    patch_vertex: np.ndarray
+    render_focal_px: float
+    render_centre_px: float
+    distance_mm: float
+    palm_centre: np.ndarray
+
+    @classmethod
+    def load(cls, path: Path | str) -> Database:
+        with art.open_artifact(path, "colorglove.database") as a:
+            fx, fy, cx, cy = (float(v) for v in a["render_camera"])
+            poses = a["poses"]
+            crop = a["crop"]
+            return cls(
+                tiny=a["tiny"],
+                poses=poses,
+                crop=crop,
+                patch_centroid=a["patch/centroid"],
+                patch_visible=a["patch/visible"],
+                patch_vertex=a["patch/vertex"],
+                render_focal_px=fx,
+                render_centre_px=cx,
+                distance_mm=float(a.config["render"]["distance_mm"]),
+                palm_centre=_palm_centre_of(poses[0], a.config["render"]["distance_mm"]),
+            )
+
+    def __len__(self) -> int:
+        return len(self.tiny)
+
+    def pose_for_query(self, index: int, query_crop: Crop, camera: Camera) -> np.ndarray:
+        """Entry ``index``'s pose carried into the query camera's frame: (26,) (see ``poses_for_query``)."""
+        return self.poses_for_query(np.array([index]), query_crop, camera)[0]
+
+    def poses_for_query(self, indices: np.ndarray, query_crop: Crop, camera: Camera) -> np.ndarray:
+        """Entries' poses carried into the query camera's frame: (k, 26).
+
+        Each entry's palm centre (on the render axis) maps through its crop to
+        tiny coordinates, and from there through the query crop to a query
+        pixel; its depth follows from the ratio of the two crops' scales;
+        the rotation is the entry's, turned by the rotation that takes the
+        render axis onto the query's line of sight (so an off-centre hand is
+        seen from the same side as in the render).
+        """
+        idx = np.asarray(indices, dtype=np.int64)
+        q = np.array(self.poses[idx], dtype=np.float64)
+        crops = np.asarray(self.crop[idx], dtype=np.float64)  # (k, 4): cx, cy, half_size, size
+        c_r = self.render_centre_px + PIXEL_CENTRE_OFFSET
+        # render pixel -> tiny (Crop.to_tiny) -> query pixel (Crop.to_image), vectorized over entries
+        t = (c_r - (crops[:, :2] - crops[:, 2:3])) * (crops[:, 3:4] / (2.0 * crops[:, 2:3]))
+        u = query_crop.to_image(t) - PIXEL_CENTRE_OFFSET
+        fq = 0.5 * (camera.fx + camera.fy)
+        z = self.distance_mm * (fq / self.render_focal_px) * (crops[:, 2] / query_crop.half_size)
+        centre = camera.backproject(u, z)
+        r = _rotations_between(np.array([0.0, 0.0, 1.0]), centre / np.linalg.norm(centre, axis=1, keepdims=True))
+        r = r @ rotvec_to_matrix(q[:, 3:6])
+        q[:, 3:6] = matrix_to_rotvec(r)
+        q[:, 0:3] = centre - r @ self.palm_centre
+        return q
+
+
+def _palm_centre_of(pose: np.ndarray, distance_mm: float) -> np.ndarray:
+    """Recover the hand-frame point that the sampler put at (0, 0, distance_mm)."""
+    r = rotvec_to_matrix(np.asarray(pose[3:6], dtype=np.float64))
+    return r.T @ (np.array([0.0, 0.0, distance_mm]) - np.asarray(pose[0:3], dtype=np.float64))
+
+
+def _rotations_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotations (k, 3, 3) taking unit vector a (3,) onto unit vectors b (k, 3)
+    (the query's line of sight is never opposite to the render axis, so no special case)."""
+    v = np.cross(a, b)
+    s = np.linalg.norm(v, axis=1, keepdims=True)
+    c = b @ a
+    axis = v / np.where(s > 1e-12, s, 1.0)
+    return rotvec_to_matrix(axis * np.arctan2(s[:, 0], c)[:, None])
+
+
+def load_dts(path: Path | str) -> np.ndarray:
+    """The stored distance-transform codes of features.h5: (N, 10, 40, 40) uint8.
+
+    Memory-mapped read-only when the dataset is contiguous and uncompressed
+    (as the `features` stage writes it), so a 100,000-entry store costs page
+    cache, not 1.6 GB of private memory; read into memory otherwise.
+    """
+    with art.open_artifact(path, "colorglove.features") as a:
+        ds = a.dataset("dts")
+        offset = ds.id.get_offset()
+        shape, dtype = ds.shape, ds.dtype
+        if offset is None or ds.chunks is not None or ds.compression:
+            return ds[()]
+    return np.memmap(path, mode="r", dtype=dtype, shape=shape, offset=offset)

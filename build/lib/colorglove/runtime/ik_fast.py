@@ -1,0 +1,652 @@
+"""Compiled inverse kinematics: ``colorglove.runtime.ik.solve`` as one numba loop (SPEC section 7).
+
+``solve_fast`` has the signature and the semantics of ``colorglove.runtime.ik.solve``:
+the same Gauss-Newton update, the same numeric Jacobian (forward differences
+with ``colorglove.runtime.ik._STEP``: 27 skinnings of the M corresponded vertices per
+iteration), the same Huber weights, the same convergence rule, the same
+projection onto the joint limits and the same ``IKResult``.  Only the
+arithmetic moved: the Python loops over fingers and segments of
+``colorglove.runtime.hand.bone_transforms`` and the small batched numpy products became
+scalar loops compiled by numba (about 30x faster for 20 correspondences).
+
+The compiled forward kinematics follows ``colorglove.runtime.hand`` line by line:
+
+- per finger, Rodrigues rotations about the skeleton's four joint axes;
+  ``D1 = AB @ F1`` for the fingers but ``D1 = F1 @ AB`` for the thumb
+  (azimuth, then elevation), ``D2 = D1 @ F2``, ``D3 = D2 @ F3``;
+- joints chained from the rest offsets, part transforms
+  ``[D | j_s - D @ j_s^rest]`` (the palm is the identity), then the global
+  ``[R(q[3:6]) | q[0:3]]`` in front;
+- linear blend skinning: the weight-blended 3x4 matrix applied to the vertex;
+- ``colorglove.runtime.camera.Camera.project``: pinhole plus OpenCV's k1 k2 p1 p2 k3
+  distortion when any term is non-zero.
+
+One deliberate difference: ``colorglove.runtime.hand.skin`` blends in float32, this
+module in float64 (from the same float32-rounded vertices and weights).
+Float32 rounding (a few ulps, ~1e-4 mm at 400 mm) is what the numpy solver's
+finite differences see, and it alone moves ``colorglove.runtime.ik.solve`` by ~1e-4 rad
+after 10 iterations and keeps it from meeting its convergence rule; in
+float64 the two solvers agree to ~1e-12 rad (tests/runtime/test_ik_fast.py
+patches colorglove.runtime.ik to float64 to show it), and against the shipped float32
+solver this one reaches an objective no worse and often stops earlier.
+
+Frames and units as in ``colorglove.runtime.hand``: rest vertices mm in the hand frame,
+skinned vertices mm in the camera frame, pixels in OpenCV's convention.
+
+The first call of a process compiles the kernels (~10-20 s on this machine,
+once; numba then caches them beside this file and later processes load them
+in ~1 s).  Call ``warm_up()`` at start-up to keep that out of the first frame.
+Kernels use numpy's error model (a division by zero gives inf/NaN, as numpy
+would, instead of raising).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.hand import LOWER_LIMITS, N_DOF, N_PARTS, UPPER_LIMITS, Skeleton
+from colorglove.runtime.ik import _STEP, HUBER_K, IKResult, Priors
+
+#: Rows of a part's skinning matrix that are stored: the top 3x4 block of the 4x4 transform.
+_N_ROWS = 3
+#: Global pose parameters (translation, rotation) at the front of q: a step in one moves every part.
+_N_GLOBAL = 6
+#: Convergence rule of colorglove.runtime.ik.solve: stop when every angle step is below this (radians) ...
+_CONVERGED_RAD = 1e-5
+#: ... and every translation step below this (mm).
+_CONVERGED_MM = 1e-2
+#: Ridge added to the Gauss-Newton matrix, as in colorglove.runtime.ik.solve (keeps it invertible with flat priors).
+_RIDGE = 1e-9
+#: Smallest depth, mm, used in the perspective division (as Camera.project).
+_MIN_DEPTH_MM = 1e-6
+#: Smallest rotation angle, radians, whose axis is normalised (as colorglove.runtime.hand.rotvec_to_matrix).
+_SMALL_ANGLE = 1e-12
+#: Smallest residual norm in the Huber weight's division (as colorglove.runtime.ik.solve), in sigmas.
+_HUBER_EPS = 1e-12
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rot_about(x: float, y: float, z: float, angle: float, R: np.ndarray) -> None:
+    """Rodrigues rotation about the unit axis (x, y, z) by ``angle`` radians into R (3, 3), as hand._rot_about."""
+    s = np.sin(angle)
+    c = np.cos(angle)
+    C = 1.0 - c
+    R[0, 0] = c + x * x * C
+    R[0, 1] = x * y * C - z * s
+    R[0, 2] = x * z * C + y * s
+    R[1, 0] = y * x * C + z * s
+    R[1, 1] = c + y * y * C
+    R[1, 2] = y * z * C - x * s
+    R[2, 0] = z * x * C - y * s
+    R[2, 1] = z * y * C + x * s
+    R[2, 2] = c + z * z * C
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _matmul3(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """out (3, 3) = A (3, 3) @ B (3, 3); out must not alias A or B."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _palm_transform(q: np.ndarray, T: np.ndarray, Rg: np.ndarray) -> None:
+    """The global rotation Rg (3, 3) of pose q (26,) (colorglove.runtime.hand.rotvec_to_matrix) and T[0], the palm's [Rg | t]."""
+    rx, ry, rz = q[3], q[4], q[5]
+    theta = np.sqrt(rx * rx + ry * ry + rz * rz)
+    div = theta if theta > _SMALL_ANGLE else 1.0
+    _rot_about(rx / div, ry / div, rz / div, theta, Rg)
+    for i in range(3):
+        for j in range(3):
+            T[0, i, j] = Rg[i, j]  # the palm is the identity in the hand frame
+        T[0, i, 3] = q[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _finger_transforms(
+    f: int,
+    q: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    Rg: np.ndarray,
+    T: np.ndarray,
+    scratch: np.ndarray,
+) -> None:
+    """T[1 + 3f .. 3 + 3f] (3, 4) of finger f at pose q (26,), given the global rotation Rg (3, 3).
+
+    rest: (21, 3) float64 mm rest keypoints, hand frame; axes: (5, 4, 3) unit
+    joint axes.  scratch: (8, 3, 3) float64 work space (slots 0-3, 5-7).
+    """
+    F1 = scratch[0]
+    AB = scratch[1]
+    F2 = scratch[2]
+    F3 = scratch[3]
+    D = scratch[5]
+    Dn = scratch[6]
+    tl = scratch[7, 0]
+    joint = scratch[7, 1]
+    base = 6 + 4 * f
+    _rot_about(axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2], q[base], F1)
+    _rot_about(axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2], q[base + 1], AB)
+    _rot_about(axes[f, 2, 0], axes[f, 2, 1], axes[f, 2, 2], q[base + 2], F2)
+    _rot_about(axes[f, 3, 0], axes[f, 3, 1], axes[f, 3, 2], q[base + 3], F3)
+    if f == 0:
+        _matmul3(F1, AB, D)  # thumb: azimuth, then elevation
+    else:
+        _matmul3(AB, F1, D)  # fingers: abduction, then flexion about the abducted axis
+    k0 = 1 + 4 * f  # base keypoint of the chain (MCP, thumb CMC)
+    for a in range(3):
+        joint[a] = rest[k0, a]
+    for s in range(3):
+        if s > 0:
+            _matmul3(D, F2 if s == 1 else F3, Dn)
+            for i in range(3):
+                for j in range(3):
+                    D[i, j] = Dn[i, j]
+        k = k0 + s
+        # local part transform [D | j_s - D @ j_s^rest]: the segment pivots about its proximal joint
+        for a in range(3):
+            tl[a] = joint[a] - (D[a, 0] * rest[k, 0] + D[a, 1] * rest[k, 1] + D[a, 2] * rest[k, 2])
+        p = 1 + 3 * f + s
+        for i in range(3):
+            for j in range(3):
+                T[p, i, j] = Rg[i, 0] * D[0, j] + Rg[i, 1] * D[1, j] + Rg[i, 2] * D[2, j]
+            T[p, i, 3] = Rg[i, 0] * tl[0] + Rg[i, 1] * tl[1] + Rg[i, 2] * tl[2] + q[i]
+        # next joint: j_{s+1} = j_s + D_s @ (rest_{s+1} - rest_s)
+        o0 = rest[k + 1, 0] - rest[k, 0]
+        o1 = rest[k + 1, 1] - rest[k, 1]
+        o2 = rest[k + 1, 2] - rest[k, 2]
+        n0 = joint[0] + (D[0, 0] * o0 + D[0, 1] * o1 + D[0, 2] * o2)
+        n1 = joint[1] + (D[1, 0] * o0 + D[1, 1] * o1 + D[1, 2] * o2)
+        n2 = joint[2] + (D[2, 0] * o0 + D[2, 1] * o1 + D[2, 2] * o2)
+        joint[0], joint[1], joint[2] = n0, n1, n2
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _bone_transforms(
+    q: np.ndarray, rest: np.ndarray, axes: np.ndarray, T: np.ndarray, scratch: np.ndarray
+) -> None:
+    """Skinning transforms of one pose, as colorglove.runtime.hand.bone_transforms.
+
+    q: (26,) float64 pose.  rest: (21, 3) float64 mm rest keypoints, hand
+    frame; axes: (5, 4, 3) unit joint axes.  T: (16, 3, 4) float64 output,
+    the top three rows of each part's rest-to-posed transform (mm, hand frame
+    to camera frame).  scratch: (8, 3, 3) float64 work space.
+    """
+    Rg = scratch[4]
+    _palm_transform(q, T, Rg)
+    for f in range(5):
+        _finger_transforms(f, q, rest, axes, Rg, T, scratch)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _skin_vertex(T: np.ndarray, rv: np.ndarray, w: np.ndarray, v: int, out: np.ndarray) -> None:
+    """Linear blend skinning of vertex v, as colorglove.runtime.hand.skin but in float64.
+
+    T: (16, 3, 4) float64 from _bone_transforms; rv: (M, 3) float64 mm rest
+    vertices, hand frame; w: (M, 16) float64 weights.  out: (M, 3) float64
+    mm, camera frame (row v written).  The blended 3x4 matrix is applied to the vertex.
+    """
+    x, y, z = rv[v, 0], rv[v, 1], rv[v, 2]
+    for i in range(_N_ROWS):
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        m3 = 0.0
+        for p in range(N_PARTS):
+            wp = w[v, p]
+            if wp != 0.0:  # skin weights are sparse (~1.5 parts per vertex); zeros add nothing
+                m0 += wp * T[p, i, 0]
+                m1 += wp * T[p, i, 1]
+                m2 += wp * T[p, i, 2]
+                m3 += wp * T[p, i, 3]
+        out[v, i] = m0 * x + m1 * y + m2 * z + m3
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _skin(T: np.ndarray, rv: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
+    """_skin_vertex of every vertex: out (M, 3) float64 mm, camera frame."""
+    for v in range(rv.shape[0]):
+        _skin_vertex(T, rv, w, v, out)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _lu_solve(A: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x = A^-1 b by LU with partial pivoting (what np.linalg.solve does); A (n, n) and b (n,) are overwritten.
+
+    Hand-written because numba's np.linalg.solve costs ~10 s of compilation
+    for a 26 x 26 system that takes microseconds.
+    """
+    n = A.shape[0]
+    for k in range(n):
+        piv = k
+        big = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > big:
+                big = abs(A[i, k])
+                piv = i
+        if piv != k:
+            for j in range(n):
+                A[k, j], A[piv, j] = A[piv, j], A[k, j]
+            b[k], b[piv] = b[piv], b[k]
+        d = A[k, k]
+        for i in range(k + 1, n):
+            factor = A[i, k] / d
+            if factor != 0.0:
+                for j in range(k + 1, n):
+                    A[i, j] -= factor * A[k, j]
+                b[i] -= factor * b[k]
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= A[i, j] * x[j]
+        x[i] = acc / A[i, i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _project_point(P: np.ndarray, v: int, cam: np.ndarray, distort: bool, out: np.ndarray) -> None:
+    """Camera.project of row v of P (M, 3) mm camera frame into row v of out (M, 2) pixels.
+
+    cam: (9,) float64 fx, fy, cx, cy, k1, k2, p1, p2, k3; distort: whether
+    any distortion term is non-zero (Camera.project skips them otherwise).
+    """
+    z = max(P[v, 2], _MIN_DEPTH_MM)
+    x = P[v, 0] / z
+    y = P[v, 1] / z
+    if distort:
+        k1, k2, p1, p2, k3 = cam[4], cam[5], cam[6], cam[7], cam[8]
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2**3
+        x, y = (
+            x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
+        )
+    out[v, 0] = cam[0] * x + cam[2]
+    out[v, 1] = cam[1] * y + cam[3]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _project(P: np.ndarray, cam: np.ndarray, distort: bool, out: np.ndarray) -> None:
+    """_project_point of every row: P (M, 3) mm camera frame -> out (M, 2) pixels."""
+    for v in range(P.shape[0]):
+        _project_point(P, v, cam, distort, out)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pixels(
+    q: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    T: np.ndarray,
+    scratch: np.ndarray,
+    P: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Pixels out (M, 2) of the M rest vertices skinned at pose q (26,); T, scratch, P are work space."""
+    _bone_transforms(q, rest, axes, T, scratch)
+    _skin(T, rv, w, P)
+    _project(P, cam, distort, out)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gauss_newton(
+    q: np.ndarray,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    q_prior: np.ndarray,
+    qh: np.ndarray,
+    iterations: int,
+    huber_k: float,
+) -> tuple[np.ndarray, int, float]:
+    """The loop of colorglove.runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px)."""
+    m = rv.shape[0]
+    nd = q.shape[0]
+    T = np.empty((N_PARTS, _N_ROWS, 4))
+    T0 = np.empty((N_PARTS, _N_ROWS, 4))
+    Rg0 = np.empty((3, 3))
+    scratch = np.empty((8, 3, 3))
+    P = np.empty((m, 3))
+    f0 = np.empty((m, 2))
+    fk = np.empty((m, 2))
+    J = np.empty((2 * m, nd))
+    r = np.empty(2 * m)
+    wr = np.empty(2 * m)
+    H = np.empty((nd, nd))
+    g = np.empty(nd)
+    qk = np.empty(nd)
+    dq = np.empty(nd)
+    # moves[f, v]: vertex v has weight on a part of finger f
+    moves = np.zeros((5, m), np.bool_)
+    for v in range(m):
+        for p in range(1, N_PARTS):
+            if w[v, p] != 0.0:
+                moves[(p - 1) // 3, v] = True
+    sigma = np.sqrt(r_px2)
+    it = 0
+    for _ in range(iterations):
+        it += 1  # counted as colorglove.runtime.ik.solve does: an empty problem stops at iteration 1
+        if m == 0:
+            break
+        _pixels(q, rest, axes, rv, w, cam, distort, T0, scratch, P, f0)
+        Rg0[:, :] = scratch[4]  # the global rotation at q, left there by _pixels
+        for k in range(nd):
+            qk[:] = q
+            qk[k] += step[k]
+            if k < _N_GLOBAL:  # a global step moves every part
+                _pixels(qk, rest, axes, rv, w, cam, distort, T, scratch, P, fk)
+                for v in range(m):
+                    J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
+                    J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
+                continue
+            # A finger step moves only that finger's three parts: recompute those (the same
+            # arithmetic as a full _bone_transforms, so the same bits) and only the vertices
+            # they weigh on; every other vertex has exactly zero difference, as in colorglove.runtime.ik.
+            f = (k - _N_GLOBAL) // 4
+            T[:, :, :] = T0
+            _finger_transforms(f, qk, rest, axes, Rg0, T, scratch)
+            for v in range(m):
+                if moves[f, v]:
+                    _skin_vertex(T, rv, w, v, P)
+                    _project_point(P, v, cam, distort, fk)
+                    J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
+                    J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
+                else:
+                    J[2 * v, k] = 0.0
+                    J[2 * v + 1, k] = 0.0
+        for v in range(m):
+            dx = c[v, 0] - f0[v, 0]
+            dy = c[v, 1] - f0[v, 1]
+            r[2 * v] = dx
+            r[2 * v + 1] = dy
+            e = np.sqrt(dx * dx + dy * dy) / sigma
+            hub = 1.0 if e <= huber_k else huber_k / max(e, _HUBER_EPS)
+            wr[2 * v] = hub / r_px2
+            wr[2 * v + 1] = hub / r_px2
+        for a in range(nd):
+            ga = 0.0
+            for i in range(2 * m):
+                ga += J[i, a] * (wr[i] * r[i])
+            g[a] = ga + q_inv[a] * (q_prior[a] - q[a]) + p_inv[a] * (qh[a] - q[a])
+            for b in range(a, nd):
+                hab = 0.0
+                for i in range(2 * m):
+                    hab += J[i, a] * (J[i, b] * wr[i])
+                H[a, b] = hab
+                H[b, a] = hab
+            H[a, a] += q_inv[a] + p_inv[a] + _RIDGE
+        _lu_solve(H, g, dq)
+        small = True
+        for a in range(nd):
+            qa = q[a] + dq[a]
+            q[a] = min(max(qa, lo[a]), hi[a])
+            tol = _CONVERGED_MM if a < 3 else _CONVERGED_RAD
+            if not abs(dq[a]) < tol:  # a NaN step does not count as converged (as in colorglove.runtime.ik)
+                small = False
+        if small:
+            break
+    residual = np.nan
+    if m > 0:
+        _pixels(q, rest, axes, rv, w, cam, distort, T, scratch, P, f0)
+        acc = 0.0
+        for v in range(m):
+            dx = c[v, 0] - f0[v, 0]
+            dy = c[v, 1] - f0[v, 1]
+            acc += dx * dx + dy * dy
+        residual = np.sqrt(acc / m)
+    return q, it, residual
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pixels_batch(
+    q: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Skinned points (N, M, 3) mm camera frame and their pixels (N, M, 2) for poses q (N, 26)."""
+    n, m = q.shape[0], rv.shape[0]
+    T = np.empty((N_PARTS, _N_ROWS, 4))
+    scratch = np.empty((8, 3, 3))
+    pts = np.empty((n, m, 3))
+    px = np.empty((n, m, 2))
+    for i in range(n):
+        _bone_transforms(q[i], rest, axes, T, scratch)
+        _skin(T, rv, w, pts[i])
+        _project(pts[i], cam, distort, px[i])
+    return pts, px
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _transforms_batch(q: np.ndarray, rest: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """(N, 16, 3, 4) float64 transforms of poses q (N, 26)."""
+    out = np.empty((q.shape[0], N_PARTS, _N_ROWS, 4))
+    scratch = np.empty((8, 3, 3))
+    for i in range(q.shape[0]):
+        _bone_transforms(q[i], rest, axes, out[i], scratch)
+    return out
+
+
+# --------------------------------------------------------------------------- Python surface
+
+
+def _camera_params(camera: Camera) -> tuple[np.ndarray, bool]:
+    """(9,) float64 fx fy cx cy k1 k2 p1 p2 k3 and whether distortion applies (as Camera.project)."""
+    # plain Python lists: np.r_ and np.any cost ~40 us here, more than a whole IK iteration
+    dist = np.asarray(camera.distortion, dtype=np.float64).ravel()[:5].tolist()
+    dist += [0.0] * (5 - len(dist))
+    cam = np.array([camera.fx, camera.fy, camera.cx, camera.cy, *dist], dtype=np.float64)
+    return cam, any(d != 0.0 for d in dist)
+
+
+def _skeleton_arrays(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
+    rest = np.ascontiguousarray(skeleton.rest_keypoints, dtype=np.float64)
+    axes = np.ascontiguousarray(skeleton.axes, dtype=np.float64)
+    return rest, axes
+
+
+def _mesh_arrays(
+    rest_vertices: np.ndarray, weights: np.ndarray, ids: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous float64 (M, 3) vertices and (M, 16) weights (rows ``ids`` only, when given)."""
+    rv = np.asarray(rest_vertices)
+    w = np.asarray(weights)
+    if rv.ndim != 2 or rv.shape[1] != 3 or w.shape != (rv.shape[0], N_PARTS):
+        raise InputError(
+            f"expected rest_vertices (V, 3) and weights (V, {N_PARTS}), got {rv.shape} and {w.shape}"
+        )
+    if ids is not None:
+        if ids.size and (ids.min() < 0 or ids.max() >= rv.shape[0]):
+            raise InputError(f"vertex_ids must lie in 0..{rv.shape[0] - 1}, got {ids.min()}..{ids.max()}")
+        rv, w = rv[ids], w[ids]
+    # rounded to float32 first, as colorglove.runtime.hand.skin does, then blended in float64
+    if rv.dtype != np.float32:
+        rv = rv.astype(np.float32)
+    if w.dtype != np.float32:
+        w = w.astype(np.float32)
+    return rv.astype(np.float64), w.astype(np.float64)
+
+
+def _poses(q: np.ndarray, name: str) -> tuple[np.ndarray, bool]:
+    q = np.asarray(q, dtype=np.float64)
+    single = q.ndim == 1
+    q2 = np.ascontiguousarray(q[None] if single else q)
+    if q2.ndim != 2 or q2.shape[1] != N_DOF:
+        raise InputError(f"{name} must be ({N_DOF},) or (N, {N_DOF}), got shape {q.shape}")
+    return q2, single
+
+
+def _inverse_variances(var: np.ndarray, name: str) -> np.ndarray:
+    """(26,) float64 1 / var of a Priors diagonal (a scalar is broadcast)."""
+    v = np.asarray(var, dtype=np.float64)
+    if v.shape != (N_DOF,):
+        if v.ndim != 0:
+            raise InputError(f"priors.{name} must be ({N_DOF},) variances, got shape {v.shape}")
+        v = np.full(N_DOF, float(v))
+    return 1.0 / v
+
+
+def bone_transforms_fast(q: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """Compiled colorglove.runtime.hand.bone_transforms: poses q (N, 26) or (26,) -> (N, 16, 4, 4) or (16, 4, 4) float64.
+
+    Maps rest-pose points of each part (mm, hand frame) to posed points (mm, camera frame).
+    """
+    q2, single = _poses(q, "q")
+    rest, axes = _skeleton_arrays(skeleton)
+    top = _transforms_batch(q2, rest, axes)
+    out = np.zeros((q2.shape[0], N_PARTS, 4, 4))
+    out[:, :, :3, :] = top
+    out[:, :, 3, 3] = 1.0
+    return out[0] if single else out
+
+
+def skin_fast(
+    q: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray, skeleton: Skeleton
+) -> np.ndarray:
+    """Compiled colorglove.runtime.hand.skin(rest_vertices, weights, bone_transforms(q, skeleton)).
+
+    q: (N, 26) or (26,) poses.  rest_vertices: (M, 3) mm hand frame and
+    weights (M, 16) of the few chosen vertices (any M; the solver uses <= 40).
+    Returns (N, M, 3) float32 mm, camera frame ((M, 3) for one pose).
+    """
+    q2, single = _poses(q, "q")
+    rest, axes = _skeleton_arrays(skeleton)
+    rv, w = _mesh_arrays(rest_vertices, weights)
+    cam, distort = _camera_params(Camera.default())
+    pts, _ = _pixels_batch(q2, rest, axes, rv, w, cam, distort)
+    pts = pts.astype(np.float32)
+    return pts[0] if single else pts
+
+
+def project_vertices_fast(
+    q: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray, skeleton: Skeleton, camera: Camera
+) -> np.ndarray:
+    """Compiled colorglove.runtime.ik.project_vertices: pixels (N, M, 2) float64 of M rest vertices at poses q (N, 26)."""
+    q2, _ = _poses(q, "q")
+    rest, axes = _skeleton_arrays(skeleton)
+    rv, w = _mesh_arrays(rest_vertices, weights)
+    cam, distort = _camera_params(camera)
+    return _pixels_batch(q2, rest, axes, rv, w, cam, distort)[1]
+
+
+def solve_fast(
+    q_init: np.ndarray,
+    vertex_ids: np.ndarray,
+    targets_px: np.ndarray,
+    *,
+    rest_vertices: np.ndarray,
+    weights: np.ndarray,
+    skeleton: Skeleton,
+    camera: Camera,
+    priors: Priors,
+    q_prior: np.ndarray,
+    q_previous: np.ndarray | None = None,
+    iterations: int = 10,
+) -> IKResult:
+    """Gauss-Newton IK from ``q_init``: ``colorglove.runtime.ik.solve`` compiled, same arguments and result.
+
+    q_init: (26,) pose.  vertex_ids: (M,) mesh vertex indices; targets_px:
+    (M, 2) their observed pixels (OpenCV convention).  rest_vertices (V, 3)
+    mm hand frame and weights (V, 16) of the whole mesh.  q_prior: (26,)
+    blended pose (Q term); q_previous: (26,) last frame's pose or None (P
+    term off).  Returns IKResult(pose (26,) float64, RMS residual px (NaN
+    without correspondences), iterations run).
+    """
+    q = np.asarray(q_init, dtype=np.float64)
+    if q.shape != (N_DOF,):
+        raise InputError(f"q_init must be ({N_DOF},), got shape {q.shape}")
+    q = np.minimum(np.maximum(q, LOWER_LIMITS), UPPER_LIMITS)  # np.clip; a fresh array, updated in place
+    vids = np.asarray(vertex_ids, dtype=np.int64).ravel()
+    c = np.ascontiguousarray(targets_px, dtype=np.float64)
+    if c.size == 0 and vids.size == 0:
+        c = np.zeros((0, 2))
+    if c.shape != (vids.size, 2):
+        raise InputError(
+            f"targets_px must be ({vids.size}, 2) for {vids.size} vertex ids, got shape {np.shape(targets_px)}"
+        )
+    rv, w = _mesh_arrays(rest_vertices, weights, vids)
+    qp = np.ascontiguousarray(q_prior, dtype=np.float64).ravel()
+    if qp.shape != (N_DOF,):
+        raise InputError(f"q_prior must be ({N_DOF},), got shape {np.shape(q_prior)}")
+    q_inv = _inverse_variances(priors.q_var, "q_var")
+    if q_previous is not None:
+        qh = np.ascontiguousarray(q_previous, dtype=np.float64).ravel()
+        if qh.shape != (N_DOF,):
+            raise InputError(f"q_previous must be ({N_DOF},) or None, got shape {np.shape(q_previous)}")
+        p_inv = _inverse_variances(priors.p_var, "p_var")
+    else:
+        qh, p_inv = q.copy(), np.zeros(N_DOF)
+    rest, axes = _skeleton_arrays(skeleton)
+    cam, distort = _camera_params(camera)
+    q, it, residual = _gauss_newton(
+        q,
+        c,
+        rest,
+        axes,
+        rv,
+        w,
+        cam,
+        distort,
+        _STEP,
+        LOWER_LIMITS,
+        UPPER_LIMITS,
+        float(priors.r_px2),
+        q_inv,
+        p_inv,
+        qp,
+        qh,
+        int(iterations),
+        HUBER_K,
+    )
+    return IKResult(q, float(residual), int(it))
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel with a tiny problem: call once at start-up."""
+    from colorglove.runtime.hand import default_skeleton
+
+    sk = default_skeleton()
+    rv = np.array([[0.0, 50.0, 0.0], [10.0, 120.0, 0.0]], np.float32)
+    w = np.zeros((2, N_PARTS), np.float32)
+    w[0, 0] = 1.0
+    w[1, 7] = 1.0
+    q = np.zeros(N_DOF)
+    q[2] = 500.0
+    targets = project_vertices_fast(q, rv, w, sk, Camera.default())[0]
+    solve_fast(
+        q,
+        np.arange(2),
+        targets,
+        rest_vertices=rv,
+        weights=w,
+        skeleton=sk,
+        camera=Camera.default(),
+        priors=Priors.default(),
+        q_prior=q,
+        iterations=1,
+    )
+    bone_transforms_fast(q, sk)

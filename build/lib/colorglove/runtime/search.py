@@ -1,0 +1,222 @@
+"""Binary codes of tiny images and the nearest-neighbour search (SPEC 6).
+
+Bit ``n`` of an image's code is ``D(r)[k_n] > T_n``: one component of the
+flattened squared distance transform (``colorglove.runtime.distance``, 16,000 features,
+pixels^2) against a learned threshold.  Codes are packed the way faiss reads
+binary vectors: bit ``n`` is bit ``n % 8`` (least significant first) of byte
+``n // 8``, so ``(N, B // 8)`` uint8 rows go straight into
+``faiss.IndexBinaryFlat``.
+
+Search: Hamming top-``shortlist`` with faiss (exact, one thread), then an
+exact re-rank of the shortlist with the tiny-image distance against the
+stored distance transforms (compiled kernel), k best returned.
+"""
+
+from __future__ import annotations
+
+import faiss
+import numpy as np
+
+from colorglove.runtime.distance import (
+    N_COLORS,
+    N_FEATURES,
+    TINY_SIZE,
+    TinyImageError,
+    bruteforce_knn,
+    check_tiny,
+    distances_to,
+    squared_distance_transforms,
+)
+
+DEFAULT_K = 10  # neighbours blended per frame (SPEC 5)
+DEFAULT_SHORTLIST = 300  # Hamming neighbours re-ranked exactly (SPEC 6)
+
+
+class NotFittedError(ValueError):
+    """An encoder was used before its bits were set."""
+
+
+class SearchError(ValueError):
+    """Inconsistent codes, images, distance transforms or search arguments."""
+
+
+class BitEncoder:
+    """Thresholded-feature binary encoder, ``bit n = features[:, k_n] > T_n``.
+
+    Parameters (keyword-only, stored as given):
+        n_features: length of the feature vector, 16,000 = 10 * 40 * 40.
+
+    Learned attributes (set by ``set_bits``, usually by ``BoostSSC.fit``):
+        feature_index_: ``(B,)`` int64 indices into the flattened
+            ``(10, 40, 40)`` feature vector (channel, y, x).
+        thresholds_: ``(B,)`` float32 thresholds, pixels^2.
+    """
+
+    def __init__(self, *, n_features: int = N_FEATURES):
+        self.n_features = n_features
+
+    @classmethod
+    def from_arrays(cls, feature_index, thresholds, *, n_features: int = N_FEATURES) -> BitEncoder:
+        """An encoder with the given bits (e.g. as read back from an artifact)."""
+        return cls(n_features=n_features).set_bits(feature_index, thresholds)
+
+    def set_bits(self, feature_index, thresholds) -> BitEncoder:
+        """Validate and store the bits; B = len(feature_index) must be a positive multiple of 8."""
+        fi = np.asarray(feature_index)
+        th = np.asarray(thresholds)
+        if fi.ndim != 1 or th.shape != fi.shape:
+            raise SearchError(
+                f"feature_index {fi.shape} and thresholds {th.shape} must be equal-length 1-D arrays"
+            )
+        if fi.size == 0 or fi.size % 8:
+            raise SearchError(f"the number of bits must be a positive multiple of 8, got {fi.size}")
+        if not np.issubdtype(fi.dtype, np.integer):
+            raise SearchError(f"feature_index must be integers, got dtype {fi.dtype}")
+        if fi.min() < 0 or fi.max() >= self.n_features:
+            raise SearchError(
+                f"feature_index must be in [0, {self.n_features}), got [{fi.min()}, {fi.max()}]"
+            )
+        if not np.all(np.isfinite(th)):
+            raise SearchError("thresholds must be finite")
+        self.feature_index_ = fi.astype(np.int64)
+        self.thresholds_ = th.astype(np.float32)
+        return self
+
+    @property
+    def n_bits(self) -> int:
+        self._check_fitted()
+        return int(self.feature_index_.size)
+
+    @property
+    def n_bytes(self) -> int:
+        """Bytes per packed code, B // 8."""
+        return self.n_bits // 8
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "feature_index_"):
+            raise NotFittedError("this BitEncoder has no bits yet: call set_bits(...) or BoostSSC.fit(...)")
+
+    def bits(self, features: np.ndarray) -> np.ndarray:
+        """Unpacked bits: features ``(N, 16000)`` (or ``(N, 10, 40, 40)``) -> ``(N, B)`` bool."""
+        self._check_fitted()
+        f = np.asarray(features)
+        if f.ndim >= 2 and f.shape[1:] != (self.n_features,):
+            f = f.reshape(f.shape[0], -1)
+        if f.ndim != 2 or f.shape[1] != self.n_features:
+            raise SearchError(f"expected features of shape (N, {self.n_features}), got {np.shape(features)}")
+        return f[:, self.feature_index_] > self.thresholds_
+
+    def encode(self, features: np.ndarray) -> np.ndarray:
+        """Packed codes: features ``(N, 16000)`` squared DTs (pixels^2; or ``(N, 10, 40, 40)``)
+        -> ``(N, B // 8)`` uint8, faiss bit order (bit n = bit n % 8 of byte n // 8)."""
+        return np.packbits(self.bits(features), axis=1, bitorder="little")
+
+
+def unpack_codes(codes: np.ndarray, n_bits: int) -> np.ndarray:
+    """Inverse of the packing: ``(N, B // 8)`` uint8 -> ``(N, B)`` bool."""
+    return np.unpackbits(np.asarray(codes, np.uint8), axis=1, count=n_bits, bitorder="little").astype(bool)
+
+
+def hamming_distances(code: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """Hamming distance of one packed code ``(B // 8,)`` to each of ``codes (N, B // 8)``: ``(N,)`` int64."""
+    x = np.bitwise_xor(np.asarray(codes, np.uint8), np.asarray(code, np.uint8)[None, :])
+    return np.bitwise_count(x).sum(axis=1, dtype=np.int64)
+
+
+class Searcher:
+    """k nearest tiny images: Hamming shortlist (faiss) + exact re-rank.
+
+    codes: ``(N, B // 8)`` uint8 packed codes of the database (``encoder.encode``).
+    tiny: ``(N, 40, 40)`` uint8 tiny images of the database.
+    dts: ``(N, 10, 40, 40)`` stored distance transforms: uint8 ``quantize_dt``
+        codes (16 KB per entry) or uint16 squared pixels^2 (32 KB per entry).
+        A ``np.memmap`` works and keeps them out of RAM until touched.
+    encoder: the ``BitEncoder`` that made ``codes``.
+
+    The faiss ``IndexBinaryFlat`` is built here (well under a second at
+    100,000 entries) and searched with one thread.  The arrays are kept by
+    reference, not copied.
+    """
+
+    def __init__(self, codes: np.ndarray, tiny: np.ndarray, dts: np.ndarray, encoder: BitEncoder):
+        encoder._check_fitted()
+        codes = np.ascontiguousarray(codes)
+        tiny = check_tiny(tiny, name="tiny", batched=True)
+        n = tiny.shape[0]
+        if n == 0:
+            raise SearchError("the database is empty")
+        if codes.dtype != np.uint8 or codes.shape != (n, encoder.n_bytes):
+            raise SearchError(
+                f"codes: expected ({n}, {encoder.n_bytes}) uint8 for {n} images and a {encoder.n_bits}-bit "
+                f"encoder, got {codes.shape} {codes.dtype}"
+            )
+        if dts.shape != (n, N_COLORS, TINY_SIZE, TINY_SIZE) or dts.dtype not in (np.uint8, np.uint16):
+            raise SearchError(f"dts: expected ({n}, 10, 40, 40) uint8 or uint16, got {dts.shape} {dts.dtype}")
+        self.codes = codes
+        self.tiny = tiny
+        self.dts = dts
+        self.encoder = encoder
+        # faiss brings its own OpenMP pool; one thread so it does not fight the other stages
+        faiss.omp_set_num_threads(1)
+        self.index = faiss.IndexBinaryFlat(encoder.n_bits)
+        self.index.add(codes)
+
+    def __len__(self) -> int:
+        return self.tiny.shape[0]
+
+    def encode_query(self, query_tiny: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """query_tiny ``(40, 40)`` uint8 -> (exact squared DT ``(10, 40, 40)`` uint16, code ``(B // 8,)`` uint8)."""
+        query_tiny = check_tiny(query_tiny, name="query_tiny", batched=False)
+        dt = squared_distance_transforms(query_tiny)
+        return dt, self.encoder.encode(dt.reshape(1, N_FEATURES))[0]
+
+    def hamming_shortlist(self, code: np.ndarray, shortlist: int) -> tuple[np.ndarray, np.ndarray]:
+        """Top-``shortlist`` database indices by Hamming distance to ``code``: (idx int64, hamming int32)."""
+        m = min(int(shortlist), len(self))
+        dist, idx = self.index.search(np.asarray(code, np.uint8).reshape(1, -1), m)
+        return idx[0].astype(np.int64), dist[0]
+
+    def search(
+        self, query_tiny: np.ndarray, k: int = DEFAULT_K, shortlist: int = DEFAULT_SHORTLIST
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The k nearest database entries to ``query_tiny`` ``(40, 40)`` uint8.
+
+        Re-ranks the ``shortlist`` nearest codes by the exact image distance
+        against the stored DTs (the query's own DT is exact).  Returns
+        ``(indices (k,) int64, distances (k,) float64 pixels)`` sorted by
+        distance, ties by index; fewer than k only if the database is smaller.
+        """
+        k, shortlist = self._check_k(k, shortlist)
+        dt, code = self.encode_query(query_tiny)
+        cand, _ = self.hamming_shortlist(code, shortlist)
+        d = distances_to(query_tiny, dt, self.tiny, self.dts, cand)
+        best = np.lexsort((cand, d))[:k]
+        return cand[best], d[best]
+
+    def search_bruteforce(self, query_tiny: np.ndarray, k: int = DEFAULT_K) -> tuple[np.ndarray, np.ndarray]:
+        """The k nearest by exact image distance over the whole database (reference; ~0.3 s at 100,000)."""
+        k, _ = self._check_k(k, k)
+        query_tiny = check_tiny(query_tiny, name="query_tiny", batched=False)
+        return bruteforce_knn(
+            query_tiny, self.tiny, self.dts, k, query_dt=squared_distance_transforms(query_tiny)
+        )
+
+    def _check_k(self, k, shortlist) -> tuple[int, int]:
+        if int(k) < 1:
+            raise SearchError(f"k must be >= 1, got {k}")
+        if int(shortlist) < int(k):
+            raise SearchError(f"shortlist ({shortlist}) must be >= k ({k})")
+        return min(int(k), len(self)), int(shortlist)
+
+
+__all__ = [
+    "DEFAULT_K",
+    "DEFAULT_SHORTLIST",
+    "BitEncoder",
+    "NotFittedError",
+    "SearchError",
+    "Searcher",
+    "TinyImageError",
+    "hamming_distances",
+    "unpack_codes",
+]

@@ -1,0 +1,1 @@
+"""The benchmark: sections measured against ground truth, plots and the report."""

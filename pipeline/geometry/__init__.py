@@ -1,0 +1,1 @@
+"""Geometry of the hand model: the mesh and distances over its surface."""
