@@ -4,6 +4,7 @@ and a user's own `runtime.py` or `pipeline.py` in the working folder breaks noth
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -56,8 +57,12 @@ def _run(cmd: list[str], cwd: Path, env: dict | None = None) -> subprocess.Compl
 
 @pytest.mark.slow
 def test_wheel_installs_into_a_fresh_venv_with_its_presets(tmp_path):
+    # Built from a copy: setuptools writes build/ and *.egg-info beside the sources.
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "artifacts", "out", "bench-out", "build", "*.egg-info", "__pycache__", "docs"))
     wheels = tmp_path / "wheels"
-    built = _run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(wheels)], tmp_path)
+    built = _run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps", "-q", "-w", str(wheels)], tmp_path)
     assert built.returncode == 0, built.stderr
     (wheel,) = wheels.glob("colorglove-*.whl")
     env_dir = tmp_path / "venv"

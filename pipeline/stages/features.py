@@ -29,7 +29,7 @@ def run(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
                     sections=("tiny",), overwrite=overwrite)
     if p.current:
         return p.out
-    from tqdm import tqdm
+    from colorglove.pipeline.progress import progress
 
     with art.open_artifact(p.inputs["database"], "colorglove.database") as a:
         tiny = a["tiny"]
@@ -37,6 +37,6 @@ def run(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
     with art.writing(p.out, "colorglove.features", config=cfg, inputs=p.inputs, depends=p.depends,
                      attrs={"encoding": "colorglove.runtime.distance.quantize_dt"}) as f:
         ds = f.create_dataset("dts", shape=(n, 10, 40, 40), dtype=np.uint8)  # contiguous: memory-mappable
-        for start in tqdm(range(0, n, CHUNK), desc="features", unit="chunk", leave=False):
+        for start in progress(range(0, n, CHUNK), desc="features", unit="chunk", leave=False):
             ds[start : start + CHUNK] = quantize_dt(squared_distance_transforms(tiny[start : start + CHUNK]))
     return p.out

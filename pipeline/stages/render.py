@@ -167,8 +167,7 @@ def run(
     )
     if p.current:
         return p.out
-    from tqdm import tqdm
-
+    from colorglove.pipeline.progress import progress
     from colorglove.pipeline.rendering.gl import spawn_render_pool
 
     rc = cfg["render"]
@@ -192,7 +191,7 @@ def run(
         batches = [poses[i * rc["chunk"] : (i + 1) * rc["chunk"]] for i in todo]
         done = 0
         with spawn_render_pool(rc["workers"], _init_worker, init, platform=rc["platform"]) as pool, \
-                tqdm(total=sum(len(b) for b in batches), desc="render", unit="entry") as bar:
+                progress(total=sum(len(b) for b in batches), desc="render", unit="entry") as bar:
             for i, arrays in zip(todo, pool.imap(_render_chunk, batches), strict=True):
                 _save_chunk(_chunk_path(chunk_dir, i), arrays)
                 bar.update(len(arrays.tiny))

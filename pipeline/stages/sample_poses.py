@@ -91,9 +91,9 @@ def farthest_point_selection(
     nxt = seeds[0] if seeds else int(first)
     it = range(k)
     if progress:
-        from tqdm import tqdm
+        from colorglove.pipeline.progress import progress
 
-        it = tqdm(it, desc="farthest-point selection", unit="pose", leave=False)
+        it = progress(it, desc="farthest-point selection", unit="pose", leave=False)
     for step in it:
         if step < len(seeds):
             nxt = seeds[step]

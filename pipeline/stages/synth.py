@@ -164,9 +164,9 @@ def run(
     truth_lines = []
 
     def frames():
-        from tqdm import tqdm
+        from colorglove.pipeline.progress import progress
 
-        for i in tqdm(range(n), desc=f"synth {name}/{background}", unit="frame", leave=False):
+        for i in progress(range(n), desc=f"synth {name}/{background}", unit="frame", leave=False):
             s = i / max(1, n - 1)
             light = Lighting(
                 key_direction=tuple(np.asarray(light_a.key_direction) * (1 - s) + np.asarray(light_b.key_direction) * s),

@@ -657,9 +657,8 @@ def run(cfg, artifacts, *, overwrite: bool = False):
     import logging
     from pathlib import Path
 
-    from tqdm import tqdm
-
     from colorglove.pipeline import stages
+    from colorglove.pipeline.progress import progress
     from colorglove.runtime import artifacts as art
     from colorglove.runtime.config import seed_for
     from colorglove.runtime.database import load_dts
@@ -684,7 +683,7 @@ def run(cfg, artifacts, *, overwrite: bool = False):
              c["n_bits"], len(z), model.fit_seconds_, pair_seconds, model.exp_loss_[0], model.exp_loss_[-1])
     enc = model.encoder_
     codes = np.empty((len(tiny), enc.n_bytes), np.uint8)
-    for s in tqdm(range(0, len(tiny), 2000), desc="encode", unit="chunk", leave=False):
+    for s in progress(range(0, len(tiny), 2000), desc="encode", unit="chunk", leave=False):
         chunk = squared_distance_transforms(tiny[s : s + 2000])
         codes[s : s + 2000] = enc.encode(chunk.reshape(len(chunk), -1))
     art.write_artifact(
