@@ -47,6 +47,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from colorglove.runtime.errors import InputError
+
 TINY_SIZE = 40  # pixels, side of a tiny image
 N_PIXELS = TINY_SIZE * TINY_SIZE  # 1600 pixels per tiny image
 N_COLORS = 10  # glove colours, labels 1..N_COLORS
@@ -67,7 +69,7 @@ _ROOT_MISSING = float(np.sqrt(MISSING_SQ))  # pixels, cost of one direction agai
 _BIG = 1 << 30  # "no pixel of this colour in the row", larger than any real squared distance
 
 
-class TinyImageError(ValueError):
+class TinyImageError(InputError):
     """A tiny image or distance-transform array has the wrong shape, dtype or values."""
 
 

@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from colorglove.runtime.colorspace import bgr_to_chong
+from colorglove.runtime.errors import InputError
 
 # ---------------------------------------------------------------------------
 # Constants
@@ -101,7 +102,7 @@ BLOB_MIN_PIXELS = 4
 PATCHES_PER_COLOR = 2
 
 
-class NormalizeError(ValueError):
+class NormalizeError(InputError):
     """Bad input to a normalization function (the message names the value)."""
 
 

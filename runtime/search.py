@@ -27,16 +27,17 @@ from colorglove.runtime.distance import (
     distances_to,
     squared_distance_transforms,
 )
+from colorglove.runtime.errors import ColorgloveError, InputError
 
 DEFAULT_K = 10  # neighbours blended per frame (SPEC 5)
 DEFAULT_SHORTLIST = 300  # Hamming neighbours re-ranked exactly (SPEC 6)
 
 
-class NotFittedError(ValueError):
+class NotFittedError(ColorgloveError, ValueError):
     """An encoder was used before its bits were set."""
 
 
-class SearchError(ValueError):
+class SearchError(InputError):
     """Inconsistent codes, images, distance transforms or search arguments."""
 
 

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import (
     FINGER_SLICE,
     LOWER_LIMITS,
@@ -117,7 +118,7 @@ REJECT_SELF_INTERSECTION = "self_intersection"
 REJECT_REASONS = (REJECT_NON_FINITE, REJECT_OUT_OF_LIMITS, REJECT_SELF_INTERSECTION)
 
 
-class PoseLibraryError(ValueError):
+class PoseLibraryError(InputError):
     """Bad input to a pose-library function."""
 
 

@@ -32,6 +32,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from colorglove.runtime.errors import InputError
+
 # ---------------------------------------------------------------------------
 # Constants
 # ---------------------------------------------------------------------------
@@ -59,7 +61,7 @@ class BackgroundKind(StrEnum):
     IMAGE = "image"  # a given photo, resized to cover and randomly cropped
 
 
-class EffectInputError(ValueError):
+class EffectInputError(InputError):
     """An argument to an effect has the wrong shape, dtype or value."""
 
 

@@ -64,6 +64,8 @@ from typing import Any
 
 import numpy as np
 
+from colorglove.runtime.errors import ColorgloveError, InputError
+
 # ---------------------------------------------------------------------------
 # Constants
 # ---------------------------------------------------------------------------
@@ -102,7 +104,7 @@ class ColorMode(IntEnum):
     PER_VERTEX = 2  # (V, 3): colours interpolated across faces
 
 
-class GLRenderError(RuntimeError):
+class GLRenderError(ColorgloveError, RuntimeError):
     """OpenGL could not create a context, compile a shader or a framebuffer."""
 
 
@@ -110,7 +112,7 @@ class PlatformMismatchError(GLRenderError):
     """OpenGL is already loaded in this process with another platform."""
 
 
-class RendererInputError(ValueError):
+class RendererInputError(InputError):
     """An argument to a renderer has the wrong shape, dtype or value."""
 
 

@@ -48,6 +48,7 @@ from PIL import Image
 from sklearn.mixture import GaussianMixture
 
 from colorglove.runtime.colorspace import bgr_to_chong
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.normalize import (
     BACKGROUND,
     N_COLORS,
@@ -98,7 +99,7 @@ def _hue_palette(n: int) -> np.ndarray:
 DEFAULT_LABEL_PALETTE_RGB = _hue_palette(N_COLORS)
 
 
-class CalibrationError(ValueError):
+class CalibrationError(InputError):
     """Bad calibration input (the message names the value)."""
 
 

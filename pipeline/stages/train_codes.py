@@ -44,12 +44,13 @@ from colorglove.runtime.distance import (
     distances_to,
     squared_distance_transforms,
 )
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.search import BitEncoder, Searcher, hamming_distances
 
 _EPS_WEIGHT = 1e-12  # a side with less total weight than this has no say in the error
 
 
-class TrainingError(ValueError):
+class TrainingError(InputError):
     """Bad training pairs or boosting parameters."""
 
 
