@@ -16,6 +16,7 @@ from pathlib import Path
 
 from colorglove.pipeline import stages
 from colorglove.runtime.config import Config
+from colorglove.runtime.errors import InputError
 
 log = logging.getLogger("colorglove")
 
@@ -43,6 +44,9 @@ def build_database(
     )
 
     folder = Path(artifacts)
+    if stb is not None and not Path(stb).is_file():
+        # Checked before design-glove, not minutes later when fit-keypoints reads it.
+        raise InputError(f"keypoint file {stb} does not exist")
     stats: dict[str, stages.StageStats] = {}
     with stages.measured("design-glove", stats):
         design_glove.run(cfg, folder, overwrite=overwrite)

@@ -198,7 +198,10 @@ def writing(
     """
     spec = _schema(schema)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as exc:
+        raise ArtifactError(f"cannot write {path}: {path.parent} is not a folder") from exc
     tmp = temp_path_for(path)
     config_json = config.to_json() if hasattr(config, "to_json") else json.dumps(config, sort_keys=True)
     inputs_json = json.dumps(_inputs_record(inputs), sort_keys=True)

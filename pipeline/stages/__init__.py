@@ -19,6 +19,7 @@ from typing import Any
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config
+from colorglove.runtime.errors import InputError
 
 log = logging.getLogger("colorglove")
 
@@ -54,6 +55,9 @@ def plan(
     command-line file argument).
     """
     folder = Path(artifacts)
+    if folder.exists() and not folder.is_dir():
+        # Checked here, before the stage works for minutes and then fails to write.
+        raise InputError(f"artifacts folder {folder} is a file, not a folder")
     in_paths = {}
     for name, schema_name in (inputs or {}).items():
         p = art.default_path(folder, schema_name)
@@ -80,11 +84,15 @@ def measured(name: str, stats: dict[str, StageStats] | None = None) -> Iterator[
     """Time a block and record the process's peak resident memory after it (MB)."""
     s = StageStats()
     t0 = time.perf_counter()
+    failed = True
     try:
         yield s
+        failed = False
     finally:
         s.seconds = time.perf_counter() - t0
         s.peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
         if stats is not None:
             stats[name] = s
-        log.info("%s took %.1f s (peak RSS %.0f MB)", name, s.seconds, s.peak_mb)
+        # A failed stage's cost only at debug level: the CLI's one-line error stays the only line.
+        log.log(logging.DEBUG if failed else logging.INFO, "%s %s %.1f s (peak RSS %.0f MB)",
+                name, "failed after" if failed else "took", s.seconds, s.peak_mb)

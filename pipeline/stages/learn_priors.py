@@ -35,6 +35,7 @@ import numpy as np
 from colorglove.pipeline import stages
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.ik import Priors, project_vertices
 from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
 
@@ -104,6 +105,9 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
     from colorglove.runtime.tracker import Tracker
     from colorglove.runtime.video import open_source
 
+    for c in clips:
+        if not (Path(c) / "meta.json").is_file() or not (Path(c) / "video.avi").is_file():
+            raise InputError(f"{c}: not a synth clip (expected video.avi and meta.json; make one with `colorglove synth`)")
     clip_key = {str(Path(c).resolve()): json.loads((Path(c) / "meta.json").read_text()) for c in clips}
     p = stages.plan(
         cfg, artifacts, "colorglove.tracking_priors",
