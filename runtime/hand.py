@@ -39,6 +39,7 @@ from enum import IntEnum
 import numpy as np
 
 from colorglove.runtime import rotations as _rotations
+from colorglove.runtime.sampling import farthest_point_sampling
 
 N_DOF = 26
 TRANSLATION = slice(0, 3)  # mm, camera frame
@@ -546,12 +547,7 @@ def select_vertex_subset(rest_vertices: np.ndarray, n: int) -> np.ndarray:
     if not (1 <= n <= v.shape[0]):
         raise ValueError(f"n must be in 1..{v.shape[0]}, got {n!r}")
     start = int(np.argmin(v[:, 1]))  # the most proximal vertex: reproducible
-    chosen = np.empty(n, dtype=np.int64)
-    chosen[0] = start
-    d = np.linalg.norm(v - v[start], axis=1)
-    for i in range(1, n):
-        chosen[i] = int(np.argmax(d))
-        d = np.minimum(d, np.linalg.norm(v - v[chosen[i]], axis=1))
+    chosen, _ = farthest_point_sampling(lambda i: np.linalg.norm(v - v[i], axis=1), v.shape[0], n, first=start)
     return chosen
 
 

@@ -13,6 +13,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+from colorglove.runtime.sampling import farthest_point_sampling
+
 
 def face_adjacency_graph(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
     """Dual graph of a mesh.
@@ -47,13 +49,8 @@ def farthest_point_faces(graph: sp.csr_matrix, k: int, *, start: int = 0) -> np.
     """
     d = dijkstra(graph, indices=start)
     first = int(np.argmax(np.where(np.isfinite(d), d, -1)))
-    chosen = [first]
-    nearest = dijkstra(graph, indices=first)
-    for _ in range(1, k):
-        nxt = int(np.argmax(np.where(np.isfinite(nearest), nearest, -1)))
-        chosen.append(nxt)
-        nearest = np.minimum(nearest, dijkstra(graph, indices=nxt))
-    return np.asarray(chosen, dtype=np.int64)
+    chosen, _ = farthest_point_sampling(lambda i: dijkstra(graph, indices=i), graph.shape[0], k, first=first)
+    return chosen
 
 
 def nearest_seed_labels(graph: sp.csr_matrix, seeds: np.ndarray) -> np.ndarray:

@@ -50,6 +50,7 @@ from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config, seed_for
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.rotations import matrix_to_rotvec, quat_multiply, quat_to_matrix, random_quaternions
+from colorglove.runtime.sampling import farthest_point_sampling
 
 log = logging.getLogger("colorglove")
 
@@ -78,32 +79,17 @@ def farthest_point_selection(
     selection continues from them (``first`` is used only without seeds).
     """
     points = np.asarray(points, dtype=np.float32)
-    n = len(points)
-    if not 1 <= k <= n:
-        raise ValueError(f"k must be in [1, {n}], got {k}")
-    seeds = [int(i) for i in seeds][:k]
-    if any(not 0 <= i < n for i in seeds) or len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds must be distinct indices in [0, {n}), got {seeds}")
     sq = np.einsum("nd,nd->n", points, points)
-    chosen = np.empty(k, dtype=np.int64)
-    dispersion = np.empty(k, dtype=np.float64)
-    nearest = np.full(n, np.inf, dtype=np.float64)
-    nxt = seeds[0] if seeds else int(first)
-    it = range(k)
-    if progress:
-        from tqdm import tqdm
 
-        it = tqdm(it, desc="farthest-point selection", unit="pose", leave=False)
-    for step in it:
-        if step < len(seeds):
-            nxt = seeds[step]
-        chosen[step] = nxt
-        d2 = sq + sq[nxt] - 2.0 * (points @ points[nxt])
-        np.minimum(nearest, np.maximum(d2, 0.0), out=nearest)
-        nearest[nxt] = 0.0
-        nxt = int(np.argmax(nearest))
-        dispersion[step] = np.sqrt(nearest[nxt])
-    return chosen, dispersion
+    def squared_from(i: int) -> np.ndarray:
+        # |a|^2 + |b|^2 - 2 a.b: one matrix-vector product per step, float32 like the points
+        return np.maximum(sq + sq[i] - 2.0 * (points @ points[i]), 0.0)
+
+    chosen, disp_sq = farthest_point_sampling(
+        squared_from, len(points), k, first=first, seeds=seeds,
+        progress="farthest-point selection" if progress else None,
+    )
+    return chosen, np.sqrt(disp_sq)
 
 
 def orientation_candidates(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -149,20 +135,11 @@ def quaternion_fps(quats: np.ndarray, k: int, *, n_seeds: int = 0) -> tuple[np.n
     quats: (N, 4) unit; the first ``n_seeds`` are chosen first (the anchors).
     Returns (indices (k,), dispersion (k,) radians).
     """
-    n = len(quats)
-    chosen = np.empty(k, dtype=np.int64)
-    disp = np.empty(k)
-    nearest = np.full(n, np.inf)
-    nxt = 0
-    for step in range(k):
-        if step < n_seeds:
-            nxt = step
-        chosen[step] = nxt
-        ang = 2.0 * np.arccos(np.clip(np.abs(quats @ quats[nxt]), 0.0, 1.0))
-        np.minimum(nearest, ang, out=nearest)
-        nxt = int(np.argmax(nearest))
-        disp[step] = nearest[nxt]
-    return chosen, disp
+
+    def angle_from(i: int) -> np.ndarray:
+        return 2.0 * np.arccos(np.clip(np.abs(quats @ quats[i]), 0.0, 1.0))
+
+    return farthest_point_sampling(angle_from, len(quats), k, seeds=range(n_seeds))
 
 
 def anchor_configs(configs: np.ndarray, sources: Sequence[str], anchors: str) -> np.ndarray:
