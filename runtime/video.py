@@ -57,6 +57,14 @@ def open_source(source: str | int) -> Iterator[tuple[int, float, np.ndarray]]:
     raise InputError(f"source {source!r} is neither a camera index, a video file nor a folder of images")
 
 
+def read_video(path: str | Path) -> list[np.ndarray]:
+    """Every frame of a video file as ``(H, W, 3) uint8`` BGR images (``InputError`` when unreadable)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"video {path} does not exist")
+    return [frame for _, _, frame in _video(path)]
+
+
 def _video(path: Path) -> Iterator[tuple[int, float, np.ndarray]]:
     with _quiet_opencv():
         cap = cv2.VideoCapture(str(path))

@@ -881,16 +881,15 @@ def gl_micro(n_renders: int, n_pool_renders: int) -> dict:
 
 def _contact_frames(ctx: Context) -> list[tuple[str, np.ndarray]]:
     """(clip name, middle frame BGR) of every clip rendered so far."""
-    import cv2
+    from itertools import islice
+
+    from colorglove.pipeline.stages.synth import read_truth
+    from colorglove.runtime.video import open_source
 
     frames = []
     for name, folder in sorted(ctx.cache.get("clips", {}).items()):
-        cap = cv2.VideoCapture(str(Path(folder) / "video.avi"))
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 1)
-        cap.set(cv2.CAP_PROP_POS_FRAMES, n // 2)
-        ok, frame = cap.read()
-        cap.release()
-        if ok:
+        middle = len(read_truth(folder)) // 2  # one truth line per frame
+        for _, _, frame in islice(open_source(str(Path(folder) / "video.avi")), middle, middle + 1):
             frames.append((name, frame))
     return frames
 

@@ -451,20 +451,3 @@ def encode_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: flo
         if tmp.exists():
             tmp.unlink()
     return path
-
-
-def read_video(path: str | os.PathLike) -> list[np.ndarray]:
-    """All frames of a video as ``(H, W, 3) uint8`` BGR images."""
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise EffectInputError(f"cannot open video {path}")
-    frames = []
-    try:
-        while True:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            frames.append(frame)
-    finally:
-        cap.release()
-    return frames

@@ -407,9 +407,9 @@ def labelled_frames(sources: Sequence[str | Path], n_frames: int, rng: np.random
         if isinstance(item, tuple):
             frame_index, mask_path = item
             if src not in videos:
-                from colorglove.runtime.video import open_source
+                from colorglove.runtime.video import read_video
 
-                videos[src] = [f for _, _, f in open_source(str(src))]
+                videos[src] = read_video(src)
             images.append(videos[src][frame_index])
             masks.append(read_label_png(mask_path))
         else:

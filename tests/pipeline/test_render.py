@@ -200,10 +200,10 @@ MIN_MEDIAN_FRAME_AGREEMENT = 0.6
 
 
 def test_database_render_and_synthetic_frame_normalize_alike(tiny_config, tiny_artifacts, tmp_path):
-    from colorglove.pipeline.rendering.camera_effects import read_video
     from colorglove.pipeline.rendering.gl import FaceIdRenderer
     from colorglove.pipeline.stages import render, synth
     from colorglove.pipeline.stages.calibrate_colors import read_label_png
+    from colorglove.runtime.video import read_video
 
     glove = Glove.load(art.default_path(tiny_artifacts, "colorglove.glove"))
     poses = _poses(tiny_artifacts)

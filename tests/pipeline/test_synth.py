@@ -39,8 +39,8 @@ def _in_image(px: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def test_clip_files_and_frame_count(clip):
-    from colorglove.pipeline.rendering.camera_effects import read_video
     from colorglove.pipeline.stages import synth
+    from colorglove.runtime.video import read_video
 
     meta = json.loads((clip / "meta.json").read_text())
     n = int(round(CLIP_SECONDS * meta["fps"]))
@@ -71,8 +71,8 @@ def test_truth_2d_keypoints_are_projections_of_the_3d_keypoints(clip):
 
 
 def test_label_masks_lie_on_the_glove_colours_of_the_frame(clip):
-    from colorglove.pipeline.rendering.camera_effects import read_video
     from colorglove.pipeline.stages.calibrate_colors import read_label_png
+    from colorglove.runtime.video import read_video
 
     frames = read_video(clip / "video.avi")
     kernel = np.ones((5, 5), np.uint8)
@@ -95,8 +95,8 @@ def test_label_masks_lie_on_the_glove_colours_of_the_frame(clip):
 
 
 def test_same_seed_gives_the_same_clip(clip, tiny_config, tiny_artifacts, tmp_path, tiny_overrides):
-    from colorglove.pipeline.rendering.camera_effects import read_video
     from colorglove.pipeline.stages import synth
+    from colorglove.runtime.video import read_video
 
     again = synth.run(tiny_config, tiny_artifacts, tmp_path / "again", motion="medley", background="plain",
                       seconds=CLIP_SECONDS)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from colorglove.pipeline.rendering import camera_effects as se
+from colorglove.runtime.video import read_video
 
 
 @pytest.mark.parametrize("kind", ["plain", "cluttered"])
@@ -117,7 +118,7 @@ def test_video_round_trip_preserves_count_and_size(tmp_path, suffix):
     frames = [se.make_background("plain", rng, width=96, height=64) for _ in range(9)]
     path = se.encode_video(frames, tmp_path / f"clip{suffix}", fps=30)
     assert path.exists() and not list(tmp_path.glob("*.partial*"))
-    back = se.read_video(path)
+    back = read_video(path)
     assert len(back) == 9
     assert all(f.shape == (64, 96, 3) for f in back)
     assert np.abs(back[4].astype(int) - frames[4]).mean() < 8  # lossy but close

@@ -24,9 +24,9 @@ FOUND_STAGES = {"normalize", "search", "blend", "ik", "total"}
 @pytest.fixture(scope="module")
 def replay(tiny_config, tiny_artifacts, tmp_path_factory):
     """(frames, truth records, label masks) of the chosen entries' synthetic frames."""
-    from colorglove.pipeline.rendering.camera_effects import read_video
     from colorglove.pipeline.stages import synth
     from colorglove.pipeline.stages.calibrate_colors import read_label_png
+    from colorglove.runtime.video import read_video
 
     with art.open_artifact(art.default_path(tiny_artifacts, "colorglove.database_poses"),
                            "colorglove.database_poses") as a:
