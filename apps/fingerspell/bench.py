@@ -232,12 +232,12 @@ def run_bench(
 
 
 def section(ctx) -> None:
-    """The bench report's ``fingerspelling`` section (``ctx``: ``pipeline.bench.report.Context``).
+    """The bench report's ``fingerspelling`` section (``ctx``: ``pipeline.bench.context.Context``).
 
     Quick: the shortest word, plain background only.  Full: every word of ``WORDS`` (36, all
     26 letters) on both backgrounds, about 16 minutes."""
     from colorglove.pipeline.bench.evaluate import crop_agreement
-    from colorglove.pipeline.bench.report import shared_tracker
+    from colorglove.pipeline.bench.inputs import shared_tracker
 
     quick = {"words": (min(WORDS, key=len),), "backgrounds": ("plain",)}
     full = {"words": WORDS, "backgrounds": ("plain", "cluttered")}

@@ -9,7 +9,7 @@ import pytest
 
 from colorglove.apps import bench as full_bench
 from colorglove.pipeline.authoring.motions import MOTIONS
-from colorglove.pipeline.bench import report as bench
+from colorglove.pipeline.bench import context, coverage, tracking
 
 REQUIRED = [
     "schema", "schema_version", "git_commit", "preset", "database_size", "code_bits",
@@ -37,11 +37,11 @@ def test_quick_bench_writes_every_required_key(quick_report):
     assert report["errors"] == {}, report["errors"]
     on_disk = json.loads((out / "report.json").read_text())
     assert on_disk == report
-    assert on_disk["schema"] == "colorglove.bench" and on_disk["schema_version"] == bench.SCHEMA_VERSION
+    assert on_disk["schema"] == "colorglove.bench" and on_disk["schema_version"] == context.SCHEMA_VERSION
     for key in REQUIRED:
-        assert bench.get_path(on_disk, key) is not None, key
+        assert context.get_path(on_disk, key) is not None, key
     for key in NULLABLE:
-        bench.get_path(on_disk, key)  # present, possibly null
+        context.get_path(on_disk, key)  # present, possibly null
     for stage in BUILD_STAGES:
         assert on_disk["build"]["seconds"][stage] >= 0.0, stage
         assert on_disk["build"]["peak_mb"][stage] > 0.0, stage
@@ -52,7 +52,7 @@ def test_quick_bench_writes_every_required_key(quick_report):
 
 def test_tracking_has_every_motion_variant_and_metric(quick_report):
     _, report = quick_report
-    runs = list(MOTIONS) + ["medley-cluttered"] + (["stb"] if bench.STB_FILE.is_file() else [])
+    runs = list(MOTIONS) + ["medley-cluttered"] + (["stb"] if tracking.STB_FILE.is_file() else [])
     for run in runs:
         for variant in ("nn", "ik", "ik_smooth"):
             m = report["tracking"][run][variant]
@@ -102,11 +102,11 @@ def test_report_files(quick_report):
 
 
 def test_helpers():
-    assert bench.coverage_sizes(100_000, 6) == [98, 391, 1562, 6250, 25000, 100000]
-    assert bench.coverage_sizes(480, 4) == [10, 30, 120, 480]
+    assert coverage.coverage_sizes(100_000, 6) == [98, 391, 1562, 6250, 25000, 100000]
+    assert coverage.coverage_sizes(480, 4) == [10, 30, 120, 480]
     d = np.array([[5.0, 3.0, 4.0, 1.0]])
-    assert bench.prefix_minima(d, [1, 2, 4]).tolist() == [[5.0, 3.0, 1.0]]
-    assert bench._clean({"a": float("nan"), "b": np.float32(2.0), "c": [np.int64(3)]}) == {"a": None, "b": 2.0, "c": [3]}
+    assert coverage.prefix_minima(d, [1, 2, 4]).tolist() == [[5.0, 3.0, 1.0]]
+    assert context.clean({"a": float("nan"), "b": np.float32(2.0), "c": [np.int64(3)]}) == {"a": None, "b": 2.0, "c": [3]}
 
 
 def test_crop_agreement_is_measured_per_clip(quick_report):
@@ -128,7 +128,7 @@ def test_only_reruns_one_section_and_keeps_the_rest(quick_report, tmp_path, tiny
     shutil.copytree(out, again)
     updated = full_bench.run(tiny_config, again, artifacts=tiny_artifacts, quick=True, only=["timing"])
     assert updated["retrieval"] == report["retrieval"] and updated["tracking"] == report["tracking"]
-    assert updated["sections"]["timing"]["git_commit"] == bench.git_commit()[0]
+    assert updated["sections"]["timing"]["git_commit"] == context.git_commit()[0]
     assert updated["timing"]["frame_ms_median"] > 0.0
     assert updated["sections"]["timing"]["seconds"] != report["sections"]["timing"]["seconds"]
     assert json.loads((again / "report.json").read_text()) == updated
