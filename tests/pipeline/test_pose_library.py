@@ -6,8 +6,10 @@ import string
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from colorglove.pipeline.authoring import pose_library as pl
+from colorglove.pipeline.authoring.intersection import fk_keypoints
 from colorglove.runtime.hand import Finger, FingerDof, default_skeleton
 
 
@@ -39,10 +41,10 @@ def test_same_shape_letters_share_fingers():
 
 
 def test_orientation_of_g_points_fingers_sideways():
-    r = pl._rotvec_to_matrix(pl.asl_global_rotation("G"))
+    r = Rotation.from_rotvec(pl.asl_global_rotation("G")).as_matrix()
     fingers_cam = r @ np.array([0.0, 1.0, 0.0])
     np.testing.assert_allclose(fingers_cam, [1.0, 0.0, 0.0], atol=1e-9)
-    r0 = pl._rotvec_to_matrix(pl.asl_global_rotation("A"))
+    r0 = Rotation.from_rotvec(pl.asl_global_rotation("A")).as_matrix()
     np.testing.assert_allclose(r0 @ np.array([0.0, 0.0, 1.0]), [0.0, 0.0, -1.0], atol=1e-9)  # palm to camera
 
 
@@ -73,7 +75,7 @@ def test_letters_are_distinct():
 
 def test_thumb_placement_separates_the_fist_letters(skeleton):
     # A: thumb tip on the radial side of the index; S, T, N, M: further across, in that order
-    kp = pl._fk_keypoints(np.stack([pl.ASL_LETTERS[k] for k in "ASTNM"]), skeleton)
+    kp = fk_keypoints(np.stack([pl.ASL_LETTERS[k] for k in "ASTNM"]), skeleton)
     tip_x = kp[:, 4, 0]
     index_mcp_x = kp[0, 5, 0]
     assert tip_x[0] > index_mcp_x  # A: outside the index
