@@ -22,6 +22,7 @@ import numpy as np
 
 from colorglove.pipeline.authoring import pose_library as lib
 from colorglove.pipeline.stages.sample_poses import UPRIGHT_PALM_TO_CAMERA, palm_centre
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import FINGER_SLICE
 from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
 
@@ -133,7 +134,7 @@ def make_motion(name: str, n: int, fps: float, rng: np.random.Generator, rest_ke
         fingers = _join_fingers(segs, int(fps))
         c, r = global_trajectory(n, fps, rng, amount=0.7, spin=0.7)
     else:
-        raise ValueError(f"unknown motion {name!r}; known: {', '.join(MOTIONS)}")
+        raise InputError(f"unknown motion {name!r}; known: {', '.join(MOTIONS)}")
     return assemble(fingers, c, r, rest_keypoints)
 
 
