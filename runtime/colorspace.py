@@ -8,7 +8,7 @@ brightness or colour is (nearly) a translation.  From CIE XYZ (column vector
     c = A @ ln(max(B @ x, CHONG_EPS))
 
 with the matrices ``CHONG_A`` and ``CHONG_B`` below, exactly as restated in
-SPEC section 3.  ``B @ x`` can be zero (black) or, for colours outside the
+docs/method.md section 3.  ``B @ x`` can be zero (black) or, for colours outside the
 camera gamut, slightly negative; it is clamped to ``CHONG_EPS`` before the
 logarithm.
 

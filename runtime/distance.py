@@ -3,7 +3,7 @@
 Tiny image: ``(40, 40)`` uint8 label image, pixel ``(y, x)`` (row, column),
 ``BACKGROUND = 0``, glove colours ``1..N_COLORS``.
 
-Distance transform (SPEC 6, the features ``D(r)``): for colour label ``c``
+Distance transform (docs/method.md section 6, the features ``D(r)``): for colour label ``c``
 channel ``c - 1`` holds, at every pixel, the squared Euclidean distance in
 pixels^2 to the nearest pixel of colour ``c``.  Layout ``(10, 40, 40)``
 (channel, y, x); the flattened feature index is
@@ -19,7 +19,7 @@ pixels, so ``image_distance`` lies in ``[0, 80]`` pixels.  The values are
 integers in ``[0, MISSING_SQ]`` (exact EDT): ``squared_distance_transforms``
 returns them as uint16.
 
-Image distance (SPEC 4)::
+Image distance (docs/method.md section 4)::
 
     d~(a, b) = sqrt( mean over glove pixels p of a of  DT_b[a[p] - 1, p] )
     d(a, b)  = d~(a, b) + d~(b, a)                                  (pixels)
@@ -190,7 +190,7 @@ def _edt_batch(tiny: np.ndarray, out: np.ndarray) -> None:
 
 
 def squared_distance_transforms(tiny: np.ndarray) -> np.ndarray:
-    """Per-colour squared distance transforms (the features D(r) of SPEC 6).
+    """Per-colour squared distance transforms (the features D(r) of docs/method.md section 6).
 
     tiny: ``(N, 40, 40)`` (or ``(40, 40)``) uint8 labels.
     Returns ``(N, 10, 40, 40)`` (or ``(10, 40, 40)``) uint16, pixels^2: exact
@@ -255,7 +255,7 @@ def _feature_index(tiny2d: np.ndarray) -> np.ndarray:
 def directed_distance(
     a: np.ndarray, dt_b: np.ndarray, *, b_is_empty: bool | np.ndarray | None = None
 ) -> np.ndarray:
-    """d~(a, b) of SPEC 4 in pixels, for one ``a`` against M images ``b``.
+    """d~(a, b) of docs/method.md section 4 in pixels, for one ``a`` against M images ``b``.
 
     a: ``(40, 40)`` uint8 labels.  dt_b: ``(10, 40, 40)`` or ``(M, 10, 40, 40)``
     DTs of the b's (squared, or uint8 quantized).  b_is_empty: ``(M,)`` bool,
@@ -281,7 +281,7 @@ def directed_distance(
 def image_distance(
     query_tiny: np.ndarray, query_dt: np.ndarray, cand_tiny: np.ndarray, cand_dt: np.ndarray
 ) -> np.ndarray:
-    """Tiny-image distance d(query, cand) of SPEC 4, pixels, vectorized over M candidates.
+    """Tiny-image distance d(query, cand) of docs/method.md section 4, pixels, vectorized over M candidates.
 
     query_tiny: ``(40, 40)`` uint8.  query_dt: ``(10, 40, 40)`` DT of the query
     (squared, or quantized uint8).  cand_tiny: ``(M, 40, 40)`` uint8.
@@ -310,7 +310,7 @@ def image_distance(
 
 
 def image_distance_reference(a: np.ndarray, b: np.ndarray) -> float:
-    """d(a, b) of SPEC 4 straight from the definition, by loops over pixels (slow; for tests).
+    """d(a, b) of docs/method.md section 4 straight from the definition, by loops over pixels (slow; for tests).
 
     a, b: ``(40, 40)`` uint8 labels.  No distance transform: for every glove
     pixel of one image it searches the other image for the nearest pixel of

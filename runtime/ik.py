@@ -1,4 +1,4 @@
-"""Inverse kinematics on patch-centroid correspondences (SPEC section 7).
+"""Inverse kinematics on patch-centroid correspondences (docs/method.md section 7).
 
 Minimizes, over the 26-DOF pose q,
 
@@ -11,7 +11,7 @@ prior) and qh the previous frame's pose (the temporal term).  Gauss-Newton:
     dq = (J^T R^-1 J + Q^-1 + P^-1)^-1 (J^T R^-1 (c - f) + Q^-1 (qp - q) + P^-1 (qh - q))
 
 with a numeric Jacobian from one batched forward-kinematics call per
-iteration (27 poses, only the corresponded vertices skinned: NOTES-speed.md
+iteration (27 poses, only the corresponded vertices skinned: docs/speed-notes.md
 measured this as the fastest numpy option), Huber weights on the image
 residuals so that a mismatched patch cannot drag the hand, and projection
 onto the joint limits after every step.  Rotations are axis-angle vectors;
@@ -35,7 +35,7 @@ HUBER_K = 2.0
 
 @dataclass(frozen=True)
 class Priors:
-    """The covariances of SPEC section 7, as diagonals (variances).
+    """The covariances of docs/method.md section 7, as diagonals (variances).
 
     r_px2: variance of a centroid observation, pixels^2 (R = r_px2 * I).
     q_var: (26,) variances of the blended pose about the truth (Q), mm^2 / rad^2.

@@ -1,4 +1,4 @@
-"""Compiled inverse kinematics: ``colorglove.runtime.ik.solve`` as one numba loop (SPEC section 7).
+"""Compiled inverse kinematics: ``colorglove.runtime.ik.solve`` as one numba loop (docs/method.md section 7).
 
 ``solve_fast`` has the signature and the semantics of ``colorglove.runtime.ik.solve``:
 the same Gauss-Newton update, the same numeric Jacobian (forward differences

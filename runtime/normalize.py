@@ -1,6 +1,6 @@
 """Image normalization: camera frame or render -> colour labels -> tiny image.
 
-SPEC section 3.  The same two functions turn both kinds of input into the
+docs/method.md section 3.  The same two functions turn both kinds of input into the
 query/database representation:
 
 - camera frames (640x480 BGR uint8): ``bilateral`` -> ``ColorTable.classify``
@@ -54,7 +54,7 @@ N_COLORS = 10
 #: Number of labels including background.
 N_LABELS = N_COLORS + 1
 
-#: Side of the tiny image, pixels (SPEC: 40 x 40).
+#: Side of the tiny image, pixels (docs/method.md: 40 x 40).
 TINY_SIZE = 40
 
 #: Offset from this module's pixel coordinates to OpenCV's (pixels):
@@ -62,7 +62,7 @@ TINY_SIZE = 40
 PIXEL_CENTRE_OFFSET = 0.5
 
 #: Bilateral filter defaults.  Diameter 5 px costs ~6 ms at 640x480 (d=9:
-#: 23 ms, NOTES-speed.md).  Sigma colour is in 8-bit BGR code units: 30
+#: 23 ms, docs/speed-notes.md).  Sigma colour is in 8-bit BGR code units: 30
 #: smooths sensor noise and cloth texture (a few codes to ~15) while keeping
 #: edges between glove colours (differences of 100+).  Sigma space in pixels;
 #: 3 px is about the diameter-5 neighbourhood's radius.

@@ -1,4 +1,4 @@
-"""Binary codes of tiny images and the nearest-neighbour search (SPEC 6).
+"""Binary codes of tiny images and the nearest-neighbour search (docs/method.md section 6).
 
 Bit ``n`` of an image's code is ``D(r)[k_n] > T_n``: one component of the
 flattened squared distance transform (``colorglove.runtime.distance``, 16,000 features,
@@ -29,8 +29,8 @@ from colorglove.runtime.distance import (
 )
 from colorglove.runtime.errors import ColorgloveError, InputError
 
-DEFAULT_K = 10  # neighbours blended per frame (SPEC 5)
-DEFAULT_SHORTLIST = 300  # Hamming neighbours re-ranked exactly (SPEC 6)
+DEFAULT_K = 10  # neighbours blended per frame (docs/method.md section 5)
+DEFAULT_SHORTLIST = 300  # Hamming neighbours re-ranked exactly (docs/method.md section 6)
 
 
 class NotFittedError(ColorgloveError, ValueError):

@@ -5,7 +5,7 @@
         if result.found:
             result.pose, result.keypoints_mm, result.keypoints_px
 
-Per frame (SPEC sections 3, 5, 7): bilateral filter, colour classification
+Per frame (docs/method.md sections 3, 5, 7): bilateral filter, colour classification
 by the baked table, mean-shift crop, 40x40 tiny image; Hamming shortlist and
 exact re-rank of the database; Gaussian-kernel blend of the 10 nearest
 entries' poses, each first carried into the query camera (``Database.
@@ -85,7 +85,7 @@ class TrackResult:
 
 
 def blend_poses(poses: np.ndarray, distances: np.ndarray) -> np.ndarray:
-    """Gaussian radial-basis blend (SPEC section 5) of poses (k, 26) at image distances (k,).
+    """Gaussian radial-basis blend (docs/method.md section 5) of poses (k, 26) at image distances (k,).
 
     Weights exp(-(d^2 - d_1^2) / s^2) with s the *nearest* neighbour's distance
     d_1, not the paper's mean distance: neighbours as near as the nearest share

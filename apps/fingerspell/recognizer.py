@@ -1,4 +1,4 @@
-"""American Sign Language finger spelling from tracked hand poses (SPEC section 9, issue 9).
+"""American Sign Language finger spelling from tracked hand poses (docs/method.md section 9, issue 9).
 
 The paper's recognizer matches each frame's hand against one labelled pose
 per letter and registers a letter when it wins the majority of ten frames.

@@ -2,7 +2,7 @@
 
 Each motion is a ``(T, 26)`` pose sequence at the camera's frame rate.  The
 global part moves the palm centre smoothly through a capture volume in
-front of a desk webcam (SPEC 8: about 60 x 50 x 30 cm, here centred 600 mm
+front of a desk webcam (docs/method.md section 8: about 60 x 50 x 30 cm, here centred 600 mm
 from the camera and kept inside the field of view), the orientation varying
 smoothly around an upright, palm-towards-the-camera hand within the same
 range the database covers (``colorglove.pipeline.stages.sample_poses``).

@@ -21,9 +21,11 @@ SCHEMA = "colorglove.bench"
 SCHEMA_VERSION = 1
 
 REPO = Path(__file__).resolve().parents[2]
-STB_FILE = Path("/work/shared/data/stb/B1Counting_BB.mat")
+#: The STB keypoint sequence the tracking section fits and tracks when it is there (optional data,
+#: beside the checkout as the tests find it; COLORGLOVE_SHARED names another folder).
+STB_FILE = Path(os.environ.get("COLORGLOVE_SHARED", REPO.parent / "shared")) / "data" / "stb" / "B1Counting_BB.mat"
 
-#: The paper's numbers (SPEC sections 6-8) that our figures correspond to.
+#: The paper's numbers (docs/method.md sections 6-8) that our figures correspond to.
 PAPER = {
     "retrieval_bits": 192,
     "retrieval_mean_rank": 16.0,  # true neighbour's mean Hamming rank at 192 bits

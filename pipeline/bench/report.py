@@ -3,7 +3,7 @@
 ``run_bench(cfg, out_dir)`` builds the database (or reuses ``artifacts``),
 measures everything the paper reports plus what it could not (errors against
 synthetic ground truth), and writes ``DIR/report.md`` (tables side by side
-with the paper's numbers from SPEC, PNG plots beside it, the machine named)
+with the paper's numbers from docs/method.md, PNG plots beside it, the machine named)
 and ``DIR/report.json`` (nested dicts; ``schema`` "colorglove.bench").  Every
 section is a function that records its own wall time; a section that raises
 is reported under ``errors`` and leaves its keys null, the others still run.
@@ -47,7 +47,7 @@ as below; ``context`` holds the ``Context`` they fill, ``inputs`` what several o
    load OpenGL with one platform only); a contact sheet of one frame per clip.
 5. tracking (Figure 11 + ground truth): every motion on the plain
    background, medley (and free, full runs) on the cluttered one, and the
-   fitted STB motion when /work/shared/data/stb is there; metrics of
+   fitted STB motion when ``STB_FILE`` is there; metrics of
    ``colorglove.pipeline.bench.evaluate.clip_metrics`` for nn, ik, ik_smooth.  ``reprojection``
    (camera pixels, RMS over patch-centroid correspondences) is also computed
    for nn, from the blended pose, so that Figure 11's three bars exist.

@@ -1,6 +1,6 @@
 """Section 5 of the bench, tracking (Figure 11 and ground truth): every motion on the plain
 background, medley (and free, full runs) on the cluttered one, and the
-fitted STB motion when /work/shared/data/stb is there; metrics of
+fitted STB motion when ``STB_FILE`` is there; metrics of
 ``colorglove.pipeline.bench.evaluate.clip_metrics`` for nn, ik, ik_smooth.  ``reprojection``
 (camera pixels, RMS over patch-centroid correspondences) is also computed
 for nn, from the blended pose, so that Figure 11's three bars exist.

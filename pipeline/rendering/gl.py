@@ -33,7 +33,7 @@ pixel off the OpenCV convention); no gamma or lighting touches the id colours
 (pyrender's mesh shader gamma-encodes its output); we render into our own
 single-sample framebuffer object on every platform (pyrender enables 4x
 multisampling under EGL, which blends patch colours at edges, defect 3 in
-NOTES-rendering.md); there is no per-render scene-graph walk or shader-cache
+docs/rendering-notes.md); there is no per-render scene-graph walk or shader-cache
 lookup (pyrender keys its shader cache on the unstable OSMesa context object,
 defect 2); and ``np.infty`` (defect 1) is never reached.
 

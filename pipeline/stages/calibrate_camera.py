@@ -1,7 +1,7 @@
 """Stage `calibrate-camera`: checkerboard views -> intrinsics, distortion and the desk plane.
 
-SPEC section 8 ("geometric calibration to the desk plane"): the tracker
-projects mesh vertices through a calibrated camera (SPEC section 7), so the
+docs/method.md section 8 ("geometric calibration to the desk plane"): the tracker
+projects mesh vertices through a calibrated camera (docs/method.md section 7), so the
 intrinsics and OpenCV's five distortion coefficients (k1 k2 p1 p2 k3) come
 from Zhang's method (``cv2.calibrateCamera``) on views of a printed planar
 checkerboard.  Optionally one designated view shows the board lying flat on

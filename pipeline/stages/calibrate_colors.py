@@ -1,6 +1,6 @@
 """Colour calibration: hand-labelled images -> Gaussian mixtures -> lookup table.
 
-SPEC section 3 step 2.  One Gaussian mixture per glove colour (3 components)
+docs/method.md section 3 step 2.  One Gaussian mixture per glove colour (3 components)
 and one for the background (more components: backgrounds are diverse), all
 in the Chong colour space (``colorglove.runtime.colorspace``), trained on
 bilateral-filtered pixels (the same filter the tracker applies).  Scoring
@@ -62,7 +62,7 @@ from colorglove.runtime.normalize import (
 # Constants
 # ---------------------------------------------------------------------------
 
-#: Mixture components per glove colour (SPEC: three).
+#: Mixture components per glove colour (docs/method.md: three).
 COLOR_COMPONENTS = 3
 #: Mixture components for the background (diverse: walls, skin, clothes).
 BACKGROUND_COMPONENTS = 8

@@ -1,6 +1,6 @@
 """Stage `design-glove`: the hand mesh, 20 patches, 10 colours, and a reference sheet.
 
-Patches (SPEC section 1): 20 seed triangles chosen by farthest-point
+Patches (docs/method.md section 1): 20 seed triangles chosen by farthest-point
 selection under surface distance, every other triangle assigned to its
 nearest seed, again by surface distance (so a patch never jumps through the
 hand from palm to back).  Colours: each of the 10 colours used by two

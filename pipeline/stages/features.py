@@ -1,7 +1,7 @@
 """Stage `features`: the distance-transform features of every database entry.
 
 For each tiny image, the squared distance transform of each of the 10 colour
-channels (SPEC section 6: D(r) in R^(40 x 40 x 10)), stored quantized as
+channels (docs/method.md section 6: D(r) in R^(40 x 40 x 10)), stored quantized as
 ``colorglove.runtime.distance.quantize_dt`` codes (uint8, 16 KB per entry; at most 1/12
 pixel of distance error, see ``colorglove.runtime.distance``).  The runtime re-ranks the
 Hamming shortlist against these, and the boosting trains on them.  The

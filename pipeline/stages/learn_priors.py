@@ -1,4 +1,4 @@
-"""Stage `learn-priors`: the covariances R, Q and P of the IK (SPEC section 7) from training footage.
+"""Stage `learn-priors`: the covariances R, Q and P of the IK (docs/method.md section 7) from training footage.
 
 The paper estimated them as covariances about a 5-frame local average on a
 training sequence, having no ground truth.  Synthetic training clips come

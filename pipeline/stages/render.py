@@ -4,7 +4,7 @@ Each entry: skin the glove mesh at the pose, render exact per-pixel face ids
 (``colorglove.pipeline.rendering.gl.FaceIdRenderer``; no anti-aliasing, so every label is a
 palette colour), map faces to colour labels, and pass the label image
 through ``colorglove.runtime.normalize.normalize_labels``: the very function camera
-queries go through.  Stored per entry (SPEC section 7): the tiny image, the
+queries go through.  Stored per entry (docs/method.md section 7): the tiny image, the
 pose, the crop, and for each of the 20 patches its centroid in tiny-image
 coordinates, its pixel count at render resolution, whether it is visible,
 and the mesh vertex on the visible surface closest to the centroid.

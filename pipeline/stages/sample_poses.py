@@ -1,6 +1,6 @@
 """Stage `sample-poses`: low-dispersion finger configurations x orientations -> database poses.
 
-Finger configurations: greedy farthest-point selection (SPEC section 2) under
+Finger configurations: greedy farthest-point selection (docs/method.md section 2) under
 the RMS distance between corresponding skinned vertices, computed on a fixed
 subset of ``poses.n_vertices`` well-spread mesh vertices (the RMS over such a
 subset is within 3% of the all-vertex RMS at the median, and keeps

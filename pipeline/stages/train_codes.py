@@ -1,4 +1,4 @@
-"""Boosted binary codes for tiny images: GentleBoost similarity-sensitive coding (SPEC 6).
+"""Boosted binary codes for tiny images: GentleBoost similarity-sensitive coding (docs/method.md section 6).
 
 ``BoostSSC`` learns B bits ``h_n(r) = D(r)[k_n] > T_n`` on the squared
 distance-transform features of ``colorglove.runtime.distance`` (16,000 integers in
