@@ -462,6 +462,7 @@ def calibrate_bone_lengths(keypoints: np.ndarray) -> Skeleton:
     return build_skeleton(palm, phal, directions=directions)
 
 
+@dataclass(frozen=True)
 class HandMesh:
     """The skinned glove surface (built offline by ``colorglove.pipeline.geometry.hand_mesh``).
 
