@@ -62,7 +62,7 @@ _CONVERGED_MM = 1e-2
 _RIDGE = 1e-9
 #: Smallest depth, mm, used in the perspective division (as Camera.project).
 _MIN_DEPTH_MM = 1e-6
-#: Smallest rotation angle, radians, whose axis is normalised (as colorglove.runtime.hand.rotvec_to_matrix).
+#: Smallest rotation angle, radians, whose axis is normalised (as colorglove.runtime.kinematics.global_rotation_matrix).
 _SMALL_ANGLE = 1e-12
 #: Smallest residual norm in the Huber weight's division (as colorglove.runtime.ik.solve), in sigmas.
 _HUBER_EPS = 1e-12
@@ -98,7 +98,7 @@ def _matmul3(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
 
 @numba.njit(cache=True, error_model="numpy")
 def _palm_transform(q: np.ndarray, T: np.ndarray, Rg: np.ndarray) -> None:
-    """The global rotation Rg (3, 3) of pose q (26,) (colorglove.runtime.hand.rotvec_to_matrix) and T[0], the palm's [Rg | t]."""
+    """The global rotation Rg (3, 3) of pose q (26,) (colorglove.runtime.kinematics.global_rotation_matrix) and T[0], the palm's [Rg | t]."""
     rx, ry, rz = q[3], q[4], q[5]
     theta = np.sqrt(rx * rx + ry * ry + rz * rz)
     div = theta if theta > _SMALL_ANGLE else 1.0

@@ -110,10 +110,31 @@ def _rot_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return R
 
 
-# Axis-angle <-> matrix conversions live in colorglove.runtime.rotations (re-exported here, where
-# the pose vector's rotation part is defined).
+# Axis-angle <-> matrix conversions live in colorglove.runtime.rotations (scipy; re-exported here,
+# where the pose vector's rotation part is defined).
 rotvec_to_matrix = _rotations.rotvec_to_matrix
 matrix_to_rotvec = _rotations.matrix_to_rotvec
+
+
+def global_rotation_matrix(rv: np.ndarray) -> np.ndarray:
+    """(..., 3) axis-angle (radians) -> (..., 3, 3): the closed-form Rodrigues of forward kinematics.
+
+    Forward kinematics keeps its own closed form, like its per-joint ``_rot_about`` and the
+    numba kernels of ``colorglove.runtime.ik_fast`` that mirror it: every database render was
+    posed through it, and scipy's ``Rotation`` (``rotvec_to_matrix``) differs in the last bits
+    (tests/runtime/test_rotations.py checks they agree to 1e-12).
+    """
+    rv = np.asarray(rv, dtype=np.float64)
+    theta = np.linalg.norm(rv, axis=-1, keepdims=True)
+    small = theta < 1e-12
+    axis = rv / np.where(small, 1.0, theta)
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    zeros = np.zeros_like(x)
+    k = np.stack([zeros, -z, y, z, zeros, -x, -y, x, zeros], axis=-1).reshape(rv.shape[:-1] + (3, 3))
+    th = theta[..., None]
+    eye = np.broadcast_to(np.eye(3), k.shape)
+    r = eye + np.sin(th) * k + (1.0 - np.cos(th)) * (k @ k)
+    return np.where(small[..., None], eye, r)
 
 
 @dataclass(frozen=True)
@@ -303,7 +324,7 @@ def forward_kinematics(q: np.ndarray, skeleton: Skeleton) -> np.ndarray:
     """
     q2, single = as_batch(q, (N_DOF,), "q")
     joints, _ = _finger_chain(q2[:, FINGER_SLICE], skeleton)
-    Rg = rotvec_to_matrix(q2[:, ROTATION])
+    Rg = global_rotation_matrix(q2[:, ROTATION])
     out = joints @ np.swapaxes(Rg, 1, 2) + q2[:, None, TRANSLATION]
     return out[0] if single else out
 
@@ -337,7 +358,7 @@ def bone_transforms(q: np.ndarray, skeleton: Skeleton) -> np.ndarray:
     q2, single = as_batch(q, (N_DOF,), "q")
     T = local_transforms(q2[:, FINGER_SLICE], skeleton)
     G = np.zeros((q2.shape[0], 4, 4))
-    G[:, :3, :3] = rotvec_to_matrix(q2[:, ROTATION])
+    G[:, :3, :3] = global_rotation_matrix(q2[:, ROTATION])
     G[:, :3, 3] = q2[:, TRANSLATION]
     G[:, 3, 3] = 1.0
     out = G[:, None] @ T

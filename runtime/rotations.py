@@ -1,106 +1,78 @@
-"""Rotations as arrays: axis-angle vectors, unit quaternions (w, x, y, z), matrices.
+"""Rotations as arrays: axis-angle vectors, unit quaternions (w, x, y, z), matrices, on scipy's ``Rotation``.
 
-All functions are batched over leading dimensions and pure numpy.
+scipy's ``Rotation`` does the conversions; this module fixes the project's conventions
+around it: quaternions scalar first (w, x, y, z), as stored in the artifacts; batched
+over any leading dimensions; plain arrays in and out.  The only rotation code of our
+own left elsewhere is what scipy cannot do: the numba kernels of
+``colorglove.runtime.ik_fast`` (tested against scipy), the per-joint Rodrigues of
+forward kinematics, and the conversions that sampled the database
+(``colorglove.pipeline.geometry.database_rotations``, frozen so that the database does
+not change by a bit).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def _batched(values: np.ndarray, width: int) -> tuple[np.ndarray, tuple[int, ...]]:
+    a = np.asarray(values, dtype=np.float64)
+    return a.reshape(-1, width), a.shape[:-1]
 
 
 def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    """(..., 3) axis-angle (radians) -> (..., 3, 3) rotation matrices (Rodrigues)."""
-    rv = np.asarray(rv, dtype=np.float64)
-    theta = np.linalg.norm(rv, axis=-1, keepdims=True)
-    small = theta < 1e-12
-    axis = rv / np.where(small, 1.0, theta)
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zeros = np.zeros_like(x)
-    k = np.stack([zeros, -z, y, z, zeros, -x, -y, x, zeros], axis=-1).reshape(rv.shape[:-1] + (3, 3))
-    th = theta[..., None]
-    eye = np.broadcast_to(np.eye(3), k.shape)
-    r = eye + np.sin(th) * k + (1.0 - np.cos(th)) * (k @ k)
-    return np.where(small[..., None], eye, r)
+    """(..., 3) axis-angle (radians) -> (..., 3, 3) rotation matrices."""
+    flat, lead = _batched(rv, 3)
+    return Rotation.from_rotvec(flat).as_matrix().reshape(lead + (3, 3))
+
+
+def matrix_to_rotvec(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle, angle in [0, pi]."""
+    a = np.asarray(m, dtype=np.float64)
+    return Rotation.from_matrix(a.reshape(-1, 3, 3)).as_rotvec().reshape(a.shape[:-2] + (3,))
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions (w, x, y, z) with w >= 0."""
-    m = np.asarray(m, dtype=np.float64)
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = np.stack(
-        [
-            np.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-            np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2], m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-            np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
-            np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
-        ],
-        axis=-2,
-    )
-    # pick the numerically largest candidate (the one built on the largest diagonal term)
-    diag = np.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], axis=-1)
-    best = np.argmax(diag, axis=-1)
-    q = np.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
+    a = np.asarray(m, dtype=np.float64)
+    q = Rotation.from_matrix(a.reshape(-1, 3, 3)).as_quat(canonical=True, scalar_first=True)
+    return q.reshape(a.shape[:-2] + (4,))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (w, x, y, z), not necessarily unit -> (..., 3, 3)."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-        ],
-        axis=-1,
-    ).reshape(q.shape[:-1] + (3, 3))
+    flat, lead = _batched(q, 4)
+    return Rotation.from_quat(flat, scalar_first=True).as_matrix().reshape(lead + (3, 3))
 
 
 def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions -> (..., 3) axis-angle with angle in [0, pi]."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
-    v = q[..., 1:]
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, q[..., :1])
-    return np.where(s > 1e-12, v / np.where(s > 1e-12, s, 1.0) * angle, 2.0 * v)
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) axis-angle with angle in [0, pi]."""
+    flat, lead = _batched(q, 4)
+    return Rotation.from_quat(flat, scalar_first=True).as_rotvec().reshape(lead + (3,))
 
 
 def rotvec_to_quat(rv: np.ndarray) -> np.ndarray:
-    """(..., 3) axis-angle -> (..., 4) unit quaternions (w, x, y, z)."""
-    rv = np.asarray(rv, dtype=np.float64)
-    theta = np.linalg.norm(rv, axis=-1, keepdims=True)
-    half = 0.5 * theta
-    scale = np.where(theta > 1e-12, np.sin(half) / np.where(theta > 1e-12, theta, 1.0), 0.5)
-    return np.concatenate([np.cos(half), rv * scale], axis=-1)
-
-
-def matrix_to_rotvec(m: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) -> (..., 3) axis-angle."""
-    return quat_to_rotvec(matrix_to_quat(m))
+    """(..., 3) axis-angle -> (..., 4) unit quaternions (w, x, y, z), w >= 0 (angles up to pi)."""
+    flat, lead = _batched(rv, 3)
+    return Rotation.from_rotvec(flat).as_quat(scalar_first=True).reshape(lead + (4,))
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of (..., 4) quaternions (rotation b first, then a)."""
-    aw, ax, ay, az = np.moveaxis(np.asarray(a, float), -1, 0)
-    bw, bx, by, bz = np.moveaxis(np.asarray(b, float), -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
+    """Product a * b of (..., 4) unit quaternions (rotation b first, then a), broadcast like numpy."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    fa, lead = _batched(a, 4)
+    ra, rb = Rotation.from_quat(fa, scalar_first=True), Rotation.from_quat(b.reshape(-1, 4), scalar_first=True)
+    return (ra * rb).as_quat(scalar_first=True).reshape(lead + (4,))
 
 
 def random_quaternions(n: int, rng: np.random.Generator, *, max_angle: float | None = None) -> np.ndarray:
-    """(n, 4) random unit quaternions: uniform over SO(3), or with angle uniform in [0, max_angle]
-    about a uniformly random axis when ``max_angle`` is given."""
+    """(n, 4) random unit quaternions (w, x, y, z): uniform over SO(3), or with angle uniform in
+    [0, max_angle] about a uniformly random axis when ``max_angle`` is given.
+
+    Drawn from ``rng`` (normal 4-vectors, normalized) rather than ``Rotation.random``, so that a
+    seed keeps giving the rotations it gave.
+    """
     if max_angle is None:
         q = rng.normal(size=(n, 4))
         return q / np.linalg.norm(q, axis=1, keepdims=True)
@@ -111,14 +83,10 @@ def random_quaternions(n: int, rng: np.random.Generator, *, max_angle: float | N
 
 
 def average_quaternions(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted rotation average (Markley et al. 2007): the principal eigenvector of sum w q q^T.
+    """Weighted rotation average (Markley et al. 2007, scipy's ``Rotation.mean``).
 
-    q: (N, 4) unit quaternions, weights: (N,) non-negative.  Sign-invariant, so q and -q
-    (the same rotation) count the same.  Returns (4,) with w >= 0.
+    q: (N, 4) unit quaternions (w, x, y, z), weights: (N,) non-negative.  Sign-invariant,
+    so q and -q (the same rotation) count the same.  Returns (4,) with w >= 0.
     """
-    q = np.asarray(q, dtype=np.float64)
-    w = np.asarray(weights, dtype=np.float64)
-    m = (q * w[:, None]).T @ q
-    vals, vecs = np.linalg.eigh(m)
-    out = vecs[:, -1]
-    return out * (1.0 if out[0] >= 0 else -1.0)
+    r = Rotation.from_quat(np.asarray(q, dtype=np.float64), scalar_first=True)
+    return r.mean(weights=np.asarray(weights, dtype=np.float64)).as_quat(canonical=True, scalar_first=True)

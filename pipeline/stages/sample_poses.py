@@ -46,10 +46,19 @@ from pathlib import Path
 import numpy as np
 
 from colorglove.pipeline import stages
+
+# The conversions the database was sampled with, frozen (see that module): not runtime.rotations.
+from colorglove.pipeline.geometry.database_rotations import (
+    matrix_to_rotvec,
+    quat_multiply,
+    quat_to_matrix,
+    random_quaternions,
+    rotvec_to_matrix,
+    rotvec_to_quat,
+)
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config, seed_for
 from colorglove.runtime.errors import InputError
-from colorglove.runtime.rotations import matrix_to_rotvec, quat_multiply, quat_to_matrix, random_quaternions
 from colorglove.runtime.sampling import farthest_point_sampling
 
 log = logging.getLogger("colorglove")
@@ -170,8 +179,6 @@ def anchor_orientations(anchors: str) -> np.ndarray:
     if anchors == "none":
         return np.zeros((0, 4))
     from colorglove.pipeline.authoring import pose_library as lib
-    from colorglove.runtime.rotations import rotvec_to_quat
-
     quats: list[np.ndarray] = []
     for x in sorted(lib.ASL_LETTERS):
         q = rotvec_to_quat(lib.asl_global_rotation(x)[None])[0]
@@ -294,8 +301,6 @@ def posed_vertices_centred(poses: np.ndarray, glove, vertex_subset: np.ndarray, 
     """(N, 3V') float32: vertices of full poses with the palm centre moved to the origin,
     scaled by 1/sqrt(V') so that Euclidean row distances are RMS vertex distances (mm)."""
     from colorglove.runtime.hand import bone_transforms, skin
-    from colorglove.runtime.rotations import rotvec_to_matrix
-
     pc = palm_centre(glove.rest_keypoints)
     rv, w = glove.rest_vertices[vertex_subset], glove.weights[vertex_subset]
     out = np.empty((len(poses), 3 * len(vertex_subset)), np.float32)

@@ -38,3 +38,57 @@ def test_bounded_random_rotations_and_average():
     around[::2] *= -1  # the sign of a quaternion must not matter
     avg = r.average_quaternions(around, np.ones(len(around)))
     assert 2 * np.arccos(min(1.0, abs(avg @ base))) < 0.02
+
+
+def test_conversions_are_scipys_with_scalar_first_quaternions():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    q = r.random_quaternions(100, rng)
+    sp = Rotation.from_quat(q[:, [1, 2, 3, 0]])  # scipy's own order is (x, y, z, w)
+    np.testing.assert_array_equal(r.quat_to_matrix(q), sp.as_matrix())
+    np.testing.assert_array_equal(r.quat_to_rotvec(q), sp.as_rotvec())
+    rv = sp.as_rotvec().reshape(10, 10, 3)  # leading dimensions are kept
+    assert r.rotvec_to_matrix(rv).shape == (10, 10, 3, 3)
+    assert r.matrix_to_rotvec(r.rotvec_to_matrix(rv)).shape == (10, 10, 3)
+    w = r.matrix_to_quat(sp.as_matrix())
+    assert np.all(w[:, 0] >= 0)
+
+
+def test_frozen_database_conversions_agree_with_scipy():
+    """The closed forms sample-poses keeps (bit-for-bit the database's) and FK's Rodrigues agree with
+    scipy to 1e-12: freezing them changes no figure, only the last bits."""
+    from colorglove.pipeline.geometry import database_rotations as frozen
+    from colorglove.runtime.kinematics import global_rotation_matrix
+
+    rng = np.random.default_rng(4)
+    q = r.random_quaternions(500, rng)
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    m = r.quat_to_matrix(q)
+    rv = r.quat_to_rotvec(q)
+    np.testing.assert_allclose(frozen.quat_to_matrix(q), m, atol=1e-12)
+    np.testing.assert_allclose(frozen.matrix_to_rotvec(m), r.matrix_to_rotvec(m), atol=1e-12)
+    np.testing.assert_allclose(frozen.rotvec_to_quat(rv), r.rotvec_to_quat(rv), atol=1e-12)
+    np.testing.assert_allclose(global_rotation_matrix(rv), r.rotvec_to_matrix(rv), atol=1e-12)
+    np.testing.assert_allclose(global_rotation_matrix(np.zeros(3)), np.eye(3), atol=0)
+    a, b = q[:250], q[250:]
+    np.testing.assert_allclose(np.abs(np.sum(frozen.quat_multiply(a, b) * r.quat_multiply(a, b), axis=1)), 1.0,
+                               atol=1e-12)
+    seeded = [frozen.random_quaternions(50, np.random.default_rng(9), max_angle=0.3),
+              r.random_quaternions(50, np.random.default_rng(9), max_angle=0.3)]
+    np.testing.assert_allclose(*seeded, atol=1e-12)
+
+
+def test_numba_rodrigues_kernel_matches_scipy():
+    from scipy.spatial.transform import Rotation
+
+    from colorglove.runtime.ik_fast import _rot_about
+
+    rng = np.random.default_rng(5)
+    out = np.empty((3, 3))
+    for _ in range(50):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = rng.uniform(-np.pi, np.pi)
+        _rot_about(axis[0], axis[1], axis[2], angle, out)
+        np.testing.assert_allclose(out, Rotation.from_rotvec(axis * angle).as_matrix(), atol=1e-12)
