@@ -2,7 +2,7 @@
 
 Each motion is a ``(T, 26)`` pose sequence at the camera's frame rate.  The
 global part moves the palm centre smoothly through a capture volume in
-front of a desk webcam (SPEC 8: about 60 x 50 x 30 cm, here centred 600 mm
+front of a desk webcam (docs/method.md section 8: about 60 x 50 x 30 cm, here centred 600 mm
 from the camera and kept inside the field of view), the orientation varying
 smoothly around an upright, palm-towards-the-camera hand within the same
 range the database covers (``colorglove.pipeline.stages.sample_poses``).
@@ -22,6 +22,7 @@ import numpy as np
 
 from colorglove.pipeline.authoring import pose_library as lib
 from colorglove.pipeline.stages.sample_poses import UPRIGHT_PALM_TO_CAMERA, palm_centre
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import FINGER_SLICE
 from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
 
@@ -133,7 +134,7 @@ def make_motion(name: str, n: int, fps: float, rng: np.random.Generator, rest_ke
         fingers = _join_fingers(segs, int(fps))
         c, r = global_trajectory(n, fps, rng, amount=0.7, spin=0.7)
     else:
-        raise ValueError(f"unknown motion {name!r}; known: {', '.join(MOTIONS)}")
+        raise InputError(f"unknown motion {name!r}; known: {', '.join(MOTIONS)}")
     return assemble(fingers, c, r, rest_keypoints)
 
 

@@ -32,6 +32,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from colorglove.runtime.errors import InputError
+
 # ---------------------------------------------------------------------------
 # Constants
 # ---------------------------------------------------------------------------
@@ -59,7 +61,7 @@ class BackgroundKind(StrEnum):
     IMAGE = "image"  # a given photo, resized to cover and randomly cropped
 
 
-class EffectInputError(ValueError):
+class EffectInputError(InputError):
     """An argument to an effect has the wrong shape, dtype or value."""
 
 
@@ -449,20 +451,3 @@ def encode_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: flo
         if tmp.exists():
             tmp.unlink()
     return path
-
-
-def read_video(path: str | os.PathLike) -> list[np.ndarray]:
-    """All frames of a video as ``(H, W, 3) uint8`` BGR images."""
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise EffectInputError(f"cannot open video {path}")
-    frames = []
-    try:
-        while True:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            frames.append(frame)
-    finally:
-        cap.release()
-    return frames

@@ -1,6 +1,6 @@
 """Colour calibration: hand-labelled images -> Gaussian mixtures -> lookup table.
 
-SPEC section 3 step 2.  One Gaussian mixture per glove colour (3 components)
+docs/method.md section 3 step 2.  One Gaussian mixture per glove colour (3 components)
 and one for the background (more components: backgrounds are diverse), all
 in the Chong colour space (``colorglove.runtime.colorspace``), trained on
 bilateral-filtered pixels (the same filter the tracker applies).  Scoring
@@ -48,6 +48,7 @@ from PIL import Image
 from sklearn.mixture import GaussianMixture
 
 from colorglove.runtime.colorspace import bgr_to_chong
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.normalize import (
     BACKGROUND,
     N_COLORS,
@@ -61,7 +62,7 @@ from colorglove.runtime.normalize import (
 # Constants
 # ---------------------------------------------------------------------------
 
-#: Mixture components per glove colour (SPEC: three).
+#: Mixture components per glove colour (docs/method.md: three).
 COLOR_COMPONENTS = 3
 #: Mixture components for the background (diverse: walls, skin, clothes).
 BACKGROUND_COMPONENTS = 8
@@ -98,7 +99,7 @@ def _hue_palette(n: int) -> np.ndarray:
 DEFAULT_LABEL_PALETTE_RGB = _hue_palette(N_COLORS)
 
 
-class CalibrationError(ValueError):
+class CalibrationError(InputError):
     """Bad calibration input (the message names the value)."""
 
 
@@ -406,9 +407,9 @@ def labelled_frames(sources: Sequence[str | Path], n_frames: int, rng: np.random
         if isinstance(item, tuple):
             frame_index, mask_path = item
             if src not in videos:
-                from colorglove.runtime.video import open_source
+                from colorglove.runtime.video import read_video
 
-                videos[src] = [f for _, _, f in open_source(str(src))]
+                videos[src] = read_video(src)
             images.append(videos[src][frame_index])
             masks.append(read_label_png(mask_path))
         else:

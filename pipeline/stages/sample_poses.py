@@ -1,6 +1,6 @@
 """Stage `sample-poses`: low-dispersion finger configurations x orientations -> database poses.
 
-Finger configurations: greedy farthest-point selection (SPEC section 2) under
+Finger configurations: greedy farthest-point selection (docs/method.md section 2) under
 the RMS distance between corresponding skinned vertices, computed on a fixed
 subset of ``poses.n_vertices`` well-spread mesh vertices (the RMS over such a
 subset is within 3% of the all-vertex RMS at the median, and keeps
@@ -46,10 +46,20 @@ from pathlib import Path
 import numpy as np
 
 from colorglove.pipeline import stages
+
+# The conversions the database was sampled with, frozen (see that module): not runtime.rotations.
+from colorglove.pipeline.geometry.database_rotations import (
+    matrix_to_rotvec,
+    quat_multiply,
+    quat_to_matrix,
+    random_quaternions,
+    rotvec_to_matrix,
+    rotvec_to_quat,
+)
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config, seed_for
 from colorglove.runtime.errors import InputError
-from colorglove.runtime.rotations import matrix_to_rotvec, quat_multiply, quat_to_matrix, random_quaternions
+from colorglove.runtime.sampling import farthest_point_sampling
 
 log = logging.getLogger("colorglove")
 
@@ -78,32 +88,17 @@ def farthest_point_selection(
     selection continues from them (``first`` is used only without seeds).
     """
     points = np.asarray(points, dtype=np.float32)
-    n = len(points)
-    if not 1 <= k <= n:
-        raise ValueError(f"k must be in [1, {n}], got {k}")
-    seeds = [int(i) for i in seeds][:k]
-    if any(not 0 <= i < n for i in seeds) or len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds must be distinct indices in [0, {n}), got {seeds}")
     sq = np.einsum("nd,nd->n", points, points)
-    chosen = np.empty(k, dtype=np.int64)
-    dispersion = np.empty(k, dtype=np.float64)
-    nearest = np.full(n, np.inf, dtype=np.float64)
-    nxt = seeds[0] if seeds else int(first)
-    it = range(k)
-    if progress:
-        from colorglove.pipeline.progress import progress
 
-        it = progress(it, desc="farthest-point selection", unit="pose", leave=False)
-    for step in it:
-        if step < len(seeds):
-            nxt = seeds[step]
-        chosen[step] = nxt
-        d2 = sq + sq[nxt] - 2.0 * (points @ points[nxt])
-        np.minimum(nearest, np.maximum(d2, 0.0), out=nearest)
-        nearest[nxt] = 0.0
-        nxt = int(np.argmax(nearest))
-        dispersion[step] = np.sqrt(nearest[nxt])
-    return chosen, dispersion
+    def squared_from(i: int) -> np.ndarray:
+        # |a|^2 + |b|^2 - 2 a.b: one matrix-vector product per step, float32 like the points
+        return np.maximum(sq + sq[i] - 2.0 * (points @ points[i]), 0.0)
+
+    chosen, disp_sq = farthest_point_sampling(
+        squared_from, len(points), k, first=first, seeds=seeds,
+        progress="farthest-point selection" if progress else None,
+    )
+    return chosen, np.sqrt(disp_sq)
 
 
 def orientation_candidates(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -149,20 +144,11 @@ def quaternion_fps(quats: np.ndarray, k: int, *, n_seeds: int = 0) -> tuple[np.n
     quats: (N, 4) unit; the first ``n_seeds`` are chosen first (the anchors).
     Returns (indices (k,), dispersion (k,) radians).
     """
-    n = len(quats)
-    chosen = np.empty(k, dtype=np.int64)
-    disp = np.empty(k)
-    nearest = np.full(n, np.inf)
-    nxt = 0
-    for step in range(k):
-        if step < n_seeds:
-            nxt = step
-        chosen[step] = nxt
-        ang = 2.0 * np.arccos(np.clip(np.abs(quats @ quats[nxt]), 0.0, 1.0))
-        np.minimum(nearest, ang, out=nearest)
-        nxt = int(np.argmax(nearest))
-        disp[step] = nearest[nxt]
-    return chosen, disp
+
+    def angle_from(i: int) -> np.ndarray:
+        return 2.0 * np.arccos(np.clip(np.abs(quats @ quats[i]), 0.0, 1.0))
+
+    return farthest_point_sampling(angle_from, len(quats), k, seeds=range(n_seeds))
 
 
 def anchor_configs(configs: np.ndarray, sources: Sequence[str], anchors: str) -> np.ndarray:
@@ -193,8 +179,6 @@ def anchor_orientations(anchors: str) -> np.ndarray:
     if anchors == "none":
         return np.zeros((0, 4))
     from colorglove.pipeline.authoring import pose_library as lib
-    from colorglove.runtime.rotations import rotvec_to_quat
-
     quats: list[np.ndarray] = []
     for x in sorted(lib.ASL_LETTERS):
         q = rotvec_to_quat(lib.asl_global_rotation(x)[None])[0]
@@ -317,8 +301,6 @@ def posed_vertices_centred(poses: np.ndarray, glove, vertex_subset: np.ndarray, 
     """(N, 3V') float32: vertices of full poses with the palm centre moved to the origin,
     scaled by 1/sqrt(V') so that Euclidean row distances are RMS vertex distances (mm)."""
     from colorglove.runtime.hand import bone_transforms, skin
-    from colorglove.runtime.rotations import rotvec_to_matrix
-
     pc = palm_centre(glove.rest_keypoints)
     rv, w = glove.rest_vertices[vertex_subset], glove.weights[vertex_subset]
     out = np.empty((len(poses), 3 * len(vertex_subset)), np.float32)

@@ -164,7 +164,7 @@ def run(
     truth_lines = []
 
     def frames():
-        from colorglove.pipeline.progress import progress
+        from colorglove.runtime.progress import progress
 
         for i in progress(range(n), desc=f"synth {name}/{background}", unit="frame", leave=False):
             s = i / max(1, n - 1)

@@ -1,4 +1,4 @@
-"""Boosted binary codes for tiny images: GentleBoost similarity-sensitive coding (SPEC 6).
+"""Boosted binary codes for tiny images: GentleBoost similarity-sensitive coding (docs/method.md section 6).
 
 ``BoostSSC`` learns B bits ``h_n(r) = D(r)[k_n] > T_n`` on the squared
 distance-transform features of ``colorglove.runtime.distance`` (16,000 integers in
@@ -44,12 +44,13 @@ from colorglove.runtime.distance import (
     distances_to,
     squared_distance_transforms,
 )
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.search import BitEncoder, Searcher, hamming_distances
 
 _EPS_WEIGHT = 1e-12  # a side with less total weight than this has no say in the error
 
 
-class TrainingError(ValueError):
+class TrainingError(InputError):
     """Bad training pairs or boosting parameters."""
 
 
@@ -658,7 +659,7 @@ def run(cfg, artifacts, *, overwrite: bool = False):
     from pathlib import Path
 
     from colorglove.pipeline import stages
-    from colorglove.pipeline.progress import progress
+    from colorglove.runtime.progress import progress
     from colorglove.runtime import artifacts as art
     from colorglove.runtime.config import seed_for
     from colorglove.runtime.database import load_dts

@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 import sys
 
-from colorglove.pipeline import progress as P
+from colorglove.runtime import progress as P
 
 
 def test_progress_in_a_log_file_writes_whole_lines(monkeypatch):
