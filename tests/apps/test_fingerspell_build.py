@@ -184,16 +184,12 @@ def test_prune_training_clips_deletes_only_stale_training_clips(tmp_path):
     assert fb.prune_training_clips(tmp_path / "absent", ["t00-abc"]) == []
 
 
-def test_tracker_code_hash_follows_tracker_code_but_not_the_recognizer(tmp_path, monkeypatch):
-    from colorglove import runtime
-    from colorglove.apps.fingerspell import recognizer
+def test_tracked_clips_depend_on_the_tracking_code_but_not_the_recognizer():
+    from colorglove.runtime.stamps import module_closure
 
-    # The recognizer lives outside the runtime package, so editing it leaves tracked clips current.
-    assert Path(runtime.__file__).parent not in Path(recognizer.__file__).parents
-    for name in ("__init__.py", "normalize.py"):
-        (tmp_path / name).write_text(f"# {name}\n")
-    monkeypatch.setattr(runtime, "__file__", str(tmp_path / "__init__.py"))
-    before = fb._tracker_code_hash()
-    assert fb._tracker_code_hash() == before
-    (tmp_path / "normalize.py").write_text("# a new crop rule\n")
-    assert fb._tracker_code_hash() != before
+    closure = module_closure(fb.TRACKING_MODULES)
+    assert "colorglove.runtime.tracker" in closure and "colorglove.runtime.ik_fast" in closure
+    # Editing the recognizer, the overlay drawing or the live loop leaves tracked clips current.
+    for name in ("colorglove.apps.fingerspell.recognizer", "colorglove.runtime.draw",
+                 "colorglove.runtime.pipelined", "colorglove.runtime.track_loop"):
+        assert name not in closure
