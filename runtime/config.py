@@ -92,6 +92,8 @@ SCHEMA: dict[str, dict[str, Option]] = {
             10_000, "database entries searched exhaustively for each training query's true neighbour", 10, 10_000_000
         ),
     },
+    # [search] and [track] are the tracker's settings (colorglove.runtime.tracker.TrackerSettings):
+    # the build stores them in tracker.h5 and Tracker.from_artifacts reads them from there.
     "search": {
         "shortlist": Option(300, "Hamming neighbours re-ranked with the exact image distance", 1, 100_000),
         "k": Option(10, "nearest neighbours blended", 1, 1000),
@@ -107,8 +109,8 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "background": Option("plain", "background kind", choices=("plain", "cluttered", "image")),
     },
     "track": {
-        "ik": Option(True, "refine the blended pose by inverse kinematics"),
-        "smooth": Option(True, "add the temporal term to the inverse kinematics"),
+        "ik": Option(True, "refine the blended pose by inverse kinematics (`track --no-ik` overrides it)"),
+        "smooth": Option(True, "add the temporal term to the inverse kinematics (`track --no-smooth` overrides it)"),
         "ik_iterations": Option(10, "Gauss-Newton iterations per frame", 0, 1000),
     },
     "fingerspell": {

@@ -145,6 +145,29 @@ def test_render_stopped_midway_resumes_to_identical_bytes(resume_setup, caplog):
         assert len(a["tiny"]) == N_RESUME_POSES
 
 
+def test_render_chunks_are_reused_only_under_the_same_stamp(resume_setup, caplog):
+    """The chunk folder's stamp.json is render's ``chunk_stamp`` (colorglove.runtime.stamps): chunks
+    left by other code (or settings, or inputs) are discarded, not mixed into the database."""
+    from colorglove.pipeline.stages import render
+    from colorglove.runtime.stamps import Stamp, code_hash, read_stamp, write_stamp
+
+    cfg, folder = resume_setup
+    (folder / "database.h5").unlink(missing_ok=True)
+    render.run(cfg, folder, stop_after_chunks=1)
+    chunks = folder / "database.h5.chunks"
+    stamp = read_stamp(chunks)
+    assert stamp is not None and stamp.code == code_hash("colorglove.pipeline.stages.render")
+    assert set(stamp.inputs) == {"glove", "poses"} and "render" in stamp.depends
+    write_stamp(chunks, Stamp(stamp.depends, stamp.inputs, "other code"))
+    with caplog.at_level("INFO", logger="colorglove"):
+        render.run(cfg, folder, stop_after_chunks=1)
+    assert "resuming" not in caplog.text
+    assert read_stamp(chunks) == stamp and len(_chunk_files(folder)) == 1
+    with caplog.at_level("INFO", logger="colorglove"):
+        render.run(cfg, folder)
+    assert "resuming" in caplog.text and (folder / "database.h5").exists()
+
+
 def test_render_killed_hard_resumes_to_identical_bytes(resume_setup, tmp_path, tiny_overrides):
     from colorglove.pipeline.stages import render
 

@@ -96,3 +96,36 @@ def test_every_configuration_key_has_a_reader():
         reads |= config_reads(path.read_text())
     unread = sorted(f"{s}.{k}" for s, keys in SCHEMA.items() for k in keys if (s, k) not in reads)
     assert not unread, f"configuration keys nothing reads: {', '.join(unread)}"
+
+
+def declared_sections(source: str) -> set[str] | None:
+    """Sections a stage module says it depends on: tuples of names passed as ``sections=`` and
+    a module-level ``SECTIONS = (...)``; None when it declares none."""
+    tree = ast.parse(source)
+    found: set[str] | None = None
+    for node in ast.walk(tree):
+        value = None
+        if isinstance(node, ast.keyword) and node.arg == "sections":
+            value = node.value
+        elif isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "SECTIONS" for t in node.targets):
+            value = node.value
+        if isinstance(value, ast.Tuple):
+            found = (found or set()) | {c for e in value.elts if (c := _const(e)) is not None}
+    return found
+
+
+def test_a_stage_reads_only_the_sections_it_depends_on():
+    """A stage reading a section it does not depend on would stay "current" after that section
+    changed (the converse, depending on more than it reads, is what rebuilt the letter library
+    on a [track] edit; that one is tested through ``plan`` in test_tracker_settings.py)."""
+    stage_modules = sorted((ROOT / "pipeline" / "stages").glob("*.py")) + [ROOT / "apps" / "fingerspell" / "build.py"]
+    checked = 0
+    for path in stage_modules:
+        source = path.read_text()
+        declared = declared_sections(source)
+        if declared is None:
+            continue
+        read = {section for section, _ in config_reads(source)}
+        assert read <= declared, f"{path.name} reads {sorted(read - declared)} but does not depend on it"
+        checked += 1
+    assert checked >= 8

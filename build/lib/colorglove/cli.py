@@ -334,14 +334,15 @@ def track_cmd(
     out: Annotated[Path, typer.Option("--out", "-o", help="JSONL file of per-frame results")] = Path("track.jsonl"),
     overlay: Annotated[Path | None, typer.Option(help="also write an overlay video (.avi or .mp4)")] = None,
     artifacts: ArtifactsOpt = Path("artifacts"),
-    ik: Annotated[bool, typer.Option("--ik/--no-ik", help="refine by inverse kinematics")] = True,
-    smooth: Annotated[bool, typer.Option("--smooth/--no-smooth", help="temporal term in the IK")] = True,
+    ik: Annotated[bool | None, typer.Option("--ik/--no-ik", help="refine by inverse kinematics (default: track.ik as built)")] = None,
+    smooth: Annotated[bool | None, typer.Option("--smooth/--no-smooth", help="temporal term in the IK (default: track.smooth as built)")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
-    Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5 and priors.h5 if present)."""
+    Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5, priors.h5 and tracker.h5
+    if present; tracker.h5 holds the [search] / [track] settings the build was given)."""
     from colorglove.runtime.track_loop import track_source
 
     summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,

@@ -5,7 +5,10 @@ whose output is current, and returns the per-stage time and peak memory.
 The colour table and the tracking priors need footage: the build renders
 short synthetic training clips (seeded apart from any test clip) into
 ``ARTIFACTS/training/`` and calibrates on them; a user with a real glove
-re-runs ``calibrate-colors`` on their own labelled frames instead.  The applications'
+re-runs ``calibrate-colors`` on their own labelled frames instead.  The build also writes
+the tracker's ``camera.h5`` (the camera ``synth`` renders with, unless ``calibrate-camera``
+wrote one) and ``tracker.h5`` (its ``[search]`` / ``[track]`` settings:
+``colorglove.pipeline.stages.tracker_setup``).  The applications'
 own stages (the finger-spelling letter library) follow in ``colorglove.apps.build``.
 """
 
@@ -39,6 +42,7 @@ def build_database(
         render,
         sample_poses,
         synth,
+        tracker_setup,
         train_codes,
     )
 
@@ -61,6 +65,8 @@ def build_database(
         features.run(cfg, folder, overwrite=overwrite)
     with stages.measured("train-codes", stats):
         train_codes.run(cfg, folder, overwrite=overwrite)
+    with stages.measured("tracker-setup", stats):
+        tracker_setup.run(cfg, folder, overwrite=overwrite)  # camera.h5 (synth's camera), tracker.h5
     clips = []
     with stages.measured("synth-training", stats):
         for motion, background in TRAINING_CLIPS:

@@ -38,6 +38,7 @@ import numpy as np
 
 from colorglove import __version__
 from colorglove.runtime.errors import ColorgloveError
+from colorglove.runtime.stamps import Stamp
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,7 @@ SCHEMAS: dict[str, Schema] = {
         Schema("colorglove.tracking_priors", 1, "priors.h5", "colorglove learn-priors"),
         Schema("colorglove.test_artifact", 1, "test.h5", "colorglove test"),
         Schema("colorglove.letters", 2, "letters.h5", "colorglove letter-library"),
+        Schema("colorglove.tracker_settings", 1, "tracker.h5", "colorglove build-database"),
     )
 }
 
@@ -340,23 +342,32 @@ def open_artifact(path: Path | str, schema: str, *, check_inputs: bool = True) -
         raise
 
 
+def recorded_stamp(art: Artifact) -> Stamp:
+    """The stamp an artifact records in its root attributes: ``depends``, the content hashes of
+    its ``inputs`` and, as its code version, ``package_version`` (``colorglove.runtime.stamps``)."""
+    return Stamp(
+        depends=json.loads(art.attrs.get("depends", "null")) or {},
+        inputs={name: rec["content_hash"] for name, rec in art.inputs.items()},
+        code=str(art.attrs.get("package_version", "")),
+    )
+
+
+def expected_stamp(depends: Mapping[str, Any], inputs: Mapping[str, Path | str] | None = None) -> Stamp:
+    """The stamp an artifact made now from ``inputs`` (files) with ``depends`` would record."""
+    return Stamp(depends=depends, inputs={name: read_content_hash(p) for name, p in (inputs or {}).items()},
+                 code=__version__)
+
+
 def is_current(
     path: Path | str, schema: str, *, depends: Mapping[str, Any], inputs: Mapping[str, Path | str] | None = None
 ) -> bool:
     """True when ``path`` is a complete artifact of ``schema`` made from the same inputs
-    with the same values of the configuration it depends on (and the same package version)."""
+    with the same values of the configuration it depends on (and the same package version):
+    its recorded stamp equals the one it would get now."""
     path = Path(path)
     try:
         with open_artifact(path, schema) as art:
-            if art.attrs.get("depends") != json.dumps(depends, sort_keys=True):
-                return False
-            if art.attrs.get("package_version") != __version__:
-                return False
-            recorded = art.inputs
-            for name, p in (inputs or {}).items():
-                if name not in recorded or recorded[name]["content_hash"] != read_content_hash(p):
-                    return False
-            return set(recorded) == set(inputs or {})
+            return recorded_stamp(art) == expected_stamp(depends, inputs)
     except ArtifactError:
         return False
 

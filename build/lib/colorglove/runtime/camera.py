@@ -20,11 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from colorglove.runtime import artifacts as art
+from colorglove.runtime.config import SCHEMA
 
-DEFAULT_WIDTH = 640  # pixels
-DEFAULT_HEIGHT = 480  # pixels
-DEFAULT_FOCAL_MM = 4.0  # lens focal length, mm
-DEFAULT_SENSOR_WIDTH_MM = 4.8  # 1/3-inch sensor, mm
+# The default webcam: the ``[synth]`` camera's defaults (one place for them: the schema).
+DEFAULT_WIDTH = SCHEMA["synth"]["width"].default  # pixels
+DEFAULT_HEIGHT = SCHEMA["synth"]["height"].default  # pixels
+DEFAULT_FOCAL_MM = SCHEMA["synth"]["focal_mm"].default  # lens focal length, mm
+DEFAULT_SENSOR_WIDTH_MM = SCHEMA["synth"]["sensor_width_mm"].default  # 1/3-inch sensor, mm
 
 
 @dataclass(frozen=True)

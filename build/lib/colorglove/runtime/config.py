@@ -213,6 +213,9 @@ class Config:
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self._values[section]
 
+    def __contains__(self, section: object) -> bool:
+        return section in self._values
+
     def get(self, name: str) -> Any:
         section, key = name.split(".", 1)
         return self._values[section][key]

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from colorglove.runtime.camera import Camera
+from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.hand import LOWER_LIMITS, N_DOF, UPPER_LIMITS, Skeleton, bone_transforms, skin
 
 #: Finite-difference steps: 0.05 mm for translation, 1e-3 rad for angles.
@@ -83,7 +84,7 @@ def solve(
     priors: Priors,
     q_prior: np.ndarray,
     q_previous: np.ndarray | None = None,
-    iterations: int = 10,
+    iterations: int = SCHEMA["track"]["ik_iterations"].default,
 ) -> IKResult:
     """Gauss-Newton IK from ``q_init``.
 

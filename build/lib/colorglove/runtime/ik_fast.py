@@ -46,6 +46,7 @@ import numba
 import numpy as np
 
 from colorglove.runtime.camera import Camera
+from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import LOWER_LIMITS, N_DOF, N_PARTS, UPPER_LIMITS, Skeleton
 from colorglove.runtime.ik import _STEP, HUBER_K, IKResult, Priors
@@ -565,7 +566,7 @@ def solve_fast(
     priors: Priors,
     q_prior: np.ndarray,
     q_previous: np.ndarray | None = None,
-    iterations: int = 10,
+    iterations: int = SCHEMA["track"]["ik_iterations"].default,
 ) -> IKResult:
     """Gauss-Newton IK from ``q_init``: ``colorglove.runtime.ik.solve`` compiled, same arguments and result.
 

@@ -314,7 +314,8 @@ class PipelinedTracker:
     """``Tracker`` split over two processes: capture + ``prepare`` in a child, ``estimate`` here.
 
     artifacts: the built artifacts folder (``Tracker.from_artifacts``).
-    ik, smooth, bilateral: as for ``Tracker``.
+    options: ``TrackerSettings`` overrides (``ik=False``, ``smooth=False``, ``bilateral=False``, ...)
+    of the settings stored with the artifacts, as for ``Tracker.from_artifacts``.
     queue_size: items pending between the stages (>= 1; 1 keeps latency lowest).
     _test_delay_s: extra seconds stage B sleeps after each estimate (tests: a slow B).
 
@@ -322,13 +323,12 @@ class PipelinedTracker:
     Only one ``track`` runs at a time per instance.
     """
 
-    def __init__(self, artifacts: Path | str, *, ik: bool = True, smooth: bool = True, bilateral: bool = True,
-                 queue_size: int = 1, _test_delay_s: float = 0.0):
+    def __init__(self, artifacts: Path | str, *, queue_size: int = 1, _test_delay_s: float = 0.0, **options):
         if isinstance(queue_size, bool) or not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"queue_size must be an integer >= 1, got {queue_size!r}")
         if not (np.isfinite(_test_delay_s) and _test_delay_s >= 0):
             raise ConfigError(f"_test_delay_s must be >= 0 seconds, got {_test_delay_s!r}")
-        self.tracker = Tracker.from_artifacts(artifacts, ik=ik, smooth=smooth, bilateral=bilateral)
+        self.tracker = Tracker.from_artifacts(artifacts, **options)
         self.queue_size = queue_size
         self._test_delay_s = float(_test_delay_s)
         self.stats: PipelineStats | None = None
@@ -501,8 +501,8 @@ def run_pipelined(
     max_frames: int | None = None,
     drop: bool = True,
     fps: float | None = None,
-    ik: bool = True,
-    smooth: bool = True,
+    ik: bool | None = None,
+    smooth: bool | None = None,
     queue_size: int = 1,
     on_result: Callable[[int, float, TrackResult], None] | None = None,
 ) -> PipelineStats:
@@ -510,9 +510,11 @@ def run_pipelined(
 
     on_result(index, timestamp_s, result) is called for every processed frame (e.g. to write JSONL).
     See ``PipelinedTracker.track`` for the other arguments.  Raises InputError for a bad source,
-    after ``on_result`` has seen the frames read before the error.
+    after ``on_result`` has seen the frames read before the error.  ``ik`` / ``smooth`` given
+    override the stored settings (None: keep them).
     """
-    with PipelinedTracker(artifacts, ik=ik, smooth=smooth, queue_size=queue_size) as pt:
+    options = {name: value for name, value in (("ik", ik), ("smooth", smooth)) if value is not None}
+    with PipelinedTracker(artifacts, queue_size=queue_size, **options) as pt:
         results = pt.track(source, max_frames=max_frames, drop=drop, fps=fps)
         with contextlib.closing(results):
             for index, ts, result in results:

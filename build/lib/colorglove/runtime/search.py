@@ -17,6 +17,7 @@ from __future__ import annotations
 import faiss
 import numpy as np
 
+from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.distance import (
     N_COLORS,
     N_FEATURES,
@@ -28,8 +29,8 @@ from colorglove.runtime.distance import (
     squared_distance_transforms,
 )
 
-DEFAULT_K = 10  # neighbours blended per frame (SPEC 5)
-DEFAULT_SHORTLIST = 300  # Hamming neighbours re-ranked exactly (SPEC 6)
+DEFAULT_K = SCHEMA["search"]["k"].default  # neighbours blended per frame (SPEC 5)
+DEFAULT_SHORTLIST = SCHEMA["search"]["shortlist"].default  # Hamming neighbours re-ranked exactly (SPEC 6)
 
 
 class NotFittedError(ValueError):

@@ -22,12 +22,14 @@ def track_source(
     out: Path | str,
     *,
     overlay: Path | str | None = None,
-    ik: bool = True,
-    smooth: bool = True,
+    ik: bool | None = None,
+    smooth: bool | None = None,
     max_frames: int | None = None,
     pipelined: bool | None = None,
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
+
+    ``ik`` / ``smooth`` given override the settings stored with the artifacts (None: keep them).
 
     Results are written as they come, so a source that fails midway (a
     truncated video, an unreadable image) keeps every frame tracked before
@@ -58,6 +60,7 @@ def track_source(
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
             video.write(draw_result(frame, result, tracker.glove, matched, tracker.camera))
 
+    options = {name: value for name, value in (("ik", ik), ("smooth", smooth)) if value is not None}
     summary_extra = ""
     try:
         if pipelined:
@@ -65,14 +68,14 @@ def track_source(
 
             from colorglove.runtime.pipelined import PipelinedTracker
 
-            with PipelinedTracker(artifacts, ik=ik, smooth=smooth) as pt:
+            with PipelinedTracker(artifacts, **options) as pt:
                 results = pt.track(source, max_frames=max_frames, drop=True, with_frames=overlay is not None)
                 with closing(results):
                     for index, t, result, *rest in results:
                         emit(index, t, rest[0] if rest else None, result, pt.tracker)
                 summary_extra = f"; {pt.stats.summary()}"
         else:
-            tracker = Tracker.from_artifacts(artifacts, ik=ik, smooth=smooth)
+            tracker = Tracker.from_artifacts(artifacts, **options)
             for index, t, frame in open_source(source):
                 if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
                     frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))

@@ -8,7 +8,7 @@
 Per frame (SPEC sections 3, 5, 7): bilateral filter, colour classification
 by the baked table, mean-shift crop, 40x40 tiny image; Hamming shortlist and
 exact re-rank of the database; Gaussian-kernel blend of the 10 nearest
-entries' poses, each first carried into the query camera (``Database.
+entries' poses (``search.k``; the shortlist is ``search.shortlist``), each first carried into the query camera (``Database.
 pose_for_query``), rotations averaged as quaternions; then inverse
 kinematics on patch-centroid correspondences with the blended pose as prior
 and, with smoothing on, the previous frame's pose as the temporal term.
@@ -16,16 +16,21 @@ and, with smoothing on, the previous frame's pose as the temporal term.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.camera import Camera
+from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.database import Database, load_dts
-from colorglove.runtime.errors import InputError
+from colorglove.runtime.errors import ConfigError, InputError
 from colorglove.runtime.glove import Glove
 from colorglove.runtime.hand import forward_kinematics
 from colorglove.runtime.ik import Priors
@@ -42,6 +47,75 @@ MIN_BLOB_FRACTION = 0.002
 #: capture volume covers under 15% of a 640x480 frame; a frame where the colour table
 #: calls far more "glove" is noise, a colour-filled scene or a lens cap, not a hand.
 MAX_GLOVE_FRACTION = 0.3
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """How the tracker searches, blends and refines; defaults are the configuration schema's.
+
+    k: neighbours blended (``search.k``).  shortlist: Hamming neighbours re-ranked by the
+    exact image distance (``search.shortlist``).  ik: refine by inverse kinematics
+    (``track.ik``).  smooth: the temporal term of the IK (``track.smooth``).  ik_iterations:
+    Gauss-Newton iterations per frame (``track.ik_iterations``).  bilateral: the bilateral
+    filter before colour classification (no configuration key: off only for comparisons).
+    """
+
+    k: int = SCHEMA["search"]["k"].default
+    shortlist: int = SCHEMA["search"]["shortlist"].default
+    ik: bool = SCHEMA["track"]["ik"].default
+    smooth: bool = SCHEMA["track"]["smooth"].default
+    ik_iterations: int = SCHEMA["track"]["ik_iterations"].default
+    bilateral: bool = True
+
+    #: Configuration sections ``from_config`` reads.
+    SECTIONS = ("search", "track")
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Mapping[str, Any]], sections: tuple[str, ...] = SECTIONS) -> TrackerSettings:
+        """The settings of a configuration (a ``Config`` or the dict stored in an artifact).
+
+        Only ``sections`` are read (the rest stay at their defaults): a build stage that
+        tracks with the default IK reads ``("search",)`` and so depends on nothing else.
+        A section missing from an old artifact's configuration leaves its defaults.
+        """
+        out: dict[str, Any] = {}
+        if "search" in sections and "search" in config:
+            search = config["search"]
+            out.update(k=search["k"], shortlist=search["shortlist"])
+        if "track" in sections and "track" in config:
+            track = config["track"]
+            out.update(ik=track["ik"], smooth=track["smooth"], ik_iterations=track["ik_iterations"])
+        return cls(**out)
+
+    def replace(self, **changes: Any) -> TrackerSettings:
+        """A copy with ``changes``; an unknown name or a value of the wrong type is a ``ConfigError``."""
+        fields = {f.name: f for f in dataclasses.fields(self)}
+        for name, value in changes.items():
+            if name not in fields:
+                raise ConfigError(f"unknown tracker option {name!r}; known: {', '.join(fields)}")
+            want = type(getattr(self, name))
+            if isinstance(value, bool) != (want is bool) or not isinstance(value, want):
+                raise ConfigError(f"tracker option {name} must be {want.__name__}, got {value!r}")
+            if want is int and value < (0 if name == "ik_iterations" else 1):
+                raise ConfigError(f"tracker option {name} must be >= {0 if name == 'ik_iterations' else 1}, "
+                                  f"got {value}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def stored_settings(folder: Path | str) -> TrackerSettings:
+    """The settings the artifacts in ``folder`` were built with: the configuration stored in
+    ``tracker.h5`` (written by the build, current for the last build's ``[search]`` and
+    ``[track]``), else in ``database.h5`` (a folder built before tracker.h5 existed), else
+    the defaults."""
+    for schema in ("colorglove.tracker_settings", "colorglove.database"):
+        path = art.default_path(folder, schema)
+        if path.exists():
+            with art.open_artifact(path, schema, check_inputs=False) as a:
+                return TrackerSettings.from_config(a.config)
+    return TrackerSettings()
 
 
 @dataclass
@@ -143,8 +217,10 @@ def match_patches(
 class Tracker:
     """Frame-by-frame hand tracking against a built database.
 
-    Build with ``Tracker.from_artifacts(folder)``; ``ik`` and ``smooth``
-    switch the inverse kinematics and its temporal term (for comparisons).
+    Build with ``Tracker.from_artifacts(folder)`` (settings as stored with the artifacts,
+    keywords override them); ``tracker.with_options(ik=False)`` is a copy tracking another
+    way (for comparisons), sharing the loaded database.  The settings are read-only
+    attributes (``tracker.k``, ``tracker.ik``, ...; all of them in ``tracker.settings``).
     """
 
     def __init__(
@@ -156,12 +232,8 @@ class Tracker:
         table: ColorTable,
         camera: Camera,
         priors: Priors,
-        k: int = 10,
-        shortlist: int = 300,
-        ik: bool = True,
-        smooth: bool = True,
-        ik_iterations: int = 10,
-        bilateral: bool = True,
+        settings: TrackerSettings | None = None,
+        **options: Any,
     ):
         self.glove = glove
         self.database = database
@@ -169,21 +241,42 @@ class Tracker:
         self.table = table
         self.camera = camera
         self.priors = priors
-        self.k = k
-        self.shortlist = shortlist
-        self.ik = ik
-        self.smooth = smooth
-        self.ik_iterations = ik_iterations
-        self.bilateral = bilateral
+        self._settings = (settings or TrackerSettings()).replace(**options)
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
-        if ik:
+        if self._settings.ik:
             warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
 
+    settings = property(lambda self: self._settings, doc="The ``TrackerSettings`` this tracker uses.")
+    k = property(lambda self: self._settings.k, doc="Neighbours blended.")
+    shortlist = property(lambda self: self._settings.shortlist, doc="Hamming neighbours re-ranked.")
+    ik = property(lambda self: self._settings.ik, doc="Refine by inverse kinematics.")
+    smooth = property(lambda self: self._settings.smooth, doc="Temporal term of the IK.")
+    ik_iterations = property(lambda self: self._settings.ik_iterations, doc="Gauss-Newton iterations per frame.")
+    bilateral = property(lambda self: self._settings.bilateral, doc="Bilateral filter before classification.")
+
+    def with_options(self, *, priors: Priors | None = None, **options: Any) -> Tracker:
+        """A copy with other settings (``TrackerSettings`` names) and/or ``priors``; this tracker is
+        left unchanged.  The copy shares the loaded database, codes and colour table (read-only)
+        and starts a new clip (no previous pose)."""
+        other = copy.copy(self)
+        other._settings = self._settings.replace(**options)
+        other.priors = self.priors if priors is None else priors
+        other._previous = None
+        if other._settings.ik and not self._settings.ik:
+            warm_up()
+        return other
+
     @classmethod
-    def from_artifacts(cls, folder: Path | str, *, priors: Priors | None = None, **options) -> Tracker:
+    def from_artifacts(
+        cls, folder: Path | str, *, priors: Priors | None = None, settings: TrackerSettings | None = None,
+        **options: Any,
+    ) -> Tracker:
         """Load glove, database, codes, colour table, camera (default webcam if absent) and priors
-        (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``)."""
+        (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``).
+
+        Settings: ``settings`` if given, else those stored with the artifacts
+        (``stored_settings``); keyword ``options`` (``k=5``, ``ik=False``, ...) override either."""
         folder = Path(folder)
         glove = Glove.load(art.default_path(folder, "colorglove.glove"))
         database = Database.load(art.default_path(folder, "colorglove.database"))
@@ -200,8 +293,9 @@ class Tracker:
                 priors = Priors(float(a["r_px2"]), a["q_var"], a["p_var"])
         else:
             priors = Priors.default()
+        settings = (settings or stored_settings(folder)).replace(**options)
         return cls(glove=glove, database=database, searcher=searcher, table=table, camera=camera,
-                   priors=priors, **options)
+                   priors=priors, settings=settings)
 
     def reset(self) -> None:
         """Forget the previous frame (start of a new clip)."""

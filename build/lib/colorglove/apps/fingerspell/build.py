@@ -18,9 +18,9 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
+import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,6 +35,7 @@ from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config, seed_for
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import Skeleton, default_skeleton, forward_kinematics, rotvec_to_matrix
+from colorglove.runtime.stamps import Stamp, code_hash, read_stamp
 
 log = logging.getLogger("colorglove")
 
@@ -99,8 +100,14 @@ def letter_library(skeleton: Skeleton) -> LetterLibrary:
 #: What the tracker reads: the letter library's exemplars depend on all of it.
 _TRACKER_INPUTS = {
     "database": "colorglove.database", "codes": "colorglove.codes", "colors": "colorglove.colors",
-    "priors": "colorglove.tracking_priors",
+    "priors": "colorglove.tracking_priors", "camera": "colorglove.camera",
 }
+#: The code that turns a clip into tracked keypoints: these modules and the colorglove
+#: modules they import (``colorglove.runtime.stamps.code_hash``; the recognizer is not among them).
+TRACKING_MODULES = ("colorglove.runtime.tracker", "colorglove.runtime.video")
+#: Configuration sections the letter library reads: ``[search]`` through the build's tracker
+#: settings (``learn_priors.build_settings``), not ``[track]``.
+SECTIONS = ("fingerspell", "synth", "search")
 #: Backgrounds the training strings are signed on.
 TRAINING_BACKGROUNDS = ("plain", "cluttered")
 
@@ -113,9 +120,7 @@ def write_letter_library(cfg: Config, artifacts: Path | str, *, overwrite: bool 
     from colorglove.runtime.glove import Glove
 
     repeats = int(cfg["fingerspell"]["training_repeats"])
-    inputs = {"glove": "colorglove.glove", **(_TRACKER_INPUTS if repeats else {})}
-    p = stages.plan(cfg, artifacts, SCHEMA, inputs=inputs, sections=("fingerspell", "synth", "track"),
-                    overwrite=overwrite)
+    p = plan_letter_library(cfg, artifacts, overwrite=overwrite)
     if p.current:
         return p.out
     glove = Glove.load(p.inputs["glove"])
@@ -131,6 +136,15 @@ def write_letter_library(cfg: Config, artifacts: Path | str, *, overwrite: bool 
                  len(labels), len(words), len(TRAINING_BACKGROUNDS))
     return art.write_artifact(p.out, SCHEMA, config=cfg, depends=p.depends, inputs=p.inputs,
                               datasets=library.datasets())
+
+
+def plan_letter_library(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> stages.Plan:
+    """letters.h5's plan: the glove, with training repeats the tracker's artifacts, and ``SECTIONS``."""
+    repeats = int(cfg["fingerspell"]["training_repeats"])
+    inputs = {"glove": "colorglove.glove", **(_TRACKER_INPUTS if repeats else {})}
+    if not art.default_path(artifacts, "colorglove.camera").exists():
+        inputs.pop("camera", None)  # a folder built before the build wrote camera.h5: the default camera
+    return stages.plan(cfg, artifacts, SCHEMA, inputs=inputs, sections=SECTIONS, overwrite=overwrite)
 
 
 _TRAINING_CLIP = re.compile(r"^(t\d{2}-[a-z]+)(?:-(?:plain|cluttered)|\.npy)$")
@@ -170,11 +184,12 @@ def tracked_exemplars(
     into ``folder``, track it, and return the tracked hands of every static letter's hold and
     of the relaxed hand before and after: (keypoints (M, 21, 3) mm camera frame, labels (M,)).
     J and Z are left out: they are told by their motion, not their shape."""
+    from colorglove.pipeline.stages.learn_priors import build_settings
     from colorglove.runtime.glove import Glove
     from colorglove.runtime.tracker import Tracker
 
     glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
-    tracker = Tracker.from_artifacts(artifacts)
+    tracker = Tracker.from_artifacts(artifacts, settings=build_settings(cfg))
     fps = float(cfg["synth"]["fps"])
     n_rest = max(1, int(round(REST_S * fps)))
     keypoints, labels = [], []
@@ -395,22 +410,20 @@ def training_words(n_repeats: int, rng: np.random.Generator, *, length: int = 5)
     return ["".join(order[i:i + length]) for i in range(0, len(order), length)]
 
 
-def _tracker_code_hash() -> str:
-    """sha256 of the runtime package's sources: a tracked clip is stale once the code that
-    tracked it changes, not only its artifacts (a new crop rule changes every frame).  The
-    recognizer lives outside the runtime, so editing it leaves tracked clips current."""
-    from colorglove import runtime
-
-    digest = hashlib.sha256()
-    for source in sorted(Path(runtime.__file__).parent.glob("*.py")):
-        digest.update(source.name.encode() + b"\0" + source.read_bytes())
-    return digest.hexdigest()
+def tracked_stamp(artifacts: Path | str, clip: Path | str, tracker) -> Stamp:
+    """The stamp of a clip's tracked keypoints: the tracker's settings, the content hashes of
+    the artifacts it loaded and of the clip (its own stamp), and the tracking code."""
+    inputs = {name: art.read_content_hash(art.default_path(artifacts, schema))
+              for name, schema in _TRACKER_INPUTS.items() if art.default_path(artifacts, schema).exists()}
+    clip_stamp = read_stamp(clip)
+    inputs["clip"] = clip_stamp.key() if clip_stamp is not None else ""
+    return Stamp(depends={"tracker": tracker.settings.to_dict()}, inputs=inputs, code=code_hash(*TRACKING_MODULES))
 
 
 def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overwrite, seed_name=None) -> list:
     """Render (``colorglove.pipeline.stages.synth``) and track one signed word; returns per frame the tracked
     keypoints (21, 3) mm or None.  The tracked keypoints are kept in the clip folder
-    (``tracked.npz``) and reused while the clip and the tracker's artifacts are unchanged."""
+    (``tracked.npz``, with their ``tracked_stamp``) and reused while that stamp is unchanged."""
     from colorglove.pipeline.stages import synth
     from colorglove.runtime.video import open_source
 
@@ -421,16 +434,16 @@ def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overw
     clip = synth.run(cfg, artifacts, clips / f"{word.lower()}-{background}", background=background,
                      poses_file=npy, seed_name=seed_name, overwrite=overwrite)
     cache = clip / "tracked.npz"
-    hashes = [art.read_content_hash(art.default_path(artifacts, schema)) for schema in _TRACKER_INPUTS.values()
-              if art.default_path(artifacts, schema).exists()]
-    stamp = f"{':'.join(hashes)}:{_tracker_code_hash()}:{cfg.section('track')}:{(clip / 'meta.json').read_text()}"
+    stamp = tracked_stamp(artifacts, clip, tracker)
     if cache.exists() and not overwrite:
         with np.load(cache) as z:
-            if str(z["stamp"]) == stamp:
+            if "stamp" in z and Stamp.from_json(str(z["stamp"])) == stamp:
                 return [kp if ok else None for kp, ok in zip(z["keypoints_mm"], z["found"], strict=True)]
     tracker.reset()
     results = [tracker.process(frame) for _, _, frame in open_source(str(clip / "video.avi"))]
     found = np.array([r.found for r in results])
     kps = np.stack([r.keypoints_mm if r.found else np.full((21, 3), np.nan) for r in results])
-    np.savez(cache, keypoints_mm=kps, found=found, stamp=np.array(stamp))
+    tmp = cache.with_name("tracked.partial.npz")
+    np.savez(tmp, keypoints_mm=kps, found=found, stamp=np.array(stamp.to_json()))
+    os.replace(tmp, cache)
     return [kp if ok else None for kp, ok in zip(kps, found, strict=True)]

@@ -108,8 +108,8 @@ def evaluate_clip(artifacts: Path | str, clip: Path | str, variants=("nn", "ik",
     base = Tracker.from_artifacts(artifacts)
     out = {}
     for v in variants:
-        base.ik, base.smooth = VARIANTS[v]["ik"], VARIANTS[v]["smooth"]
-        out[v] = clip_metrics(track_clip(base, clip, max_frames=max_frames), truth)
+        tracker = base.with_options(ik=VARIANTS[v]["ik"], smooth=VARIANTS[v]["smooth"])
+        out[v] = clip_metrics(track_clip(tracker, clip, max_frames=max_frames), truth)
     return out
 
 

@@ -114,7 +114,8 @@ PAPER = {
 TARGETS = {"recall_at_300": 0.99, "speedup": 50.0, "medley_mpjpe_mm": 12.0, "fps_single": 60.0}
 
 CODE_LENGTHS = (32, 64, 128, 192, 256)
-SHORTLIST = 300
+#: Recall is reported at the paper's shortlist (``recall_at_300``), whatever ``search.shortlist`` is.
+SHORTLIST = PAPER["shortlist"]
 POSE_VERTICES = 200  # vertices of the pose distance in coverage (colorglove.runtime.hand.select_vertex_subset)
 COVERAGE_RATIO = 4  # successive coverage database sizes differ by this factor
 VARIANTS = ("nn", "ik", "ik_smooth")
@@ -495,12 +496,11 @@ def _clip(ctx: Context, motion: str, background: str = "plain", poses_file: Path
 
 
 def shared_tracker(ctx: Context):
-    """The tracker of the bench's artifacts, loaded once per run (search settings from the config)."""
+    """The tracker of the bench's artifacts, loaded once per run (settings as stored with them)."""
     if "tracker" not in ctx.cache:
         from colorglove.runtime.tracker import Tracker
 
-        ctx.cache["tracker"] = Tracker.from_artifacts(ctx.artifacts, k=ctx.cfg["search"]["k"],
-                                                      shortlist=ctx.cfg["search"]["shortlist"])
+        ctx.cache["tracker"] = Tracker.from_artifacts(ctx.artifacts)
     return ctx.cache["tracker"]
 
 
@@ -611,9 +611,10 @@ def section_retrieval(ctx: Context) -> None:
 
     ret = ctx.report["retrieval"]
     db = _database(ctx)
-    searcher = shared_tracker(ctx).searcher
+    tracker = shared_tracker(ctx)
+    searcher = tracker.searcher
     queries, kinds = _retrieval_queries(ctx)
-    k, shortlist = ctx.cfg["search"]["k"], SHORTLIST
+    k, shortlist = tracker.k, SHORTLIST
     true_idx = np.empty(len(queries), np.int64)
     fast_ms, brute_ms, in_shortlist, fast_exact = [], [], [], []
     searcher.search(queries[0], k=k, shortlist=shortlist)  # compile outside the timings
@@ -936,8 +937,7 @@ def track_variant(tracker, clip: Path, variant: str):
     from colorglove.pipeline.bench.evaluate import ClipRun
     from colorglove.runtime.video import open_source
 
-    tracker.ik, tracker.smooth = EV[variant]["ik"], EV[variant]["smooth"]
-    tracker.reset()
+    tracker = tracker.with_options(ik=EV[variant]["ik"], smooth=EV[variant]["smooth"])
     found, kps, rep, tim = [], [], [], []
     for _, _, frame in open_source(str(Path(clip) / "video.avi")):
         prep = tracker.prepare(frame)
@@ -1019,9 +1019,7 @@ def section_timing(ctx: Context) -> None:
 
     tm = ctx.report["timing"]
     clip = _clip(ctx, "medley")
-    tracker = shared_tracker(ctx)
-    tracker.ik, tracker.smooth = True, True
-    tracker.reset()
+    tracker = shared_tracker(ctx).with_options(ik=True, smooth=True)
     rows = []
     for i, _, frame in open_source(str(clip / "video.avi")):
         r = tracker.process(frame)

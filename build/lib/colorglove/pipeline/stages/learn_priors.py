@@ -65,11 +65,12 @@ def r_px2_of(resid: list[np.ndarray]) -> float:
     return float(np.mean((1.4826 * np.median(np.abs(res), axis=0)) ** 2))
 
 
-def choose_p_scale(artifacts, clips, frames, priors: Priors) -> float:
+def choose_p_scale(artifacts, clips, frames, priors: Priors, settings=None) -> float:
     """The smallest scale of P in P_SCALES whose smoothed MPJPE on the training clips is within
-    P_ACCURACY_TOLERANCE of unsmoothed IK (the largest scale when none is)."""
+    P_ACCURACY_TOLERANCE of unsmoothed IK (the largest scale when none is).  ``settings``: the
+    ``TrackerSettings`` to track with (default: ``build_settings`` of the defaults)."""
     from colorglove.pipeline.bench.evaluate import ClipRun, clip_metrics, read_truth_keypoints
-    from colorglove.runtime.tracker import Tracker
+    from colorglove.runtime.tracker import Tracker, TrackerSettings
 
     def mpjpe(tracker) -> float:
         errs = []
@@ -86,16 +87,36 @@ def choose_p_scale(artifacts, clips, frames, priors: Priors) -> float:
             errs.append(clip_metrics(run, read_truth_keypoints(clip))["mpjpe_mm"])
         return float(np.nanmean(errs))
 
-    tracker = Tracker.from_artifacts(artifacts, priors=priors, ik=True, smooth=False)
+    tracker = Tracker.from_artifacts(artifacts, priors=priors, settings=settings or TrackerSettings(),
+                                     ik=True, smooth=False)
     reference = mpjpe(tracker)
-    tracker.smooth = True
     for scale in P_SCALES:
-        tracker.priors = Priors(priors.r_px2, priors.q_var, priors.p_var * scale)
-        err = mpjpe(tracker)
+        err = mpjpe(tracker.with_options(smooth=True, priors=Priors(priors.r_px2, priors.q_var, priors.p_var * scale)))
         log.info("P x %g: training MPJPE %.2f mm (unsmoothed %.2f mm)", scale, err, reference)
         if err <= reference * (1 + P_ACCURACY_TOLERANCE):
             return scale
     return P_SCALES[-1]
+
+
+def build_settings(cfg: Config):
+    """The ``TrackerSettings`` the build tracks its training footage with: ``[search]`` from ``cfg``,
+    the IK at the schema's defaults.  ``[track]`` is how a user runs the tracker (``track
+    --no-ik``), not what the priors or the letter library are measured with, so editing it
+    rebuilds neither."""
+    from colorglove.runtime.tracker import TrackerSettings
+
+    return TrackerSettings.from_config(cfg, sections=("search",))
+
+
+def plan(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrite: bool = False) -> stages.Plan:
+    """priors.h5's plan: inputs, the ``[search]`` section (``build_settings``) and the clips' meta.json."""
+    clip_key = {str(Path(c).resolve()): json.loads((Path(c) / "meta.json").read_text()) for c in clips}
+    return stages.plan(
+        cfg, artifacts, "colorglove.tracking_priors",
+        inputs={"glove": "colorglove.glove", "database": "colorglove.database", "codes": "colorglove.codes",
+                "colors": "colorglove.colors"},
+        sections=("search",), extra={"clips": clip_key}, overwrite=overwrite,
+    )
 
 
 def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrite: bool = False) -> Path:
@@ -104,16 +125,11 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
     from colorglove.runtime.tracker import Tracker
     from colorglove.runtime.video import open_source
 
-    clip_key = {str(Path(c).resolve()): json.loads((Path(c) / "meta.json").read_text()) for c in clips}
-    p = stages.plan(
-        cfg, artifacts, "colorglove.tracking_priors",
-        inputs={"glove": "colorglove.glove", "database": "colorglove.database", "codes": "colorglove.codes",
-                "colors": "colorglove.colors"},
-        sections=("search",), extra={"clips": clip_key}, overwrite=overwrite,
-    )
+    p = plan(cfg, artifacts, clips, overwrite=overwrite)
     if p.current:
         return p.out
-    tracker = Tracker.from_artifacts(artifacts, priors=Priors.default(), ik=False, smooth=False)
+    settings = build_settings(cfg)
+    tracker = Tracker.from_artifacts(artifacts, priors=Priors.default(), settings=settings, ik=False, smooth=False)
     q_err, resid, frames, motion = [], [], [], []
     for clip in clips:
         truth = np.array([r["pose"] for r in read_truth(clip)])
@@ -142,8 +158,7 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
     floor = np.r_[np.full(3, FLOOR_MM2), np.full(23, FLOOR_RAD2)]
     q_var = np.maximum(np.mean(q_err**2, axis=0), floor)
     # P: jitter of the IK estimate (measured Q and R, no temporal term) about its local average
-    ik = Tracker.from_artifacts(artifacts, priors=Priors(max(r_px2_of(resid), FLOOR_PX2), q_var, q_var),
-                                ik=True, smooth=False)
+    ik = tracker.with_options(priors=Priors(max(r_px2_of(resid), FLOOR_PX2), q_var, q_var), ik=True)
     jitter = []
     for clip in clips:
         ik.reset()
@@ -156,7 +171,7 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
                 jitter.append(pose_difference(w[2:3], avg[None])[0])
     jitter_var = np.mean(np.array(jitter) ** 2, axis=0) if jitter else q_var
     p_var = np.maximum(jitter_var + np.mean(np.concatenate(motion) ** 2, axis=0), floor)
-    p_scale = choose_p_scale(artifacts, clips, frames, Priors(r_px2_of(resid), q_var, p_var))
+    p_scale = choose_p_scale(artifacts, clips, frames, Priors(r_px2_of(resid), q_var, p_var), settings)
     p_var = p_var * p_scale
     res = np.concatenate(resid) if resid else np.zeros((0, 2))
     r_px2 = float(max(FLOOR_PX2, r_px2_of(resid)))

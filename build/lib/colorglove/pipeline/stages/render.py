@@ -11,8 +11,9 @@ and the mesh vertex on the visible surface closest to the centroid.
 
 Work is split into chunks of ``render.chunk`` entries rendered by
 ``render.workers`` spawned processes, each with one renderer.  Every finished
-chunk is saved atomically beside the output (``database.h5.chunks/``); a
-killed run starts again from the chunks it finds, and the final file is
+chunk is saved atomically beside the output (``database.h5.chunks/``, with a
+``stamp.json``: ``chunk_stamp``); a killed run starts again from the chunks it finds
+while that stamp is unchanged, and the final file is
 assembled from all chunks in order, so a resumed build is byte-identical to
 an uninterrupted one.
 """
@@ -32,6 +33,8 @@ from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config
 from colorglove.runtime.glove import Glove
 from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, normalize_labels
+from colorglove.runtime.stamps import Stamp, code_hash, write_stamp
+from colorglove.runtime.stamps import is_current as stamp_is_current
 
 log = logging.getLogger("colorglove")
 
@@ -152,6 +155,14 @@ def _save_chunk(path: Path, arrays: EntryArrays) -> None:
     os.replace(tmp, path)
 
 
+def chunk_stamp(p: stages.Plan) -> Stamp:
+    """The stamp of the chunk folder: the stage's depends and inputs, and the code of this module and
+    what it imports (the renderer, the normalization); ``database.h5`` itself records the same
+    depends and inputs with the package version as its code."""
+    return Stamp(depends=p.depends, inputs={name: art.read_content_hash(path) for name, path in p.inputs.items()},
+                 code=code_hash(__name__))
+
+
 def run(
     cfg: Config, artifacts: Path | str, *, overwrite: bool = False, stop_after_chunks: int | None = None
 ) -> Path:
@@ -176,13 +187,12 @@ def run(
         poses = a["poses"]
     camera = RenderCamera.for_config(rc["size"], rc["distance_mm"])
     chunk_dir = p.out.with_name(p.out.name + ".chunks")
-    # Chunks are only reusable for the same inputs and settings: key the folder by them.
-    key = art.read_content_hash(p.inputs["poses"])[:16] + art.read_content_hash(p.inputs["glove"])[:16]
-    stamp = chunk_dir / f"key_{key}_{rc['size']}_{rc['chunk']}_{cfg['tiny']['size']}_{rc['distance_mm']:g}"
-    if overwrite or (chunk_dir.exists() and not stamp.exists()):
+    # Chunks are only reusable when made from the same inputs, settings and code: the folder's stamp.
+    stamp = chunk_stamp(p)
+    if overwrite or (chunk_dir.exists() and not stamp_is_current(chunk_dir, stamp)):
         shutil.rmtree(chunk_dir, ignore_errors=True)
     chunk_dir.mkdir(parents=True, exist_ok=True)
-    stamp.touch()
+    write_stamp(chunk_dir, stamp)
     n_chunks = (len(poses) + rc["chunk"] - 1) // rc["chunk"]
     todo = [i for i in range(n_chunks) if not _chunk_path(chunk_dir, i).exists()]
     if len(todo) < n_chunks:

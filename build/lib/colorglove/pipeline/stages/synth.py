@@ -10,7 +10,9 @@ folder:
 - ``labels/NNNNNN.png``: the exact per-pixel label mask of each frame
   (0 background, 1..10 glove colours), in the palette PNG format that
   ``calibrate-colors`` reads (``colorglove.pipeline.stages.calibrate_colors``);
-- ``meta.json``: camera intrinsics, fps, motion, background, seed, glove hash.
+- ``meta.json``: camera intrinsics, fps, motion, background, seed, glove hash;
+- ``stamp.json``: what made it (``clip_stamp``; ``colorglove.runtime.stamps``): the clip is
+  current, and skipped, while that is unchanged.
 
 Each frame: the glove mesh (plus a skin-coloured forearm past the cuff) is
 skinned at two sub-frame poses spread over the exposure, shaded under a
@@ -20,7 +22,6 @@ background, averaged (motion blur), and given signal-dependent sensor noise.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -39,6 +40,8 @@ from colorglove.runtime.config import Config, seed_for
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.glove import SKIN_RGB, Glove
 from colorglove.runtime.hand import Part, forward_kinematics
+from colorglove.runtime.stamps import Stamp, code_hash, file_sha256, write_stamp
+from colorglove.runtime.stamps import is_current as stamp_is_current
 
 log = logging.getLogger("colorglove")
 
@@ -46,7 +49,12 @@ FOREARM_LENGTH_MM = 160.0
 MIN_VISIBLE_PIXELS = 3
 
 
+#: The ``[synth]`` keys a clip is made with (besides its length: ``frames``).
+CLIP_KEYS = ("width", "height", "focal_mm", "sensor_width_mm", "fps")
+
+
 def camera_for(cfg: Config) -> Camera:
+    """The synthetic webcam of ``[synth]`` (what the build also writes as the tracker's camera.h5)."""
     s = cfg["synth"]
     return Camera.from_lens(s["width"], s["height"], s["focal_mm"], s["sensor_width_mm"])
 
@@ -115,19 +123,20 @@ def run(
                    "cx": camera.cx, "cy": camera.cy},
         "glove_hash": art.read_content_hash(glove_path),
     }
+    inputs = {"glove": meta["glove_hash"]}
     if poses_file is not None:
         if not Path(poses_file).exists():
             raise InputError(f"pose file {poses_file} does not exist")
-        # A replayed clip is current for the same pose file content; its length is the
-        # sequence's (known once loaded), so it is left out of the comparison.
-        meta["poses_sha256"] = hashlib.sha256(Path(poses_file).read_bytes()).hexdigest()
-    if (out / "meta.json").exists() and not overwrite:
-        old = json.loads((out / "meta.json").read_text())
-        if poses_file is not None:
-            old["frames"] = meta["frames"]
-        if old == meta:
-            log.info("%s is current; skipping (use --overwrite to rebuild)", out)
-            return out
+        meta["poses_sha256"] = inputs["poses"] = file_sha256(poses_file)
+    if background_image is not None and Path(background_image).is_file():
+        inputs["background_image"] = file_sha256(background_image)
+    # A replayed clip's length is its sequence's (known once loaded), so it is not in its stamp.
+    extra = {"motion": name, "background": background, "seed": seed,
+             **({"frames": n} if poses_file is None else {})}
+    stamp = clip_stamp(cfg, extra, inputs)
+    if not overwrite and stamp_is_current(out, stamp):
+        log.info("%s is current; skipping (use --overwrite to rebuild)", out)
+        return out
     rng = np.random.default_rng(seed)
     if poses_file is not None:
         poses = load_pose_sequence(poses_file, n, fps, rng, glove)
@@ -194,10 +203,19 @@ def run(
         for line in truth_lines:
             f.write(json.dumps(line) + "\n")
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
+    write_stamp(tmp / "stamp.json", stamp)
     if out.exists():
         shutil.rmtree(out)
     os.replace(tmp, out)
     return out
+
+
+def clip_stamp(cfg: Config, extra: dict, inputs: dict[str, str]) -> Stamp:
+    """A clip's stamp: the ``CLIP_KEYS`` of ``[synth]``, ``extra`` (motion, background, seed, frames),
+    the content hashes ``inputs`` (glove, pose file, background image) and the code of this module
+    and what it imports."""
+    return Stamp(depends={"synth": {k: cfg["synth"][k] for k in CLIP_KEYS}, "extra": extra}, inputs=inputs,
+                 code=code_hash(__name__))
 
 
 def truth_record(i, fps, q, face_ids, face_patch, n_patches, skeleton, camera) -> dict:
