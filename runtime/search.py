@@ -17,6 +17,7 @@ from __future__ import annotations
 import faiss
 import numpy as np
 
+from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.distance import (
     N_COLORS,
     N_FEATURES,
@@ -29,8 +30,8 @@ from colorglove.runtime.distance import (
 )
 from colorglove.runtime.errors import ColorgloveError, InputError
 
-DEFAULT_K = 10  # neighbours blended per frame (docs/method.md section 5)
-DEFAULT_SHORTLIST = 300  # Hamming neighbours re-ranked exactly (docs/method.md section 6)
+DEFAULT_K = SCHEMA["search"]["k"].default  # neighbours blended per frame (docs/method.md section 5)
+DEFAULT_SHORTLIST = SCHEMA["search"]["shortlist"].default  # Hamming neighbours re-ranked exactly (docs/method.md section 6)
 
 
 class NotFittedError(ColorgloveError, ValueError):

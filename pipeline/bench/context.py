@@ -44,7 +44,8 @@ PAPER = {
 TARGETS = {"recall_at_300": 0.99, "speedup": 50.0, "medley_mpjpe_mm": 12.0, "fps_single": 60.0}
 
 CODE_LENGTHS = (32, 64, 128, 192, 256)
-SHORTLIST = 300
+#: Recall is reported at the paper's shortlist (``recall_at_300``), whatever ``search.shortlist`` is.
+SHORTLIST = PAPER["shortlist"]
 POSE_VERTICES = 200  # vertices of the pose distance in coverage (colorglove.runtime.hand.select_vertex_subset)
 COVERAGE_RATIO = 4  # successive coverage database sizes differ by this factor
 VARIANTS = ("nn", "ik", "ik_smooth")

@@ -100,12 +100,11 @@ def clip_of(ctx: Context, motion: str, background: str = "plain", poses_file: Pa
 
 
 def shared_tracker(ctx: Context):
-    """The tracker of the bench's artifacts, loaded once per run (search settings from the config)."""
+    """The tracker of the bench's artifacts, loaded once per run (settings as stored with them)."""
     if "tracker" not in ctx.cache:
         from colorglove.runtime.tracker import Tracker
 
-        ctx.cache["tracker"] = Tracker.from_artifacts(ctx.artifacts, k=ctx.cfg["search"]["k"],
-                                                      shortlist=ctx.cfg["search"]["shortlist"])
+        ctx.cache["tracker"] = Tracker.from_artifacts(ctx.artifacts)
     return ctx.cache["tracker"]
 
 

@@ -70,9 +70,10 @@ def section_retrieval(ctx: Context) -> None:
 
     ret = ctx.report["retrieval"]
     db = database_of(ctx)
-    searcher = shared_tracker(ctx).searcher
+    tracker = shared_tracker(ctx)
+    searcher = tracker.searcher
     queries, kinds = _retrieval_queries(ctx)
-    k, shortlist = ctx.cfg["search"]["k"], SHORTLIST
+    k, shortlist = tracker.k, SHORTLIST
     true_idx = np.empty(len(queries), np.int64)
     fast_ms, brute_ms, in_shortlist, fast_exact = [], [], [], []
     searcher.search(queries[0], k=k, shortlist=shortlist)  # compile outside the timings

@@ -31,9 +31,7 @@ def section_timing(ctx: Context) -> None:
 
     tm = ctx.report["timing"]
     clip = clip_of(ctx, "medley")
-    tracker = shared_tracker(ctx)
-    tracker.ik, tracker.smooth = True, True
-    tracker.reset()
+    tracker = shared_tracker(ctx).with_options(ik=True, smooth=True)
     rows = []
     for i, _, frame in open_source(str(clip / "video.avi")):
         r = tracker.process(frame)

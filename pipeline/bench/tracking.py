@@ -36,8 +36,7 @@ def track_variant(tracker, clip: Path, variant: str):
     from colorglove.pipeline.bench.evaluate import ClipRun
     from colorglove.runtime.video import open_source
 
-    tracker.ik, tracker.smooth = EV[variant]["ik"], EV[variant]["smooth"]
-    tracker.reset()
+    tracker = tracker.with_options(ik=EV[variant]["ik"], smooth=EV[variant]["smooth"])
     found, kps, rep, tim = [], [], [], []
     for _, _, frame in open_source(str(Path(clip) / "video.avi")):
         prep = tracker.prepare(frame)
