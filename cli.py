@@ -255,13 +255,20 @@ def fingerspell_cmd(
     artifacts: ArtifactsOpt = Path("artifacts"),
     out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+    show: Annotated[bool, typer.Option("--show", help="live window: skeleton, letter, text (q or Esc quits; needs the gui extra)")] = False,
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.
 
     Reads the tracker's artifacts and letters.h5."""
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
 
-    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames)
+    on_frame = None
+    if show:
+        from colorglove.apps.sdk.show import LiveWindow
+
+        window = LiveWindow(title="colorglove fingerspell")
+        on_frame = lambda i, t, frame, result, spelled: window.show(frame, result, spelled=spelled)  # noqa: E731
+    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames, on_frame=on_frame)
     typer.echo("")
     typer.echo(text)
 
@@ -338,15 +345,47 @@ def track_cmd(
     smooth: Annotated[bool, typer.Option("--smooth/--no-smooth", help="temporal term in the IK")] = True,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
+    show: Annotated[bool, typer.Option("--show", help="live window: skeleton, crop, fps, latency, side view (q or Esc quits; needs the gui extra)")] = False,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
     Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5 and priors.h5 if present)."""
     from colorglove.runtime.track_loop import track_source
 
+    on_frame = None
+    if show:
+        from colorglove.apps.sdk.show import LiveWindow
+
+        window = LiveWindow(title="colorglove track")
+        on_frame = lambda i, t, frame, result, tracker: window.show(frame, result)  # noqa: E731
     summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                           pipelined=pipelined)
+                           pipelined=pipelined, on_frame=on_frame)
     typer.echo(summary)
+
+
+@command("stream")
+def stream_cmd(
+    source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
+    vmc: Annotated[str | None, typer.Option("--vmc", help="send the VMC protocol (OSC/UDP) to HOST:PORT, e.g. 127.0.0.1:39539")] = None,
+    websocket: Annotated[int | None, typer.Option("--websocket", help="serve one JSON message per frame on ws://HOST:PORT/stream")] = None,
+    host: Annotated[str, typer.Option(help="interface the WebSocket binds (0.0.0.0: the network too)")] = "127.0.0.1",
+    serve: Annotated[bool, typer.Option("--serve", help="also serve the 3-D browser viewer at http://HOST:PORT/")] = False,
+    fingerspell: Annotated[bool, typer.Option("--fingerspell", help="recognize finger spelling too (reads letters.h5); adds the letter and text")] = False,
+    show: Annotated[bool, typer.Option("--show", help="the live window too (needs the gui extra)")] = False,
+    loop: Annotated[bool, typer.Option("--loop", help="replay a file source from the start when it ends")] = False,
+    max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+    pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture in a second process (default: on for cameras)")] = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
+) -> None:
+    """Track a source and send each frame as it is tracked to animation tools and the browser viewer.
+
+    Reads the tracker's artifacts (and letters.h5 with --fingerspell); writes nothing to disk.
+    A file source is paced at its own frame rate. Ctrl-C stops."""
+    from colorglove.apps.sdk.stream import stream_source
+
+    typer.echo(stream_source(source, artifacts, vmc=vmc, websocket=websocket, host=host, serve=serve,
+                             fingerspell=fingerspell, show=show, loop=loop, max_frames=max_frames,
+                             pipelined=pipelined, on_ready=lambda m: typer.echo(m, err=True)))
 
 
 def main() -> None:

@@ -6,9 +6,31 @@ import cv2
 import numpy as np
 
 from colorglove.runtime.glove import PALETTE_RGB
-from colorglove.runtime.hand import KEYPOINT_PARENT
 
 _PALETTE_BGR = PALETTE_RGB[:, ::-1].copy()
+
+# MediaPipe Hands' default drawing style (mediapipe.python.solutions.drawing_styles), BGR: the palm's
+# connections grey and its landmarks red, each finger its own colour, landmarks white-ringed dots.
+MP_RED = (48, 48, 255)
+MP_GREEN = (48, 255, 48)
+MP_BLUE = (192, 101, 21)
+MP_YELLOW = (0, 204, 255)
+MP_GRAY = (128, 128, 128)
+MP_PURPLE = (128, 64, 128)
+MP_PEACH = (180, 229, 255)
+MP_WHITE = (224, 224, 224)
+#: BGR colour of each finger, thumb .. little (MediaPipe: peach, purple, yellow, green, blue).
+FINGER_BGR = (MP_PEACH, MP_PURPLE, MP_YELLOW, MP_GREEN, MP_BLUE)
+#: MediaPipe's HAND_PALM_CONNECTIONS (keypoint index pairs, MediaPipe order).
+PALM_CONNECTIONS = ((0, 1), (0, 5), (9, 13), (13, 17), (5, 9), (0, 17))
+#: Each finger's three connections, base to tip, thumb .. little.
+FINGER_CONNECTIONS = tuple(tuple((b + i, b + i + 1) for i in range(3)) for b in (1, 5, 9, 13, 17))
+#: Every connection with its BGR colour and line thickness (px), drawn in this order.
+STYLED_CONNECTIONS = tuple((a, b, MP_GRAY, 3) for a, b in PALM_CONNECTIONS) + tuple(
+    (a, b, FINGER_BGR[f], 2) for f, conns in enumerate(FINGER_CONNECTIONS) for a, b in conns
+)
+#: BGR colour of each of the 21 keypoints (the palm's six red, the rest their finger's).
+KEYPOINT_BGR = tuple(MP_RED if k in (0, 1, 5, 9, 13, 17) else FINGER_BGR[(k - 1) // 4] for k in range(21))
 
 
 def tiny_to_bgr(tiny: np.ndarray, scale: int = 3) -> np.ndarray:
@@ -30,14 +52,7 @@ def draw_result(frame: np.ndarray, result, glove=None, matched_tiny: np.ndarray 
     if glove is not None and camera is not None and result.pose is not None:
         outline = model_outline(camera.project(glove.skin(result.pose).astype(np.float64)))
         cv2.polylines(out, [np.round(outline).astype(np.int32)], True, (255, 255, 0), 1, cv2.LINE_AA)
-    kp = result.keypoints_px
-    for i in range(1, len(kp)):
-        a, b = kp[i], kp[KEYPOINT_PARENT[i]]
-        if np.all(np.isfinite([a, b])):
-            cv2.line(out, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), (255, 255, 255), 2, cv2.LINE_AA)
-    for p in kp:
-        if np.all(np.isfinite(p)):
-            cv2.circle(out, tuple(np.round(p).astype(int)), 3, (0, 0, 0), -1, cv2.LINE_AA)
+    draw_skeleton(out, result.keypoints_px)
     c = result.crop
     if c is not None:
         x0, y0 = int(c.cx - c.half_size), int(c.cy - c.half_size)
@@ -65,3 +80,100 @@ def model_outline(vertices_px: np.ndarray) -> np.ndarray:
     if len(pts) < 3:
         return pts
     return cv2.convexHull(pts).reshape(-1, 2)
+
+
+def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 4, scale: float = 1.0) -> np.ndarray:
+    """Draw the 21 keypoints (21, 2) (OpenCV pixels of ``image``) in place as MediaPipe Hands draws them:
+    grey palm, one colour per finger (``FINGER_BGR``), dots of ``radius`` px ringed in white.
+    ``scale`` multiplies the line widths (small insets use < 1).  Keypoints that are not finite are
+    skipped with their connections.  Returns ``image``."""
+    kp = np.asarray(keypoints_px, dtype=np.float64)
+    ok = np.all(np.isfinite(kp), axis=1)
+    # Integer pixels with 4 bits of sub-pixel precision: smoother lines at the same cost.
+    fixed = np.round(np.where(ok[:, None], kp, 0.0) * 16).astype(np.int64)
+    for a, b, color, width in STYLED_CONNECTIONS:
+        if ok[a] and ok[b]:
+            cv2.line(image, tuple(fixed[a]), tuple(fixed[b]), color, max(1, round(width * scale)), cv2.LINE_AA, 4)
+    for k in range(len(kp)):
+        if ok[k]:
+            cv2.circle(image, tuple(fixed[k]), (radius + 1) * 16, MP_WHITE, -1, cv2.LINE_AA, 4)
+            cv2.circle(image, tuple(fixed[k]), radius * 16, KEYPOINT_BGR[k], -1, cv2.LINE_AA, 4)
+    return image
+
+
+#: Side-view inset: size (px) and how many millimetres its height spans.
+SIDE_VIEW_PX = 160
+SIDE_VIEW_SPAN_MM = 260.0
+
+
+def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
+                     span_mm: float = SIDE_VIEW_SPAN_MM) -> np.ndarray:
+    """Orthographic side view of (21, 3) camera-frame keypoints (mm): (21, 2) inset pixels.
+
+    Seen from the camera's right (+x), looking along -x: depth (camera z, growing away from the
+    camera) runs left to right, image down (camera y) stays down, both at ``size_px / span_mm``
+    px per mm about the keypoints' centre, so the hand's depth relief is what the inset shows.
+    """
+    kp = np.asarray(keypoints_mm, dtype=np.float64)
+    centre = np.nanmean(kp, axis=0)
+    s = size_px / span_mm
+    return np.stack([(kp[:, 2] - centre[2]) * s + size_px / 2, (kp[:, 1] - centre[1]) * s + size_px / 2], axis=1)
+
+
+def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray, origin: tuple[int, int],
+                   size_px: int = SIDE_VIEW_PX) -> None:
+    """Draw the side view (``side_view_points``) into ``image`` in place, in a dark box whose top-left
+    corner is ``origin`` (x, y) px, with a "camera" arrow showing where depth grows from."""
+    x0, y0 = origin
+    h, w = image.shape[:2]
+    x1, y1 = min(x0 + size_px, w), min(y0 + size_px, h)
+    if x0 < 0 or y0 < 0 or x1 <= x0 or y1 <= y0:
+        return
+    roi = image[y0:y1, x0:x1]
+    roi[:] = (roi.astype(np.uint16) * 3 // 10).astype(np.uint8)  # darken, the frame stays faintly visible
+    cv2.rectangle(image, (x0, y0), (x1 - 1, y1 - 1), (160, 160, 160), 1)
+    cv2.putText(image, "side (depth ->)", (x0 + 4, y0 + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (220, 220, 220), 1,
+                cv2.LINE_AA)
+    pts = side_view_points(keypoints_mm, size_px) + np.array([x0, y0])
+    draw_skeleton(roi, pts - np.array([x0, y0]), radius=2, scale=0.7)
+
+
+def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms: float | None = None,
+              confidence: float | None = None, letter: str | None = None, text: str | None = None) -> np.ndarray:
+    """The live window's picture: a copy of ``frame`` (H, W, 3) uint8 BGR with the skeleton in
+    MediaPipe's colours, the crop, a status line (fps, latency ms, found / confidence), the
+    finger-spelling letter and text when given, and the side-view inset (bottom right).
+
+    The frame's pixels keep their place (keypoints_px land where they were tracked), so the window
+    can be compared with the tracked keypoints pixel for pixel.
+    """
+    out = frame.copy()
+    h, w = out.shape[:2]
+    found = bool(result.found)
+    if found and result.keypoints_px is not None:
+        c = result.crop
+        if c is not None:
+            cv2.rectangle(out, (int(c.cx - c.half_size), int(c.cy - c.half_size)),
+                          (int(c.cx + c.half_size), int(c.cy + c.half_size)), (200, 200, 200), 1)
+        draw_skeleton(out, result.keypoints_px)
+        if result.keypoints_mm is not None and h > SIDE_VIEW_PX + 8 and w > SIDE_VIEW_PX + 8:
+            draw_side_view(out, result.keypoints_mm, (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4))
+    parts = [f"{fps:4.1f} fps" if fps is not None and np.isfinite(fps) else "-- fps"]
+    if latency_ms is not None and np.isfinite(latency_ms):
+        parts.append(f"{latency_ms:3.0f} ms")
+    if found:
+        parts.append("found" + (f" {confidence:.2f}" if confidence is not None and np.isfinite(confidence) else ""))
+    else:
+        parts.append("no hand")
+    status = "  ".join(parts)
+    cv2.rectangle(out, (0, 0), (min(w, 12 + 11 * len(status)), 26), (0, 0, 0), -1)
+    cv2.putText(out, status, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255) if found else (80, 80, 255),
+                1, cv2.LINE_AA)
+    if letter:
+        cv2.putText(out, letter, (10, 80), cv2.FONT_HERSHEY_SIMPLEX, 2.0, (0, 0, 0), 6, cv2.LINE_AA)
+        cv2.putText(out, letter, (10, 80), cv2.FONT_HERSHEY_SIMPLEX, 2.0, (255, 255, 255), 2, cv2.LINE_AA)
+    if text:
+        shown = text[-40:]
+        cv2.rectangle(out, (0, h - 30), (min(w, 12 + 13 * len(shown)), h), (0, 0, 0), -1)
+        cv2.putText(out, shown, (6, h - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (255, 255, 255), 1, cv2.LINE_AA)
+    return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -26,6 +27,7 @@ def track_source(
     smooth: bool = True,
     max_frames: int | None = None,
     pipelined: bool | None = None,
+    on_frame: Callable[..., bool] | None = None,
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
@@ -35,6 +37,8 @@ def track_source(
     ``pipelined`` (default: for camera indices) runs capture and image
     processing in a second process (``colorglove.runtime.pipelined``): frames that
     arrive while busy are dropped, so latency stays bounded on a live camera.
+    ``on_frame(index, t, frame, result, tracker)`` is called after each frame is written
+    (the live window); returning False stops the run there, as the end of the source would.
     """
     live = isinstance(source, int) or str(source).isdigit()
     if pipelined is None:
@@ -57,6 +61,7 @@ def track_source(
                                         (frame.shape[1], frame.shape[0]))
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
             video.write(draw_result(frame, result, tracker.glove, matched, tracker.camera))
+        return on_frame is None or frame is None or on_frame(index, t, frame, result, tracker) is not False
 
     summary_extra = ""
     try:
@@ -66,17 +71,19 @@ def track_source(
             from colorglove.runtime.pipelined import PipelinedTracker
 
             with PipelinedTracker(artifacts, ik=ik, smooth=smooth) as pt:
-                results = pt.track(source, max_frames=max_frames, drop=True, with_frames=overlay is not None)
+                results = pt.track(source, max_frames=max_frames, drop=True, with_frames=overlay is not None or on_frame is not None)
                 with closing(results):
                     for index, t, result, *rest in results:
-                        emit(index, t, rest[0] if rest else None, result, pt.tracker)
+                        if not emit(index, t, rest[0] if rest else None, result, pt.tracker):
+                            break
                 summary_extra = f"; {pt.stats.summary()}"
         else:
             tracker = Tracker.from_artifacts(artifacts, ik=ik, smooth=smooth)
             for index, t, frame in open_source(source):
                 if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
                     frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
-                emit(index, t, frame, tracker.process(frame), tracker)
+                if not emit(index, t, frame, tracker.process(frame), tracker):
+                    break
                 if max_frames is not None and n >= max_frames:
                     break
     except InputError as exc:

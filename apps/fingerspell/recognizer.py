@@ -833,6 +833,7 @@ def fingerspell_source(
     out: Path | str | None = None,
     max_frames: int | None = None,
     echo: Callable[[str], None] | None = None,
+    on_frame: Callable[..., bool] | None = None,
 ) -> str:
     """Finger-spell a camera index, video file or image folder; returns the text.
 
@@ -840,7 +841,9 @@ def fingerspell_source(
     recognizer (the library: ``letters.h5`` of the artifacts folder unless
     given), prints each letter as it registers (``echo``, default: stdout
     without a newline) and, with ``out``, writes one JSON line per letter
-    (letter, start_s, end_s, start_frame, end_frame, how).
+    (letter, start_s, end_s, start_frame, end_frame, how).  ``on_frame(index, t, frame, result,
+    spelled)`` (the live window; spelled: ``{"letter": held letter or None, "text"}``) is called
+    per frame; returning False stops there, as the end of the source would.
     """
     import json
 
@@ -863,9 +866,15 @@ def fingerspell_source(
             speller = FingerSpeller(library, fps=30.0)
         if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
             frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
-        for ev in speller.update(index, t, tracker.process(frame)):
+        result = tracker.process(frame)
+        for ev in speller.update(index, t, result):
             echo(ev.letter)
         n += 1
+        if on_frame is not None:
+            last = speller.events[-1] if speller.events else None
+            held = last.letter if last is not None and last.end_frame >= index - 1 else None
+            if on_frame(index, t, frame, result, {"letter": held, "text": speller.text}) is False:
+                break
         if max_frames is not None and n >= max_frames:
             break
     if speller is None:
