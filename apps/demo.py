@@ -8,11 +8,12 @@ and of IK with smoothing against the clip's ground truth.
 
 from __future__ import annotations
 
-import json
+import os
 import time
 from pathlib import Path
 
 from colorglove.runtime.config import Config
+from colorglove.runtime.output import dumps
 
 
 def run_demo(cfg: Config, artifacts: Path | str, out: Path | str) -> str:
@@ -27,7 +28,10 @@ def run_demo(cfg: Config, artifacts: Path | str, out: Path | str) -> str:
     clip = synth.run(cfg, artifacts, out / "clip-medley-plain", motion="medley", background="plain")
     summary = track_source(str(clip / "video.avi"), artifacts, out / "track.jsonl", overlay=out / "overlay.avi")
     metrics = evaluate_clip(artifacts, clip)
-    (out / "accuracy.json").write_text(json.dumps(metrics, indent=1))
+    # NaN metrics (no reprojection for "nn", nothing found) become null: accuracy.json stays JSON.
+    tmp = out / "accuracy.json.partial"
+    tmp.write_text(dumps(metrics, indent=1) + "\n")
+    os.replace(tmp, out / "accuracy.json")
     lines = [
         f"colorglove demo: preset {cfg.preset}, built in {sum(s.seconds for s in stats.values()):.0f} s, "
         f"total {time.perf_counter() - t0:.0f} s",

@@ -65,6 +65,8 @@ class TrackResult:
     keypoints_mm: (21, 3) camera frame.  keypoints_px: (21, 2) OpenCV pixels.
     reprojection_px: RMS distance between observed patch centroids and the
     projected corresponding vertices after the fit (nan without correspondences).
+    confidence: probability in [0, 1] that the frame's MPJPE is under 20 mm (colorglove.runtime.confidence);
+    0 when no hand was found.
     neighbours / neighbour_distances: (k,) database indices and image distances.
     timings_ms: per stage.
     """
@@ -76,6 +78,7 @@ class TrackResult:
     keypoints_px: np.ndarray | None = None
     reprojection_px: float = float("nan")
     n_correspondences: int = 0
+    confidence: float = 0.0
     neighbours: np.ndarray | None = None
     neighbour_distances: np.ndarray | None = None
     tiny: np.ndarray | None = None

@@ -7,7 +7,6 @@ frames read so far have been yielded, so the caller keeps what it tracked.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Iterator
@@ -19,6 +18,7 @@ import cv2
 import numpy as np
 
 from colorglove.runtime.errors import InputError
+from colorglove.runtime.output import dumps
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -111,17 +111,10 @@ def _camera(index: int) -> Iterator[tuple[int, float, np.ndarray]]:
 
 
 def result_record(index: int, timestamp: float, result) -> dict:
-    """One JSONL line of a ``TrackResult``."""
-    rec = {"index": index, "timestamp_s": round(timestamp, 6), "found": bool(result.found),
-           "timings_ms": {k: round(v, 3) for k, v in result.timings_ms.items()}}
-    if result.found:
-        rec.update(
-            pose=[round(float(v), 6) for v in result.pose],
-            keypoints_mm=np.round(result.keypoints_mm, 3).tolist(),
-            keypoints_px=np.round(result.keypoints_px, 3).tolist(),
-            reprojection_px=None if not np.isfinite(result.reprojection_px) else round(result.reprojection_px, 4),
-        )
-    return rec
+    """One JSONL line of a ``TrackResult``: ``colorglove.runtime.output.frame_record`` (kept for old callers)."""
+    from colorglove.runtime.output import frame_record
+
+    return frame_record(index, timestamp, result)
 
 
 class JsonlWriter:
@@ -133,7 +126,7 @@ class JsonlWriter:
         self._f: IO[str] = self.path.open("w")
 
     def write(self, record: dict) -> None:
-        self._f.write(json.dumps(record) + "\n")
+        self._f.write(dumps(record) + "\n")  # NaN -> null: valid JSON whatever the record holds
         self._f.flush()
 
     def close(self) -> None:

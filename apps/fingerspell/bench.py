@@ -16,7 +16,6 @@ counts as right in ``per_letter`` when it is aligned to itself.
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,6 +36,7 @@ from colorglove.pipeline.authoring import pose_library as lib
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config, seed_for
 from colorglove.runtime.hand import FINGER_SLICE
+from colorglove.runtime.output import dumps
 
 log = logging.getLogger("colorglove")
 
@@ -227,7 +227,7 @@ def run_bench(
     title = (f"finger spelling, {'tracked' if use_tracker else f'oracle {noise_deg:g} deg noise'}: "
              f"letter accuracy {report['letter_accuracy']:.3f} over {report['n_letters']} letters")
     confusion_png(np.array(report["confusion"]), out_dir / "confusion.png", title)
-    (out_dir / "fingerspelling.json").write_text(json.dumps({"fingerspelling": report}, indent=1))
+    (out_dir / "fingerspelling.json").write_text(dumps({"fingerspelling": report}, indent=1))  # NaN -> null
     return report
 
 

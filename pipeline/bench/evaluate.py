@@ -21,7 +21,6 @@ the hand (``found_rate`` says how many that is):
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,8 +59,9 @@ def track_clip(tracker, clip: Path | str, *, keep_results: bool = False, max_fra
 
 def read_truth_keypoints(clip: Path | str) -> np.ndarray:
     """(T, 21, 3) mm true keypoints of a synth clip."""
-    with (Path(clip) / "truth.jsonl").open() as f:
-        return np.array([json.loads(line)["keypoints_mm"] for line in f if line.strip()])
+    from colorglove.runtime.output import read_jsonl
+
+    return np.array([r["keypoints_mm"] for r in read_jsonl(Path(clip) / "truth.jsonl")[1]])
 
 
 def local_average(x: np.ndarray, radius: int = 2) -> tuple[np.ndarray, np.ndarray]:

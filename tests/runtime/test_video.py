@@ -89,7 +89,13 @@ def test_missing_camera_and_missing_path():
 
 
 def _lines(path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    """The frame records of a track JSONL (the header, when there is one, checked and skipped)."""
+    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if records and records[0].get("type") == "header":
+        assert records[0]["format"] == "colorglove.track"
+        records = records[1:]
+    assert all(r["type"] == "frame" for r in records)
+    return records
 
 
 @pytest.mark.parametrize("name", ["truncated", "garbage", "images", "camera"])

@@ -1,4 +1,8 @@
-"""Tracking a source end to end: frames -> Tracker -> JSONL (+ overlay video)."""
+"""Tracking a source end to end: frames -> Tracker -> JSONL (+ overlay video).
+
+The JSONL is a header record then one frame record per frame, in the schema of
+``colorglove.runtime.output`` (docs/output.md).
+"""
 
 from __future__ import annotations
 
@@ -10,8 +14,9 @@ import numpy as np
 
 from colorglove.runtime.draw import draw_result
 from colorglove.runtime.errors import InputError
+from colorglove.runtime.output import frame_record, header_record
 from colorglove.runtime.tracker import Tracker
-from colorglove.runtime.video import JsonlWriter, open_source, result_record
+from colorglove.runtime.video import JsonlWriter, open_source
 
 log = logging.getLogger("colorglove")
 
@@ -29,7 +34,7 @@ def track_source(
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
-    Results are written as they come, so a source that fails midway (a
+    Results are written as they come (``colorglove.runtime.output``'s header, then a frame record each), so a source that fails midway (a
     truncated video, an unreadable image) keeps every frame tracked before
     the failure; the error is raised after the file is closed.
     ``pipelined`` (default: for camera indices) runs capture and image
@@ -46,7 +51,9 @@ def track_source(
 
     def emit(index, t, frame, result, tracker):
         nonlocal video, n, found
-        writer.write(result_record(index, t, result))
+        if n == 0:  # the schema's header (colorglove.runtime.output), once the camera is known
+            writer.write(header_record(tracker.camera, source=source))
+        writer.write(frame_record(index, t, result))
         n += 1
         found += int(result.found)
         ms.append(result.timings_ms.get("total", np.nan))

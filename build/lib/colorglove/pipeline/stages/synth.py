@@ -4,9 +4,9 @@ For one motion (``colorglove.pipeline.authoring.motions``) and one background ki
 folder:
 
 - ``video.avi``: 640x480 MJPG at 30 fps (what most webcams deliver);
-- ``truth.jsonl``: one line per frame: index, time, the 26 pose parameters,
-  the 21 keypoints in mm (camera frame) and in pixels, per-patch pixel
-  counts and visibility;
+- ``truth.jsonl``: the output schema's header (``colorglove.runtime.output``), then one
+  frame record per frame: index, timestamp_s, the 26 pose parameters, the 21
+  keypoints in mm (camera frame) and in pixels, per-patch pixel counts and visibility;
 - ``labels/NNNNNN.png``: the exact per-pixel label mask of each frame
   (0 background, 1..10 glove colours), in the palette PNG format that
   ``calibrate-colors`` reads (``colorglove.pipeline.stages.calibrate_colors``);
@@ -34,6 +34,7 @@ from colorglove.pipeline.authoring.motions import MOTIONS, make_motion
 from colorglove.pipeline.rendering import camera_effects as fx
 from colorglove.pipeline.stages.calibrate_colors import write_label_png
 from colorglove.runtime import artifacts as art
+from colorglove.runtime import output
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import Config, seed_for
 from colorglove.runtime.errors import InputError
@@ -191,8 +192,10 @@ def run(
     fx.encode_video(frames(), tmp / "video.avi", fps=fps)
     renderer.close()
     with (tmp / "truth.jsonl").open("w") as f:
+        f.write(output.dumps(output.header_record(camera, fmt="colorglove.truth", source=name, fps=fps,
+                                                  motion=name, background=background, seed=seed)) + "\n")
         for line in truth_lines:
-            f.write(json.dumps(line) + "\n")
+            f.write(output.dumps(line) + "\n")
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     if out.exists():
         shutil.rmtree(out)
@@ -201,17 +204,18 @@ def run(
 
 
 def truth_record(i, fps, q, face_ids, face_patch, n_patches, skeleton, camera) -> dict:
-    """One line of truth.jsonl."""
+    """One frame record of truth.jsonl: the schema's frame fields (``colorglove.runtime.output``) plus
+    per-patch pixel counts and visibility."""
     kp = forward_kinematics(q, skeleton)
     ids = face_ids[face_ids >= 0]
     patch = face_patch[ids]
     count = np.bincount(patch[patch >= 0].astype(np.int64), minlength=n_patches)
     return {
+        "type": "frame",
         "index": i,
-        "time_s": round(i / fps, 6),
-        "pose": [round(float(v), 6) for v in q],
-        "keypoints_mm": np.round(kp, 3).tolist(),
-        "keypoints_px": np.round(camera.project(kp), 3).tolist(),
+        "timestamp_s": round(i / fps, 6),
+        "found": True,
+        **output.pose_fields(q, kp, camera.project(kp)),
         "patch_pixels": count.tolist(),
         "patch_visible": (count >= MIN_VISIBLE_PIXELS).tolist(),
     }
@@ -246,6 +250,5 @@ def load_pose_sequence(path: Path | str, n: int | None, fps: float, rng, glove: 
 
 
 def read_truth(folder: Path | str) -> list[dict]:
-    """The records of a clip's truth.jsonl."""
-    with (Path(folder) / "truth.jsonl").open() as f:
-        return [json.loads(line) for line in f if line.strip()]
+    """The frame records of a clip's truth.jsonl (its header skipped; clips from before the header read too)."""
+    return output.read_jsonl(Path(folder) / "truth.jsonl")[1]
