@@ -4,9 +4,10 @@ and the browser viewer.
     with WebSocketStream(8765, serve_viewer=True) as ws:       # http://127.0.0.1:8765/ is the viewer
         ws.send(frame_record(index, t, result))
 
-Messages on the WebSocket are JSON text, one per frame, the fields of a ``colorglove track`` JSONL
-line (``frame_record``), plus ``"fingerspelling": {"letter", "text"}`` when finger spelling is on.
-A client that connects first receives one ``{"type": "header", ...}`` message (``stream_header``).
+Messages on the WebSocket are JSON text in the schema of ``colorglove track``'s JSONL
+(``colorglove.runtime.output``, docs/output.md): a client that connects first receives the header
+record (``stream_header``), then one frame record per frame (``frame_record``), with ``letter`` (the
+letter held now, or null) and ``text`` (spelled so far) when finger spelling is on.
 The server runs its asyncio loop in a thread of its own, so the tracking loop only serialises the
 record and hands it over (``send`` does not wait for slow clients: each connection has its own
 bounded buffer in ``websockets``, and a client that falls behind is dropped by its library, not
@@ -40,28 +41,20 @@ VIEWER_FILES = {"/": ("index.html", "text/html; charset=utf-8"),
 STREAM_PATH = "/stream"
 
 
-def frame_record(index: int, timestamp_s: float, result) -> dict:
-    """One frame as the JSON object streamed (and written by ``colorglove track``).
+def frame_record(index: int, timestamp_s: float, result, **extra) -> dict:
+    """One frame as the JSON object streamed: the schema's frame record, as ``colorglove track`` writes
+    it (``colorglove.runtime.output.frame_record``: pose (26,), keypoints_mm (21, 3) camera frame mm,
+    keypoints_px (21, 2) OpenCV pixels, null without a hand); extra: ``letter``, ``text``."""
+    from colorglove.runtime.output import frame_record as record
 
-    The one place the stream's message format is chosen: today the JSONL line of
-    ``colorglove.runtime.video.result_record`` (pose (26,), keypoints_mm (21, 3) camera frame mm,
-    keypoints_px (21, 2) OpenCV pixels, found, timings_ms, reprojection_px).
-    """
-    from colorglove.runtime.video import result_record
-
-    return result_record(index, timestamp_s, result)
+    return record(index, timestamp_s, result, **extra)
 
 
-def stream_header(camera) -> dict:
-    """The first message a WebSocket client receives: what the frame messages hold."""
-    from colorglove.runtime.hand import Keypoint
+def stream_header(camera, source: str | int | None = None) -> dict:
+    """The first message a WebSocket client receives: the schema's header record (camera, names, units)."""
+    from colorglove.runtime.output import header_record
 
-    return {"type": "header", "keypoint_names": [k.name.lower() for k in Keypoint],
-            "units": {"keypoints_mm": "mm", "keypoints_px": "px", "pose": "mm and radians"},
-            "frame": "camera: OpenCV, x right, y down, z forward",
-            "image_size": [int(camera.width), int(camera.height)],
-            "intrinsics": {"fx": float(camera.fx), "fy": float(camera.fy), "cx": float(camera.cx),
-                           "cy": float(camera.cy)}}
+    return header_record(camera, source=None if source is None else str(source))
 
 
 def parse_host_port(value: str) -> tuple[str, int]:
@@ -276,7 +269,8 @@ class Spelling:
         self.speller = FingerSpeller(LetterLibrary.from_artifacts(artifacts), fps=30.0)
 
     def update(self, index: int, t: float, result) -> dict:
-        """Feed one frame; returns ``{"letter": held letter or None, "text": letters so far}``."""
+        """Feed one frame; returns ``{"letter": held letter or None, "text": letters so far}`` (the frame
+        record's stream fields)."""
         self.speller.update(index, t, result)
         ev = self.speller.events[-1] if self.speller.events else None
         held = ev.letter if ev is not None and ev.end_frame >= index - 1 else None
@@ -333,7 +327,7 @@ def stream_source(
 
             sender = VmcSender(*parse_host_port(vmc), skeleton)
         if websocket is not None:
-            ws = WebSocketStream(websocket, host=host, serve_viewer=serve, header=stream_header(camera)).start()
+            ws = WebSocketStream(websocket, host=host, serve_viewer=serve, header=stream_header(camera, source)).start()
         parts = []
         if sender is not None:
             parts.append(f"VMC to {sender.host}:{sender.port}")
@@ -351,10 +345,7 @@ def stream_source(
             if sender is not None:
                 sender.send(result, t)
             if ws is not None:
-                rec = frame_record(index, t, result)
-                if spelled is not None:
-                    rec["fingerspelling"] = spelled
-                ws.send(rec)
+                ws.send(frame_record(index, t, result, **(spelled or {})))
             if window is not None and frame is not None:
                 if not window.show(frame, result, spelled=spelled):
                     break

@@ -219,14 +219,23 @@ def test_websocket_client_receives_the_header_then_every_frame_in_order():
     from websockets.sync.client import connect
 
     rng = np.random.default_rng(7)
+    from colorglove.runtime.camera import Camera
+    from colorglove.runtime.output import validator
+
+    rng = np.random.default_rng(7)
     results = [random_result(rng) for _ in range(4)] + [TrackResult(found=False, timings_ms={"total": 3.0})]
-    header = {"type": "header", "keypoint_names": ["wrist"]}
+    header = st.stream_header(Camera.default(), "clip.avi")
     with st.WebSocketStream(0, header=header) as ws, connect(f"ws://127.0.0.1:{ws.port}{st.STREAM_PATH}") as client:
-        assert json.loads(client.recv(timeout=10)) == header
+        got_header = json.loads(client.recv(timeout=10))
         for i, r in enumerate(results):
-            ws.send(st.frame_record(i, i / 30.0, r))
+            ws.send(st.frame_record(i, i / 30.0, r, letter="A" if i == 1 else None, text="A" * (i >= 1)))
         got = [json.loads(client.recv(timeout=10)) for _ in results]
+    assert got_header == header
+    validator("header").validate(got_header)
+    for g in got:
+        validator("frame").validate(g)
     assert [g["index"] for g in got] == list(range(len(results)))
+    assert [g["letter"] for g in got] == [None, "A", None, None, None] and got[2]["text"] == "A"
     for g, r in zip(got[:-1], results[:-1], strict=True):
         assert g["found"] is True
         np.testing.assert_allclose(g["pose"], r.pose, atol=1e-6)
@@ -234,7 +243,7 @@ def test_websocket_client_receives_the_header_then_every_frame_in_order():
         # the rotation in the message is the tracked one
         np.testing.assert_allclose(rotvec_to_matrix(np.array(g["pose"][3:6])), rotvec_to_matrix(r.pose[3:6]),
                                    atol=1e-5)
-    assert got[-1]["found"] is False and "pose" not in got[-1]
+    assert got[-1]["found"] is False and got[-1]["pose"] is None
 
 
 def test_websocket_send_refuses_nan():

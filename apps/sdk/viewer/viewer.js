@@ -120,7 +120,7 @@ function onMessage(ev) {
   state.lastIndex = msg.index;
   state.lastFound = !!msg.found;
   if (msg.found) state.keypoints = msg.keypoints_mm;
-  if (msg.fingerspelling) state.spelling = msg.fingerspelling;
+  if (typeof msg.text === "string") state.spelling = { letter: msg.letter, text: msg.text };
   const now = performance.now();
   state.times.push(now);
   if (state.times.length > 30) state.times.shift();
