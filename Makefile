@@ -32,6 +32,15 @@ system-deps:
 	    echo "libOSMesa is missing: install it with 'sudo apt-get install libosmesa6' (offscreen rendering needs it)"; exit 1; \
 	  fi; \
 	fi
+	@# The live outputs' tests: a virtual X server and key presses for the --show window, a browser for the viewer.
+	@if ! command -v Xvfb >/dev/null || ! command -v xdotool >/dev/null || ! command -v chromium >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing xvfb, xdotool and chromium (tests of the live window and the browser viewer)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb xdotool chromium >/dev/null; \
+	  else \
+	    echo "xvfb, xdotool or chromium is missing: the live window and viewer tests will be skipped"; \
+	  fi; \
+	fi
 	@if ! $(PYTHON) -c 'import ensurepip, venv' 2>/dev/null; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	    echo "installing python3-venv"; \
@@ -44,7 +53,11 @@ system-deps:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[build,dev]'
+	$(PY) -m pip install -q -e '.[build,dev,stream]'
+	@# A GUI OpenCV for the --show window test, beside the environment (its cv2 would replace the
+	@# headless one the runtime uses): tests/apps/test_live.py puts this folder first on the PYTHONPATH.
+	$(PY) -m pip install -q --upgrade --no-deps --target $(VENV)/gui-cv2 \
+	  "opencv-python==$$($(PY) -c 'import importlib.metadata as m; print(m.version("opencv-python-headless"))')"
 	@# pyrender 0.1.45 pins PyOpenGL 3.1.0, which has no OSMesa context creation; 3.1.10 works.
 	$(PY) -m pip install -q 'PyOpenGL==3.1.10' 2>&1 | grep -v 'dependency conflicts\|pyrender 0.1.45 requires' || true
 	@$(PY) -c 'import OpenGL; assert OpenGL.__version__ == "3.1.10", OpenGL.__version__'

@@ -166,7 +166,8 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
     else:
         parts.append("no hand")
     status = "  ".join(parts)
-    cv2.rectangle(out, (0, 0), (min(w, 12 + 11 * len(status)), 26), (0, 0, 0), -1)
+    (tw, _), _ = cv2.getTextSize(status, cv2.FONT_HERSHEY_SIMPLEX, 0.55, 1)
+    cv2.rectangle(out, (0, 0), (min(w, tw + 12), 26), (0, 0, 0), -1)
     cv2.putText(out, status, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255) if found else (80, 80, 255),
                 1, cv2.LINE_AA)
     if letter:
@@ -174,6 +175,7 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
         cv2.putText(out, letter, (10, 80), cv2.FONT_HERSHEY_SIMPLEX, 2.0, (255, 255, 255), 2, cv2.LINE_AA)
     if text:
         shown = text[-40:]
-        cv2.rectangle(out, (0, h - 30), (min(w, 12 + 13 * len(shown)), h), (0, 0, 0), -1)
+        (tw, _), _ = cv2.getTextSize(shown, cv2.FONT_HERSHEY_SIMPLEX, 0.65, 1)
+        cv2.rectangle(out, (0, h - 30), (min(w, tw + 12), h), (0, 0, 0), -1)
         cv2.putText(out, shown, (6, h - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (255, 255, 255), 1, cv2.LINE_AA)
     return out

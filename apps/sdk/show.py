@@ -34,14 +34,18 @@ GUI_HINT = ("--show needs OpenCV with a GUI; the headless build is installed: "
             "pip uninstall -y opencv-python-headless && pip install 'colorglove[gui]'")
 
 
+def _gui_backend() -> str:
+    """OpenCV's GUI backend as its build information names it (QT5, GTK3, WIN32UI, COCOA; NONE)."""
+    import cv2
+
+    return next((line.split(":", 1)[1].strip() for line in cv2.getBuildInformation().splitlines()
+                 if line.strip().startswith("GUI:")), "NONE")
+
+
 def gui_problem() -> str | None:
     """Why a window cannot open here (one line), or None when it can: OpenCV built without a GUI, or
     (Linux) no X11 / Wayland display to open it on."""
-    import cv2
-
-    gui = next((line.split(":", 1)[1].strip() for line in cv2.getBuildInformation().splitlines()
-                if line.strip().startswith("GUI:")), "NONE")
-    if gui.upper() == "NONE":
+    if _gui_backend().upper() == "NONE":
         return GUI_HINT
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         return "--show needs a display: DISPLAY is not set (run it in a desktop session, or under xvfb-run)"
