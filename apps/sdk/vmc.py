@@ -1,4 +1,4 @@
-"""The tracked hand as VMC protocol messages (OSC over UDP), the format VTuber tools read.
+"""The tracked hand as VMC protocol messages (OSC 1.0 over UDP), the format VTuber tools read.
 
 VMC (Virtual Motion Capture protocol) carries a Unity humanoid's pose: ``/VMC/Ext/Root/Pos`` for the
 root and one ``/VMC/Ext/Bone/Pos`` per bone, named as Unity's ``HumanBodyBones``, each with a
@@ -27,10 +27,13 @@ reflection keeps rotation matrices proper, so the quaternions are ordinary unit 
 
 from __future__ import annotations
 
+import socket
+import struct
 from dataclasses import dataclass
 
 import numpy as np
 
+from colorglove.runtime.errors import ConfigError
 from colorglove.runtime.hand import (
     FINGER_SLICE,
     ROTATION,
@@ -64,21 +67,17 @@ def segment_rotations(q: np.ndarray, skeleton: Skeleton) -> np.ndarray:
     (the thumb: flexion after abduction), then each further flexion about its own axis.
     """
     qf = np.asarray(q, dtype=np.float64)[FINGER_SLICE].reshape(5, 4)
-    out = np.empty((5, 3, 3, 3))
-    for f in Finger:
-        R = [rotvec_to_matrix(skeleton.axes[f, d] * qf[f, d]) for d in FingerDof]
-        F1, AB, F2, F3 = R
-        base = F1 @ AB if f == Finger.THUMB else AB @ F1
-        out[f, 0] = base
-        out[f, 1] = base @ F2
-        out[f, 2] = base @ F2 @ F3
-    return out
+    R = rotvec_to_matrix(skeleton.axes * qf[:, :, None])  # (5, 4, 3, 3), all twenty joints at once
+    F1, AB, F2, F3 = (R[:, d] for d in FingerDof)
+    base = AB @ F1
+    base[Finger.THUMB] = F1[Finger.THUMB] @ AB[Finger.THUMB]
+    mid = base @ F2
+    return np.stack([base, mid, mid @ F3], axis=1)
 
 
-def _unity_quat(m: np.ndarray) -> tuple[float, float, float, float]:
-    """A rotation matrix already in Unity axes -> (x, y, z, w), VMC's order."""
-    w, x, y, z = matrix_to_quat(m)
-    return float(x), float(y), float(z), float(w)
+def _unity_quats(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices already in Unity axes -> (..., 4) quaternions (x, y, z, w), VMC's order."""
+    return matrix_to_quat(m)[..., [1, 2, 3, 0]]
 
 
 @dataclass(frozen=True)
@@ -106,59 +105,96 @@ def vmc_frame(result, skeleton: Skeleton, time_s: float) -> VmcFrame:
     # The hand's camera-frame rotation R maps hand axes to camera axes; in Unity the T-pose hand has
     # axes M, so the rotation taking the T-pose hand to the tracked one is S R M^T.
     R = rotvec_to_matrix(q[ROTATION])
-    pos = S @ q[TRANSLATION] / 1000.0
-    root = (*map(float, pos), *_unity_quat(S @ R @ M.T))
-    seg = segment_rotations(q, skeleton)
+    seg = segment_rotations(q, skeleton)  # (5, 3, 3, 3), relative to the rest pose
+    parent = np.concatenate([np.broadcast_to(np.eye(3), (5, 1, 3, 3)), seg[:, :2]], axis=1)
+    local = np.swapaxes(parent, -1, -2) @ seg  # each segment relative to its parent segment (or the hand)
+    quats = _unity_quats(np.concatenate([(S @ R @ M.T)[None], (M @ local @ M.T).reshape(15, 3, 3)]))
+    root = (*(S @ q[TRANSLATION] / 1000.0).tolist(), *quats[0].tolist())
+    offsets = (_bone_offsets(skeleton) @ M.T / 1000.0).tolist()  # (15, 3) m, Unity axes
+    bones = tuple((name, *offsets[i], *quats[1 + i].tolist()) for i, name in enumerate(_BONE_NAMES))
+    return VmcFrame(True, root, bones, float(time_s))
+
+
+#: The fifteen bone names in vmc_frame's order (finger by finger, proximal to distal).
+_BONE_NAMES = tuple(name for finger in FINGER_BONES for name in finger)
+
+
+def _bone_offsets(skeleton: Skeleton) -> np.ndarray:
+    """(15, 3) rest offset of each bone's joint from its parent's joint, mm, hand frame (proximal
+    bones: from the wrist)."""
     rest = skeleton.rest_keypoints
-    bones = []
+    out = []
     for f in Finger:
         chain = finger_keypoints(f)
-        parent = np.eye(3)
         for s in range(3):
-            local = parent.T @ seg[f, s]
-            joint_parent = 0 if s == 0 else chain[s - 1]
-            offset = M @ (rest[chain[s]] - rest[joint_parent]) / 1000.0
-            bones.append((FINGER_BONES[f][s], *map(float, offset), *_unity_quat(M @ local @ M.T)))
-            parent = seg[f, s]
-    return VmcFrame(True, root, tuple(bones), float(time_s))
+            out.append(rest[chain[s]] - rest[0 if s == 0 else chain[s - 1]])
+    return np.array(out)
+
+
+def _osc_string(s: str) -> bytes:
+    """OSC 1.0 string: ASCII, NUL-terminated, padded with NULs to a multiple of 4 bytes."""
+    b = s.encode("ascii") + b"\0"
+    return b + b"\0" * (-len(b) % 4)
+
+
+def osc_message(address: str, *args: str | int | float) -> bytes:
+    """One OSC 1.0 message: address, type tags (s, i: int32, f: float32), big-endian arguments."""
+    tags, data = ",", []
+    for a in args:
+        if isinstance(a, str):
+            tags += "s"
+            data.append(_osc_string(a))
+        elif isinstance(a, (int, np.integer)) and not isinstance(a, bool):
+            tags += "i"
+            data.append(struct.pack(">i", int(a)))
+        else:
+            tags += "f"
+            data.append(struct.pack(">f", float(a)))
+    return _osc_string(address) + _osc_string(tags) + b"".join(data)
+
+
+def osc_bundle(messages: list[bytes]) -> bytes:
+    """An OSC bundle, time tag "immediately", of encoded messages."""
+    return b"#bundle\0" + struct.pack(">Q", 1) + b"".join(struct.pack(">i", len(m)) + m for m in messages)
+
+
+def vmc_bundle(frame: VmcFrame) -> bytes:
+    """The OSC bundle of one ``VmcFrame``: Root/Pos and fifteen Bone/Pos (with a hand), OK, T."""
+    msgs = []
+    if frame.found:
+        msgs.append(osc_message("/VMC/Ext/Root/Pos", "root", *frame.root))
+        msgs += [osc_message("/VMC/Ext/Bone/Pos", *bone) for bone in frame.bones]
+    msgs.append(osc_message("/VMC/Ext/OK", *_OK_PREFIX, int(frame.found)))
+    msgs.append(osc_message("/VMC/Ext/T", frame.time_s))
+    return osc_bundle(msgs)
 
 
 class VmcSender:
-    """Sends each frame to a VMC receiver as one OSC bundle over UDP (python-osc).
+    """Sends each frame to a VMC receiver as one OSC bundle in one UDP datagram (~1 kB).
 
     host, port: the receiver (VMC's usual port is 39539).  ``send`` never blocks on the receiver
-    (UDP): a receiver that is not running loses the frames, the tracker carries on.
+    (UDP): a receiver that is not running loses the frames, the tracker carries on.  The OSC
+    encoding is this module's (``osc_message``, a few struct.pack calls): python-osc's builder costs
+    several milliseconds for the seventeen messages of a frame; the tests decode with python-osc.
     """
 
     def __init__(self, host: str, port: int, skeleton: Skeleton):
-        from pythonosc.udp_client import SimpleUDPClient
-
         self.host, self.port = host, int(port)
         self.skeleton = skeleton
-        self._client = SimpleUDPClient(host, self.port)
+        try:
+            info = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)[0]
+        except socket.gaierror as exc:
+            raise ConfigError(f"cannot resolve VMC receiver host {host!r}: {exc}") from exc
+        self._address = info[4]
+        self._sock = socket.socket(info[0], socket.SOCK_DGRAM)
 
     def send(self, result, time_s: float) -> None:
-        """Send one frame (``vmc_frame``)."""
-        from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
-        from pythonosc.osc_message_builder import OscMessageBuilder
-
-        frame = vmc_frame(result, self.skeleton, time_s)
-        bundle = OscBundleBuilder(IMMEDIATELY)
-
-        def add(address: str, *args) -> None:
-            msg = OscMessageBuilder(address=address)
-            for a in args:
-                msg.add_arg(a)
-            bundle.add_content(msg.build())
-
-        if frame.found:
-            add("/VMC/Ext/Root/Pos", "root", *frame.root)
-            for bone in frame.bones:
-                add("/VMC/Ext/Bone/Pos", *bone)
-        add("/VMC/Ext/OK", *_OK_PREFIX, int(frame.found))
-        add("/VMC/Ext/T", frame.time_s)
-        self._client.send(bundle.build())
+        """Send one frame (``vmc_frame``); a receiver that refuses (nothing listening) is ignored."""
+        try:
+            self._sock.sendto(vmc_bundle(vmc_frame(result, self.skeleton, time_s)), self._address)
+        except ConnectionRefusedError:  # an ICMP "port unreachable" from an earlier datagram
+            pass
 
     def close(self) -> None:
         """Release the socket."""
-        self._client._sock.close()
+        self._sock.close()

@@ -274,3 +274,14 @@ def test_stream_needs_an_output(tmp_path):
         st.stream_source("clip.avi", tmp_path)
     with pytest.raises(ConfigError, match="--serve"):
         st.stream_source("clip.avi", tmp_path, vmc="127.0.0.1:9", serve=True)
+
+
+def test_live_bench_measures_every_output():
+    from colorglove.apps.sdk.live_bench import WARM_UP, measure_live_costs
+
+    r = measure_live_costs(n_frames=5, display=False)
+    assert set(r) == {"show_draw", "show_display", "vmc", "websocket"}
+    assert r["show_display"] == {"skipped": "not asked"}
+    for key in ("show_draw", "vmc", "websocket"):
+        assert r[key]["frames"] == 5 and r[key]["median_ms"] > 0 and r[key]["thread_cpu_ms"] > 0
+    assert r["websocket"]["received"] == 5 + WARM_UP  # every message reached the client
