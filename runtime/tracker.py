@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from colorglove.runtime import artifacts as art
+from colorglove.runtime import confidence as conf_model
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.database import Database, load_dts
 from colorglove.runtime.errors import InputError
@@ -66,7 +67,9 @@ class TrackResult:
     reprojection_px: RMS distance between observed patch centroids and the
     projected corresponding vertices after the fit (nan without correspondences).
     confidence: probability in [0, 1] that the frame's MPJPE is under 20 mm (colorglove.runtime.confidence);
-    0 when no hand was found.
+    0 when no glove was seen; below ``Tracker.min_confidence`` the frame is reported not found
+    (its pose and keypoints are still kept here, for diagnosis).  confidence_features: the (7,)
+    inputs of that score (colorglove.runtime.confidence.FEATURES).
     neighbours / neighbour_distances: (k,) database indices and image distances.
     timings_ms: per stage.
     """
@@ -79,6 +82,7 @@ class TrackResult:
     reprojection_px: float = float("nan")
     n_correspondences: int = 0
     confidence: float = 0.0
+    confidence_features: np.ndarray | None = None
     neighbours: np.ndarray | None = None
     neighbour_distances: np.ndarray | None = None
     tiny: np.ndarray | None = None
@@ -98,13 +102,18 @@ def blend_poses(poses: np.ndarray, distances: np.ndarray) -> np.ndarray:
     14.95 mm with the mean, no clip worse by more than 0.1 mm.  Rotations are
     averaged as quaternions, the rest component-wise.
     """
-    d = np.asarray(distances, dtype=np.float64)
-    s = max(float(d.min()), 1e-6)
-    w = np.exp(-(d**2 - d.min() ** 2) / s**2)
-    w /= w.sum()
+    w = blend_weights(distances)
     out = (poses * w[:, None]).sum(axis=0)
     out[3:6] = quat_to_rotvec(average_quaternions(rotvec_to_quat(poses[:, 3:6]), w))
     return out
+
+
+def blend_weights(distances: np.ndarray) -> np.ndarray:
+    """(k,) weights, summing to 1, of neighbours at image distances (k,): see ``blend_poses``."""
+    d = np.asarray(distances, dtype=np.float64)
+    s = max(float(d.min()), 1e-6)
+    w = np.exp(-(d**2 - d.min() ** 2) / s**2)
+    return w / w.sum()
 
 
 def match_patches(
@@ -148,6 +157,8 @@ class Tracker:
 
     Build with ``Tracker.from_artifacts(folder)``; ``ik`` and ``smooth``
     switch the inverse kinematics and its temporal term (for comparisons).
+    ``min_confidence``: a glove seen with a confidence below it is reported as
+    not found (``colorglove.runtime.confidence``; the model is calibrated with IK on).
     """
 
     def __init__(
@@ -165,6 +176,7 @@ class Tracker:
         smooth: bool = True,
         ik_iterations: int = 10,
         bilateral: bool = True,
+        min_confidence: float = conf_model.FOUND_MIN_CONFIDENCE,
     ):
         self.glove = glove
         self.database = database
@@ -178,6 +190,7 @@ class Tracker:
         self.smooth = smooth
         self.ik_iterations = ik_iterations
         self.bilateral = bilateral
+        self.min_confidence = float(min_confidence)
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
         if ik:
@@ -272,12 +285,26 @@ class Tracker:
             pose, reproj = res.pose, res.residual_px
         t4 = time.perf_counter()
         timings["ik"] = (t4 - t3) * 1e3
-        self._previous = pose
-        kp = forward_kinematics(pose, self._skeleton)
+        # One batched FK for the neighbours, the blend and the result (the confidence needs all three;
+        # per call the cost is mostly fixed overhead).
+        kps = forward_kinematics(np.vstack([carried, pose_nn[None], pose[None]]), self._skeleton)
+        kp = kps[-1]
+        features = conf_model.frame_features(
+            distances=dist, weights=blend_weights(dist), neighbour_keypoints=kps[:-2],
+            blend_keypoints=kps[-2], final_keypoints=kp,
+            reprojection_px=reproj, n_blobs=len(prep.blobs), n_matched=n_corr,
+            crop_fill=conf_model.crop_fill(prep.labels, prep.crop),
+        )
+        confidence = float(conf_model.MODEL.predict(features))
+        found = confidence >= self.min_confidence
+        # A rejected frame is a lost frame: the next one starts without the temporal term.
+        self._previous = pose if found else None
+        timings["confidence"] = (time.perf_counter() - t4) * 1e3
         timings["total"] = prep.normalize_ms + (time.perf_counter() - t1) * 1e3
         return TrackResult(
-            found=True, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
-            reprojection_px=reproj, n_correspondences=n_corr, neighbours=idx, neighbour_distances=dist,
+            found=found, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
+            reprojection_px=reproj, n_correspondences=n_corr, confidence=confidence,
+            confidence_features=features, neighbours=idx, neighbour_distances=dist,
             tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
         )
 

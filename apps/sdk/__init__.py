@@ -1,0 +1,5 @@
+"""The software kit for others' applications: a MediaPipe-compatible hands API and exporters.
+
+``colorglove.solutions.hands`` re-exports ``colorglove.apps.sdk.hands`` under MediaPipe's path
+(``mediapipe.solutions.hands``), so code written for MediaPipe Hands changes only its import.
+"""
