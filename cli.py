@@ -349,6 +349,22 @@ def track_cmd(
     typer.echo(summary)
 
 
+# -- the software kit (colorglove.apps.sdk) ------------------------------------
+@command("export")
+def export_cmd(
+    track: Annotated[Path, typer.Argument(help="track JSONL written by `colorglove track`")],
+    bvh: Annotated[Path | None, typer.Option("--bvh", help="write a BVH (HumanIK/Mixamo right-hand names, cm)")] = None,
+    gltf: Annotated[Path | None, typer.Option("--gltf", help="write a binary glTF .glb (skinned glove, animation, 21 keypoint nodes, m)")] = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
+) -> None:
+    """Export tracked poses for animation tools. Reads TRACK and ARTIFACTS/glove.h5; writes --bvh and/or --gltf.
+
+    Both are y up (the camera frame turned 180 degrees about x); frames without a hand repeat the last pose."""
+    from colorglove.apps.sdk.export import run_export
+
+    typer.echo(run_export(track, artifacts, bvh=bvh, gltf=gltf))
+
+
 def main() -> None:
     """Console entry point."""
     app()
