@@ -253,7 +253,7 @@ def letter_library_cmd(
 def fingerspell_cmd(
     source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
     artifacts: ArtifactsOpt = Path("artifacts"),
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL (docs/output.md): each letter as it registers (times, confidence, word) and word breaks at pauses")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.

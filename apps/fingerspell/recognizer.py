@@ -138,6 +138,9 @@ _PALM_SMOOTH = 3
 #: trace at 30 fps, the shortest traced path, mm, and the largest RMS template mismatch as
 #: a fraction of the path length.
 MOTION_TIP = {"J": _K.LITTLE_TIP, "Z": _K.INDEX_TIP}
+#: Seconds without a letter held (after a word's last letter released, or out of view) that end a word.
+#: Between two letters of a word the hand is moving for well under half a second.
+PAUSE_S = 1.0
 MOTION_MIN_S = 0.3
 MOTION_MAX_S = 1.6
 MOTION_MIN_PATH_MM = {"J": 45.0, "Z": 90.0}
@@ -833,19 +836,24 @@ def fingerspell_source(
     out: Path | str | None = None,
     max_frames: int | None = None,
     echo: Callable[[str], None] | None = None,
+    pause_s: float = PAUSE_S,
 ) -> str:
-    """Finger-spell a camera index, video file or image folder; returns the text.
+    """Finger-spell a camera index, video file or image folder; returns the text (words separated by
+    spaces).
 
-    Tracks every frame with ``Tracker.from_artifacts(artifacts)``, feeds the
-    recognizer (the library: ``letters.h5`` of the artifacts folder unless
-    given), prints each letter as it registers (``echo``, default: stdout
-    without a newline) and, with ``out``, writes one JSON line per letter
-    (letter, start_s, end_s, start_frame, end_frame, how).
+    Tracks every frame with ``Tracker.from_artifacts(artifacts)``, feeds the recognizer (the library:
+    ``letters.h5`` of the artifacts folder unless given), prints each letter as it registers and a
+    space at each word break (``echo``, default: stdout without a newline).  A word ends after
+    ``pause_s`` seconds with no letter held.  With ``out``, writes the output schema's JSONL
+    (``colorglove.runtime.output``, docs/output.md): a header, then a ``letter`` record as each letter
+    registers (letter, start/end time and frame, how, confidence, word) and a ``word_break`` record at
+    each pause, each flushed at once, so an interrupted run (Ctrl-C) keeps what was spelled.
+    A letter's confidence is the mean tracking confidence over the frames it was held until it
+    registered (``TrackResult.confidence``).
     """
-    import json
-
     import cv2
 
+    from colorglove.runtime.output import dumps, header_record
     from colorglove.runtime.tracker import Tracker
     from colorglove.runtime.video import open_source
 
@@ -857,26 +865,57 @@ def fingerspell_source(
     library = library or LetterLibrary.from_artifacts(artifacts)
     tracker = Tracker.from_artifacts(artifacts)
     speller: FingerSpeller | None = None
-    n = 0
-    for index, t, frame in open_source(source):
-        if speller is None:
-            speller = FingerSpeller(library, fps=30.0)
-        if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
-            frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
-        for ev in speller.update(index, t, tracker.process(frame)):
-            echo(ev.letter)
-        n += 1
-        if max_frames is not None and n >= max_frames:
-            break
-    if speller is None:
-        return ""
-    for ev in speller.finish():
-        echo(ev.letter)
+    sink = None
     if out is not None:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w") as f:
-            for ev in speller.events:
-                f.write(json.dumps({"letter": ev.letter, "start_s": round(ev.start_s, 4), "end_s": round(ev.end_s, 4),
-                                    "start_frame": ev.start_frame, "end_frame": ev.end_frame, "how": ev.how}) + "\n")
-    return speller.text
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        sink = Path(out).open("w")
+
+    def write(record: dict) -> None:
+        if sink is not None:
+            sink.write(dumps(record) + "\n")
+            sink.flush()
+
+    confidences: deque[tuple[int, float]] = deque(maxlen=600)  # (frame, confidence): ~20 s at 30 fps
+    text: list[str] = []
+    word = 0
+    in_word = False
+
+    def register(ev: LetterEvent) -> None:
+        nonlocal in_word
+        c = [v for i, v in confidences if ev.start_frame <= i <= ev.end_frame]
+        write({"type": "letter", "letter": ev.letter, "start_s": round(ev.start_s, 4), "end_s": round(ev.end_s, 4),
+               "start_frame": ev.start_frame, "end_frame": ev.end_frame, "how": ev.how,
+               "confidence": round(float(np.mean(c)) if c else 0.0, 4), "word": word})
+        text.append(ev.letter)
+        in_word = True
+        echo(ev.letter)
+
+    n = 0
+    try:
+        write(header_record(tracker.camera, fmt="colorglove.fingerspell", source=source))
+        for index, t, frame in open_source(source):
+            if speller is None:
+                speller = FingerSpeller(library, fps=30.0)
+            if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
+                frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
+            result = tracker.process(frame)
+            confidences.append((index, float(result.confidence)))
+            for ev in speller.update(index, t, result):
+                register(ev)
+            # events[-1].end_s grows while its letter is held, so this is "no letter held for pause_s".
+            if in_word and speller.events and t - speller.events[-1].end_s >= pause_s:
+                write({"type": "word_break", "timestamp_s": round(float(t), 4), "frame": int(index), "word": word})
+                word += 1
+                in_word = False
+                text.append(" ")
+                echo(" ")
+            n += 1
+            if max_frames is not None and n >= max_frames:
+                break
+        if speller is not None:
+            for ev in speller.finish():
+                register(ev)
+    finally:
+        if sink is not None:
+            sink.close()
+    return "".join(text).rstrip(" ")

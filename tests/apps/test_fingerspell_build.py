@@ -107,8 +107,9 @@ def test_tracked_word_end_to_end_smoke(tmp_path, tiny_artifacts, tiny_config):
     text = fingerspell_source(str(video), tiny_artifacts, library=library, out=tmp_path / "letters.jsonl",
                               echo=printed.append)
     assert isinstance(text, str) and "".join(printed) == text
-    lines = (tmp_path / "letters.jsonl").read_text().splitlines()
-    assert len(lines) == len(text)
+    records = [json.loads(line) for line in (tmp_path / "letters.jsonl").read_text().splitlines()]
+    assert records[0]["type"] == "header"
+    assert "".join(r["letter"] for r in records if r["type"] == "letter") == text.replace(" ", "")
     # Without a library in the folder: a typed error naming the command that builds it.
     with pytest.raises(art.MissingArtifactError, match="colorglove letter-library"):
         fingerspell_source(str(video), tmp_path / "empty", max_frames=1)
