@@ -253,7 +253,7 @@ def letter_library_cmd(
 def fingerspell_cmd(
     source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
     artifacts: ArtifactsOpt = Path("artifacts"),
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL (docs/output.md): each letter as it registers (times, confidence, word) and word breaks at pauses")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     show: Annotated[bool, typer.Option("--show", help="live window: skeleton, letter, text (q or Esc quits; needs the gui extra)")] = False,
 ) -> None:
@@ -361,6 +361,22 @@ def track_cmd(
     summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
                            pipelined=pipelined, on_frame=on_frame)
     typer.echo(summary)
+
+
+# -- the software kit (colorglove.apps.sdk) ------------------------------------
+@command("export")
+def export_cmd(
+    track: Annotated[Path, typer.Argument(help="track JSONL written by `colorglove track`")],
+    bvh: Annotated[Path | None, typer.Option("--bvh", help="write a BVH (HumanIK/Mixamo right-hand names, cm)")] = None,
+    gltf: Annotated[Path | None, typer.Option("--gltf", help="write a binary glTF .glb (skinned glove, animation, 21 keypoint nodes, m)")] = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
+) -> None:
+    """Export tracked poses for animation tools. Reads TRACK and ARTIFACTS/glove.h5; writes --bvh and/or --gltf.
+
+    Both are y up (the camera frame turned 180 degrees about x); frames without a hand repeat the last pose."""
+    from colorglove.apps.sdk.export import run_export
+
+    typer.echo(run_export(track, artifacts, bvh=bvh, gltf=gltf))
 
 
 @command("stream")
