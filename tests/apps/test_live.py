@@ -186,7 +186,7 @@ def test_viewer_draws_the_streamed_hand_where_the_projection_puts_it(tiny_artifa
     from websockets.sync.client import connect
 
     stream = Cli(["stream", str(clip_of(tiny_artifacts)), "-a", str(tiny_artifacts), "--websocket", "0", "--serve",
-                  "--loop", "--single", "--max-frames", "5000"])
+                  "--loop", "--single", "--max-frames", "5000", "--fingerspell"])
     chromium = devtools = None
     received: dict[int, dict] = {}
     stop = threading.Event()
@@ -230,6 +230,10 @@ def test_viewer_draws_the_streamed_hand_where_the_projection_puts_it(tiny_artifa
         assert state is not None and state["found"], f"the viewer drew no hand: {state}"
         assert state["connected"] and state["view"] == VIEW
         png = devtools.call("Page.captureScreenshot", format="png")["data"]
+        # The finger-spelling text as the page draws it (the tiny library rarely registers a letter,
+        # so set one on the paused page and redraw).
+        devtools.evaluate("colorgloveViewer.spelling = {letter: 'W', text: 'HELLO W'}; draw(); true")
+        png_spelled = devtools.call("Page.captureScreenshot", format="png")["data"]
     finally:
         stop.set()
         if devtools is not None:
@@ -241,6 +245,17 @@ def test_viewer_draws_the_streamed_hand_where_the_projection_puts_it(tiny_artifa
     import base64
 
     shot = cv2.imdecode(np.frombuffer(base64.b64decode(png), np.uint8), cv2.IMREAD_COLOR)
+    spelled = cv2.imdecode(np.frombuffer(base64.b64decode(png_spelled), np.uint8), cv2.IMREAD_COLOR)
+    cv2.imwrite(str(tmp_path / "viewer-spelled.png"), spelled)
+    # the stream carried the finger-spelling fields; the page drew the letter (top left) and the text
+    # (above the help line, bottom left) and nothing else changed
+    msg = received[state["index"]]
+    assert "letter" in msg and isinstance(msg["text"], str)
+    changed = np.any(shot != spelled, axis=2)
+    ys, xs = np.nonzero(changed)
+    assert len(ys) > 200
+    top, bottom = ys < 100, ys > state["h"] - 80
+    assert np.all(top | bottom) and top.any() and bottom.any() and xs.max() < 400
     cv2.imwrite(str(tmp_path / "viewer.png"), shot)
     rgb = shot[:, :, ::-1]
     assert shot.shape[:2] == (state["h"], state["w"])
