@@ -346,20 +346,20 @@ def track_cmd(
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
     show: Annotated[bool, typer.Option("--show", help="live window: skeleton, crop, fps, latency, side view (q or Esc quits; needs the gui extra)")] = False,
+    rerun: Annotated[Path | None, typer.Option("--rerun", help="also write a Rerun recording (.rrd): frame, labelled keypoints, 3-D skeleton, timings (needs the rerun extra)")] = None,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
     Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5 and priors.h5 if present)."""
+    from colorglove.apps.sdk.show import frame_hooks
     from colorglove.runtime.track_loop import track_source
 
-    on_frame = None
-    if show:
-        from colorglove.apps.sdk.show import LiveWindow
-
-        window = LiveWindow(title="colorglove track")
-        on_frame = lambda i, t, frame, result, tracker: window.show(frame, result)  # noqa: E731
-    summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                           pipelined=pipelined, on_frame=on_frame)
+    on_frame, close = frame_hooks(show=show, rerun=rerun, title="colorglove track")
+    try:
+        summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
+                               pipelined=pipelined, on_frame=on_frame)
+    finally:
+        close()
     typer.echo(summary)
 
 

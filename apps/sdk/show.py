@@ -106,3 +106,31 @@ class LiveWindow:
             cv2.waitKey(1)
         except cv2.error:
             pass
+
+
+def frame_hooks(*, show: bool = False, rerun=None, title: str = "colorglove"):
+    """The per-frame callback of ``track_source`` (``on_frame(index, t, frame, result, tracker)``) for
+    ``--show`` (a ``LiveWindow``) and ``--rerun FILE`` (a ``RerunLog``), and a function closing them.
+
+    Returns ``(on_frame or None, close)``; the callback returns False when the window was closed.
+    The window opens first, so a missing GUI is reported before anything is written.
+    """
+    window = LiveWindow(title=title) if show else None
+    log = None
+    if rerun is not None:
+        from colorglove.apps.sdk.rerun_log import RerunLog
+
+        log = RerunLog(rerun)
+
+    def on_frame(index, t, frame, result, tracker) -> bool:
+        if log is not None:
+            log.log(index, t, frame, result)
+        return window.show(frame, result) if window is not None else True
+
+    def close() -> None:
+        if log is not None:
+            log.close()
+        if window is not None:
+            window.close()
+
+    return (on_frame if window is not None or log is not None else None), close
