@@ -129,6 +129,7 @@ def measure_live_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = N
 
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
+        ws.wait_for_clients(1)
         cpu0 = time.process_time()
         ms = _timed(lambda r: ws.send(st.frame_record(0, 0.0, r)), results)
         done.wait(60)

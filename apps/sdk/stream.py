@@ -89,6 +89,7 @@ class WebSocketStream:
         self._thread: threading.Thread | None = None
         self._server = None
         self._stopped: asyncio.Event | None = None
+        self._clients: set = set()  # connections that have had the header (touched in the loop's thread only)
         self.sent = 0
 
     # -- lifecycle --------------------------------------------------------
@@ -147,9 +148,14 @@ class WebSocketStream:
 
     # -- connections ------------------------------------------------------
     async def _handler(self, connection) -> None:
+        # A client joins the broadcast only once its header is out, so no frame can come before it.
         if self.header is not None:
             await connection.send(json.dumps(self.header))
-        await connection.wait_closed()
+        self._clients.add(connection)
+        try:
+            await connection.wait_closed()
+        finally:
+            self._clients.discard(connection)
 
     def _process_request(self, connection, request):
         """Plain HTTP: the viewer's files (with serve_viewer), 404 otherwise; upgrades pass through."""
@@ -181,12 +187,21 @@ class WebSocketStream:
     def _broadcast(self, message: str) -> None:
         from websockets.asyncio.server import broadcast
 
-        broadcast(self._server.connections, message)
+        broadcast(self._clients, message)
+
+    def wait_for_clients(self, n: int = 1, timeout_s: float = 10.0) -> bool:
+        """Wait until ``n`` clients have had the header and receive frames; False on time-out."""
+        deadline = time.monotonic() + timeout_s
+        while self.n_clients < n:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
 
     @property
     def n_clients(self) -> int:
         """Clients connected now."""
-        return 0 if self._server is None else len(self._server.connections)
+        return len(self._clients)
 
 
 # ---------------------------------------------------------------------------

@@ -227,6 +227,7 @@ def test_websocket_client_receives_the_header_then_every_frame_in_order():
     header = st.stream_header(Camera.default(), "clip.avi")
     with st.WebSocketStream(0, header=header) as ws, connect(f"ws://127.0.0.1:{ws.port}{st.STREAM_PATH}") as client:
         got_header = json.loads(client.recv(timeout=10))
+        assert ws.wait_for_clients(1)
         for i, r in enumerate(results):
             ws.send(st.frame_record(i, i / 30.0, r, letter="A" if i == 1 else None, text="A" * (i >= 1)))
         got = [json.loads(client.recv(timeout=10)) for _ in results]
