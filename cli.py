@@ -253,15 +253,22 @@ def letter_library_cmd(
 def fingerspell_cmd(
     source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
     artifacts: ArtifactsOpt = Path("artifacts"),
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL (docs/output.md): each letter as it registers (times, confidence, word) and word breaks at pauses")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+    show: Annotated[bool, typer.Option("--show", help="live window: skeleton, letter, text (q or Esc quits; needs the gui extra)")] = False,
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.
 
     Reads the tracker's artifacts and letters.h5."""
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
 
-    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames)
+    on_frame = None
+    if show:
+        from colorglove.apps.sdk.show import LiveWindow
+
+        window = LiveWindow(title="colorglove fingerspell")
+        on_frame = lambda i, t, frame, result, spelled: window.show(frame, result, spelled=spelled)  # noqa: E731
+    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames, on_frame=on_frame)
     typer.echo("")
     typer.echo(text)
 
@@ -338,16 +345,64 @@ def track_cmd(
     smooth: Annotated[bool | None, typer.Option("--smooth/--no-smooth", help="temporal term in the IK (default: track.smooth as built)")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
+    show: Annotated[bool, typer.Option("--show", help="live window: skeleton, crop, fps, latency, side view (q or Esc quits; needs the gui extra)")] = False,
+    rerun: Annotated[Path | None, typer.Option("--rerun", help="also write a Rerun recording (.rrd): frame, labelled keypoints, 3-D skeleton, timings (needs the rerun extra)")] = None,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
     Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5, priors.h5 and tracker.h5
     if present; tracker.h5 holds the [search] / [track] settings the build was given)."""
+    from colorglove.apps.sdk.show import frame_hooks
     from colorglove.runtime.track_loop import track_source
 
-    summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                           pipelined=pipelined)
+    on_frame, close = frame_hooks(show=show, rerun=rerun, title="colorglove track")
+    try:
+        summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
+                               pipelined=pipelined, on_frame=on_frame)
+    finally:
+        close()
     typer.echo(summary)
+
+
+# -- the software kit (colorglove.apps.sdk) ------------------------------------
+@command("export")
+def export_cmd(
+    track: Annotated[Path, typer.Argument(help="track JSONL written by `colorglove track`")],
+    bvh: Annotated[Path | None, typer.Option("--bvh", help="write a BVH (HumanIK/Mixamo right-hand names, cm)")] = None,
+    gltf: Annotated[Path | None, typer.Option("--gltf", help="write a binary glTF .glb (skinned glove, animation, 21 keypoint nodes, m)")] = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
+) -> None:
+    """Export tracked poses for animation tools. Reads TRACK and ARTIFACTS/glove.h5; writes --bvh and/or --gltf.
+
+    Both are y up (the camera frame turned 180 degrees about x); frames without a hand repeat the last pose."""
+    from colorglove.apps.sdk.export import run_export
+
+    typer.echo(run_export(track, artifacts, bvh=bvh, gltf=gltf))
+
+
+@command("stream")
+def stream_cmd(
+    source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
+    vmc: Annotated[str | None, typer.Option("--vmc", help="send the VMC protocol (OSC/UDP) to HOST:PORT, e.g. 127.0.0.1:39539")] = None,
+    websocket: Annotated[int | None, typer.Option("--websocket", help="serve one JSON message per frame on ws://HOST:PORT/stream")] = None,
+    host: Annotated[str, typer.Option(help="interface the WebSocket binds (0.0.0.0: the network too)")] = "127.0.0.1",
+    serve: Annotated[bool, typer.Option("--serve", help="also serve the 3-D browser viewer at http://HOST:PORT/")] = False,
+    fingerspell: Annotated[bool, typer.Option("--fingerspell", help="recognize finger spelling too (reads letters.h5); adds the letter and text")] = False,
+    show: Annotated[bool, typer.Option("--show", help="the live window too (needs the gui extra)")] = False,
+    loop: Annotated[bool, typer.Option("--loop", help="replay a file source from the start when it ends")] = False,
+    max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+    pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture in a second process (default: on for cameras)")] = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
+) -> None:
+    """Track a source and send each frame as it is tracked to animation tools and the browser viewer.
+
+    Reads the tracker's artifacts (and letters.h5 with --fingerspell); writes nothing to disk.
+    A file source is paced at its own frame rate. Ctrl-C stops."""
+    from colorglove.apps.sdk.stream import stream_source
+
+    typer.echo(stream_source(source, artifacts, vmc=vmc, websocket=websocket, host=host, serve=serve,
+                             fingerspell=fingerspell, show=show, loop=loop, max_frames=max_frames,
+                             pipelined=pipelined, on_ready=lambda m: typer.echo(m, err=True)))
 
 
 def main() -> None:

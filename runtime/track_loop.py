@@ -1,8 +1,13 @@
-"""Tracking a source end to end: frames -> Tracker -> JSONL (+ overlay video)."""
+"""Tracking a source end to end: frames -> Tracker -> JSONL (+ overlay video).
+
+The JSONL is a header record then one frame record per frame, in the schema of
+``colorglove.runtime.output`` (docs/output.md).
+"""
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -10,8 +15,9 @@ import numpy as np
 
 from colorglove.runtime.draw import draw_result
 from colorglove.runtime.errors import InputError
+from colorglove.runtime.output import frame_record, header_record
 from colorglove.runtime.tracker import Tracker
-from colorglove.runtime.video import JsonlWriter, open_source, result_record
+from colorglove.runtime.video import JsonlWriter, open_source
 
 log = logging.getLogger("colorglove")
 
@@ -26,17 +32,21 @@ def track_source(
     smooth: bool | None = None,
     max_frames: int | None = None,
     pipelined: bool | None = None,
+    on_frame: Callable[..., bool] | None = None,
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
     ``ik`` / ``smooth`` given override the settings stored with the artifacts (None: keep them).
 
-    Results are written as they come, so a source that fails midway (a
+    Results are written as they come (``colorglove.runtime.output``'s header, then a frame
+    record each), so a source that fails midway (a
     truncated video, an unreadable image) keeps every frame tracked before
     the failure; the error is raised after the file is closed.
     ``pipelined`` (default: for camera indices) runs capture and image
     processing in a second process (``colorglove.runtime.pipelined``): frames that
     arrive while busy are dropped, so latency stays bounded on a live camera.
+    ``on_frame(index, t, frame, result, tracker)`` is called after each frame is written
+    (the live window); returning False stops the run there, as the end of the source would.
     """
     live = isinstance(source, int) or str(source).isdigit()
     if pipelined is None:
@@ -48,7 +58,9 @@ def track_source(
 
     def emit(index, t, frame, result, tracker):
         nonlocal video, n, found
-        writer.write(result_record(index, t, result))
+        if n == 0:  # the schema's header (colorglove.runtime.output), once the camera is known
+            writer.write(header_record(tracker.camera, source=source))
+        writer.write(frame_record(index, t, result))
         n += 1
         found += int(result.found)
         ms.append(result.timings_ms.get("total", np.nan))
@@ -59,6 +71,7 @@ def track_source(
                                         (frame.shape[1], frame.shape[0]))
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
             video.write(draw_result(frame, result, tracker.glove, matched, tracker.camera))
+        return on_frame is None or frame is None or on_frame(index, t, frame, result, tracker) is not False
 
     options = {name: value for name, value in (("ik", ik), ("smooth", smooth)) if value is not None}
     summary_extra = ""
@@ -69,17 +82,20 @@ def track_source(
             from colorglove.runtime.pipelined import PipelinedTracker
 
             with PipelinedTracker(artifacts, **options) as pt:
-                results = pt.track(source, max_frames=max_frames, drop=True, with_frames=overlay is not None)
+                results = pt.track(source, max_frames=max_frames, drop=True,
+                                   with_frames=overlay is not None or on_frame is not None)
                 with closing(results):
                     for index, t, result, *rest in results:
-                        emit(index, t, rest[0] if rest else None, result, pt.tracker)
+                        if not emit(index, t, rest[0] if rest else None, result, pt.tracker):
+                            break
                 summary_extra = f"; {pt.stats.summary()}"
         else:
             tracker = Tracker.from_artifacts(artifacts, **options)
             for index, t, frame in open_source(source):
                 if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
                     frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
-                emit(index, t, frame, tracker.process(frame), tracker)
+                if not emit(index, t, frame, tracker.process(frame), tracker):
+                    break
                 if max_frames is not None and n >= max_frames:
                     break
     except InputError as exc:

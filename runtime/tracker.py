@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from colorglove.runtime import artifacts as art
+from colorglove.runtime import confidence as conf_model
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.database import Database, load_dts
@@ -58,6 +59,8 @@ class TrackerSettings:
     (``track.ik``).  smooth: the temporal term of the IK (``track.smooth``).  ik_iterations:
     Gauss-Newton iterations per frame (``track.ik_iterations``).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
+    min_confidence: a glove seen with a lower confidence is reported as not found
+    (``colorglove.runtime.confidence``; no configuration key).
     """
 
     k: int = SCHEMA["search"]["k"].default
@@ -66,6 +69,7 @@ class TrackerSettings:
     smooth: bool = SCHEMA["track"]["smooth"].default
     ik_iterations: int = SCHEMA["track"]["ik_iterations"].default
     bilateral: bool = True
+    min_confidence: float = conf_model.FOUND_MIN_CONFIDENCE
 
     #: Configuration sections ``from_config`` reads.
     SECTIONS = ("search", "track")
@@ -94,6 +98,8 @@ class TrackerSettings:
             if name not in fields:
                 raise ConfigError(f"unknown tracker option {name!r}; known: {', '.join(fields)}")
             want = type(getattr(self, name))
+            if want is float and isinstance(value, int) and not isinstance(value, bool):
+                value = changes[name] = float(value)
             if isinstance(value, bool) != (want is bool) or not isinstance(value, want):
                 raise ConfigError(f"tracker option {name} must be {want.__name__}, got {value!r}")
             if want is int and value < (0 if name == "ik_iterations" else 1):
@@ -139,6 +145,10 @@ class TrackResult:
     keypoints_mm: (21, 3) camera frame.  keypoints_px: (21, 2) OpenCV pixels.
     reprojection_px: RMS distance between observed patch centroids and the
     projected corresponding vertices after the fit (nan without correspondences).
+    confidence: probability in [0, 1] that the frame's MPJPE is under 20 mm (colorglove.runtime.confidence);
+    0 when no glove was seen; below ``Tracker.min_confidence`` the frame is reported not found
+    (its pose and keypoints are still kept here, for diagnosis).  confidence_features: the (7,)
+    inputs of that score (colorglove.runtime.confidence.FEATURES).
     neighbours / neighbour_distances: (k,) database indices and image distances.
     timings_ms: per stage.
     """
@@ -150,6 +160,8 @@ class TrackResult:
     keypoints_px: np.ndarray | None = None
     reprojection_px: float = float("nan")
     n_correspondences: int = 0
+    confidence: float = 0.0
+    confidence_features: np.ndarray | None = None
     neighbours: np.ndarray | None = None
     neighbour_distances: np.ndarray | None = None
     tiny: np.ndarray | None = None
@@ -169,13 +181,18 @@ def blend_poses(poses: np.ndarray, distances: np.ndarray) -> np.ndarray:
     14.95 mm with the mean, no clip worse by more than 0.1 mm.  Rotations are
     averaged as quaternions, the rest component-wise.
     """
-    d = np.asarray(distances, dtype=np.float64)
-    s = max(float(d.min()), 1e-6)
-    w = np.exp(-(d**2 - d.min() ** 2) / s**2)
-    w /= w.sum()
+    w = blend_weights(distances)
     out = (poses * w[:, None]).sum(axis=0)
     out[3:6] = quat_to_rotvec(average_quaternions(rotvec_to_quat(poses[:, 3:6]), w))
     return out
+
+
+def blend_weights(distances: np.ndarray) -> np.ndarray:
+    """(k,) weights, summing to 1, of neighbours at image distances (k,): see ``blend_poses``."""
+    d = np.asarray(distances, dtype=np.float64)
+    s = max(float(d.min()), 1e-6)
+    w = np.exp(-(d**2 - d.min() ** 2) / s**2)
+    return w / w.sum()
 
 
 def match_patches(
@@ -221,6 +238,8 @@ class Tracker:
     keywords override them); ``tracker.with_options(ik=False)`` is a copy tracking another
     way (for comparisons), sharing the loaded database.  The settings are read-only
     attributes (``tracker.k``, ``tracker.ik``, ...; all of them in ``tracker.settings``).
+    ``min_confidence``: a glove seen with a confidence below it is reported as
+    not found (``colorglove.runtime.confidence``; the model is calibrated with IK on).
     """
 
     def __init__(
@@ -254,6 +273,7 @@ class Tracker:
     smooth = property(lambda self: self._settings.smooth, doc="Temporal term of the IK.")
     ik_iterations = property(lambda self: self._settings.ik_iterations, doc="Gauss-Newton iterations per frame.")
     bilateral = property(lambda self: self._settings.bilateral, doc="Bilateral filter before classification.")
+    min_confidence = property(lambda self: self._settings.min_confidence, doc="Lowest confidence reported as found.")
 
     def with_options(self, *, priors: Priors | None = None, **options: Any) -> Tracker:
         """A copy with other settings (``TrackerSettings`` names) and/or ``priors``; this tracker is
@@ -363,12 +383,26 @@ class Tracker:
             pose, reproj = res.pose, res.residual_px
         t4 = time.perf_counter()
         timings["ik"] = (t4 - t3) * 1e3
-        self._previous = pose
-        kp = forward_kinematics(pose, self._skeleton)
+        # One batched FK for the neighbours, the blend and the result (the confidence needs all three;
+        # per call the cost is mostly fixed overhead).
+        kps = forward_kinematics(np.vstack([carried, pose_nn[None], pose[None]]), self._skeleton)
+        kp = kps[-1]
+        features = conf_model.frame_features(
+            distances=dist, weights=blend_weights(dist), neighbour_keypoints=kps[:-2],
+            blend_keypoints=kps[-2], final_keypoints=kp,
+            reprojection_px=reproj, n_blobs=len(prep.blobs), n_matched=n_corr,
+            crop_fill=conf_model.crop_fill(prep.labels, prep.crop),
+        )
+        confidence = float(conf_model.MODEL.predict(features))
+        found = confidence >= self.min_confidence
+        # A rejected frame is a lost frame: the next one starts without the temporal term.
+        self._previous = pose if found else None
+        timings["confidence"] = (time.perf_counter() - t4) * 1e3
         timings["total"] = prep.normalize_ms + (time.perf_counter() - t1) * 1e3
         return TrackResult(
-            found=True, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
-            reprojection_px=reproj, n_correspondences=n_corr, neighbours=idx, neighbour_distances=dist,
+            found=found, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
+            reprojection_px=reproj, n_correspondences=n_corr, confidence=confidence,
+            confidence_features=features, neighbours=idx, neighbour_distances=dist,
             tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
         )
 
