@@ -37,6 +37,8 @@ BAD_ARGUMENTS: dict[str, list[str]] = {
     "demo": ["demo", "-a", "{file}", "-o", "{out}/demo"],
     "synth": ["synth", "{out}/clip", "--motion", "bogus", "-a", "{empty}"],  # bad value
     "track": ["track", "{missing}/clip.avi", "-a", "{empty}", "-o", "{out}/track.jsonl"],
+    "export": ["export", "{file}", "--bvh", "{out}/hand.bvh", "-a", "{empty}"],  # wrong file
+    "stream": ["stream", "{missing}/clip.avi", "--vmc", "localhost:notaport", "-a", "{empty}"],  # bad value
 }
 
 
