@@ -308,3 +308,31 @@ class StreamingOutput:
             self.close()
         else:
             self.abort()
+
+
+def _finite(obj):
+    if isinstance(obj, float):
+        return obj if obj == obj and obj not in (float("inf"), float("-inf")) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def json_line(obj) -> str:
+    """``obj`` as one line of valid JSON: NaN and infinity become null (JSON has neither)."""
+    import json
+
+    return json.dumps(_finite(obj), allow_nan=False)
+
+
+def source_paths(source: str | int | Path | None) -> dict[str, Path]:
+    """The input files a frame source reads (for ``check_distinct``): a video file, or every
+    image of a folder; nothing for a camera index."""
+    if source is None or isinstance(source, int) or str(source).isdigit():
+        return {}
+    p = Path(source)
+    if p.is_dir():
+        return {f"source image {q.name}": q for q in sorted(p.iterdir())} | {"source folder": p}
+    return {"source": p}

@@ -407,3 +407,15 @@ def resolve_input(artifact_path: Path, rec: Mapping[str, str]) -> Path | None:
 def finite_or_none(x: float) -> float | None:
     """JSON has no NaN: a non-finite float becomes ``None`` (null)."""
     return float(x) if x is not None and math.isfinite(x) else None
+
+
+def warn_missing_optional(path: Path | str, fallback: str) -> None:
+    """Name a missing optional artifact in a warning (once per path and process)."""
+    path = Path(path)
+    if path.exists() or str(path) in _warned:
+        return
+    _warned.add(str(path))
+    log.warning("warning: %s not found; using %s", path, fallback)
+
+
+_warned: set[str] = set()

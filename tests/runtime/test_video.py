@@ -99,8 +99,13 @@ def test_track_source_keeps_the_frames_tracked_so_far(name, sources, tiny_artifa
     source = 99 if name == "camera" else str(sources[name])
     readable, _ = _drain(source)
     out = tmp_path / "track.jsonl"
-    with pytest.raises(InputError, match=r"results so far kept in .*track\.jsonl"):
+    out.write_text("previous\n")  # a failure before the first frame must leave it as it was
+    kept = r"results so far kept in .*track\.jsonl" if readable else r"nothing tracked; .*track\.jsonl left as it was"
+    with pytest.raises(InputError, match=kept):
         track_source(source, tiny_artifacts, out, ik=True, smooth=True)
+    if not readable:
+        assert out.read_text() == "previous\n"
+        return
     lines = _lines(out)
     assert len(lines) == readable
     assert [r["index"] for r in lines] == list(range(readable))
@@ -131,4 +136,4 @@ def test_cli_track_on_broken_input_exits_2_with_one_line(name, sources, tiny_art
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("colorglove: error: ")
-    assert out.exists()
+    assert out.exists() == (name in ("truncated", "images"))  # nothing tracked: no (empty) result written
