@@ -141,7 +141,11 @@ def read_content_hash(path: Path | str) -> str:
     path = Path(path)
     if not path.is_file():
         raise MissingArtifactError(path, "does not exist", None)
-    with h5py.File(path, "r") as f:
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:  # truncated or not HDF5: the one-line error, not h5py's traceback
+        raise SchemaMismatchError(path, f"is not a readable HDF5 file ({exc})", None) from None
+    with f:
         value = f.attrs.get("content_hash")
         if value is None:
             raise IncompleteArtifactError(path, "has no content hash (not a finished artifact)", None)

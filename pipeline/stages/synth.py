@@ -155,7 +155,7 @@ def run(
 
     _refuse_foreign(out)
     tmp = out.with_name(out.name + ".partial")
-    _refuse_foreign(tmp)  # a ".partial" folder is removed only when it is a clip this stage left
+    _refuse_foreign(tmp, need_meta=False)  # a ".partial" folder is removed only when it is a clip this stage left
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "labels").mkdir(parents=True)
     renderer = ShadedRenderer(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, faces)
@@ -211,8 +211,9 @@ def run(
 CLIP_FILES = frozenset({"video.avi", "truth.jsonl", "labels", "meta.json"})
 
 
-def _refuse_foreign(folder: Path) -> None:
-    """Refuse to replace ``folder`` when it holds anything this stage did not write."""
+def _refuse_foreign(folder: Path, need_meta: bool = True) -> None:
+    """Refuse to replace ``folder`` when it holds anything this stage did not write (a finished
+    clip has meta.json, written last; a killed run's ``.partial`` folder need not)."""
     if not folder.exists():
         return
     if not folder.is_dir():
@@ -221,7 +222,7 @@ def _refuse_foreign(folder: Path) -> None:
     labels = folder / "labels"
     if labels.is_dir():
         foreign += [f"labels/{p.name}" for p in labels.iterdir() if not (p.suffix == ".png" and p.stem.isdigit())]
-    if foreign or (any(folder.iterdir()) and not (folder / "meta.json").exists()):
+    if foreign or (need_meta and any(folder.iterdir()) and not (folder / "meta.json").exists()):
         shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "") if foreign else "no meta.json"
         raise InputError(f"{folder} holds files synth did not write ({shown}); refusing to replace it "
                          f"(give a new or empty folder)")
