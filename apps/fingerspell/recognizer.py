@@ -848,7 +848,9 @@ def fingerspell_source(
     ``pause_s`` seconds with no letter held.  With ``out``, writes the output schema's JSONL
     (``colorglove.runtime.output``, docs/output.md): a header, then a ``letter`` record as each letter
     registers (letter, start/end time and frame, how, confidence, word) and a ``word_break`` record at
-    each pause, each flushed at once, so an interrupted run (Ctrl-C) keeps what was spelled.
+    each pause, each flushed at once into a temporary file beside ``out`` that replaces it at the end
+    (``colorglove.runtime.safe_io.StreamingOutput``), so a truncated video or Ctrl-C keeps every
+    letter registered so far, and an ``out`` that cannot be written is reported before any frame.
     A letter's confidence is the mean tracking confidence over the frames it was held until it
     registered (``TrackResult.confidence``).  ``on_frame(index, t, frame, result, spelled)`` (the live
     window; spelled: ``{"letter": held letter or None, "text": spelled so far}``) is called per frame;
@@ -856,6 +858,7 @@ def fingerspell_source(
     """
     import cv2
 
+    from colorglove.runtime import safe_io
     from colorglove.runtime.output import dumps, header_record
     from colorglove.runtime.tracker import Tracker
     from colorglove.runtime.video import open_source
@@ -865,18 +868,18 @@ def fingerspell_source(
             sys.stdout.write(s)
             sys.stdout.flush()
 
+    if out is not None:
+        artifact_files = {f"artifact {p.name}": p for p in Path(artifacts).glob("*.h5")}
+        safe_io.check_distinct({"--out": out}, {**safe_io.source_paths(source), **artifact_files})
     library = library or LetterLibrary.from_artifacts(artifacts)
     tracker = Tracker.from_artifacts(artifacts)
+    writer = safe_io.StreamingOutput(out) if out is not None else None
+
     speller: FingerSpeller | None = None
-    sink = None
-    if out is not None:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        sink = Path(out).open("w")
 
     def write(record: dict) -> None:
-        if sink is not None:
-            sink.write(dumps(record) + "\n")
-            sink.flush()
+        if writer is not None:
+            writer.write_line(dumps(record))
 
     confidences: deque[tuple[int, float]] = deque(maxlen=600)  # (frame, confidence): ~20 s at 30 fps
     text: list[str] = []
@@ -920,10 +923,16 @@ def fingerspell_source(
                     break
             if max_frames is not None and n >= max_frames:
                 break
-        if speller is not None:
+    except BaseException:
+        if speller is not None:  # the letters seen up to the failure still register
             for ev in speller.finish():
                 register(ev)
-    finally:
-        if sink is not None:
-            sink.close()
+        if writer is not None:
+            writer.abort()
+        raise
+    if speller is not None:
+        for ev in speller.finish():
+            register(ev)
+    if writer is not None:
+        writer.close()
     return "".join(text).rstrip(" ")

@@ -659,10 +659,10 @@ def run(cfg, artifacts, *, overwrite: bool = False):
     from pathlib import Path
 
     from colorglove.pipeline import stages
-    from colorglove.runtime.progress import progress
     from colorglove.runtime import artifacts as art
     from colorglove.runtime.config import seed_for
     from colorglove.runtime.database import load_dts
+    from colorglove.runtime.progress import progress
 
     log = logging.getLogger("colorglove")
     p = stages.plan(cfg, artifacts, "colorglove.codes",
