@@ -17,6 +17,7 @@ export NUMBA_NUM_THREADS ?= 1
 export LP_NUM_THREADS ?= 0
 export PYOPENGL_PLATFORM ?= osmesa
 export MPLBACKEND ?= Agg
+export MUJOCO_GL ?= osmesa
 
 .PHONY: setup system-deps demo build-database test test-fast bench bench-small lint clean
 
@@ -44,7 +45,7 @@ system-deps:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[build,dev]'
+	$(PY) -m pip install -q -e '.[build,dev,apps]'
 	@# pyrender 0.1.45 pins PyOpenGL 3.1.0, which has no OSMesa context creation; 3.1.10 works.
 	$(PY) -m pip install -q 'PyOpenGL==3.1.10' 2>&1 | grep -v 'dependency conflicts\|pyrender 0.1.45 requires' || true
 	@$(PY) -c 'import OpenGL; assert OpenGL.__version__ == "3.1.10", OpenGL.__version__'

@@ -349,6 +349,46 @@ def track_cmd(
     typer.echo(summary)
 
 
+# --- applications of section 6.1 (issue 17): `colorglove app walk|blocks`; bodies in colorglove.apps ---
+app_group = typer.Typer(help="Interactive applications driven by the tracked hand (MuJoCo: pip install '.[apps]').",
+                        no_args_is_help=True, rich_markup_mode=None)
+app.add_typer(app_group, name="app")
+AppSource = Annotated[str, typer.Argument(help="camera index (0), video file, folder of images, a track .jsonl "
+                                          "(colorglove track) or a synth clip folder (its truth.jsonl)")]
+AppOut = Annotated[Path | None, typer.Option("--out", "-o", help="video to write (.avi or .mp4)")]
+AppArtifacts = Annotated[Path, typer.Option("--artifacts", "-a", help="tracker artifacts (to track a camera or video)")]
+AppShow = Annotated[bool, typer.Option("--show", help="also show the scene live (needs an OpenCV with a GUI)")]
+AppTracked = Annotated[bool, typer.Option("--tracked", help="a synth clip folder: track its video instead of replaying its truth")]
+AppMaxFrames = Annotated[int | None, typer.Option(help="stop after this many frames")]
+AppLastFrame = Annotated[Path | None, typer.Option(help="also write the last rendered frame as a PNG")]
+
+
+def _app_command(name: str, run: str):
+    def cmd(source: AppSource, out: AppOut = None, artifacts: AppArtifacts = Path("artifacts"),
+            show: AppShow = False, tracked: AppTracked = False, max_frames: AppMaxFrames = None,
+            last_frame: AppLastFrame = None) -> None:
+        import importlib
+
+        mod, fn = run.split(":")
+        summary = getattr(importlib.import_module(mod), fn)(source, artifacts=artifacts, out=out, show=show,
+                                                            truth=not tracked, max_frames=max_frames,
+                                                            last_frame=last_frame)
+        typer.echo(json.dumps(summary))
+
+    cmd.__doc__ = {
+        "walk": "Walk a character with the index and middle fingertips (palm down); prints a JSON summary.\n\n"
+                "Reads SOURCE (and the artifacts to track); writes --out video and --last-frame PNG.",
+        "blocks": "Pick up, carry and stack blocks (MuJoCo physics, grasp springs); prints a JSON summary.\n\n"
+                  "Reads SOURCE (and the artifacts to track); writes --out video and --last-frame PNG.",
+    }[name]
+    command(name)(cmd)  # registers on `app`; moved into the group below
+    app_group.registered_commands.append(app.registered_commands.pop())
+
+
+_app_command("walk", "colorglove.apps.walk.app:walk_source")
+_app_command("blocks", "colorglove.apps.blocks.app:blocks_source")
+
+
 def main() -> None:
     """Console entry point."""
     app()

@@ -13,7 +13,14 @@ range the database covers (``colorglove.pipeline.stages.sample_poses``).
 - ``jiggle``: random physiological finger jiggling, modest global motion;
 - ``alphabet``: the ASL letters in turn, each at its signing orientation;
 - ``poses``: the gestures in turn;
-- ``medley``: a bit of everything in one clip.
+- ``medley``: a bit of everything in one clip;
+- ``finger-walk``: palm down, index and middle fingertips stepping alternately on an
+  imaginary table (stance: the tip slides backwards at a constant depth below the
+  knuckles; swing: it lifts and comes forward) at a varying pace, the hand turning
+  about the vertical (the walk application's test material);
+- ``stack``: reach, grasp, lift, carry and release three times, stacking three blocks
+  of the blocks application's scene.  Both are written in
+  ``colorglove.pipeline.authoring.app_motions``.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ from colorglove.pipeline.stages.sample_poses import UPRIGHT_PALM_TO_CAMERA, palm
 from colorglove.runtime.hand import FINGER_SLICE
 from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
 
-MOTIONS = ("rigid", "open-close", "free", "jiggle", "alphabet", "poses", "medley")
+MOTIONS = ("rigid", "open-close", "free", "jiggle", "alphabet", "poses", "medley", "finger-walk", "stack")
 
 #: Capture volume of the palm centre, camera frame, mm: x, y half-ranges and z range.
 VOLUME_HALF_X_MM = 200.0
@@ -132,6 +139,14 @@ def make_motion(name: str, n: int, fps: float, rng: np.random.Generator, rest_ke
         segs = [make_motion(p, int(s), fps, rng, rest_keypoints)[:, FINGER_SLICE] for p, s in zip(parts, sizes, strict=True)]
         fingers = _join_fingers(segs, int(fps))
         c, r = global_trajectory(n, fps, rng, amount=0.7, spin=0.7)
+    elif name == "finger-walk":
+        from colorglove.pipeline.authoring.app_motions import finger_walk
+
+        return finger_walk(n, fps, rng, rest_keypoints)
+    elif name == "stack":
+        from colorglove.pipeline.authoring.app_motions import stack
+
+        return stack(n, fps, rng, rest_keypoints)
     else:
         raise ValueError(f"unknown motion {name!r}; known: {', '.join(MOTIONS)}")
     return assemble(fingers, c, r, rest_keypoints)

@@ -1,0 +1,299 @@
+"""``colorglove app blocks``: pick up, carry, stack and release blocks with a tracked hand.
+
+Per camera frame: the hand's 21 keypoints are mapped into the world
+(``scene.camera_to_world``), the hand proxy's mocap bodies are set from them, the
+grasp rules (``colorglove.apps.blocks.grasp``) start or end a grasp, and the
+physics advances one frame period in ``TIMESTEP_S`` steps with the grasp springs
+applied as external forces on the held block.  Rendered offscreen with cast shadows
+into a video, and live with ``--show``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from colorglove.apps.blocks import grasp as gr
+from colorglove.apps.blocks import scene as sc
+from colorglove.apps.hand_input import HandFrame, hand_frames
+from colorglove.runtime.hand import Keypoint, default_skeleton
+from colorglove.runtime.hand import hand_frames as palm_frames
+
+log = logging.getLogger("colorglove")
+
+N_BLOCKS = len(sc.BLOCKS_MM)
+#: A stacked block must lie within these of its place: horizontally and vertically (m),
+#: and tilt (degrees) from standing upright.
+STACK_TOL_XY_M = 0.015
+STACK_TOL_Z_M = 0.008
+STACK_TOL_TILT_DEG = 10.0
+
+
+def _default_segment_lengths() -> np.ndarray:
+    kp = default_skeleton().rest_keypoints / 1000.0
+    return np.array([np.linalg.norm(kp[b] - kp[a]) for a, b in sc.SEGMENTS])
+
+
+def _quat_z_to(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    if n < 1e-9:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    v = v / n
+    c, axis = v[2], np.array([-v[1], v[0], 0.0])
+    s = float(np.linalg.norm(axis))
+    if s < 1e-9:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+    ang = np.arctan2(s, c)
+    return np.r_[np.cos(ang / 2), np.sin(ang / 2) * axis / s]
+
+
+def _mat_to_quat(r: np.ndarray) -> np.ndarray:
+    from colorglove.runtime.rotations import rotvec_to_quat
+
+    return rotvec_to_quat(gr.rotvec_of(r)[None])[0]
+
+
+@dataclass
+class Event:
+    """A grasp starting (``kind`` "start") or ending ("end") on ``block`` at ``frame``."""
+
+    kind: str
+    block: int
+    frame: int
+
+
+@dataclass
+class BlocksRun:
+    """What a run gave: the grasp events, the blocks' final poses and the costs."""
+
+    events: list[Event] = field(default_factory=list)
+    final_pos: np.ndarray | None = None
+    final_rot: np.ndarray | None = None
+    frames: int = 0
+    found: int = 0
+    sim_ms: list[float] = field(default_factory=list)
+    render_ms: list[float] = field(default_factory=list)
+    held_lift_m: dict[int, float] = field(default_factory=dict)
+
+    def stacked(self) -> list[bool]:
+        """Per level 0..2: is block ``level`` standing in its place on the stack?"""
+        out = []
+        for level in range(3):
+            p, r = self.final_pos[level], self.final_rot[level]
+            d = p - sc.place_world(level)
+            tilt = np.rad2deg(np.arccos(np.clip(r[2, 2], -1, 1)))
+            # a cube may rest on any face: tilt from the nearest face-up orientation
+            tilt = min(tilt, *(np.rad2deg(np.arccos(np.clip(abs(r[2, j]), -1, 1))) for j in range(2)))
+            out.append(bool(np.hypot(d[0], d[1]) <= STACK_TOL_XY_M and abs(d[2]) <= STACK_TOL_Z_M
+                            and tilt <= STACK_TOL_TILT_DEG))
+        return out
+
+    def summary(self) -> dict:
+        st = self.stacked()
+        return {
+            "frames": self.frames, "hand_found": self.found, "stacked_levels": st, "stacked": all(st),
+            "grasps": sum(e.kind == "start" for e in self.events),
+            "events": [[e.kind, e.block, e.frame] for e in self.events],
+            "sim_ms_per_frame": round(float(np.mean(self.sim_ms)), 3) if self.sim_ms else None,
+            "render_ms_per_frame": round(float(np.mean(self.render_ms)), 3) if self.render_ms else None,
+        }
+
+
+class BlocksSim:
+    """The scene's physics, hand proxy and grasp state; ``step(frame)`` once per camera frame."""
+
+    def __init__(self, *, fps: float = 30.0, depth_gain: float = 1.0):
+        from colorglove.apps.mjview import load_mujoco
+
+        mj = load_mujoco()
+        self._mj = mj
+        self.model = mj.MjModel.from_xml_string(sc.scene_xml(_default_segment_lengths()))
+        self.data = mj.MjData(self.model)
+        mj.mj_forward(self.model, self.data)
+        self.fps = fps
+        self.depth_gain = depth_gain
+        self.n_sub = max(1, int(round(1.0 / fps / self.model.opt.timestep)))
+        self.block_body = [self.model.body(f"block{i}").id for i in range(N_BLOCKS)]
+        self.seg_mocap = [int(self.model.body(f"seg{j}").mocapid[0]) for j in range(len(sc.SEGMENTS))]
+        self.palm_mocap = int(self.model.body("palm").mocapid[0])
+        self.mass = float(self.model.body_mass[self.block_body[0]])
+        self.inertia = float(self.model.body_inertia[self.block_body[0]][0])
+        self.half = sc.BLOCK_MM / 2000.0
+        self.grasp: gr.Grasp | None = None
+        self.apertures: dict[int, list[float]] = {f: [] for f in gr.OPPOSING_TIPS}
+        self.lost = 0
+        self.frame = 0
+        self.events: list[Event] = []
+        self._grip_prev: np.ndarray | None = None
+        self.hide_hand()
+
+    # -- state -------------------------------------------------------------
+    def blocks(self) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (6, 3) m, rotations (6, 3, 3)) of the blocks, world."""
+        d = self.data
+        return (np.array([d.xpos[b] for b in self.block_body]),
+                np.array([d.xmat[b].reshape(3, 3) for b in self.block_body]))
+
+    def hide_hand(self) -> None:
+        """Park the hand proxy out of sight (no hand)."""
+        for m in self.seg_mocap + [self.palm_mocap]:
+            self.data.mocap_pos[m] = (0.0, 0.0, -5.0)
+
+    def _set_hand(self, kp_w: np.ndarray, rot_w: np.ndarray) -> None:
+        d = self.data
+        for m, (a, b) in zip(self.seg_mocap, sc.SEGMENTS, strict=True):
+            d.mocap_pos[m] = 0.5 * (kp_w[a] + kp_w[b])
+            d.mocap_quat[m] = _quat_z_to(kp_w[b] - kp_w[a])
+        palm = kp_w[[Keypoint.WRIST, Keypoint.INDEX_MCP, Keypoint.MIDDLE_MCP, Keypoint.RING_MCP,
+                     Keypoint.LITTLE_MCP]].mean(0)
+        # the palm box sits a little towards the back of the hand (palm normal is +z of the hand)
+        d.mocap_pos[self.palm_mocap] = palm - rot_w[:, 2] * 0.004
+        d.mocap_quat[self.palm_mocap] = _mat_to_quat(rot_w)
+
+    # -- one camera frame --------------------------------------------------
+    def step(self, kp_mm: np.ndarray | None) -> None:
+        """Advance one frame period with the hand's keypoints (21, 3) mm camera frame, or None."""
+        mj, d = self._mj, self.data
+        grip = grip_rot = None
+        if kp_mm is None:
+            self.lost += 1
+            self.hide_hand()
+            for f in gr.OPPOSING_TIPS:
+                self.apertures[f].clear()
+            if self.grasp is not None and self.lost > gr.LOST_FRAMES:
+                self._end()
+        else:
+            self.lost = 0
+            kp_w = sc.camera_to_world(kp_mm, self.depth_gain)
+            rot_w = sc.CAM_TO_WORLD @ palm_frames(np.asarray(kp_mm)[None])[0][:3, :3]
+            self._set_hand(kp_w, rot_w)
+            for f in gr.OPPOSING_TIPS:
+                h = self.apertures[f]
+                h.append(float(np.linalg.norm(kp_w[f] - kp_w[Keypoint.THUMB_TIP])))
+                del h[:-(gr.CLOSING_FRAMES + 1)]
+            if self.grasp is None:
+                pos, rot = self.blocks()
+                hit = gr.find_grasp(kp_w, self.apertures, pos, rot, self.half)
+                if hit is not None:
+                    b, finger = hit
+                    o = 0.5 * (kp_w[Keypoint.THUMB_TIP] + kp_w[finger])
+                    self.grasp = gr.Grasp(b, finger, rot_w.T @ (pos[b] - o), rot_w.T @ rot[b],
+                                          self.apertures[finger][-1], self.frame)
+                    self.events.append(Event("start", b, self.frame))
+                    self._grip_prev = None
+            else:
+                g = self.grasp
+                ap = self.apertures[g.finger][-1]
+                g.min_aperture = min(g.min_aperture, ap)
+                if ap > g.min_aperture + gr.RELEASE_M:
+                    self._end()
+            if self.grasp is not None:
+                g = self.grasp
+                grip = 0.5 * (kp_w[Keypoint.THUMB_TIP] + kp_w[g.finger])
+                grip_rot = rot_w
+        target_vel = np.zeros(3)
+        if grip is not None:
+            target_pos = grip + grip_rot @ self.grasp.rel_pos
+            if self._grip_prev is not None:
+                target_vel = (target_pos - self._grip_prev) * self.fps
+            self._grip_prev = target_pos
+            target_rot = grip_rot @ self.grasp.rel_rot
+        for _ in range(self.n_sub):
+            d.xfrc_applied[:] = 0.0
+            if grip is not None:
+                b = self.block_body[self.grasp.block]
+                f, t = gr.spring_wrench(d.xpos[b], d.xmat[b].reshape(3, 3), self._linvel(b),
+                                        self._angvel(b), target_pos, target_rot, target_vel, self.mass, self.inertia)
+                d.xfrc_applied[b, :3] = f
+                d.xfrc_applied[b, 3:] = t
+            mj.mj_step(self.model, d)
+        d.xfrc_applied[:] = 0.0
+        self.frame += 1
+
+    def _linvel(self, body: int) -> np.ndarray:
+        v = np.zeros(6)
+        self._mj.mj_objectVelocity(self.model, self.data, self._mj.mjtObj.mjOBJ_BODY, body, v, 0)
+        return v[3:]
+
+    def _angvel(self, body: int) -> np.ndarray:
+        v = np.zeros(6)
+        self._mj.mj_objectVelocity(self.model, self.data, self._mj.mjtObj.mjOBJ_BODY, body, v, 0)
+        return v[:3]
+
+    def _end(self) -> None:
+        self.events.append(Event("end", self.grasp.block, self.frame))
+        self.grasp = None
+        self._grip_prev = None
+
+
+def _overlay(img: np.ndarray, frame: HandFrame, sim: BlocksSim) -> np.ndarray:
+    import cv2
+
+    held = "-" if sim.grasp is None else f"block {sim.grasp.block}"
+    text = f"holding {held}" + ("" if frame.found else "  (no hand)")
+    cv2.putText(img, text, (12, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (20, 20, 20), 3, cv2.LINE_AA)
+    cv2.putText(img, text, (12, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (250, 250, 250), 1, cv2.LINE_AA)
+    if frame.image is not None:
+        th = cv2.resize(frame.image, (128, 96))
+        img[img.shape[0] - 104:img.shape[0] - 8, img.shape[1] - 136:img.shape[1] - 8] = th
+    return img
+
+
+def run_blocks(frames, *, video: Path | str | None = None, show: bool = False,
+               last_frame: Path | str | None = None, fps: float = 30.0, depth_gain: float = 1.0,
+               on_frame=None) -> BlocksRun:
+    """Run the scene through ``frames`` (``HandFrame``s); render into ``video`` and/or a
+    window when asked, the last frame into ``last_frame`` (PNG).  ``on_frame(sim)`` is
+    called after each frame (tests use it to watch a held block)."""
+    from colorglove.apps.mjview import FRAME_SIZE, Renderer, VideoOut, Window, write_png
+
+    window = Window() if show else None
+    sim = BlocksSim(fps=fps, depth_gain=depth_gain)
+    renderer = Renderer(sim.model, FRAME_SIZE) if (video is not None or show or last_frame is not None) else None
+    if renderer is not None:
+        renderer.look((-0.01, 0.0, 0.07), distance=0.78, azimuth=90.0, elevation=-30.0)
+    out = VideoOut(video, fps) if video is not None else None
+    run = BlocksRun()
+    img = None
+    try:
+        for fr in frames:
+            t0 = time.perf_counter()
+            sim.step(fr.keypoints_mm if fr.found else None)
+            run.sim_ms.append((time.perf_counter() - t0) * 1e3)
+            run.frames += 1
+            run.found += int(fr.found)
+            if on_frame is not None:
+                on_frame(sim)
+            if renderer is not None:
+                t1 = time.perf_counter()
+                img = _overlay(renderer.render(sim.data), fr, sim)
+                run.render_ms.append((time.perf_counter() - t1) * 1e3)
+                if out is not None:
+                    out.write(img)
+                if window is not None and not window.show(img):
+                    break
+    finally:
+        if out is not None:
+            out.close()
+        if renderer is not None:
+            renderer.close()
+        if window is not None:
+            window.close()
+    if last_frame is not None and img is not None:
+        write_png(last_frame, img)
+    run.events = list(sim.events)
+    run.final_pos, run.final_rot = sim.blocks()
+    return run
+
+
+def blocks_source(source: str, *, artifacts: Path | str | None, out: Path | str | None, show: bool = False,
+                  truth: bool = True, max_frames: int | None = None, last_frame: Path | str | None = None,
+                  depth_gain: float = 1.0) -> dict:
+    """The ``app blocks`` command: a source (see ``colorglove.apps.hand_input``) run, summary returned."""
+    run = run_blocks(hand_frames(source, artifacts, truth=truth, max_frames=max_frames), video=out, show=show,
+                     last_frame=last_frame, depth_gain=depth_gain)
+    return run.summary()

@@ -1,0 +1,135 @@
+"""Offscreen MuJoCo rendering for the applications: frames with cast shadows into a video, and
+an optional live window.
+
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when it is first imported; this
+module sets it to ``osmesa`` (software, works headless; libosmesa6) unless the user
+chose ``egl`` or ``glfw``, so import ``mujoco`` through ``load_mujoco()`` only.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from colorglove.runtime.errors import ColorgloveError, InputError
+
+#: Rendered frame size, pixels (width, height).
+FRAME_SIZE = (480, 360)
+
+
+def load_mujoco():
+    """The ``mujoco`` module, with an offscreen GL backend chosen (see the module notes)."""
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    if os.environ["MUJOCO_GL"] == "osmesa":
+        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+    try:
+        import mujoco
+    except ImportError:
+        raise ColorgloveError("the applications need MuJoCo: pip install 'colorglove[apps]' (or pip install mujoco)") from None
+    return mujoco
+
+
+class Window:
+    """A live window through ``cv2.imshow``; raises a one-line ``ColorgloveError`` when
+    this OpenCV has no GUI (opencv-python-headless, or no display)."""
+
+    NAME = "colorglove"
+
+    def __init__(self) -> None:
+        import cv2
+
+        self._cv2 = cv2
+        try:
+            cv2.namedWindow(self.NAME, cv2.WINDOW_AUTOSIZE)
+        except cv2.error:
+            raise ColorgloveError(
+                "--show needs an OpenCV with a GUI and a display (this one is headless: "
+                "pip install opencv-python); the video is still written with --out") from None
+
+    def show(self, bgr: np.ndarray) -> bool:
+        """Show one frame; False when the user pressed q or Esc."""
+        self._cv2.imshow(self.NAME, bgr)
+        return (self._cv2.waitKey(1) & 0xFF) not in (ord("q"), 27)
+
+    def close(self) -> None:
+        self._cv2.destroyWindow(self.NAME)
+
+
+class VideoOut:
+    """Frames (H, W, 3) uint8 BGR into a video written under a temporary name and renamed
+    on ``close`` (MJPG for .avi, mp4v otherwise)."""
+
+    def __init__(self, path: Path | str, fps: float = 30.0):
+        self.path = Path(path)
+        if self.path.suffix.lower() not in (".avi", ".mp4"):
+            raise InputError(f"video output must end in .avi or .mp4, got {self.path}")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(self.path.stem + ".partial" + self.path.suffix)
+        self.fps = fps
+        self._w = None
+        self.last: np.ndarray | None = None
+
+    def write(self, bgr: np.ndarray) -> None:
+        import cv2
+
+        if self._w is None:
+            fourcc = "MJPG" if self.path.suffix.lower() == ".avi" else "mp4v"
+            self._w = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*fourcc), self.fps,
+                                      (bgr.shape[1], bgr.shape[0]))
+        self._w.write(bgr)
+        self.last = bgr
+
+    def close(self) -> None:
+        if self._w is not None:
+            self._w.release()
+            os.replace(self._tmp, self.path)
+            self._w = None
+
+
+def write_png(path: Path | str, bgr: np.ndarray) -> Path:
+    """A PNG written under a temporary name, then renamed."""
+    import cv2
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial.png")
+    cv2.imwrite(str(tmp), bgr)
+    os.replace(tmp, path)
+    return path
+
+
+class Renderer:
+    """Offscreen frames of a MuJoCo model, shadows on (the lights in the model cast them)."""
+
+    def __init__(self, model, size: tuple[int, int] = FRAME_SIZE):
+        self._mj = load_mujoco()
+        self.model = model
+        w, h = size
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, w)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, h)
+        self._r = self._mj.Renderer(model, height=h, width=w)
+        self.camera = self._mj.MjvCamera()
+        self._mj.mjv_defaultFreeCamera(model, self.camera)
+
+    def look(self, lookat, distance: float, azimuth: float, elevation: float) -> None:
+        """Aim the free camera: at ``lookat`` (3,) m, from ``distance`` m, angles in degrees."""
+        self.camera.lookat[:] = lookat
+        self.camera.distance = distance
+        self.camera.azimuth = azimuth
+        self.camera.elevation = elevation
+
+    def render(self, data) -> np.ndarray:
+        """(H, W, 3) uint8 BGR of the current state of ``data``."""
+        self._r.update_scene(data, camera=self.camera)
+        return np.ascontiguousarray(self._r.render()[:, :, ::-1])
+
+    def close(self) -> None:
+        self._r.close()
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
