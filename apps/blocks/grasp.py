@@ -48,13 +48,6 @@ def box_distance(p: np.ndarray, centre: np.ndarray, rot: np.ndarray, half: float
     return float(np.linalg.norm(np.maximum(np.abs(local) - half, 0.0)))
 
 
-def grip_frame(tips_world: np.ndarray, hand_rot_world: np.ndarray, finger: int) -> tuple[np.ndarray, np.ndarray]:
-    """(origin (3,), rotation (3, 3)) of the grip frame from the 21 keypoints in world
-    metres ``tips_world`` (21, 3), the hand frame's rotation in the world and the
-    opposing finger's tip keypoint."""
-    return 0.5 * (tips_world[Keypoint.THUMB_TIP] + tips_world[finger]), hand_rot_world
-
-
 @dataclass
 class Grasp:
     """A held block: its index, the opposing fingertip, and its pose in the grip frame."""

@@ -15,7 +15,8 @@ vertical (the camera is assumed level: camera -y is up) turns the character.
 Walking.  The lowest target touches the ground: it sets the pelvis height.  One foot
 is *planted* at a time (the lower one; the other takes over when it is lower by
 ``SWITCH_MARGIN`` leg lengths: hysteresis against jitter).  A planted foot keeps its
-place on the ground, so as its finger slides backwards under the hand the pelvis
+place on the ground (horizontally: its height may rise by up to the margin before
+the other foot takes over, as the pelvis follows the lowest foot), so as its finger slides backwards under the hand the pelvis
 moves forwards: alternating finger steps make the character walk, still fingers
 leave it standing.  Each change of planted foot is a step.
 
@@ -86,7 +87,10 @@ def two_bone_ik(hip: np.ndarray, target: np.ndarray, pole: np.ndarray, a: float 
     sin_h = np.sqrt(max(0.0, 1 - cos_h * cos_h))
     n = pole - (pole @ u) * u
     nn = float(np.linalg.norm(n))
-    n = n / nn if nn > 1e-9 else np.array([1.0, 0.0, 0.0])
+    if nn < 1e-9:  # the pole along the leg: any perpendicular will do
+        n = np.cross(u, [0.0, 1.0, 0.0]) if abs(u[1]) < 0.9 else np.cross(u, [1.0, 0.0, 0.0])
+        nn = float(np.linalg.norm(n))
+    n = n / nn
     knee = hip + a * (cos_h * u + sin_h * n)
     return knee, hip + u * reach
 

@@ -1,0 +1,120 @@
+"""The blocks application: grasp springs, release, and the stack motion stacking (issue 17)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from colorglove.apps.blocks import scene as sc  # noqa: E402
+from colorglove.apps.blocks.app import run_blocks  # noqa: E402
+from colorglove.apps.hand_input import HandFrame  # noqa: E402
+from colorglove.pipeline.authoring import app_motions as am  # noqa: E402
+from colorglove.runtime.hand import LOWER_LIMITS, UPPER_LIMITS, Keypoint, default_skeleton, forward_kinematics  # noqa: E402
+
+FPS = 30.0
+N = 270  # the stack script in 9 s
+
+
+@pytest.fixture(scope="module")
+def stack_clip():
+    """(poses (N, 26), keypoints (N, 21, 3) mm) of one ``stack`` clip (ground truth, no rendering)."""
+    sk = default_skeleton()
+    q = am.stack(N, FPS, np.random.default_rng(5), sk.rest_keypoints)
+    return q, forward_kinematics(q, sk)
+
+
+def _frames(kps, found=None):
+    return [HandFrame(i, i / FPS, True if found is None else bool(found[i]), k) for i, k in enumerate(kps)]
+
+
+def test_the_scene_and_the_stack_motion_share_one_layout():
+    assert sc.TABLE_Y_MM == am.STACK_TABLE_Y_MM and sc.BLOCK_MM == am.STACK_BLOCK_MM
+    assert sc.BLOCKS_MM == am.STACK_BLOCKS_MM and sc.PLACE_MM == am.STACK_PLACE_MM
+    assert sc.BLOCK_YAW_DEG == am.STACK_BLOCK_YAW_DEG
+    w = sc.block_start_world()
+    assert np.allclose(w[:, 2], sc.BLOCK_MM / 2000.0)  # standing on the table top, z = 0
+    assert np.allclose(sc.camera_to_world(np.array([0.0, sc.TABLE_Y_MM, sc.DEPTH_ORIGIN_MM])), 0.0)
+
+
+def test_stack_motion_stays_within_limits_and_reaches_the_blocks(stack_clip):
+    q, kps = stack_clip
+    assert ((q >= LOWER_LIMITS - 1e-9) & (q <= UPPER_LIMITS + 1e-9)).all()
+    grip = 0.5 * (kps[:, Keypoint.THUMB_TIP] + kps[:, Keypoint.INDEX_TIP])
+    for b in range(3):  # the grip passes through each stacked block's centre
+        assert np.linalg.norm(grip - np.asarray(am.STACK_BLOCKS_MM[b]), axis=1).min() < 6.0
+
+
+def test_ground_truth_stacks_the_three_blocks(stack_clip):
+    _, kps = stack_clip
+    run = run_blocks(_frames(kps))
+    s = run.summary()
+    assert s["stacked"], s
+    assert [(e.kind, e.block) for e in run.events] == [("start", 0), ("end", 0), ("start", 1), ("end", 1),
+                                                        ("start", 2), ("end", 2)]
+    # the other blocks were not disturbed
+    assert np.allclose(run.final_pos[3:], sc.block_start_world()[3:], atol=2e-3)
+
+
+def test_a_grasped_block_is_lifted_with_the_hand_and_falls_when_released(stack_clip):
+    q, kps = stack_clip
+    sk = default_skeleton()
+    # The first carry up to the top of the lift over block 0's start, then the hand opens
+    # where it is, in the air.
+    grip = 0.5 * (kps[:, Keypoint.THUMB_TIP] + kps[:, Keypoint.INDEX_TIP])
+    over = np.linalg.norm((grip - np.asarray(am.STACK_BLOCKS_MM[0]))[:, [0, 2]], axis=1) < 5.0
+    first_carry = np.arange(N) < N // 3
+    top = int(np.flatnonzero(over & first_carry)[np.argmin(grip[over & first_carry, 1])])
+    opening = np.repeat(q[top:top + 1], 30, axis=0)
+    opening[:, 6:26] = np.linspace(q[top, 6:26], q[0, 6:26], 30)
+    seq = np.concatenate([q[:top + 1], opening, np.repeat(opening[-1:], 30, axis=0)])
+    kp = forward_kinematics(seq, sk)
+    z, grips = [], []
+
+    def watch(sim):
+        pos, _ = sim.blocks()
+        z.append(pos[0, 2])
+        grips.append(sim.grasp is not None)
+
+    run = run_blocks(_frames(kp), on_frame=watch)
+    z = np.array(z)
+    held = np.flatnonzero(grips)
+    assert run.events[0].kind == "start" and run.events[0].block == 0
+    assert run.events[1].kind == "end" and run.events[1].frame > top
+    # lifted with the hand: at the top of the lift it is where the grip carried it
+    grip_z = sc.camera_to_world(0.5 * (kp[top, Keypoint.THUMB_TIP] + kp[top, Keypoint.INDEX_TIP]))[2]
+    assert z[top] > 0.08 and abs(z[top] - grip_z) < 0.02
+    assert held.max() < len(z) - 30
+    # released: it falls back onto the table and stays there
+    assert z[-1] == pytest.approx(sc.BLOCK_MM / 2000.0, abs=3e-3)
+
+
+def test_a_hand_closing_in_the_air_grasps_nothing(stack_clip):
+    _, kps = stack_clip
+    lifted = kps + np.array([0.0, -150.0, 0.0])  # everything 15 cm higher: no block within reach
+    run = run_blocks(_frames(lifted))
+    assert run.events == []
+    assert np.allclose(run.final_pos, sc.block_start_world(), atol=2e-3)
+
+
+def test_a_lost_hand_releases_its_block(stack_clip):
+    _, kps = stack_clip
+    first = next(i for i in range(N) if np.linalg.norm(kps[i, 4] - kps[i, 8]) < 63)  # closed on block 0
+    found = np.ones(N, bool)
+    found[first + 25:first + 45] = False  # lost for 20 frames while carrying
+    run = run_blocks(_frames(kps, found))
+    ends = [e for e in run.events if e.kind == "end"]
+    assert ends and ends[0].block == 0 and first + 25 < ends[0].frame <= first + 25 + 5
+    assert not run.summary()["stacked_levels"][0]
+
+
+@pytest.mark.slow
+def test_blocks_render_with_shadows_into_a_video(tmp_path, stack_clip):
+    import cv2
+
+    _, kps = stack_clip
+    run = run_blocks(_frames(kps[:15]), video=tmp_path / "b.avi", last_frame=tmp_path / "last.png")
+    img = cv2.imread(str(tmp_path / "last.png"))
+    assert img is not None and img.std() > 10
+    assert run.render_ms and len(run.sim_ms) == 15
