@@ -91,23 +91,43 @@ def hand_frames(source: str | Path, artifacts: Path | str | None = None, *, trut
     yield from tracked_frames(s, artifacts, max_frames=max_frames)
 
 
-def tracked_frames(source: str, artifacts: Path | str | None, *, max_frames: int | None = None
-                   ) -> Iterator[HandFrame]:
-    """Track a camera index, video or image folder with ``Tracker`` and yield its hands."""
+def tracked_frames(source: str, artifacts: Path | str | None, *, max_frames: int | None = None,
+                   tracker=None, record: Path | str | None = None) -> Iterator[HandFrame]:
+    """Track a camera index, video or image folder with ``Tracker`` and yield its hands.
+
+    ``tracker``: one already loaded (else ``Tracker.from_artifacts(artifacts)``);
+    ``record``: also write the results as ``colorglove track`` does (JSONL), to replay later.
+    """
     import cv2
 
     from colorglove.runtime.tracker import Tracker
-    from colorglove.runtime.video import open_source
+    from colorglove.runtime.video import JsonlWriter, open_source, result_record
 
-    if artifacts is None:
-        raise InputError(f"tracking {source} needs the tracker's artifacts folder (--artifacts)")
-    with Tracker.from_artifacts(artifacts) as tracker:
-        cam = tracker.camera
+    if tracker is None:
+        if artifacts is None:
+            raise InputError(f"tracking {source} needs the tracker's artifacts folder (--artifacts)")
+        tracker = Tracker.from_artifacts(artifacts)
+    tracker.reset()
+    writer = None
+    if record is not None:
+        record = Path(record)
+        writer = JsonlWriter(record.with_name(record.name + ".partial"))
+    cam = tracker.camera
+    complete = False
+    try:
         for n, (index, t, frame) in enumerate(open_source(source)):
             if max_frames is not None and n >= max_frames:
                 break
             if frame.shape[:2] != (cam.height, cam.width):
                 frame = cv2.resize(frame, (cam.width, cam.height))
             res = tracker.process(frame)
+            if writer is not None:
+                writer.write(result_record(index, t, res))
             kp = np.asarray(res.keypoints_mm, dtype=np.float64) if res.found else None
             yield HandFrame(index, t, bool(res.found), kp, frame)
+        complete = True
+    finally:
+        if writer is not None:
+            writer.close()
+            if complete:
+                writer.path.replace(record)

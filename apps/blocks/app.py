@@ -253,7 +253,8 @@ def run_blocks(frames, *, video: Path | str | None = None, show: bool = False,
 
     window = Window() if show else None
     sim = BlocksSim(fps=fps, depth_gain=depth_gain)
-    renderer = Renderer(sim.model, FRAME_SIZE) if (video is not None or show or last_frame is not None) else None
+    every = video is not None or show  # a last frame alone is rendered once, at the end
+    renderer = Renderer(sim.model, FRAME_SIZE) if (every or last_frame is not None) else None
     if renderer is not None:
         renderer.look((-0.01, 0.0, 0.07), distance=0.78, azimuth=90.0, elevation=-30.0)
     out = VideoOut(video, fps) if video is not None else None
@@ -268,7 +269,7 @@ def run_blocks(frames, *, video: Path | str | None = None, show: bool = False,
             run.found += int(fr.found)
             if on_frame is not None:
                 on_frame(sim)
-            if renderer is not None:
+            if every:
                 t1 = time.perf_counter()
                 img = _overlay(renderer.render(sim.data), fr, sim)
                 run.render_ms.append((time.perf_counter() - t1) * 1e3)
@@ -276,6 +277,10 @@ def run_blocks(frames, *, video: Path | str | None = None, show: bool = False,
                     out.write(img)
                 if window is not None and not window.show(img):
                     break
+        if renderer is not None and not every and run.frames:
+            t1 = time.perf_counter()
+            img = _overlay(renderer.render(sim.data), fr, sim)
+            run.render_ms.append((time.perf_counter() - t1) * 1e3)
     finally:
         if out is not None:
             out.close()

@@ -133,6 +133,7 @@ class WalkRun:
 
     poses: list[Pose | None] = field(default_factory=list)
     steps: int = 0
+    step_frames: list[int] = field(default_factory=list)
     distance_m: float = 0.0
     frames: int = 0
     found: int = 0
@@ -142,10 +143,16 @@ class WalkRun:
         e = [p.feet_error() for p in self.poses if p is not None]
         return float(np.mean(e)) if e else float("nan")
 
+    def net_m(self) -> float:
+        """Straight-line distance from the first pose to the last, m."""
+        p = [x for x in self.poses if x is not None]
+        return float(np.linalg.norm(p[-1].pelvis[:2] - p[0].pelvis[:2])) if p else 0.0
+
     def summary(self) -> dict:
         fe = self.feet_error()
         return {"frames": self.frames, "hand_found": self.found, "steps": self.steps,
                 "distance_m": round(self.distance_m, 4), "distance_leg_lengths": round(self.distance_m / (THIGH_M + SHIN_M), 3),
+                "net_leg_lengths": round(self.net_m() / (THIGH_M + SHIN_M), 3),
                 "feet_to_target_leg_lengths": None if not np.isfinite(fe) else round(fe, 5)}
 
 
@@ -168,8 +175,8 @@ def run_walk(frames, *, video: Path | str | None = None, show: bool = False, las
     from colorglove.apps.mjview import VideoOut, Window, write_png
 
     window = Window() if show else None
-    render = video is not None or show or last_frame is not None
-    view = CharacterView() if render else None
+    every = video is not None or show  # a last frame alone is rendered once, at the end
+    view = CharacterView() if (every or last_frame is not None) else None
     out = VideoOut(video, fps) if video is not None else None
     walker, run = Walker(), WalkRun()
     img = None
@@ -179,12 +186,14 @@ def run_walk(frames, *, video: Path | str | None = None, show: bool = False, las
             run.poses.append(pose)
             run.frames += 1
             run.found += int(fr.found)
-            if view is not None and pose is not None:
+            if every and pose is not None:
                 img = _overlay(view.render(pose), fr, walker)
                 if out is not None:
                     out.write(img)
                 if window is not None and not window.show(img):
                     break
+        if view is not None and not every and walker.last is not None:
+            img = _overlay(view.render(walker.last), fr, walker)
     finally:
         if out is not None:
             out.close()
@@ -194,7 +203,7 @@ def run_walk(frames, *, video: Path | str | None = None, show: bool = False, las
             window.close()
     if last_frame is not None and img is not None:
         write_png(last_frame, img)
-    run.steps, run.distance_m = walker.steps, walker.distance_m
+    run.steps, run.distance_m, run.step_frames = walker.steps, walker.distance_m, list(walker.step_frames)
     return run
 
 

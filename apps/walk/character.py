@@ -130,13 +130,21 @@ class Walker:
     planted: int | None = None
     anchor: np.ndarray = field(default_factory=lambda: np.zeros(2))
     steps: int = 0
+    step_frames: list[int] = field(default_factory=list)
     distance_m: float = 0.0
+    frames: int = 0
     _heading0: float | None = None
     _last: Pose | None = None
+
+    @property
+    def last(self) -> Pose | None:
+        """The character's latest pose (None before any hand)."""
+        return self._last
 
     def update(self, kp: np.ndarray | None) -> Pose | None:
         """Advance one frame with keypoints (21, 3) mm camera frame, or None (no hand:
         the character stands as it was).  Returns the character's pose (None before any hand)."""
+        self.frames += 1
         if kp is None:
             return self._last
         local, hand_heading = foot_targets_local(np.asarray(kp, dtype=np.float64))
@@ -157,6 +165,7 @@ class Walker:
             self.planted = lower
             self.anchor = self.pelvis_xy + (rot @ rel[lower])[:2]
             self.steps += 1
+            self.step_frames.append(self.frames - 1)
         new_xy = self.anchor - (rot @ rel[self.planted])[:2]
         self.distance_m += float(np.linalg.norm(new_xy - self.pelvis_xy))
         self.pelvis_xy = new_xy

@@ -1,0 +1,159 @@
+"""The blocks application's benchmark: seeded ``stack`` clips run from ground truth and from
+tracked poses.
+
+Per clip and input: whether the three blocks end stacked (``BlocksRun.stacked``), and the
+grasp events scored against the script's six (start and end on block 0, then 1, then 2,
+in order): events outside that sequence are *spurious* starts or ends, expected ones
+never seen are *missed*.  The simulation's cost: wall ms per camera frame of physics and
+grasp logic (rendering apart, reported on its own).
+
+Where tracked falls short: *hybrid* inputs put one part of the tracking error into the
+ground truth at a time, on the frames where the tracker found the hand:
+
+- ``depth``: the truth scaled about the camera centre to the tracked hand's depth (the
+  projection is unchanged: exactly the error one camera cannot see);
+- ``thumb``: the tracked thumb, in the hand frame, on the true hand;
+- ``articulation``: every tracked finger and the thumb, in the hand frame, on the true hand;
+- ``global``: the true articulation carried by the tracked hand frame (position, depth
+  and orientation);
+- ``dropouts``: the truth, with no hand where the tracker found none.
+
+Latency is not among them: the clips are open-loop scripts, so a delay shifts every
+event alike and changes no outcome; it matters only to a user closing the loop by eye.
+``section(ctx)`` is the bench report's ``blocks`` section.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from colorglove.apps.blocks.app import run_blocks
+from colorglove.apps.hand_input import HandFrame, read_track, tracked_frames
+from colorglove.apps.hybrids import hybrid, to_frame
+from colorglove.runtime.hand import Keypoint, hand_frames
+
+log = logging.getLogger("colorglove")
+
+N_CLIPS = {"full": 10, "quick": 2}
+CLIP_SECONDS = 9.0
+EXPECTED = (("start", 0), ("end", 0), ("start", 1), ("end", 1), ("start", 2), ("end", 2))
+HYBRIDS = ("depth", "thumb", "articulation", "global", "dropouts")  # of colorglove.apps.hybrids
+
+
+def seed_name(i: int) -> str:
+    """The synth seed name of bench clip ``i``."""
+    return f"apps:stack:{i}"
+
+
+def score_events(events) -> dict:
+    """{"spurious_starts", "spurious_ends", "missed"} of a run's events against ``EXPECTED``."""
+    j, sp = 0, {"start": 0, "end": 0}
+    for e in events:
+        if j < len(EXPECTED) and (e.kind, e.block) == EXPECTED[j]:
+            j += 1
+        else:
+            sp[e.kind] += 1
+    return {"spurious_starts": sp["start"], "spurious_ends": sp["end"], "missed": len(EXPECTED) - j}
+
+
+def tracking_errors(truth: list[HandFrame], tracked: list[HandFrame]) -> dict:
+    """Mean errors (mm) of the tracked hand on the frames it was found: hand depth, thumb tip and
+    index tip in the hand frame, and the thumb-index aperture (what the grasp reads)."""
+    depth, thumb, index, aperture = [], [], [], []
+    for a, b in zip(truth, tracked, strict=False):
+        if not b.found:
+            continue
+        t, r = a.keypoints_mm, b.keypoints_mm
+        Ta, Tb = hand_frames(np.stack([t, r]))
+        lt, lr = to_frame(Ta, t), to_frame(Tb, r)
+        depth.append(abs(r[:, 2].mean() - t[:, 2].mean()))
+        thumb.append(np.linalg.norm(lt[Keypoint.THUMB_TIP] - lr[Keypoint.THUMB_TIP]))
+        index.append(np.linalg.norm(lt[Keypoint.INDEX_TIP] - lr[Keypoint.INDEX_TIP]))
+        ap = lambda k: np.linalg.norm(k[Keypoint.THUMB_TIP] - k[Keypoint.INDEX_TIP])  # noqa: E731
+        aperture.append(abs(ap(t) - ap(r)))
+    m = lambda x: float(np.mean(x)) if x else None  # noqa: E731
+    return {"depth_mm": m(depth), "thumb_tip_mm": m(thumb), "index_tip_mm": m(index), "aperture_mm": m(aperture),
+            "found_rate": sum(f.found for f in tracked) / max(1, len(tracked))}
+
+
+def _outcome(run) -> dict:
+    s = run.summary()
+    return {"stacked": s["stacked"], "stacked_levels": s["stacked_levels"], **score_events(run.events),
+            "events": s["events"], "sim_ms_per_frame": s["sim_ms_per_frame"]}
+
+
+def truth_frames(cfg, artifacts: Path, i: int, seconds: float = CLIP_SECONDS) -> list[HandFrame]:
+    """Clip ``i``'s ground truth without rendering it: the same seeded motion synth renders."""
+    from colorglove.pipeline.authoring.motions import make_motion
+    from colorglove.runtime import artifacts as art
+    from colorglove.runtime.config import seed_for
+    from colorglove.runtime.glove import Glove
+    from colorglove.runtime.hand import forward_kinematics
+
+    glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
+    fps = cfg["synth"]["fps"]
+    n = int(round(seconds * fps))
+    rng = np.random.default_rng(seed_for(cfg, seed_name(i)))
+    kp = forward_kinematics(make_motion("stack", n, fps, rng, glove.rest_keypoints), glove.skeleton)
+    return [HandFrame(t, t / fps, True, kp[t]) for t in range(n)]
+
+
+def run_bench(clips: list[Path], *, tracker=None, artifacts: Path | None = None,
+              extra_truth: list[list[HandFrame]] = ()) -> dict:
+    """Every clip (synth ``stack`` folders) from its truth, tracked (tracked once, cached as
+    ``clip/tracked.jsonl``) and each hybrid; ``extra_truth``: more truth-only runs."""
+    per_clip = []
+    for clip in clips:
+        truth = read_track(clip / "truth.jsonl")
+        cache = clip / "tracked.jsonl"
+        if not cache.exists():
+            log.info("tracking %s", clip)
+            for _ in tracked_frames(str(clip / "video.avi"), artifacts, tracker=tracker, record=cache):
+                pass
+        tracked = read_track(cache)
+        row = {"clip": clip.name, "truth": _outcome(run_blocks(truth)), "tracked": _outcome(run_blocks(tracked)),
+               "tracking_errors": tracking_errors(truth, tracked)}
+        for kind in HYBRIDS:
+            row[kind] = _outcome(run_blocks(hybrid(kind, truth, tracked)))
+        per_clip.append(row)
+        log.info("%s: truth %s, tracked %s", clip.name, row["truth"]["stacked"], row["tracked"]["stacked"])
+    truth_only = [_outcome(run_blocks(fr)) for fr in extra_truth]
+    res: dict = {"clips": per_clip, "truth_only": truth_only}
+    variants = ("truth", "tracked", *HYBRIDS)
+    totals = {}
+    for v in variants:
+        rows = [r[v] for r in per_clip] + (truth_only if v == "truth" else [])
+        totals[v] = {"runs": len(rows), "stacked": sum(r["stacked"] for r in rows),
+                     "spurious_starts": sum(r["spurious_starts"] for r in rows),
+                     "spurious_ends": sum(r["spurious_ends"] for r in rows),
+                     "missed": sum(r["missed"] for r in rows)}
+    res["totals"] = totals
+    sims = [r["truth"]["sim_ms_per_frame"] for r in per_clip] + [r["sim_ms_per_frame"] for r in truth_only]
+    res["sim_ms_per_frame"] = float(np.mean(sims)) if sims else None
+    errs = [r["tracking_errors"] for r in per_clip]
+    res["tracking_errors"] = {k: (float(np.mean([e[k] for e in errs if e[k] is not None]))
+                                  if any(e[k] is not None for e in errs) else None) for k in errs[0]} if errs else {}
+    return res
+
+
+def render_cost(frames: list[HandFrame], video: Path, last_frame: Path) -> float:
+    """Mean ms per frame of offscreen rendering (shadows on), writing the video and its last frame."""
+    run = run_blocks(frames, video=video, last_frame=last_frame)
+    return float(np.mean(run.render_ms))
+
+
+def section(ctx) -> None:
+    """The bench report's ``blocks`` section (``ctx``: ``pipeline.bench.report.Context``)."""
+    from colorglove.pipeline.bench.report import shared_tracker
+    from colorglove.pipeline.stages import synth
+
+    n = N_CLIPS["quick" if ctx.quick else "full"]
+    clips = [synth.run(ctx.cfg, ctx.artifacts, ctx.out / "blocks" / "clips" / f"stack-{i:02d}", motion="stack",
+                       background="plain", seconds=CLIP_SECONDS, seed_name=seed_name(i)) for i in range(n)]
+    res = run_bench(clips, tracker=shared_tracker(ctx))
+    res["render_ms_per_frame"] = render_cost(read_track(clips[0] / "truth.jsonl"), ctx.out / "blocks" / "stack-00.avi",
+                                             ctx.out / "blocks" / "last_frame.png")
+    ctx.report.setdefault("blocks", {}).update(res)
