@@ -21,6 +21,9 @@ FRAME_SIZE = (480, 360)
 
 def load_mujoco():
     """The ``mujoco`` module, with an offscreen GL backend chosen (see the module notes)."""
+    import logging
+
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # "No OpenGL_accelerate module loaded" at INFO
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     if os.environ["MUJOCO_GL"] == "osmesa":
         os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")

@@ -235,8 +235,9 @@ def _overlay(img: np.ndarray, frame: HandFrame, sim: BlocksSim) -> np.ndarray:
 
     held = "-" if sim.grasp is None else f"block {sim.grasp.block}"
     text = f"holding {held}" + ("" if frame.found else "  (no hand)")
-    cv2.putText(img, text, (12, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (20, 20, 20), 3, cv2.LINE_AA)
-    cv2.putText(img, text, (12, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (250, 250, 250), 1, cv2.LINE_AA)
+    (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+    img[8:16 + h, 6:18 + w] = (0.35 * img[8:16 + h, 6:18 + w] + 0.65 * 255).astype(np.uint8)
+    cv2.putText(img, text, (12, 12 + h), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (30, 30, 30), 1, cv2.LINE_AA)
     if frame.image is not None:
         th = cv2.resize(frame.image, (128, 96))
         img[img.shape[0] - 104:img.shape[0] - 8, img.shape[1] - 136:img.shape[1] - 8] = th

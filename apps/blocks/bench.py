@@ -25,6 +25,7 @@ event alike and changes no outcome; it matters only to a user closing the loop b
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -85,6 +86,36 @@ def _outcome(run) -> dict:
             "events": s["events"], "sim_ms_per_frame": s["sim_ms_per_frame"]}
 
 
+#: Tolerance sweep on the truth: constant depth errors (mm, away from the camera) and iid
+#: keypoint noise (mm, per coordinate per frame), to say how accurate tracking must be.
+DEPTH_OFFSETS_MM = (5.0, 10.0, 20.0, 40.0)
+NOISE_MM = (1.0, 2.0, 5.0, 10.0)
+
+
+def tolerance(truths: list[list[HandFrame]], seed: int = 0) -> dict:
+    """Stacked runs and spurious events of the truth clips under each depth offset and noise level."""
+    rng = np.random.default_rng(seed)
+    out: dict = {"depth_offset_mm": {}, "keypoint_noise_mm": {}}
+
+    def total(runs):
+        rows = [_outcome(r) for r in runs]
+        return {"runs": len(rows), "stacked": sum(r["stacked"] for r in rows),
+                "spurious_starts": sum(r["spurious_starts"] for r in rows),
+                "spurious_ends": sum(r["spurious_ends"] for r in rows), "missed": sum(r["missed"] for r in rows)}
+
+    for off in DEPTH_OFFSETS_MM:
+        runs = []
+        for tr in truths:
+            runs.append(run_blocks([HandFrame(f.index, f.time_s, True, f.keypoints_mm * (1 + off / f.keypoints_mm[:, 2].mean()))
+                                    for f in tr]))
+        out["depth_offset_mm"][str(off)] = total(runs)
+    for sigma in NOISE_MM:
+        runs = [run_blocks([HandFrame(f.index, f.time_s, True, f.keypoints_mm + rng.normal(0, sigma, (21, 3)))
+                            for f in tr]) for tr in truths]
+        out["keypoint_noise_mm"][str(sigma)] = total(runs)
+    return out
+
+
 def truth_frames(cfg, artifacts: Path, i: int, seconds: float = CLIP_SECONDS) -> list[HandFrame]:
     """Clip ``i``'s ground truth without rendering it: the same seeded motion synth renders."""
     from colorglove.pipeline.authoring.motions import make_motion
@@ -133,6 +164,11 @@ def run_bench(clips: list[Path], *, tracker=None, artifacts: Path | None = None,
     res["totals"] = totals
     sims = [r["truth"]["sim_ms_per_frame"] for r in per_clip] + [r["sim_ms_per_frame"] for r in truth_only]
     res["sim_ms_per_frame"] = float(np.mean(sims)) if sims else None
+    # for scale: what the tracker itself took per frame on the same machine (median, ms)
+    track_ms = [json.loads(line).get("timings_ms", {}).get("total") for clip in clips
+                for line in (clip / "tracked.jsonl").read_text().splitlines() if line.strip()]
+    track_ms = [t for t in track_ms if t is not None]
+    res["tracker_ms_per_frame"] = float(np.median(track_ms)) if track_ms else None
     errs = [r["tracking_errors"] for r in per_clip]
     res["tracking_errors"] = {k: (float(np.mean([e[k] for e in errs if e[k] is not None]))
                                   if any(e[k] is not None for e in errs) else None) for k in errs[0]} if errs else {}
@@ -154,6 +190,7 @@ def section(ctx) -> None:
     clips = [synth.run(ctx.cfg, ctx.artifacts, ctx.out / "blocks" / "clips" / f"stack-{i:02d}", motion="stack",
                        background="plain", seconds=CLIP_SECONDS, seed_name=seed_name(i)) for i in range(n)]
     res = run_bench(clips, tracker=shared_tracker(ctx))
+    res["tolerance"] = tolerance([read_track(c / "truth.jsonl") for c in clips[:3]])
     res["render_ms_per_frame"] = render_cost(read_track(clips[0] / "truth.jsonl"), ctx.out / "blocks" / "stack-00.avi",
                                              ctx.out / "blocks" / "last_frame.png")
     ctx.report.setdefault("blocks", {}).update(res)

@@ -95,9 +95,12 @@ def scene_xml(segment_lengths_m: np.ndarray) -> str:
     place = place_world(0)
     return f"""<mujoco model="blocks">
   <option timestep="{TIMESTEP_S}" gravity="0 0 -9.81"/>
+  <statistic extent="1" center="0 0 0.1"/>
   <visual><quality shadowsize="2048"/><global offwidth="1280" offheight="960"/>
     <headlight ambient="0.3 0.3 0.3" diffuse="0.35 0.35 0.35"/></visual>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.62 0.74 0.88" rgb2="0.95 0.96 0.98"
+             width="256" height="256"/>
     <texture name="wood" type="2d" builtin="flat" rgb1="0.62 0.47 0.33" width="64" height="64"/>
     <material name="wood" texture="wood"/>
     <texture name="floor" type="2d" builtin="checker" rgb1="0.75 0.75 0.75" rgb2="0.65 0.65 0.67"

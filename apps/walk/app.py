@@ -29,6 +29,8 @@ from colorglove.apps.walk.character import (
 
 log = logging.getLogger("colorglove")
 
+#: Footprints left on the ground (the latest planted places), drawn as flat marks.
+N_FOOTPRINTS = 24
 _BODIES = ("pelvis", "torso", "head", "thigh_l", "thigh_r", "shin_l", "shin_r", "foot_l", "foot_r",
            "target_l", "target_r")
 
@@ -46,10 +48,17 @@ def scene_xml() -> str:
                  f'contype="0" conaffinity="0"/></body>\n')
         legs += (f'<body name="target_{side}" mocap="true"><geom type="sphere" size="0.03" '
                  f'rgba="1 0.1 0.1 0.5" contype="0" conaffinity="0"/></body>\n')
+    prints = "".join(f'<body name="print{i}" mocap="true" pos="0 0 -5"><geom type="box" size="0.09 0.04 0.002" '
+                     f'rgba="0.25 0.25 0.3 0.55" contype="0" conaffinity="0"/></body>\n' for i in range(N_FOOTPRINTS))
+    # statistic: the scene's scale, which sets the shadow map's depth range (the 80 m ground
+    # would otherwise spread it so thin that the shadows speckle)
     return f"""<mujoco model="walk">
+  <statistic extent="3" center="0 0 0.5"/>
   <visual><quality shadowsize="2048"/><global offwidth="1280" offheight="960"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.3 0.3 0.3"/></visual>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.62 0.74 0.88" rgb2="0.95 0.96 0.98"
+             width="256" height="256"/>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.82 0.80" rgb2="0.62 0.64 0.66"
              width="512" height="512"/>
     <material name="grid" texture="grid" texrepeat="40 40"/>
@@ -58,14 +67,15 @@ def scene_xml() -> str:
     <geom name="ground" type="plane" size="40 40 0.1" material="grid" contype="0" conaffinity="0"/>
     <body name="pelvis" mocap="true">
       <geom type="box" size="0.08 0.15 0.07" rgba="0.3 0.3 0.35 1" contype="0" conaffinity="0"/>
-      <light pos="0.6 0.4 3.5" dir="-0.15 -0.1 -1" directional="false" castshadow="true"
-             diffuse="0.7 0.7 0.7" cutoff="60" exponent="1"/>
+      <light pos="0.6 0.4 4.0" dir="-0.15 -0.1 -1" directional="false" castshadow="true"
+             diffuse="0.7 0.7 0.7" cutoff="35" exponent="1"/>
     </body>
     <body name="torso" mocap="true"><geom type="capsule" size="0.12 {TORSO_M / 2 - 0.1}"
           rgba="0.35 0.6 0.4 1" contype="0" conaffinity="0"/></body>
     <body name="head" mocap="true"><geom type="sphere" size="0.11" rgba="0.9 0.75 0.6 1"
           contype="0" conaffinity="0"/></body>
     {legs}
+    {prints}
   </worldbody>
 </mujoco>"""
 
@@ -98,7 +108,20 @@ class CharacterView:
         self.model = mj.MjModel.from_xml_string(scene_xml())
         self.data = mj.MjData(self.model)
         self._mocap = {n: int(self.model.body(n).mocapid[0]) for n in _BODIES}
+        self._prints = [int(self.model.body(f"print{i}").mocapid[0]) for i in range(N_FOOTPRINTS)]
+        self._n_prints = 0
+        self._planted: int | None = None
         self.renderer = Renderer(self.model, size or FRAME_SIZE)
+
+    def footprint(self, p: Pose) -> None:
+        """Leave a footprint where a foot has just been planted (call once per frame)."""
+        if self._planted is None or p.planted != self._planted:
+            m = self._prints[self._n_prints % N_FOOTPRINTS]
+            self.data.mocap_pos[m] = (p.ankles[p.planted, 0] + 0.06 * np.cos(p.heading),
+                                      p.ankles[p.planted, 1] + 0.06 * np.sin(p.heading), 0.002)
+            self.data.mocap_quat[m] = _quat_yaw(p.heading)
+            self._n_prints += 1
+        self._planted = p.planted
 
     def set_pose(self, p: Pose) -> None:
         d, m = self.data, self._mocap
@@ -160,8 +183,9 @@ def _overlay(img: np.ndarray, frame: HandFrame, walker: Walker) -> np.ndarray:
     import cv2
 
     text = f"steps {walker.steps}  walked {walker.distance_m:.2f} m" + ("" if frame.found else "  (no hand)")
-    cv2.putText(img, text, (12, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (20, 20, 20), 3, cv2.LINE_AA)
-    cv2.putText(img, text, (12, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (250, 250, 250), 1, cv2.LINE_AA)
+    (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+    img[8:16 + h, 6:18 + w] = (0.35 * img[8:16 + h, 6:18 + w] + 0.65 * 255).astype(np.uint8)
+    cv2.putText(img, text, (12, 12 + h), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (30, 30, 30), 1, cv2.LINE_AA)
     if frame.image is not None:
         th = cv2.resize(frame.image, (128, 96))
         img[img.shape[0] - 104:img.shape[0] - 8, img.shape[1] - 136:img.shape[1] - 8] = th
@@ -186,6 +210,8 @@ def run_walk(frames, *, video: Path | str | None = None, show: bool = False, las
             run.poses.append(pose)
             run.frames += 1
             run.found += int(fr.found)
+            if view is not None and pose is not None:
+                view.footprint(pose)
             if every and pose is not None:
                 img = _overlay(view.render(pose), fr, walker)
                 if out is not None:

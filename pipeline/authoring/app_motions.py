@@ -46,7 +46,7 @@ from colorglove.runtime.hand import (
 WALK_CENTRE_MM = (0.0, 40.0, 600.0)
 #: Stance depth of the tip below its MCP, stride half-length, stance centre (forward
 #: of the MCP) and swing lift, as fractions of the index finger's length (MCP to tip).
-WALK_DEPTH, WALK_STRIDE, WALK_OFFSET, WALK_LIFT = 0.72, 0.28, 0.08, 0.22
+WALK_DEPTH, WALK_STRIDE, WALK_OFFSET, WALK_LIFT = 0.84, 0.26, 0.06, 0.22
 #: Gait cycles per second (one cycle = two steps): mean and half-range of the pace.
 WALK_PACE_HZ = (0.75, 0.35)
 #: Heading turns about the vertical, degrees (half-range), and the fingers' upward tilt.

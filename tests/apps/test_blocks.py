@@ -92,7 +92,8 @@ def test_a_grasped_block_is_lifted_with_the_hand_and_falls_when_released(stack_c
 
 def test_a_hand_closing_in_the_air_grasps_nothing(stack_clip):
     _, kps = stack_clip
-    lifted = kps + np.array([0.0, -150.0, 0.0])  # everything 15 cm higher: no block within reach
+    # the first carry, everything 15 cm higher: the hand closes with no block within reach
+    lifted = kps[:N // 3] + np.array([0.0, -150.0, 0.0])
     run = run_blocks(_frames(lifted))
     assert run.events == []
     assert np.allclose(run.final_pos, sc.block_start_world(), atol=2e-3)
@@ -101,12 +102,14 @@ def test_a_hand_closing_in_the_air_grasps_nothing(stack_clip):
 def test_a_lost_hand_releases_its_block(stack_clip):
     _, kps = stack_clip
     first = next(i for i in range(N) if np.linalg.norm(kps[i, 4] - kps[i, 8]) < 63)  # closed on block 0
-    found = np.ones(N, bool)
+    n = N // 3  # the first carry
+    found = np.ones(n, bool)
     found[first + 25:first + 45] = False  # lost for 20 frames while carrying
-    run = run_blocks(_frames(kps, found))
+    run = run_blocks(_frames(kps[:n], found))
     ends = [e for e in run.events if e.kind == "end"]
     assert ends and ends[0].block == 0 and first + 25 < ends[0].frame <= first + 25 + 5
     assert not run.summary()["stacked_levels"][0]
+    assert [e.kind for e in run.events] == ["start", "end"]  # not grasped again when the hand comes back
 
 
 @pytest.mark.slow
