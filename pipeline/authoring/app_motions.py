@@ -70,28 +70,39 @@ def _smooth(n: int, fps: float, rng: np.random.Generator, freq=(0.05, 0.25), n_s
     return (a[:, None] * np.sin(2 * np.pi * f[:, None] * t[None] + ph[:, None])).sum(0) / a.sum()
 
 
+def _plane_fk(lengths: np.ndarray, mcp: np.ndarray, pip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tip (forward, down) mm of a planar finger at MCP and PIP flexion (radians, any shape)."""
+    a1, a2 = mcp, mcp + pip
+    a3 = a2 + DIP_COUPLING * pip
+    fx = lengths[0] * np.cos(a1) + lengths[1] * np.cos(a2) + lengths[2] * np.cos(a3)
+    fz = lengths[0] * np.sin(a1) + lengths[1] * np.sin(a2) + lengths[2] * np.sin(a3)
+    return fx, fz
+
+
 def finger_plane_ik(lengths: np.ndarray, forward: np.ndarray, down: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(MCP flexion (n,), PIP flexion (n,)) radians putting a finger's tip at ``forward``,
     ``down`` (n,) mm from its MCP in the finger's flexion plane (DIP = DIP_COUPLING * PIP).
 
-    lengths: (3,) mm, MCP-PIP, PIP-DIP, DIP-tip.  A grid over the joint limits, then the
-    nearest point (0.25 degree steps: the tip error stays under 0.5 mm).
+    lengths: (3,) mm, MCP-PIP, PIP-DIP, DIP-tip.  The nearest point of a 1-degree grid over
+    the joint limits, then Gauss-Newton steps (numerical Jacobian) kept within the limits.
     """
-    mcp = np.deg2rad(np.arange(-20.0, 90.0, 0.25))
-    pip = np.deg2rad(np.arange(0.0, 110.0, 0.25))
-    a1 = mcp[:, None]
-    a2 = a1 + pip[None, :]
-    a3 = a2 + DIP_COUPLING * pip[None, :]
-    fx = lengths[0] * np.cos(a1) + lengths[1] * np.cos(a2) + lengths[2] * np.cos(a3)
-    fz = lengths[0] * np.sin(a1) + lengths[1] * np.sin(a2) + lengths[2] * np.sin(a3)
-    grid = np.stack([fx.ravel(), fz.ravel()], 1)
+    lo, hi = np.deg2rad([-20.0, 0.0]), np.deg2rad([90.0, 110.0])
+    g1, g2 = np.meshgrid(np.deg2rad(np.arange(-20.0, 90.5, 1.0)), np.deg2rad(np.arange(0.0, 110.5, 1.0)),
+                         indexing="ij")
+    fx, fz = _plane_fk(lengths, g1.ravel(), g2.ravel())
     tgt = np.stack([forward, down], 1)
-    best = np.empty(len(tgt), np.int64)
-    for i0 in range(0, len(tgt), 64):
-        d = ((tgt[i0:i0 + 64, None, :] - grid[None]) ** 2).sum(-1)
-        best[i0:i0 + 64] = d.argmin(1)
-    i, j = np.unravel_index(best, fx.shape)
-    return mcp[i], pip[j]
+    d = (tgt[:, None, 0] - fx[None]) ** 2 + (tgt[:, None, 1] - fz[None]) ** 2
+    best = d.argmin(1)
+    x = np.stack([g1.ravel()[best], g2.ravel()[best]], 1)
+    eps = 1e-5
+    for _ in range(6):
+        f0 = np.stack(_plane_fk(lengths, x[:, 0], x[:, 1]), 1)
+        j = np.stack([(np.stack(_plane_fk(lengths, x[:, 0] + eps * (k == 0), x[:, 1] + eps * (k == 1)), 1) - f0) / eps
+                      for k in range(2)], 2)  # (n, 2 outputs, 2 angles)
+        step = np.linalg.solve(np.einsum("nji,njk->nik", j, j) + 1e-6 * np.eye(2),
+                               np.einsum("nji,nj->ni", j, tgt - f0)[..., None])[..., 0]
+        x = np.clip(x + step, lo, hi)
+    return x[:, 0], x[:, 1]
 
 
 def gait(u: np.ndarray, stride: float, offset: float, depth: float, lift: float) -> tuple[np.ndarray, np.ndarray]:
