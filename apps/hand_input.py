@@ -6,8 +6,9 @@
   ``keypoints_mm``) or a synth clip's ``truth.jsonl`` (every line a hand), replayed;
 - a synth clip folder (holding ``truth.jsonl`` and ``video.avi``): its ground truth
   with ``truth=True``, else its video, tracked;
-- a camera index, a video file or a folder of images: tracked live through the
-  public API (``Tracker.from_artifacts``, ``TrackResult``) with the artifacts folder.
+- a video file or a folder of images: tracked frame by frame through the public API
+  (``Tracker.from_artifacts``, ``TrackResult``) with the artifacts folder;
+- a camera index: tracked live by ``PipelinedTracker`` (frames dropped while busy).
 
 Only ``colorglove.runtime``'s public surface is used, so the applications see exactly
 what a user of the tracker sees.
@@ -88,7 +89,24 @@ def hand_frames(source: str | Path, artifacts: Path | str | None = None, *, trut
             yield from frames[:max_frames] if max_frames else frames
             return
         s = str(path / "video.avi")
+    if s.isdigit():
+        yield from live_frames(int(s), artifacts, max_frames=max_frames)
+        return
     yield from tracked_frames(s, artifacts, max_frames=max_frames)
+
+
+def live_frames(camera: int, artifacts: Path | str | None, *, max_frames: int | None = None) -> Iterator[HandFrame]:
+    """A live camera tracked by ``PipelinedTracker`` (capture and image processing in a second
+    process, stale frames dropped) so that the applications see the freshest hand: latency
+    matters to a user grasping by eye."""
+    from colorglove.runtime.pipelined import PipelinedTracker
+
+    if artifacts is None:
+        raise InputError(f"tracking camera {camera} needs the tracker's artifacts folder (--artifacts)")
+    with PipelinedTracker(artifacts) as pt:
+        for index, t, res, frame in pt.track(camera, max_frames=max_frames, drop=True, with_frames=True):
+            kp = np.asarray(res.keypoints_mm, dtype=np.float64) if res.found else None
+            yield HandFrame(index, t, bool(res.found), kp, frame)
 
 
 def tracked_frames(source: str, artifacts: Path | str | None, *, max_frames: int | None = None,

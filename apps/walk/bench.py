@@ -103,6 +103,19 @@ def _run_summary(frames: list, reference: list[int] | None = None) -> tuple[dict
     return out, run.step_frames
 
 
+#: Tolerance sweep: iid keypoint noise on the truth, mm per coordinate per frame.
+NOISE_MM = (1.0, 2.0, 5.0, 10.0)
+
+
+def tolerance(truth: list, reference: list[int], seed: int = 0) -> dict:
+    """Steps, matches and net distance of the truth under each level of keypoint noise."""
+    from colorglove.apps.hand_input import HandFrame
+
+    rng = np.random.default_rng(seed)
+    return {str(s): _run_summary([HandFrame(f.index, f.time_s, True, f.keypoints_mm + rng.normal(0, s, (21, 3)))
+                                  for f in truth], reference)[0] for s in NOISE_MM}
+
+
 def run_bench(clip: Path, *, tracker=None, artifacts: Path | None = None) -> dict:
     """Walk ``clip`` (a synth ``finger-walk`` folder) from its truth and tracked (tracked once,
     cached as ``clip/tracked.jsonl``)."""
@@ -119,6 +132,7 @@ def run_bench(clip: Path, *, tracker=None, artifacts: Path | None = None) -> dic
            "leg_length_m": LEG_M}
     for kind in HYBRIDS:
         res[kind] = _run_summary(hybrid(kind, truth, tracked), ref)[0]
+    res["keypoint_noise_mm"] = tolerance(truth, ref)
     return res
 
 
