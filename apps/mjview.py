@@ -8,6 +8,7 @@ chose ``egl`` or ``glfw``, so import ``mujoco`` through ``load_mujoco()`` only.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -17,6 +18,22 @@ from colorglove.runtime.errors import ColorgloveError, InputError
 
 #: Rendered frame size, pixels (width, height).
 FRAME_SIZE = (480, 360)
+
+
+def quat_z_to(v: np.ndarray) -> np.ndarray:
+    """(4,) MuJoCo quaternion (w, x, y, z) rotating +z onto direction ``v`` (3,) (identity for v = 0)."""
+    n = float(np.linalg.norm(v))
+    if n < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    v = np.asarray(v, dtype=np.float64) / n
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(z @ v)
+    axis = np.cross(z, v)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-9:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+    ang = np.arctan2(s, c)
+    return np.r_[np.cos(ang / 2), np.sin(ang / 2) * axis / s]
 
 
 def load_mujoco():
@@ -103,6 +120,27 @@ def write_png(path: Path | str, bgr: np.ndarray) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def _mujoco_osmesa():
+    """MuJoCo's OSMesa backend expects PyOpenGL's ``OSMesaGetCurrentContext`` to return
+    pointer objects; ``colorglove.pipeline.rendering.gl`` makes it return plain integers
+    (stable ids for pyrender's caches) once pyrender has rendered in this process (a bench
+    run renders clips, then the applications).  Give MuJoCo the pointers while it runs."""
+    if os.environ.get("MUJOCO_GL") != "osmesa":
+        yield
+        return
+    import OpenGL.platform
+    from OpenGL.raw.osmesa import _types
+
+    fn = OpenGL.platform.PLATFORM.GetCurrentContext
+    previous = fn.restype
+    fn.restype = _types.OSMesaContext
+    try:
+        yield
+    finally:
+        fn.restype = previous
+
+
 class Renderer:
     """Offscreen frames of a MuJoCo model, shadows on (the lights in the model cast them)."""
 
@@ -112,7 +150,8 @@ class Renderer:
         w, h = size
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, w)
         model.vis.global_.offheight = max(model.vis.global_.offheight, h)
-        self._r = self._mj.Renderer(model, height=h, width=w)
+        with _mujoco_osmesa():
+            self._r = self._mj.Renderer(model, height=h, width=w)
         self.camera = self._mj.MjvCamera()
         self._mj.mjv_defaultFreeCamera(model, self.camera)
 
@@ -125,11 +164,13 @@ class Renderer:
 
     def render(self, data) -> np.ndarray:
         """(H, W, 3) uint8 BGR of the current state of ``data``."""
-        self._r.update_scene(data, camera=self.camera)
-        return np.ascontiguousarray(self._r.render()[:, :, ::-1])
+        with _mujoco_osmesa():
+            self._r.update_scene(data, camera=self.camera)
+            return np.ascontiguousarray(self._r.render()[:, :, ::-1])
 
     def close(self) -> None:
-        self._r.close()
+        with _mujoco_osmesa():
+            self._r.close()
 
     def __enter__(self) -> Renderer:
         return self

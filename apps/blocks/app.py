@@ -20,6 +20,7 @@ import numpy as np
 from colorglove.apps.blocks import grasp as gr
 from colorglove.apps.blocks import scene as sc
 from colorglove.apps.hand_input import HandFrame, hand_frames
+from colorglove.apps.mjview import quat_z_to
 from colorglove.runtime.hand import Keypoint, default_skeleton
 from colorglove.runtime.hand import hand_frames as palm_frames
 
@@ -36,19 +37,6 @@ STACK_TOL_TILT_DEG = 10.0
 def _default_segment_lengths() -> np.ndarray:
     kp = default_skeleton().rest_keypoints / 1000.0
     return np.array([np.linalg.norm(kp[b] - kp[a]) for a, b in sc.SEGMENTS])
-
-
-def _quat_z_to(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    if n < 1e-9:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    v = v / n
-    c, axis = v[2], np.array([-v[1], v[0], 0.0])
-    s = float(np.linalg.norm(axis))
-    if s < 1e-9:
-        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
-    ang = np.arctan2(s, c)
-    return np.r_[np.cos(ang / 2), np.sin(ang / 2) * axis / s]
 
 
 def _mat_to_quat(r: np.ndarray) -> np.ndarray:
@@ -147,7 +135,7 @@ class BlocksSim:
         d = self.data
         for m, (a, b) in zip(self.seg_mocap, sc.SEGMENTS, strict=True):
             d.mocap_pos[m] = 0.5 * (kp_w[a] + kp_w[b])
-            d.mocap_quat[m] = _quat_z_to(kp_w[b] - kp_w[a])
+            d.mocap_quat[m] = quat_z_to(kp_w[b] - kp_w[a])
         palm = kp_w[[Keypoint.WRIST, Keypoint.INDEX_MCP, Keypoint.MIDDLE_MCP, Keypoint.RING_MCP,
                      Keypoint.LITTLE_MCP]].mean(0)
         # the palm box sits a little towards the back of the hand (palm normal is +z of the hand)

@@ -7,16 +7,10 @@ in order): events outside that sequence are *spurious* starts or ends, expected 
 never seen are *missed*.  The simulation's cost: wall ms per camera frame of physics and
 grasp logic (rendering apart, reported on its own).
 
-Where tracked falls short: *hybrid* inputs put one part of the tracking error into the
-ground truth at a time, on the frames where the tracker found the hand:
-
-- ``depth``: the truth scaled about the camera centre to the tracked hand's depth (the
-  projection is unchanged: exactly the error one camera cannot see);
-- ``thumb``: the tracked thumb, in the hand frame, on the true hand;
-- ``articulation``: every tracked finger and the thumb, in the hand frame, on the true hand;
-- ``global``: the true articulation carried by the tracked hand frame (position, depth
-  and orientation);
-- ``dropouts``: the truth, with no hand where the tracker found none.
+Where tracked falls short: *hybrid* inputs (``colorglove.apps.hybrids``) put one part of
+the tracking error into the ground truth at a time: depth, thumb, articulation, the hand
+frame, dropouts.  A tolerance sweep (``tolerance``) adds known depth offsets and keypoint
+noise to the truth, to say how accurate the tracking must be.
 
 Latency is not among them: the clips are open-loop scripts, so a delay shifts every
 event alike and changes no outcome; it matters only to a user closing the loop by eye.

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from colorglove.apps.hand_input import HandFrame, hand_frames
+from colorglove.apps.mjview import quat_z_to
 from colorglove.apps.walk.character import (
     ANKLE_HEIGHT_M,
     FOOT_LENGTH_M,
@@ -80,19 +81,6 @@ def scene_xml() -> str:
 </mujoco>"""
 
 
-def _quat_z_to(v: np.ndarray) -> np.ndarray:
-    """(4,) MuJoCo quaternion (w, x, y, z) rotating +z onto direction ``v`` (3,)."""
-    v = v / np.linalg.norm(v)
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(z @ v)
-    axis = np.cross(z, v)
-    s = float(np.linalg.norm(axis))
-    if s < 1e-9:
-        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
-    ang = np.arctan2(s, c)
-    return np.r_[np.cos(ang / 2), np.sin(ang / 2) * axis / s]
-
-
 def _quat_yaw(a: float) -> np.ndarray:
     return np.array([np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)])
 
@@ -135,8 +123,8 @@ class CharacterView:
         put("torso", p.pelvis + [0, 0, TORSO_M / 2 + 0.05], yaw)
         put("head", p.pelvis + [0, 0, TORSO_M + 0.2], yaw)
         for f, s in ((LEFT, "l"), (RIGHT, "r")):
-            put(f"thigh_{s}", 0.5 * (p.hips[f] + p.knees[f]), _quat_z_to(p.hips[f] - p.knees[f]))
-            put(f"shin_{s}", 0.5 * (p.knees[f] + p.ankles[f]), _quat_z_to(p.knees[f] - p.ankles[f]))
+            put(f"thigh_{s}", 0.5 * (p.hips[f] + p.knees[f]), quat_z_to(p.hips[f] - p.knees[f]))
+            put(f"shin_{s}", 0.5 * (p.knees[f] + p.ankles[f]), quat_z_to(p.knees[f] - p.ankles[f]))
             put(f"foot_{s}", p.ankles[f] - [0, 0, ANKLE_HEIGHT_M / 2], yaw)
             put(f"target_{s}", p.targets[f], np.array([1.0, 0, 0, 0]))
         self._mj.mj_forward(self.model, d)
