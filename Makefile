@@ -17,6 +17,7 @@ export NUMBA_NUM_THREADS ?= 1
 export LP_NUM_THREADS ?= 0
 export PYOPENGL_PLATFORM ?= osmesa
 export MPLBACKEND ?= Agg
+export MUJOCO_GL ?= osmesa
 
 .PHONY: setup system-deps demo build-database test test-fast bench bench-small lint clean
 
@@ -53,7 +54,7 @@ system-deps:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[build,dev,stream]'
+	$(PY) -m pip install -q -e '.[build,dev,stream,apps]'
 	@# A GUI OpenCV for the --show window test, beside the environment (its cv2 would replace the
 	@# headless one the runtime uses): tests/apps/test_live.py puts this folder first on the PYTHONPATH.
 	$(PY) -m pip install -q --upgrade --no-deps --target $(VENV)/gui-cv2 \

@@ -39,11 +39,17 @@ BAD_ARGUMENTS: dict[str, list[str]] = {
     "track": ["track", "{missing}/clip.avi", "-a", "{empty}", "-o", "{out}/track.jsonl"],
     "export": ["export", "{file}", "--bvh", "{out}/hand.bvh", "-a", "{empty}"],  # wrong file
     "stream": ["stream", "{missing}/clip.avi", "--vmc", "localhost:notaport", "-a", "{empty}"],  # bad value
+    "app walk": ["app", "walk", "{missing}/clip.avi", "-a", "{empty}"],  # missing file
+    "app blocks": ["app", "blocks", "{file}", "-a", "{empty}"],  # wrong file
 }
 
 
 def _registered_commands() -> list[str]:
-    return sorted(c.name or c.callback.__name__ for c in app.registered_commands)
+    """Every command, a sub-app's as "group command" (``app walk``)."""
+    names = [c.name or c.callback.__name__ for c in app.registered_commands]
+    for group in app.registered_groups:
+        names += [f"{group.name} {c.name or c.callback.__name__}" for c in group.typer_instance.registered_commands]
+    return sorted(names)
 
 
 def test_every_command_has_a_bad_argument_case():
