@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -192,3 +193,37 @@ def test_tracked_clips_depend_on_the_tracking_code_but_not_the_recognizer():
     for name in ("colorglove.apps.fingerspell.recognizer", "colorglove.runtime.draw",
                  "colorglove.runtime.pipelined", "colorglove.runtime.track_loop"):
         assert name not in closure
+
+
+def test_tracked_clip_stamp_ignores_docstring_edits_of_the_runtime_but_not_code_edits(tmp_path, monkeypatch):
+    """On a copy of the real runtime package: a docstring/comment edit of a module the tracker
+    imports leaves the tracked-clip stamp unchanged (no ten minutes of re-tracking), a code edit
+    changes it."""
+    from types import SimpleNamespace
+
+    import colorglove
+    from colorglove.runtime import stamps
+    from colorglove.runtime.tracker import TrackerSettings
+
+    real = Path(colorglove.__file__).parent
+    root = tmp_path / "colorglove"
+    shutil.copytree(real / "runtime", root / "runtime", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy2(real / "__init__.py", root / "__init__.py")
+    monkeypatch.setattr(stamps, "_package_root", lambda: root)
+    clip = tmp_path / "clip"
+    clip.mkdir()
+    stamps.write_stamp(clip, stamps.Stamp({"synth": {"fps": 30.0}}, {"glove": "ab"}, "synth code"))
+    tracker = SimpleNamespace(settings=TrackerSettings())
+    artifacts = tmp_path / "artifacts"  # empty: the artifacts' hashes are not what this test varies
+    before = fb.tracked_stamp(artifacts, clip, tracker)
+
+    normalize = root / "runtime" / "normalize.py"
+    text = normalize.read_text()
+    edited = text.replace('"""', '"""An edited docstring. ', 1) + "\n# a comment added at the end\n"
+    normalize.write_text(edited)
+    assert fb.tracked_stamp(artifacts, clip, tracker) == before
+    normalize.write_text(edited + "_A_NEW_CONSTANT = 1\n")
+    assert fb.tracked_stamp(artifacts, clip, tracker) != before
+    normalize.write_text(text)
+    assert fb.tracked_stamp(artifacts, clip, tracker) == before
+    assert fb.tracked_stamp(artifacts, clip, SimpleNamespace(settings=TrackerSettings(ik=False))) != before
