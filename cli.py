@@ -272,7 +272,11 @@ def build_database_cmd(
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Run every offline stage in order (each skips work that is current) and print their cost."""
+    """Run every offline stage in order (each skips work that is current) and print their cost.
+
+    Writes into ARTIFACTS every artifact, the training clips (training/), camera.h5 (the [synth]
+    camera; one from calibrate-camera is kept) and tracker.h5 (the [search] / [track] settings
+    `track` uses unless overridden)."""
     from colorglove.apps.build import build_all
 
     stats = build_all(_cfg(config, set_), artifacts, stb=stb, overwrite=overwrite)
