@@ -137,6 +137,10 @@ def run(
     if not overwrite and stamp_is_current(out, stamp):
         log.info("%s is current; skipping (use --overwrite to rebuild)", out)
         return out
+    if not overwrite and _made_before_stamps(out, meta, replayed=poses_file is not None):
+        write_stamp(out / "stamp.json", stamp)
+        log.info("%s is current (made before clips had a stamp; stamp added)", out)
+        return out
     rng = np.random.default_rng(seed)
     if poses_file is not None:
         poses = load_pose_sequence(poses_file, n, fps, rng, glove)
@@ -208,6 +212,21 @@ def run(
         shutil.rmtree(out)
     os.replace(tmp, out)
     return out
+
+
+def _made_before_stamps(out: Path, meta: dict, *, replayed: bool) -> bool:
+    """A clip written before clips had a ``stamp.json`` whose ``meta.json`` is the one this call
+    would write: current by the rule of that time (so the build does not re-render every clip
+    once after the stamps came in: an hour for the full letter library)."""
+    if (out / "stamp.json").exists() or not (out / "meta.json").is_file() or not (out / "video.avi").is_file():
+        return False
+    try:
+        old = json.loads((out / "meta.json").read_text())
+    except ValueError:
+        return False
+    if replayed and isinstance(old, dict):
+        old["frames"] = meta["frames"]  # a replayed clip's length is its sequence's
+    return old == meta
 
 
 def clip_stamp(cfg: Config, extra: dict, inputs: dict[str, str]) -> Stamp:

@@ -168,3 +168,16 @@ def test_a_replayed_pose_file_is_current_until_its_content_changes(tiny_config, 
     np.save(tmp_path / "held.npy", q[:3])
     synth.run(tiny_config, tiny_artifacts, tmp_path / "held", poses_file=tmp_path / "held.npy")
     assert json.loads((clip / "meta.json").read_text())["frames"] == 3
+    # The clip's stamp.json (colorglove.runtime.stamps) decides; one made before clips had stamps
+    # is kept when its meta.json is what this run would write, and gets its stamp.
+    from colorglove.runtime.stamps import Stamp, read_stamp, write_stamp
+
+    stamp = read_stamp(clip)
+    assert stamp is not None and stamp.inputs["poses"] == json.loads((clip / "meta.json").read_text())["poses_sha256"]
+    (clip / "stamp.json").unlink()
+    mtime = (clip / "video.avi").stat().st_mtime_ns
+    synth.run(tiny_config, tiny_artifacts, tmp_path / "held", poses_file=tmp_path / "held.npy")
+    assert (clip / "video.avi").stat().st_mtime_ns == mtime and read_stamp(clip) == stamp
+    write_stamp(clip, Stamp(stamp.depends, stamp.inputs, "older synth code"))
+    synth.run(tiny_config, tiny_artifacts, tmp_path / "held", poses_file=tmp_path / "held.npy")
+    assert (clip / "video.avi").stat().st_mtime_ns != mtime and read_stamp(clip) == stamp
