@@ -64,6 +64,15 @@ class Stamp:
         d = json.loads(text)
         return cls(d.get("depends", {}), d.get("inputs", {}), d.get("code", ""))
 
+    @classmethod
+    def parse(cls, text: str) -> Stamp | None:
+        """``from_json``, or None for text that is no stamp (e.g. a cache's stamp of an older
+        format): an output whose stamp cannot be read is simply not current."""
+        try:
+            return cls.from_json(text)
+        except (ValueError, AttributeError, TypeError):
+            return None
+
     def key(self) -> str:
         """sha256 of the stamp: what an output made from this one records as its input hash."""
         return hashlib.sha256(self.to_json().encode()).hexdigest()
@@ -87,8 +96,8 @@ def read_stamp(path: Path | str) -> Stamp | None:
     if path.is_dir():
         path = path / STAMP_FILE
     try:
-        return Stamp.from_json(path.read_text())
-    except (OSError, ValueError, AttributeError):
+        return Stamp.parse(path.read_text())
+    except OSError:
         return None
 
 

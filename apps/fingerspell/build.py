@@ -437,7 +437,7 @@ def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overw
     stamp = tracked_stamp(artifacts, clip, tracker)
     if cache.exists() and not overwrite:
         with np.load(cache) as z:
-            if "stamp" in z and Stamp.from_json(str(z["stamp"])) == stamp:
+            if "stamp" in z and Stamp.parse(str(z["stamp"])) == stamp:  # an older format parses to None
                 return [kp if ok else None for kp, ok in zip(z["keypoints_mm"], z["found"], strict=True)]
     tracker.reset()
     results = [tracker.process(frame) for _, _, frame in open_source(str(clip / "video.avi"))]

@@ -88,6 +88,9 @@ def test_stamp_round_trip_and_currency(tmp_path):
         assert not stamps.is_current(tmp_path, changed)
     (tmp_path / "stamp.json").write_text("{not json")
     assert stamps.read_stamp(tmp_path) is None and not stamps.is_current(tmp_path, stamp)
+    # The tracked-clip caches' stamp before this module: hashes joined by colons, not JSON.
+    for old in ("ab12:cd34:{'ik': True}:{}", "[1, 2]", "3"):
+        assert Stamp.parse(old) is None
 
 
 def test_render_chunks_and_clips_use_the_stamp(tmp_path):
