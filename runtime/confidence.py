@@ -42,10 +42,11 @@ import numpy as np
 #: MPJPE, mm, below which a frame counts as good: what the confidence predicts.
 GOOD_MPJPE_MM = 20.0
 FEATURES = ("d1", "d_gap", "spread_mm", "ik_shift_mm", "reprojection_px", "matched", "crop_fill")
-#: A glove seen with a lower confidence is reported as "no hand" (``Tracker.min_confidence``).  On the
-#: fitting clips it rejects 0.6% of the frames under 20 mm and every RGB-as-BGR frame but a few
-#: (their 95th percentile is 0.045).
-FOUND_MIN_CONFIDENCE = 0.1
+#: A glove seen with a lower confidence is reported as "no hand" (``Tracker.min_confidence``).  On six
+#: held-out clips of the small preset (docs/confidence.md) it rejects 2 of 276 frames under 20 mm, 23% of
+#: the frames with a glove seen (their MPJPE 28.3 mm -> 15.7 mm over the rest) and 204 of 207 frames
+#: fed RGB-as-BGR.  0.1 would reject 8 good frames for 2 more RGB ones; 0.02 lets 24 RGB frames through.
+FOUND_MIN_CONFIDENCE = 0.05
 #: Stand-in reprojection error, px, for a frame without correspondences (worse than any fitted frame).
 REPROJ_MISSING = 8.0
 #: Stand-in crop fill when labels were not kept: a typical value, so the feature says nothing.

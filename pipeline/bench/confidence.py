@@ -75,6 +75,20 @@ def collect(tracker, clips: list[Path | str], *, swap_channels: bool = False, ma
                           [str(c) for c in clips])
 
 
+def runs_reliability_data(runs: list, truths: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(predicted (N,), good (N,)) over the found frames of bench runs (``evaluate.ClipRun``, tracked with
+    ``evaluate.track_clip``) against their clips' true keypoints (T, 21, 3) mm: what ``reliability_plot``
+    takes.  Frames the tracker rejected (confidence under ``Tracker.min_confidence``) have no keypoints
+    and are left out."""
+    pred, good = [], []
+    for run, truth in zip(runs, truths, strict=True):
+        n = min(len(run.found), len(truth))
+        for i in np.flatnonzero(run.found[:n]):
+            pred.append(float(run.confidence[i]))
+            good.append(frame_mpjpe(run.keypoints[i], truth[i]) < GOOD_MPJPE_MM)
+    return np.array(pred, dtype=np.float64), np.array(good, dtype=bool)
+
+
 def concatenate(parts: list[ConfidenceData]) -> ConfidenceData:
     offset, clip = 0, []
     for p in parts:

@@ -38,12 +38,13 @@ class ClipRun:
     reprojection: np.ndarray  # (T,) px
     timings: list[dict]
     results: list  # TrackResult per frame (kept for pictures)
+    confidence: np.ndarray | None = None  # (T,) TrackResult.confidence (0 where no glove was seen)
 
 
 def track_clip(tracker, clip: Path | str, *, keep_results: bool = False, max_frames: int | None = None) -> ClipRun:
     """Run a tracker over a synth clip's video from its first frame."""
     tracker.reset()
-    found, kps, rep, tim, res = [], [], [], [], []
+    found, kps, rep, tim, res, conf = [], [], [], [], [], []
     for i, _, frame in open_source(str(Path(clip) / "video.avi")):
         if max_frames is not None and i >= max_frames:
             break
@@ -52,9 +53,10 @@ def track_clip(tracker, clip: Path | str, *, keep_results: bool = False, max_fra
         kps.append(r.keypoints_mm if r.found else np.full((21, 3), np.nan))
         rep.append(r.reprojection_px)
         tim.append(r.timings_ms)
+        conf.append(r.confidence)
         if keep_results:
             res.append(r)
-    return ClipRun(np.array(found), np.array(kps), np.array(rep), tim, res)
+    return ClipRun(np.array(found), np.array(kps), np.array(rep), tim, res, np.array(conf, dtype=np.float64))
 
 
 def read_truth_keypoints(clip: Path | str) -> np.ndarray:
