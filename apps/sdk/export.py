@@ -254,6 +254,9 @@ def write_gltf(anim: Animation, glove, path: Path | str) -> Path:
     nodes.append({"name": "glove", "mesh": 0, "skin": 0})
 
     t = anim.times_s - anim.times_s[0]
+    if len(t) > 1 and np.any(np.diff(t) <= 0):  # glTF requires strictly increasing keyframe times
+        bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise InputError(f"frame {bad}'s timestamp is not after the previous frame's: cannot animate in glTF")
     a_time = add(t.astype(np.float32)[:, None], kind="SCALAR", component=FLOAT, minmax=True)
     accessors[a_time]["min"], accessors[a_time]["max"] = [float(t.min())], [float(t.max())]
     samplers, channels = [], []
