@@ -1,1 +1,0 @@
-"""Applications: consumers of a tracked hand through the runtime's public API."""

@@ -1,1 +1,0 @@
-"""colorglove pipeline: the offline stages that build the database (may use pyrender, scikit-learn)."""

@@ -1,1 +1,0 @@
-"""Pose content authored by the project: ASL letters, gestures, jiggle, motions."""

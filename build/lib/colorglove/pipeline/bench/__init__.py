@@ -1,1 +1,0 @@
-"""The benchmark: sections measured against ground truth, plots and the report."""

@@ -1,1 +1,0 @@
-"""Geometry of the hand model: the mesh and distances over its surface."""

@@ -1,1 +1,0 @@
-"""Rendering: offscreen OpenGL contexts and renderers, camera effects, pictures."""
