@@ -47,10 +47,18 @@ MAX_GLOVE_FRACTION = 0.3
 #: a hand held close or sat back, and reject the metres-away "hands" that glove-coloured clutter
 #: and damaged inputs produce.
 PLAUSIBLE_DEPTH_MM = (150.0, 1500.0)
-#: Largest RMS reprojection error, px, of a fitted pose that is still reported.  Clean frames
-#: of the bench clips stay far below it (see docs/faults.md for the measured distribution);
-#: glove-coloured clutter that the search matches to some hand gives hundreds of pixels.
-MAX_REPROJECTION_PX = 25.0
+#: Largest RMS reprojection error, px, of a fitted pose that is still reported.  On three
+#: 90-frame synth clips (small preset) found frames gave median 5.3 px, 99th percentile 24 px,
+#: maximum 43 px; 25 px dropped two good frames of the alphabet clip, so the bound sits well
+#: above the clean maximum and only catches fits that failed outright (docs/faults.md).
+MAX_REPROJECTION_PX = 60.0
+#: Largest image distance (``Searcher`` units) from the query's tiny image to its nearest database
+#: entry that is still a hand.  Measured on the small preset: found frames of three synth clips
+#: 1.1-16.3 (99th percentile 13.4); glove-coloured patches and empty cluttered scenes that the
+#: tracker called a hand 19.4-44.6 (1st percentile 21.5).  A denser database (the full preset)
+#: only lowers the clean distances.  Real webcam labels are noisier than synthetic ones: if real
+#: hands come out as "no hand", this is the constant to raise (``rejected`` says which check fired).
+MAX_NEAREST_DISTANCE = 20.0
 
 
 @dataclass
@@ -95,12 +103,17 @@ class TrackResult:
     rejected: str = ""
 
 
-def implausible(pose: np.ndarray, keypoints_mm: np.ndarray, reprojection_px: float) -> str:
+def implausible(pose: np.ndarray, keypoints_mm: np.ndarray, reprojection_px: float,
+                nearest_distance: float = 0.0) -> str:
     """Why a fitted hand cannot be right ("" when it can): non-finite values, a keypoint outside
-    ``PLAUSIBLE_DEPTH_MM`` or a reprojection error beyond ``MAX_REPROJECTION_PX``.
-    pose: (26,); keypoints_mm: (21, 3) camera frame; reprojection_px: RMS px (nan: no correspondences)."""
+    ``PLAUSIBLE_DEPTH_MM``, a reprojection error beyond ``MAX_REPROJECTION_PX`` or a query unlike
+    any database entry (``nearest_distance`` beyond ``MAX_NEAREST_DISTANCE``).
+    pose: (26,); keypoints_mm: (21, 3) camera frame; reprojection_px: RMS px (nan: no correspondences);
+    nearest_distance: image distance to the nearest neighbour.  About 25 microseconds a call."""
     if not (np.isfinite(pose).all() and np.isfinite(keypoints_mm).all()):
         return "non-finite pose"
+    if not nearest_distance <= MAX_NEAREST_DISTANCE:  # NaN fails too
+        return f"unlike any database entry (distance {nearest_distance:.1f} > {MAX_NEAREST_DISTANCE:.0f})"
     z = keypoints_mm[:, 2]
     if z.min() < PLAUSIBLE_DEPTH_MM[0] or z.max() > PLAUSIBLE_DEPTH_MM[1]:
         return f"depth {z.min():.0f}-{z.max():.0f} mm outside {PLAUSIBLE_DEPTH_MM[0]:.0f}-{PLAUSIBLE_DEPTH_MM[1]:.0f} mm"
@@ -312,7 +325,7 @@ class Tracker:
         t4 = time.perf_counter()
         timings["ik"] = (t4 - t3) * 1e3
         kp = forward_kinematics(pose, self._skeleton)
-        why = implausible(pose, kp, reproj)
+        why = implausible(pose, kp, reproj, float(dist[0]))
         timings["total"] = prep.normalize_ms + (time.perf_counter() - t1) * 1e3
         if why:  # never confidently wrong: a pose that cannot be right is "no hand", and not smoothed from
             self._previous = None

@@ -62,11 +62,14 @@ def checks(enabled: bool) -> Iterator[None]:
 def scene_rates(tracker, n: int = 550, seed: int = 0, patches: bool = True) -> dict:
     """How many of ``n`` scenes give "found" (all false), with their depth and reprojection."""
     rng = np.random.default_rng(seed)
-    found, depth, reproj, reasons = 0, [], [], {}
+    found, depth, reproj, reasons, dists = 0, [], [], {}, []
     for _ in range(n):
         tracker.reset()
         r = tracker.process(glove_scene(tracker.glove.palette_rgb, rng, tracker.camera.width,
                                         tracker.camera.height, patches))
+        if r.neighbours is not None or r.rejected:
+            dists.append(float(tracker.searcher.search(r.tiny, k=1, shortlist=tracker.shortlist)[1][0])
+                         if r.tiny is not None else np.nan)
         if r.found:
             found += 1
             depth.append(float(np.nanmax(r.keypoints_mm[:, 2])))
@@ -76,7 +79,8 @@ def scene_rates(tracker, n: int = 550, seed: int = 0, patches: bool = True) -> d
             reasons[key] = reasons.get(key, 0) + 1
     return {"scenes": n, "found": found, "rate": found / n, "max_depth_mm": max(depth, default=None),
             "max_reprojection_px": float(np.nanmax(reproj)) if np.isfinite(reproj).any() else None,
-            "rejected_by": reasons}
+            "rejected_by": reasons,
+            "min_nearest_distance": float(np.nanmin(dists)) if np.isfinite(dists).any() else None}
 
 
 def clip_rates(tracker, clips: list[Path]) -> dict:
@@ -84,14 +88,17 @@ def clip_rates(tracker, clips: list[Path]) -> dict:
     distribution of the reprojection error on found frames (what MAX_REPROJECTION_PX is set against)."""
     from colorglove.pipeline.bench.evaluate import clip_metrics, read_truth_keypoints, track_clip
 
-    out, reps = {}, []
+    out, reps, dists = {}, [], []
     for clip in clips:
-        run = track_clip(tracker, clip)
+        run = track_clip(tracker, clip, keep_results=True)
         m = clip_metrics(run, read_truth_keypoints(clip))
         out[Path(clip).name] = {k: m[k] for k in ("found_rate", "mpjpe_mm", "wrist_mm", "frames")}
         reps += [float(x) for x in run.reprojection[run.found] if np.isfinite(x)]
-    if reps:
-        out["reprojection_px_percentiles"] = {p: float(np.percentile(reps, p)) for p in (50, 99, 100)}
+        dists += [float(r.neighbour_distances[0]) for r in run.results if r.found]
+        run.results.clear()
+    for name, values in (("reprojection_px", reps), ("nearest_distance", dists)):
+        if values:  # the margins of MAX_REPROJECTION_PX and MAX_NEAREST_DISTANCE on clean frames
+            out[f"{name}_percentiles"] = {p: float(np.percentile(values, p)) for p in (50, 99, 100)}
     return out
 
 
