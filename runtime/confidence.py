@@ -28,8 +28,8 @@ Features (all finite; see ``FEATURES``; the first five enter as ``log(1 + x)``):
 - ``reprojection_px``: RMS patch reprojection error after IK (``REPROJ_MISSING``
   when there were no correspondences);
 - ``matched``: fraction of the query's patch blobs that found a patch to pair with;
-- ``crop_fill``: fraction of the crop's pixels the colour table calls glove
-  (``CROP_FILL_MISSING`` when the labels were not kept, as in the pipelined tracker).
+- ``crop_fill``: fraction of the crop's pixels the colour table calls glove (measured in
+  ``Tracker.prepare``, so the pipelined tracker has it too; ``CROP_FILL_MISSING`` if unknown).
 """
 
 from __future__ import annotations

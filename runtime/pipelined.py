@@ -286,7 +286,7 @@ def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | No
             prep = preparer.prepare(frame)
             t_sent = time.monotonic()
             item = (_FRAME, index, ts, t_capture, t_sent, read_ms, (t_sent - t0) * 1e3,
-                    prep.tiny, prep.crop, prep.blobs, prep.normalize_ms, frame if with_frames else None)
+                    prep.tiny, prep.crop, prep.blobs, prep.normalize_ms, prep.crop_fill, frame if with_frames else None)
             if drop:
                 dropped += offer(item)
                 counts[1] = dropped
@@ -410,10 +410,10 @@ class PipelinedTracker:
                         raise InputError(message)
                     raise RuntimeError(f"stage A (capture + prepare) failed in its child process: {message}\n{tb}")
                 (_, index, ts, t_capture, t_sent, read_ms, prepare_ms, tiny, crop, blobs, normalize_ms,
-                 frame) = msg
+                 crop_fill, frame) = msg
                 t_received = time.monotonic()
                 result = tracker.estimate(Prepared(tiny=tiny, crop=crop, blobs=blobs, labels=None,
-                                                   normalize_ms=normalize_ms))
+                                                   normalize_ms=normalize_ms, crop_fill=crop_fill))
                 if self._test_delay_s:
                     time.sleep(self._test_delay_s)
                 t_done = time.monotonic()

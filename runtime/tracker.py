@@ -55,6 +55,8 @@ class Prepared:
     blobs: list[tuple[int, np.ndarray]]
     labels: np.ndarray | None
     normalize_ms: float
+    #: Glove share of the crop (a confidence feature), computed here because ``labels`` may be dropped.
+    crop_fill: float | None = None
 
 
 @dataclass
@@ -254,8 +256,9 @@ class Tracker:
             norm = None  # "no hand": see MAX_GLOVE_FRACTION
         blobs = find_blobs(labels, norm.crop) if norm is not None else []
         ms = (time.perf_counter() - t0) * 1e3
-        return Prepared(tiny=None if norm is None else norm.tiny, crop=None if norm is None else norm.crop,
-                        blobs=blobs, labels=labels, normalize_ms=ms)
+        crop = None if norm is None else norm.crop
+        return Prepared(tiny=None if norm is None else norm.tiny, crop=crop, blobs=blobs, labels=labels,
+                        normalize_ms=ms, crop_fill=conf_model.crop_fill(labels, crop))
 
     def estimate(self, prep: Prepared) -> TrackResult:
         """The database half of a frame: search, blend, IK (uses and updates the previous pose)."""
@@ -293,7 +296,7 @@ class Tracker:
             distances=dist, weights=blend_weights(dist), neighbour_keypoints=kps[:-2],
             blend_keypoints=kps[-2], final_keypoints=kp,
             reprojection_px=reproj, n_blobs=len(prep.blobs), n_matched=n_corr,
-            crop_fill=conf_model.crop_fill(prep.labels, prep.crop),
+            crop_fill=prep.crop_fill if prep.crop_fill is not None else conf_model.crop_fill(prep.labels, prep.crop),
         )
         confidence = float(conf_model.MODEL.predict(features))
         found = confidence >= self.min_confidence
