@@ -43,6 +43,11 @@ SetOpt = Annotated[
     typer.Option("--set", help="override one key, section.key=value (repeatable), e.g. poses.n_database=5000"),
 ]
 ArtifactsOpt = Annotated[Path, typer.Option("--artifacts", "-a", help="folder of the built artifacts")]
+LiveArtifactsOpt = Annotated[
+    Path | None,
+    typer.Option("--artifacts", "-a", help="folder of the built artifacts (default: artifacts/ if built, "
+                 "else artifacts/small/ from `make demo`)"),
+]
 OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="rebuild even when the output is current")]
 
 
@@ -107,10 +112,17 @@ def config_cmd(config: ConfigOpt = "default", set_: SetOpt = None) -> None:
 def design_glove_cmd(
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
+    write_design: Annotated[Path | None, typer.Option("--write-design", help="instead: generate the design "
+                            "from scratch (seeds, colours; glove.* config keys) and write it as JSON to this file")] = None,
 ) -> None:
-    """Build the hand mesh and design the glove: writes glove.h5 and glove_sheet.png (the reference sheet)."""
+    """Build the hand mesh and realise the fixed glove (configs/glove_v1.json) on it: writes glove.h5
+    and glove_sheet.png.  With --write-design, regenerates the design itself (on the default preset
+    it reproduces glove_v1.json exactly) and writes only that file."""
     from colorglove.pipeline.stages import design_glove
 
+    if write_design is not None:
+        typer.echo(design_glove.write_design(write_design, _cfg(config, set_)))
+        return
     typer.echo(design_glove.run(_cfg(config, set_), artifacts, overwrite=overwrite))
 
 
@@ -201,11 +213,14 @@ def calibrate_colors_cmd(
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Fit the glove's colour mixtures in the Chong space and bake them into a lookup table; writes colors.h5."""
+    """Fit the glove's colour mixtures in the Chong space and bake them into a lookup table.
+
+    Writes ARTIFACTS/colors_user.h5, your calibration: `track` prefers it to the build's synthetic
+    colors.h5, and `build-database` never overwrites it (delete it to go back to the synthetic one)."""
     from colorglove.pipeline.stages import calibrate_colors
 
     typer.echo(calibrate_colors.run(_cfg(config, set_), artifacts, sources, n_train=n_train, n_test=n_test,
-                                    overwrite=overwrite))
+                                    overwrite=overwrite, user=True))
 
 
 @command("calibrate-camera")
@@ -252,7 +267,7 @@ def letter_library_cmd(
 @command("fingerspell")
 def fingerspell_cmd(
     source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
-    artifacts: ArtifactsOpt = Path("artifacts"),
+    artifacts: LiveArtifactsOpt = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
 ) -> None:
@@ -260,8 +275,9 @@ def fingerspell_cmd(
 
     Reads the tracker's artifacts and letters.h5."""
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
+    from colorglove.runtime.live_setup import find_artifacts
 
-    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames)
+    text = fingerspell_source(source, find_artifacts(artifacts), out=out, max_frames=max_frames)
     typer.echo("")
     typer.echo(text)
 
@@ -333,7 +349,7 @@ def track_cmd(
     source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
     out: Annotated[Path, typer.Option("--out", "-o", help="JSONL file of per-frame results")] = Path("track.jsonl"),
     overlay: Annotated[Path | None, typer.Option(help="also write an overlay video (.avi or .mp4)")] = None,
-    artifacts: ArtifactsOpt = Path("artifacts"),
+    artifacts: LiveArtifactsOpt = None,
     ik: Annotated[bool, typer.Option("--ik/--no-ik", help="refine by inverse kinematics")] = True,
     smooth: Annotated[bool, typer.Option("--smooth/--no-smooth", help="temporal term in the IK")] = True,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
@@ -341,10 +357,13 @@ def track_cmd(
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
-    Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5 and priors.h5 if present)."""
+    Reads glove.h5, database.h5, features.h5, codes.h5, colors_user.h5 (your calibration) or else
+    colors.h5 (the build's), and camera.h5 and priors.h5 if present.  Frames of any size are tracked
+    as they are; a size camera.h5 was not calibrated for uses the default webcam at that size."""
+    from colorglove.runtime.live_setup import find_artifacts
     from colorglove.runtime.track_loop import track_source
 
-    summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
+    summary = track_source(source, find_artifacts(artifacts), out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
                            pipelined=pipelined)
     typer.echo(summary)
 

@@ -56,7 +56,8 @@ def track_source(
                 video = cv2.VideoWriter(str(overlay), cv2.VideoWriter_fourcc(*fourcc), 30.0,
                                         (frame.shape[1], frame.shape[0]))
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
-            video.write(draw_result(frame, result, tracker.glove, matched, tracker.camera))
+            camera = tracker.camera_for(frame.shape[1], frame.shape[0])
+            video.write(draw_result(frame, result, tracker.glove, matched, camera))
 
     summary_extra = ""
     try:
@@ -73,9 +74,8 @@ def track_source(
                 summary_extra = f"; {pt.stats.summary()}"
         else:
             tracker = Tracker.from_artifacts(artifacts, ik=ik, smooth=smooth)
-            for index, t, frame in open_source(source):
-                if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
-                    frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
+            log.info("colour table: %s calibration", tracker.colors_source)
+            for index, t, frame in open_source(source):  # any frame size: never resized (Tracker.camera_for)
                 emit(index, t, frame, tracker.process(frame), tracker)
                 if max_frames is not None and n >= max_frames:
                     break

@@ -421,19 +421,29 @@ def labelled_frames(sources: Sequence[str | Path], n_frames: int, rng: np.random
 
 
 def run(cfg, artifacts: str | Path, sources: Sequence[str | Path], *, n_train: int = 8, n_test: int = 4,
-        overwrite: bool = False) -> Path:
-    """Fit the mixtures on ``n_train`` labelled frames, bake the table, measure on ``n_test`` others; write colors.h5."""
+        overwrite: bool = False, user: bool = False) -> Path:
+    """Fit the mixtures on ``n_train`` labelled frames, bake the table, measure on ``n_test`` others.
+
+    user=False (the build, on its synthetic training clips): writes colors.h5, which priors.h5 and
+    letters.h5 are trained with.  user=True (``colorglove calibrate-colors``): writes
+    colors_user.h5 beside it, which the tracker prefers and no build overwrites
+    (``colorglove.runtime.live_setup``).  Either records the glove it was made for and
+    ``calibration`` = "user" or "synthetic".
+    """
     import json
     import logging
 
     from colorglove.pipeline import stages
     from colorglove.runtime import artifacts as art
     from colorglove.runtime.config import seed_for
+    from colorglove.runtime.glove_design import design_id, glove_of_path
+    from colorglove.runtime.live_setup import USER_COLORS_FILENAME
 
     log = logging.getLogger("colorglove")
     src_key = sorted(str(Path(s).resolve()) for s in sources)
     p = stages.plan(cfg, artifacts, "colorglove.colors", sections=(), overwrite=overwrite,
-                    extra={"sources": src_key, "n_train": n_train, "n_test": n_test})
+                    extra={"sources": src_key, "n_train": n_train, "n_test": n_test},
+                    out=Path(artifacts) / USER_COLORS_FILENAME if user else None)
     if p.current:
         return p.out
     rng = np.random.default_rng(seed_for(cfg, "calibrate-colors"))
@@ -452,6 +462,8 @@ def run(cfg, artifacts: str | Path, sources: Sequence[str | Path], *, n_train: i
     art.write_artifact(
         p.out, "colorglove.colors", config=cfg, depends=p.depends,
         datasets={"table": table.table, "confusion": np.asarray(metrics.get("confusion", np.zeros((11, 11))))},
-        attrs={"metrics": json.dumps(scalars), "n_train_frames": len(train), "n_test_frames": len(test)},
+        attrs={"metrics": json.dumps(scalars), "n_train_frames": len(train), "n_test_frames": len(test),
+               "calibration": "user" if user else "synthetic",
+               "glove": (glove_of_path(art.default_path(artifacts, "colorglove.glove")) or design_id()).to_json()},
     )
     return p.out

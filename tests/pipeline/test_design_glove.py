@@ -61,3 +61,50 @@ def test_colour_assignment_rejects_close_pairs_and_says_so():
     np.fill_diagonal(near, 0)
     with pytest.raises(GloveDesignError, match="no colour assignment keeps same-coloured patches 50 mm apart"):
         assign_colors(near, 2, 50.0, rng, 20)
+
+
+@pytest.mark.slow
+def test_design_glove_regenerates_the_shipped_design_byte_for_byte():
+    """`generate_design` on the default preset is how configs/glove_v1.json was made."""
+    from colorglove.pipeline.stages.design_glove import generate_design
+    from colorglove.runtime.glove_design import design_hash, load_design
+
+    shipped = load_design()
+    made = generate_design()
+    assert made == shipped
+    assert design_hash(made) == design_hash(shipped)
+
+
+@pytest.mark.slow
+def test_the_glove_is_the_same_on_every_presets_mesh():
+    """On the canonical mesh the layout is the generated one exactly; on coarser meshes (small preset,
+    tests) the seams move by at most two triangle edges: every triangle lies that close to a canonical
+    triangle of its own patch (measured: at most 9.5 mm at 3,000 faces, 11.3 mm at 1,500)."""
+    from scipy.spatial import cKDTree
+
+    from colorglove.pipeline.geometry.hand_mesh import build_hand_mesh
+    from colorglove.pipeline.stages.design_glove import realize_design
+    from colorglove.runtime.config import resolve
+    from colorglove.runtime.glove_design import layout_hash, load_design
+    from colorglove.runtime.hand import default_skeleton
+
+    design = load_design()
+    skeleton = default_skeleton(1.0)
+    canonical = build_hand_mesh(skeleton, target_faces=resolve("default")["hand"]["mesh_faces"])
+    fp0, pc0, _ = realize_design(design, canonical.rest_vertices, canonical.faces)
+    assert layout_hash(fp0, pc0) == design["canonical"]["face_patch_sha256"]
+    c0 = canonical.rest_vertices[canonical.faces].mean(axis=1)
+    for faces in (resolve("small")["hand"]["mesh_faces"], 1500):
+        mesh = build_hand_mesh(skeleton, target_faces=faces)
+        fp, pc, dist = realize_design(design, mesh.rest_vertices, mesh.faces)
+        assert np.array_equal(pc, pc0)
+        assert set(np.unique(fp)) == set(range(20))
+        c = mesh.rest_vertices[mesh.faces].mean(axis=1)
+        edge = np.median(np.linalg.norm(mesh.rest_vertices[mesh.faces[:, 0]] - mesh.rest_vertices[mesh.faces[:, 1]],
+                                        axis=1))
+        for p in range(20):
+            off, _ = cKDTree(c0[fp0 == p]).query(c[fp == p])
+            assert off.max() <= 2.0 * edge, (faces, p, off.max(), edge)
+        for col in range(1, 11):  # same-coloured patches stay apart on every mesh
+            i, j = np.flatnonzero(pc == col)
+            assert dist[i, j] >= 40.0

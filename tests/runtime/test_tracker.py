@@ -77,7 +77,6 @@ def test_random_noise_is_no_hand(tracker, replay):
         (np.zeros((480, 640, 3), np.float32), r"expected an HxWx3 uint8 BGR image, got shape \(480, 640, 3\) and dtype float32"),
         (np.zeros((480, 640, 4), np.uint8), r"expected an HxWx3 uint8 BGR image, got shape \(480, 640, 4\)"),
         ([[0, 0, 0]], r"expected an HxWx3 uint8 BGR image, got shape None and dtype list"),
-        (np.zeros((240, 320, 3), np.uint8), r"expected a 640x480 frame \(the calibrated camera\), got 320x240"),
     ],
 )
 def test_bad_frames_raise_input_error(tracker, frame, message):
