@@ -22,7 +22,7 @@ export MPLBACKEND ?= Agg
 
 setup: system-deps $(STAMP)
 
-# Debian's libosmesa6 (offscreen OpenGL) and python3-venv, installed when missing.
+# Debian's libosmesa6 (offscreen OpenGL), poppler-utils and python3-venv, installed when missing.
 system-deps:
 	@if ! ldconfig -p 2>/dev/null | grep -q 'libOSMesa.so'; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
@@ -30,6 +30,15 @@ system-deps:
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libosmesa6 >/dev/null; \
 	  else \
 	    echo "libOSMesa is missing: install it with 'sudo apt-get install libosmesa6' (offscreen rendering needs it)"; exit 1; \
+	  fi; \
+	fi
+	@# poppler-utils: pdftoppm, with which the tests check the glove guide PDF's scale bar.
+	@if ! command -v pdftoppm >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing poppler-utils (pdftoppm)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq poppler-utils >/dev/null; \
+	  else \
+	    echo "pdftoppm is missing (the guide test is skipped): sudo apt-get install poppler-utils"; \
 	  fi; \
 	fi
 	@if ! $(PYTHON) -c 'import ensurepip, venv' 2>/dev/null; then \

@@ -368,6 +368,21 @@ def track_cmd(
     typer.echo(summary)
 
 
+@command("glove-guide")
+def glove_guide_cmd(
+    size: Annotated[float, typer.Option("--size", help="hand length, wrist crease to middle fingertip, mm")] = 190.0,
+    hand: Annotated[str, typer.Option("--hand", help="right or left (the left glove is the mirror image)")] = "right",
+    paper: Annotated[str, typer.Option("--paper", help="a4, letter or a3")] = "a4",
+    out: Annotated[Path, typer.Option("--out", "-o", help="PDF to write")] = Path("glove_guide.pdf"),
+) -> None:
+    """Write the to-scale painting guide of the glove (configs/glove_v1.json) as a PDF: palm and back
+    at 1:1 with patch seams, colour names and sRGB values, a scale bar, and where every seam lies
+    along each finger.  Reads nothing else; writes OUT."""
+    from colorglove.pipeline.stages.glove_guide import write_guide
+
+    typer.echo(write_guide(out, size_mm=size, hand=hand, paper=paper))
+
+
 def main() -> None:
     """Console entry point."""
     app()

@@ -1,0 +1,126 @@
+"""The first live run: finding the database, a user's colour calibration that stands, any frame size."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+
+import numpy as np
+import pytest
+
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.live_setup import (
+    USER_COLORS_FILENAME,
+    NoDatabaseError,
+    camera_for_size,
+    color_table_file,
+    find_artifacts,
+)
+
+TRACKER_FILES = ("glove.h5", "database.h5", "features.h5", "codes.h5", "colors.h5")
+
+
+def test_track_without_artifacts_finds_the_small_database_or_says_how_to_build_one(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(NoDatabaseError, match=r"`make demo` .*builds the small one .*about 5 minutes.*"
+                       r"`make build-database` .*the full one .*about 30 minutes"):
+        find_artifacts(None)
+    (tmp_path / "artifacts" / "small").mkdir(parents=True)
+    for name in TRACKER_FILES:
+        (tmp_path / "artifacts" / "small" / name).touch()
+    assert str(find_artifacts(None)) == "artifacts/small"
+    for name in TRACKER_FILES:
+        (tmp_path / "artifacts" / name).touch()
+    assert str(find_artifacts(None)) == "artifacts"  # the full database wins once it is built
+    assert str(find_artifacts(tmp_path / "elsewhere")) == str(tmp_path / "elsewhere")  # named: taken as is
+
+
+def test_a_user_calibration_is_preferred_to_the_synthetic_one(tmp_path):
+    assert color_table_file(tmp_path) == (tmp_path / "colors.h5", "synthetic")
+    (tmp_path / USER_COLORS_FILENAME).touch()
+    assert color_table_file(tmp_path) == (tmp_path / USER_COLORS_FILENAME, "user")
+
+
+def test_a_frame_size_without_calibration_gets_the_default_webcam_scaled_with_a_warning(caplog):
+    calibrated = Camera(640, 480, 600.0, 601.0, 320.0, 240.0)
+    assert camera_for_size(calibrated, 640, 480) is calibrated
+    with caplog.at_level(logging.WARNING, logger="colorglove"):
+        hd = camera_for_size(calibrated, 1280, 720)
+    assert (hd.width, hd.height) == (1280, 720)
+    assert hd.fx == pytest.approx(2 * Camera.default().fx) and hd.fx == hd.fy  # same field of view, square pixels
+    assert (hd.cx, hd.cy) == (639.5, 359.5)
+    assert "no camera calibration for 1280x720 frames" in caplog.text
+
+
+@pytest.fixture
+def user_folder(tiny_artifacts, tmp_path):
+    """A copy of the tiny artifacts that a user may write into."""
+    folder = tmp_path / "art"
+    shutil.copytree(tiny_artifacts, folder)
+    return folder
+
+
+def test_track_works_straight_after_calibrate_colors_and_a_build_keeps_the_calibration(
+        user_folder, tiny_config, tmp_path):
+    from colorglove.apps.build import build_all
+    from colorglove.pipeline.stages import calibrate_colors
+    from colorglove.runtime.track_loop import track_source
+    from colorglove.runtime.tracker import Tracker
+
+    clip = user_folder / "training" / "medley-cluttered"
+    synthetic = art.read_content_hash(user_folder / "colors.h5")
+    out = calibrate_colors.run(tiny_config, user_folder, [clip], n_train=4, n_test=2, user=True)
+    assert out == user_folder / USER_COLORS_FILENAME
+    assert art.read_content_hash(user_folder / "colors.h5") == synthetic  # the build's table is untouched
+    with art.open_artifact(out, "colorglove.colors") as a:
+        assert a.attrs["calibration"] == "user" and "colorglove" in a.attrs["glove"]
+        user_hash = a.attrs["content_hash"]
+    tracker = Tracker.from_artifacts(user_folder)  # priors.h5 and letters.h5 are not stale
+    assert tracker.colors_source == "user"
+    summary = track_source(str(clip / "video.avi"), user_folder, tmp_path / "t.jsonl", max_frames=10,
+                           pipelined=False)
+    assert "10 frames" in summary and "hand found in 0" not in summary
+    build_all(tiny_config, user_folder)
+    assert art.read_content_hash(user_folder / USER_COLORS_FILENAME) == user_hash
+    assert Tracker.from_artifacts(user_folder).colors_source == "user"
+
+
+def test_the_tracker_refuses_a_database_built_for_another_glove(user_folder):
+    import h5py
+
+    from colorglove.runtime.glove_design import GloveId, GloveMismatchError
+    from colorglove.runtime.tracker import Tracker
+
+    with h5py.File(user_folder / "glove.h5", "a") as f:  # not in the content hash: nothing goes stale
+        f.attrs["glove"] = GloveId("colorglove", 0, "a" * 64).to_json()
+    with pytest.raises(GloveMismatchError, match=r"was built for glove colorglove v0 \(design aaaaaaaaaaaa\)"):
+        Tracker.from_artifacts(user_folder)
+
+
+def test_a_1280x720_clip_tracks_as_well_as_the_same_motion_at_640x480(tiny_artifacts, tiny_config, tiny_overrides,
+                                                                     tmp_path):
+    """The same poses (camera frame, mm) rendered at both sizes with the same field of view: the HD clip,
+    tracked with the default webcam scaled to 1280x720, is as accurate, depth included."""
+    from colorglove.pipeline.bench.evaluate import evaluate_clip
+    from colorglove.pipeline.stages import synth
+    from colorglove.runtime.config import resolve
+    from colorglove.runtime.tracker import Tracker
+    from colorglove.runtime.video import open_source
+
+    vga = synth.run(tiny_config, tiny_artifacts, tmp_path / "vga", motion="medley", background="plain")
+    poses = np.array([r["pose"] for r in synth.read_truth(vga)])
+    np.save(tmp_path / "medley.npy", poses)
+    hd_cfg = resolve("small", [*tiny_overrides, "synth.width=1280", "synth.height=720"])
+    hd = synth.run(hd_cfg, tiny_artifacts, tmp_path / "hd", poses_file=tmp_path / "medley.npy", background="plain")
+    assert np.allclose([r["pose"] for r in synth.read_truth(hd)], poses)
+    _, _, frame = next(iter(open_source(str(hd / "video.avi"))))
+    assert frame.shape == (720, 1280, 3)
+    m_vga = evaluate_clip(tiny_artifacts, vga, variants=("ik_smooth",))["ik_smooth"]
+    m_hd = evaluate_clip(tiny_artifacts, hd, variants=("ik_smooth",))["ik_smooth"]
+    assert m_hd["found_rate"] >= m_vga["found_rate"] - 0.05
+    assert m_hd["mpjpe_mm"] <= m_vga["mpjpe_mm"] * 1.15 + 1.0, (m_hd, m_vga)
+    assert m_hd["wrist_mm"] <= m_vga["wrist_mm"] * 1.25 + 5.0, (m_hd, m_vga)  # depth: the right focal length
+    r = Tracker.from_artifacts(tiny_artifacts).process(frame)
+    assert r.found and np.all(r.keypoints_px.max(axis=0) <= (1280 * 1.2, 720 * 1.2))
+
