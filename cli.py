@@ -207,18 +207,32 @@ def train_codes_cmd(
 
 @command("calibrate-colors")
 def calibrate_colors_cmd(
-    sources: Annotated[list[Path], typer.Argument(help="synth clip folders (video.avi + labels/) or folders with images/ and masks/")],
+    sources: Annotated[list[Path] | None, typer.Argument(help="synth clip folders (video.avi + labels/) or folders with images/ and masks/")] = None,
     n_train: Annotated[int, typer.Option(help="labelled frames to train on (the paper used 8)")] = 8,
     n_test: Annotated[int, typer.Option(help="labelled frames held out to measure accuracy")] = 4,
+    video: Annotated[str | None, typer.Option("--video", help="instead of masks: a video file or camera index "
+                     "showing the gloved hand ~10 s, then (see --empty-seconds) the empty scene")] = None,
+    empty_seconds: Annotated[float, typer.Option(help="--video: length of the empty scene at its end, s (0: none)")] = 0.0,
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Fit the glove's colour mixtures in the Chong space and bake them into a lookup table.
 
     Writes ARTIFACTS/colors_user.h5, your calibration: `track` prefers it to the build's synthetic
-    colors.h5, and `build-database` never overwrites it (delete it to go back to the synthetic one)."""
+    colors.h5, and `build-database` never overwrites it (delete it to go back to the synthetic one).
+
+    With --video, no masks: glove pixels are found against the background, clustered in the Chong
+    colour space, matched to the ten colours, and refined by tracking (needs the database in
+    ARTIFACTS); also writes ARTIFACTS/colors_user_review.png."""
     from colorglove.pipeline.stages import calibrate_colors
 
+    if video is not None:
+        from colorglove.pipeline.stages import calibrate_video
+
+        typer.echo(calibrate_video.run(_cfg(config, set_), artifacts, video, empty_seconds=empty_seconds))
+        return
+    if not sources:
+        raise ColorgloveError("give label folders (SOURCES) or --video CLIP")
     typer.echo(calibrate_colors.run(_cfg(config, set_), artifacts, sources, n_train=n_train, n_test=n_test,
                                     overwrite=overwrite, user=True))
 

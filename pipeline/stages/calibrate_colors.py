@@ -146,7 +146,12 @@ class ColorModels:
         return np.argmax(self.score(chong), axis=1).astype(np.uint8).reshape(image_bgr.shape[:2])
 
 
-def _check_pairs(images_bgr: Sequence[np.ndarray], label_masks: Sequence[np.ndarray]) -> None:
+#: A mask value that trains nothing (pixels whose label is unknown: see calibrate_video).
+IGNORE_LABEL = 255
+
+
+def _check_pairs(images_bgr: Sequence[np.ndarray], label_masks: Sequence[np.ndarray], *,
+                 allow_ignore: bool = False) -> None:
     if len(images_bgr) != len(label_masks):
         raise CalibrationError(f"got {len(images_bgr)} images but {len(label_masks)} label masks")
     if len(images_bgr) == 0:
@@ -160,8 +165,9 @@ def _check_pairs(images_bgr: Sequence[np.ndarray], label_masks: Sequence[np.ndar
             raise CalibrationError(
                 f"mask {index}: expected {image.shape[:2]} uint8 labels, got shape {mask.shape} dtype {mask.dtype}"
             )
-        if int(mask.max()) > N_COLORS:
-            raise CalibrationError(f"mask {index}: labels must be 0..{N_COLORS}, found {int(mask.max())}")
+        top = int(mask[mask != IGNORE_LABEL].max(initial=0)) if allow_ignore else int(mask.max())
+        if top > N_COLORS:
+            raise CalibrationError(f"mask {index}: labels must be 0..{N_COLORS}, found {top}")
 
 
 def fit_color_models(
@@ -178,7 +184,8 @@ def fit_color_models(
     """Fit one Gaussian mixture per glove colour and one for the background.
 
     images_bgr: list of (H, W, 3) uint8 BGR camera frames (unfiltered).
-    label_masks: list of (H, W) uint8 labels, 0 background, 1..10 glove colours.
+    label_masks: list of (H, W) uint8 labels, 0 background, 1..10 glove colours
+        (``IGNORE_LABEL``: not trained on).
     n_components: components per glove colour.
     n_background_components: components of the background mixture.
     random_state: seeds pixel subsampling and EM initialisation.
@@ -189,7 +196,7 @@ def fit_color_models(
     Raises: ``CalibrationError`` if a class has fewer than
         ``MIN_PIXELS_PER_CLASS`` pixels left after erosion.
     """
-    _check_pairs(images_bgr, label_masks)
+    _check_pairs(images_bgr, label_masks, allow_ignore=True)
     rng = np.random.default_rng(random_state)
     kernel = np.ones((3, 3), dtype=np.uint8)
     per_class: list[list[np.ndarray]] = [[] for _ in range(N_LABELS)]

@@ -1,0 +1,50 @@
+"""colorglove.pipeline.stages.calibrate_video: colour calibration from a video without masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from colorglove.pipeline.stages.calibrate_video import (
+    MATCH_MAX,
+    VideoCalibrationError,
+    glove_pixels,
+    match_clusters,
+    palette_chong,
+    provisional_masks,
+)
+from colorglove.runtime.glove import PALETTE_RGB
+
+
+def test_clusters_match_the_glove_colours_under_an_unknown_illuminant():
+    """The ten colours seen through one Chong translation (a brightness and white-balance change), plus
+    clusters of skin-like clutter far from every colour: each colour finds its cluster, the clutter is
+    background."""
+    rng = np.random.default_rng(0)
+    palette = palette_chong(PALETTE_RGB[1:])
+    t = np.array([25.0, -15.0, 10.0])
+    order = rng.permutation(10)
+    centres = palette[order] + t + rng.normal(0, 2.0, (10, 3))
+    far = palette.mean(axis=0) + t + np.array([[0, 0, 4 * MATCH_MAX], [0, 4 * MATCH_MAX, 0]])
+    labels, found_t = match_clusters(np.concatenate([centres, far]), palette)
+    assert labels[:10].tolist() == (order + 1).tolist()
+    assert labels[10:].tolist() == [0, 0]
+    assert np.allclose(found_t, t, atol=3.0)
+
+
+def test_glove_pixels_differ_from_the_background_and_are_saturated():
+    bg = np.full((20, 20, 3), 120, np.uint8)
+    frame = bg.copy()
+    frame[5:12, 5:12] = (20, 50, 230)  # a saturated blue patch (BGR)
+    frame[14:18, 14:18] = (150, 160, 170)  # a grey object: moved, but not glove paint
+    fg = glove_pixels([frame], bg)[0]
+    assert fg[6:11, 6:11].all() and not fg[14:18, 14:18].any() and not fg[0:4, 0:4].any()
+
+
+def test_a_video_without_some_colour_says_which():
+    frame = np.zeros((40, 40, 3), np.uint8)
+    frame[:, :20] = PALETTE_RGB[1][::-1]  # red only
+    frame[:, 20:] = PALETTE_RGB[7][::-1]  # and blue
+    frame = np.clip(frame + np.random.default_rng(1).integers(-8, 9, frame.shape), 0, 255).astype(np.uint8)
+    with pytest.raises(VideoCalibrationError, match="no pixels of orange, yellow, .*were found"):
+        provisional_masks([frame] * 3, [np.ones((40, 40), bool)] * 3, PALETTE_RGB[1:], seed=0)
