@@ -187,14 +187,22 @@ class Tracker:
             warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
 
     @classmethod
-    def from_artifacts(cls, folder: Path | str, *, priors: Priors | None = None, **options) -> Tracker:
+    def from_artifacts(cls, folder: Path | str, *, priors: Priors | None = None, colors: str = "auto",
+                       **options) -> Tracker:
         """Load glove, database, codes, colour table, camera (default webcam if absent) and priors
-        (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``)."""
+        (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``).
+
+        colors: "auto" (the user's colors_user.h5 if present, else the build's colors.h5) or
+        "synthetic" (colors.h5: what the build's own stages, trained on synthetic clips, use)."""
         folder = Path(folder)
         glove = Glove.load(art.default_path(folder, "colorglove.glove"))
         database = Database.load(art.default_path(folder, "colorglove.database"))
         searcher = load_searcher(folder, database)
+        if colors not in ("auto", "synthetic"):
+            raise InputError(f"colors must be 'auto' or 'synthetic', got {colors!r}")
         colors_file, colors_source = color_table_file(folder)
+        if colors == "synthetic":
+            colors_file, colors_source = art.default_path(folder, "colorglove.colors"), "synthetic"
         with art.open_artifact(colors_file, "colorglove.colors") as a:
             table = ColorTable(a["table"])
         check_glove(folder, {"glove": art.default_path(folder, "colorglove.glove"),
