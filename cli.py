@@ -368,6 +368,7 @@ def track_cmd(
     smooth: Annotated[bool, typer.Option("--smooth/--no-smooth", help="temporal term in the IK")] = True,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
+    hand_length: Annotated[float | None, typer.Option("--hand-length", help="your hand, wrist crease to middle fingertip, mm (default: the database's 190 mm)")] = None,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
@@ -378,7 +379,7 @@ def track_cmd(
     from colorglove.runtime.track_loop import track_source
 
     summary = track_source(source, find_artifacts(artifacts), out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                           pipelined=pipelined)
+                           pipelined=pipelined, hand_length_mm=hand_length)
     typer.echo(summary)
 
 

@@ -28,7 +28,7 @@ from colorglove.runtime.database import Database, load_dts
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.glove import Glove
 from colorglove.runtime.glove_design import check_glove
-from colorglove.runtime.hand import forward_kinematics
+from colorglove.runtime.hand import Keypoint, forward_kinematics
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import solve_fast, warm_up
 from colorglove.runtime.live_setup import camera_for_size, color_table_file
@@ -183,6 +183,9 @@ class Tracker:
         self._skeleton = glove.skeleton
         #: which colour table is in use: "user" (colors_user.h5), "synthetic" (colors.h5) or "given"
         self.colors_source = "given"
+        #: the user's hand length over the database's (``set_hand_length``)
+        self.hand_scale = 1.0
+        self._glove_canonical = glove
         if ik:
             warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
 
@@ -222,6 +225,26 @@ class Tracker:
                       priors=priors, **options)
         tracker.colors_source = colors_source
         return tracker
+
+    def set_hand_length(self, length_mm: float | None) -> None:
+        """Track a hand ``length_mm`` long (wrist crease to middle fingertip; None: the database's).
+
+        The database stays the canonical hand's: its tiny images are scale-free (crop-normalised),
+        so the search finds the same configurations; a hand s times as long at the same size in the
+        image is s times as far, so the carried poses' translations scale by s (depth and position
+        follow from the crop through ``Database.poses_for_query``), and IK fits the scaled mesh.
+        """
+        kp = self._glove_canonical.rest_keypoints
+        canonical = float(np.linalg.norm(kp[Keypoint.MIDDLE_TIP] - kp[Keypoint.WRIST]))
+        if length_mm is None:
+            scale = 1.0
+        elif not (np.isfinite(length_mm) and 100.0 <= length_mm <= 300.0):
+            raise InputError(f"hand length must be 100..300 mm (wrist crease to middle fingertip), got {length_mm!r}")
+        else:
+            scale = float(length_mm) / canonical
+        self.hand_scale = scale
+        self.glove = self._glove_canonical.scaled(scale) if scale != 1.0 else self._glove_canonical
+        self._skeleton = self.glove.skeleton
 
     def camera_for(self, width: int, height: int) -> Camera:
         """The camera of a width x height frame (``colorglove.runtime.live_setup.camera_for_size``)."""
@@ -274,6 +297,8 @@ class Tracker:
         timings["search"] = (t2 - t1) * 1e3
         camera = self.camera if prep.size is None else self.camera_for(*prep.size)
         carried = self.database.poses_for_query(idx, prep.crop, camera)
+        if self.hand_scale != 1.0:  # see set_hand_length
+            carried[:, 0:3] *= self.hand_scale
         pose_nn = blend_poses(carried, dist)
         t3 = time.perf_counter()
         timings["blend"] = (t3 - t2) * 1e3

@@ -124,3 +124,38 @@ def test_a_1280x720_clip_tracks_as_well_as_the_same_motion_at_640x480(tiny_artif
     r = Tracker.from_artifacts(tiny_artifacts).process(frame)
     assert r.found and np.all(r.keypoints_px.max(axis=0) <= (1280 * 1.2, 720 * 1.2))
 
+
+
+def test_a_hand_length_scales_the_tracked_hand_and_its_distance(tiny_artifacts):
+    """One measurement: the same image of a hand 10% longer is a hand 10% farther away, with 10% longer bones."""
+    from colorglove.runtime.errors import InputError
+    from colorglove.runtime.hand import Keypoint
+    from colorglove.runtime.tracker import Tracker
+    from colorglove.runtime.video import open_source
+
+    _, _, frame = next(iter(open_source(str(tiny_artifacts / "training" / "medley-plain" / "video.avi"))))
+    tracker = Tracker.from_artifacts(tiny_artifacts, ik=False)
+    base = tracker.process(frame)
+    tracker.set_hand_length(209.0)
+    kp = tracker.glove.rest_keypoints
+    assert np.linalg.norm(kp[Keypoint.MIDDLE_TIP] - kp[Keypoint.WRIST]) == pytest.approx(209.0)
+    tracker.reset()
+    big = tracker.process(frame)
+    assert np.allclose(big.pose_nn[:3], 1.1 * base.pose_nn[:3])
+    assert np.allclose(big.pose_nn[3:], base.pose_nn[3:])  # the same shape and orientation
+    assert np.allclose(big.keypoints_px, base.keypoints_px, atol=0.5)  # and the same picture
+    with pytest.raises(InputError, match="hand length must be 100..300 mm"):
+        tracker.set_hand_length(19.0)
+    tracker.set_hand_length(None)
+    assert tracker.hand_scale == 1.0
+
+
+def test_glove_scaled_keeps_the_patches():
+    from colorglove.runtime.glove import Glove
+
+    g = Glove(rest_vertices=np.ones((3, 3), np.float32), faces=np.array([[0, 1, 2]], np.int32),
+              weights=np.ones((3, 16), np.float32) / 16, face_patch=np.zeros(1, np.int16),
+              patch_color=np.array([1, 1], np.uint8), rest_keypoints=np.ones((21, 3)), joint_axes=np.zeros((5, 4, 3)))
+    s = g.scaled(0.9)
+    assert np.allclose(s.rest_vertices, 0.9) and np.allclose(s.rest_keypoints, 0.9)
+    assert s.face_patch is g.face_patch and s.patch_color is g.patch_color

@@ -43,6 +43,32 @@ def replay(tiny_config, tiny_artifacts, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def replay_between(tiny_config, tiny_artifacts, tmp_path_factory):
+    """Like ``replay``, but each hand's fingers halfway between two database configurations, so that
+    no database entry is the exact answer (on exact labels the search then finds the replayed
+    entry itself and the blend is already right to half a pixel: nothing for IK to improve)."""
+    from colorglove.pipeline.rendering.camera_effects import read_video
+    from colorglove.pipeline.stages import synth
+    from colorglove.pipeline.stages.calibrate_colors import read_label_png
+
+    with art.open_artifact(art.default_path(tiny_artifacts, "colorglove.database_poses"),
+                           "colorglove.database_poses") as a:
+        poses = a["poses"]
+    forearm_z = np.array([(rotvec_to_matrix(q[3:6]) @ np.array([0.0, -1.0, 0.0]))[2] for q in poses])
+    chosen = np.flatnonzero(forearm_z > 0.3)[::11][:N_POSES]
+    other = np.random.default_rng(5).choice(len(poses), len(chosen), replace=False)
+    between = poses[chosen].copy()
+    between[:, 6:] = 0.5 * (poses[chosen, 6:] + poses[other, 6:])
+    folder = tmp_path_factory.mktemp("tracker-between")
+    np.save(folder / "between.npy", np.repeat(between, 2, axis=0))
+    clip = synth.run(tiny_config, tiny_artifacts, folder / "clip", poses_file=folder / "between.npy")
+    frames = read_video(clip / "video.avi")[1::2]
+    truth = synth.read_truth(clip)[1::2]
+    labels = [read_label_png(clip / "labels" / f"{i:06d}.png") for i in range(1, 2 * len(chosen), 2)]
+    return frames, truth, labels
+
+
+@pytest.fixture(scope="module")
 def tracker(tiny_artifacts):
     from colorglove.runtime.tracker import Tracker
 
@@ -112,13 +138,13 @@ def _track_all(tiny_artifacts, inputs, *, ik: bool, exact: bool):
     return np.array(out)  # (n, 2)
 
 
-def test_ik_beats_the_blended_neighbours_on_exact_labels(tiny_artifacts, replay):
+def test_ik_beats_the_blended_neighbours_on_exact_labels(tiny_artifacts, replay_between):
     # The synth's exact label masks stand in for a perfect colour classifier, so this isolates
     # search, blend and IK.  Measured (tiny fixture, anchored database, nearest-distance blend
     # kernel): 2-D 3.6 px -> 3.4 px, 3-D 20.8 mm -> 15.7 mm.  (With the paper's mean-distance
     # kernel the blend alone was at 17.1 px and IK's gain looked far larger.)
-    nn = _track_all(tiny_artifacts, replay, ik=False, exact=True)
-    ik = _track_all(tiny_artifacts, replay, ik=True, exact=True)
+    nn = _track_all(tiny_artifacts, replay_between, ik=False, exact=True)
+    ik = _track_all(tiny_artifacts, replay_between, ik=True, exact=True)
     print(f"exact labels: 2-D px NN {nn[:, 0].mean():.1f} IK {ik[:, 0].mean():.1f}; "
           f"3-D mm NN {nn[:, 1].mean():.1f} IK {ik[:, 1].mean():.1f}")
     assert ik[:, 0].mean() < nn[:, 0].mean()
