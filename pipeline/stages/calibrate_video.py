@@ -11,10 +11,9 @@ scene for the last few seconds (``empty_seconds``).  Then:
 2. **Clusters.**  The foreground pixels are clustered in the Chong colour space (k-means,
    ``N_CLUSTERS``), where a change of illuminant brightness or colour is close to a translation.
 3. **Matching.**  The clusters are matched to the glove's ten colours: one translation ``t``
-   (the scene's illuminant relative to the palette's sRGB) and a one-to-one assignment of
-   colours to clusters are alternated (Hungarian assignment, then ``t`` = mean offset of the
-   matched pairs); every other cluster joins the colour it is then nearest to, or the
-   background if it is farther than ``MATCH_MAX``.  A colour no cluster matches is an error
+   (the scene's illuminant relative to the palette's sRGB) is the one under which the most
+   colours find a cluster (``match_clusters``); each cluster joins the colour it is then
+   nearest to, or the background when it is farther than ``MATCH_MAX`` from every colour.  A colour no cluster matches is an error
    naming it.
 4. **Provisional table.**  The matched pixels are label masks; ``fit_color_models`` and
    ``bake_table`` (the same as for painted masks) make the table.
@@ -57,7 +56,7 @@ N_CLUSTERS = 24
 #: Chong pixels clustered (subsampled, seeded).
 MAX_CLUSTER_PIXELS = 60_000
 #: Largest Chong distance from a cluster to its colour (after the illuminant translation).
-MATCH_MAX = 60.0
+MATCH_MAX = 10.0
 #: Frames whose pixels train the table (spread evenly over the hand frames).
 N_TRAIN_FRAMES = 12
 #: A tracked frame is good enough to refine on with this many correspondences ...
@@ -101,22 +100,35 @@ def palette_chong(palette_rgb: np.ndarray) -> np.ndarray:
     return bgr_to_chong(bgr)[0].astype(np.float64)
 
 
-def match_clusters(centres: np.ndarray, palette: np.ndarray, *, iterations: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Label every cluster centre (K, 3) with a glove colour 1..10 or 0 (background).
 
-    palette: (10, 3) Chong coordinates of the colours.  Returns (labels (K,) uint8, translation (3,)).
+    palette: (10, 3) Chong coordinates of the colours.  The illuminant is one unknown translation
+    ``t`` in Chong space: every (cluster, colour) pair proposes one, the proposal under which the
+    most colours have a cluster within ``MATCH_MAX`` wins (ties: the smaller total distance), and
+    ``t`` is then the mean offset of those matches.  Each cluster takes its nearest colour under
+    ``t``, or the background if none is within ``MATCH_MAX``.
+    Returns (labels (K,) uint8, translation (3,)).
     """
-    from scipy.optimize import linear_sum_assignment
-
-    t = np.median(centres, axis=0) - np.median(palette, axis=0)
-    for _ in range(iterations):
+    best = (-1, 0.0, np.zeros(3))
+    for k in range(len(centres)):
+        for j in range(len(palette)):
+            t = centres[k] - palette[j]
+            d = np.linalg.norm(centres[:, None, :] - (palette[None, :, :] + t), axis=2).min(axis=0)  # (10,)
+            inliers = d <= MATCH_MAX
+            score = (int(inliers.sum()), -float(d[inliers].sum()))
+            if score > best[:2]:
+                best = (*score, t)
+    t = best[2]
+    for _ in range(3):  # refine: mean offset of each matched colour's nearest cluster
         cost = np.linalg.norm(centres[:, None, :] - (palette[None, :, :] + t), axis=2)  # (K, 10)
-        rows, cols = linear_sum_assignment(cost)
-        t = np.mean(centres[rows] - palette[cols], axis=0)
+        nearest = np.argmin(cost, axis=0)
+        ok = cost[nearest, np.arange(len(palette))] <= MATCH_MAX
+        if ok.any():
+            t = np.mean(centres[nearest[ok]] - palette[ok], axis=0)
     cost = np.linalg.norm(centres[:, None, :] - (palette[None, :, :] + t), axis=2)
     labels = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
     labels[cost.min(axis=1) > MATCH_MAX] = 0
-    labels[rows] = (cols + 1).astype(np.uint8)  # the one-to-one matches stand even when far
     return labels, t
 
 
