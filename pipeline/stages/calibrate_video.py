@@ -12,7 +12,8 @@ scene for the last few seconds (``empty_seconds``).  Then:
    ``N_CLUSTERS``), where a change of illuminant brightness or colour is close to a translation.
 3. **Matching.**  The clusters are matched to the glove's ten colours: one translation ``t``
    (the scene's illuminant relative to the palette's sRGB) is the one under which the most
-   colours find a cluster (``match_clusters``); each cluster joins the colour it is then
+   colours find a cluster (``match_clusters``); each colour then takes a cluster of its own
+   (Hungarian assignment, up to ``ONE_TO_ONE_MAX``), every other cluster joins the colour it is
    nearest to, or the background when it is farther than ``MATCH_MAX`` from every colour.  A colour no cluster matches is an error
    naming it.
 4. **Provisional table.**  The matched pixels are label masks; ``fit_color_models`` and
@@ -57,6 +58,8 @@ N_CLUSTERS = 24
 MAX_CLUSTER_PIXELS = 60_000
 #: Largest Chong distance from a cluster to its colour (after the illuminant translation).
 MATCH_MAX = 10.0
+#: Largest Chong distance of a one-to-one (colour, cluster) match (see ``match_clusters``).
+ONE_TO_ONE_MAX = 15.0
 #: Frames whose pixels train the table (spread evenly over the hand frames).
 N_TRAIN_FRAMES = 12
 #: A tracked frame is good enough to refine on with this many correspondences ...
@@ -110,6 +113,8 @@ def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray
     ``t``, or the background if none is within ``MATCH_MAX``.
     Returns (labels (K,) uint8, translation (3,)).
     """
+    from scipy.optimize import linear_sum_assignment
+
     best = (-1, 0.0, np.zeros(3))
     for k in range(len(centres)):
         for j in range(len(palette)):
@@ -129,6 +134,12 @@ def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray
     cost = np.linalg.norm(centres[:, None, :] - (palette[None, :, :] + t), axis=2)
     labels = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
     labels[cost.min(axis=1) > MATCH_MAX] = 0
+    # Each colour then takes a cluster of its own (Hungarian), up to ONE_TO_ONE_MAX away: a camera's
+    # colour response is not quite a translation (measured under a warm white balance: lime lands
+    # 9.5 from its place, nearer yellow's cluster than its own, so nearest-colour alone lost it).
+    rows, cols = linear_sum_assignment(cost)
+    close = cost[rows, cols] <= ONE_TO_ONE_MAX
+    labels[rows[close]] = (cols[close] + 1).astype(np.uint8)
     return labels, t
 
 

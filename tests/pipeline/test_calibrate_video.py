@@ -44,7 +44,7 @@ def test_glove_pixels_differ_from_the_background_and_are_saturated():
 def test_a_video_without_some_colour_says_which():
     frame = np.zeros((40, 40, 3), np.uint8)
     frame[:, :20] = PALETTE_RGB[1][::-1]  # red only
-    frame[:, 20:] = PALETTE_RGB[7][::-1]  # and blue
+    frame[:, 20:] = PALETTE_RGB[6][::-1]  # and cyan
     frame = np.clip(frame + np.random.default_rng(1).integers(-8, 9, frame.shape), 0, 255).astype(np.uint8)
-    with pytest.raises(VideoCalibrationError, match="no pixels of orange, yellow, .*were found"):
+    with pytest.raises(VideoCalibrationError, match="no pixels of .*yellow.*violet.*were found"):
         provisional_masks([frame] * 3, [np.ones((40, 40), bool)] * 3, PALETTE_RGB[1:], seed=0)
