@@ -378,9 +378,10 @@ def track_cmd(
     from colorglove.runtime.live_setup import find_artifacts
     from colorglove.runtime.track_loop import track_source
 
-    summary = track_source(source, find_artifacts(artifacts), out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
+    folder = find_artifacts(artifacts)
+    summary = track_source(source, folder, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
                            pipelined=pipelined, hand_length_mm=hand_length)
-    typer.echo(summary)
+    typer.echo(summary + (f"; database {folder}" if artifacts is None else ""))
 
 
 @command("glove-guide")

@@ -52,8 +52,8 @@ def find_artifacts(folder: Path | str | None) -> Path:
         return Path(folder)
     for candidate in DEFAULT_FOLDERS:
         if has_database(candidate):
-            if candidate != DEFAULT_FOLDERS[0]:
-                log.info("using the small database in %s (the full one in %s is not built)", candidate,
+            if candidate != DEFAULT_FOLDERS[0]:  # the CLI's summary names the folder too
+                log.debug("using the small database in %s (the full one in %s is not built)", candidate,
                          DEFAULT_FOLDERS[0])
             return candidate
     raise NoDatabaseError(

@@ -74,11 +74,11 @@ def track_source(
                 with closing(results):
                     for index, t, result, *rest in results:
                         emit(index, t, rest[0] if rest else None, result, pt.tracker)
-                summary_extra = f"; {pt.stats.summary()}"
+                summary_extra = f"; colour table: {pt.tracker.colors_source} calibration; {pt.stats.summary()}"
         else:
             tracker = Tracker.from_artifacts(artifacts, ik=ik, smooth=smooth)
             tracker.set_hand_length(hand_length_mm)
-            log.info("colour table: %s calibration", tracker.colors_source)
+            summary_extra = f"; colour table: {tracker.colors_source} calibration"
             for index, t, frame in open_source(source):  # any frame size: never resized (Tracker.camera_for)
                 emit(index, t, frame, tracker.process(frame), tracker)
                 if max_frames is not None and n >= max_frames:

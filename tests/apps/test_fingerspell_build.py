@@ -121,9 +121,11 @@ def _glove_skeleton(folder):
 
 
 #: Letters the tiny database (40 shapes x 12 orientations, 64-bit codes) tracks half-way to a
-#: neighbour: M comes out between M and N (5 of 9 frames N).  The full database's figure for it
-#: is in the benchmark report.
-TINY_DATABASE_MISSES = {"M"}
+#: neighbour.  With glove v1 (configs/glove_v1.json, transferred to the tiny 1,500-face mesh):
+#: W comes out as U (9 of 10 frames); M, which came out between M and N with the random glove the
+#: tiny preset used to design for itself, is now right.  The full database's figures are in the
+#: benchmark report.
+TINY_DATABASE_MISSES = {"W"}
 
 
 def test_each_canonical_letter_rendered_and_tracked_is_recognized_as_itself(tmp_path, tiny_artifacts, tiny_config):

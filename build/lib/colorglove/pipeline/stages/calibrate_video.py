@@ -1,0 +1,340 @@
+"""Colour calibration from a short video, no masks: `colorglove calibrate-colors --video CLIP`.
+
+The user shows the gloved hand for about ten seconds, moving it, and (optionally) the empty
+scene for the last few seconds (``empty_seconds``).  Then:
+
+1. **Glove pixels.**  The background is the per-pixel median of the empty frames (or, with
+   none, of every frame: a moving hand leaves each pixel most of the time).  A pixel of a hand
+   frame is foreground when it differs from the background by more than ``FG_THRESHOLD`` code
+   values in some channel after the tracker's bilateral filter, and saturated (glove paint is;
+   skin and shadows mostly are not: ``MIN_SATURATION``).
+2. **Clusters.**  The foreground pixels are clustered in the Chong colour space (k-means,
+   ``N_CLUSTERS``), where a change of illuminant brightness or colour is close to a translation.
+3. **Matching.**  The clusters are matched to the glove's ten colours: one translation ``t``
+   (the scene's illuminant relative to the palette's sRGB) is the one under which the most
+   colours find a cluster (``match_clusters``); each colour then takes a cluster of its own
+   (Hungarian assignment, up to ``ONE_TO_ONE_MAX``), every other cluster joins the colour it is
+   nearest to, or the background when it is farther than ``MATCH_MAX`` from every colour.  A colour no cluster matches is an error
+   naming it.
+4. **Provisional table.**  The matched pixels are label masks; ``fit_color_models`` and
+   ``bake_table`` (the same as for painted masks) make the table.
+5. **Refinement by the tracker** (with an artifacts folder holding a database): track the
+   hand frames with the provisional table; on frames where the fit is good (found, at least
+   ``REFINE_MIN_CORRESPONDENCES`` patch correspondences, reprojection under
+   ``REFINE_MAX_REPROJ_PX``), render the tracked pose's exact labels, keep the pixels where
+   rendering and provisional classification agree (the tracked pose is a few pixels off at
+   the seams), and retrain on those frames.
+
+Writes colors_user.h5 (``calibration`` = "user", ``method`` = "video") and a review sheet PNG:
+frames with their labels, pixel counts per colour, and which colours the refinement found
+confused.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from colorglove.pipeline.stages.calibrate_colors import IGNORE_LABEL
+from colorglove.runtime.colorspace import bgr_to_chong
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.normalize import N_COLORS, N_LABELS, bilateral
+
+log = logging.getLogger("colorglove")
+
+#: Foreground: largest per-channel difference from the background, 8-bit code values.
+FG_THRESHOLD = 40
+#: Foreground pixels must be this saturated (OpenCV HSV S, 0..255): glove paint is, skin is not.
+MIN_SATURATION = 90
+#: Pixels around the foreground left out of the background's training pixels.
+RING_PX = 6
+#: k-means clusters of the foreground's Chong coordinates.
+N_CLUSTERS = 24
+#: Chong pixels clustered (subsampled, seeded).
+MAX_CLUSTER_PIXELS = 60_000
+#: Largest Chong distance from a cluster to its colour (after the illuminant translation).
+MATCH_MAX = 10.0
+#: Largest Chong distance of a one-to-one (colour, cluster) match (see ``match_clusters``).
+ONE_TO_ONE_MAX = 15.0
+#: Frames whose pixels train the table (spread evenly over the hand frames).
+N_TRAIN_FRAMES = 12
+#: A tracked frame is good enough to refine on with this many correspondences ...
+REFINE_MIN_CORRESPONDENCES = 8
+#: ... and a reprojection error under this, px.
+REFINE_MAX_REPROJ_PX = 5.0
+
+
+class VideoCalibrationError(InputError):
+    """The video does not show what the calibration needs (the message says what is missing)."""
+
+
+def _read(source: str, max_frames: int) -> tuple[list[np.ndarray], float]:
+    from colorglove.runtime.video import open_source
+
+    frames, ts = [], []
+    for i, t, frame in open_source(source):
+        frames.append(frame)
+        ts.append(t)
+        if i + 1 >= max_frames:
+            break
+    fps = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else 30.0
+    return frames, fps
+
+
+def glove_pixels(frames: list[np.ndarray], background: np.ndarray) -> list[np.ndarray]:
+    """(H, W) bool foreground-and-saturated mask of each (bilateral-filtered) frame."""
+    kernel = np.ones((3, 3), np.uint8)
+    out = []
+    for f in frames:
+        diff = np.abs(f.astype(np.int16) - background.astype(np.int16)).max(axis=2)
+        sat = cv2.cvtColor(f, cv2.COLOR_BGR2HSV)[..., 1]
+        m = ((diff > FG_THRESHOLD) & (sat >= MIN_SATURATION)).astype(np.uint8)
+        out.append(cv2.morphologyEx(m, cv2.MORPH_OPEN, kernel).astype(bool))
+    return out
+
+
+def palette_chong(palette_rgb: np.ndarray) -> np.ndarray:
+    """(10, 3) Chong coordinates of the glove's sRGB colours (rows = labels 1..10)."""
+    bgr = np.ascontiguousarray(np.asarray(palette_rgb, dtype=np.uint8)[None, :, ::-1])
+    return bgr_to_chong(bgr)[0].astype(np.float64)
+
+
+def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Label every cluster centre (K, 3) with a glove colour 1..10 or 0 (background).
+
+    palette: (10, 3) Chong coordinates of the colours.  The illuminant is one unknown translation
+    ``t`` in Chong space: every (cluster, colour) pair proposes one, the proposal under which the
+    most colours have a cluster within ``MATCH_MAX`` wins (ties: the smaller total distance), and
+    ``t`` is then the mean offset of those matches.  Each cluster takes its nearest colour under
+    ``t``, or the background if none is within ``MATCH_MAX``.
+    Returns (labels (K,) uint8, translation (3,)).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    best = (-1, 0.0, np.zeros(3))
+    for k in range(len(centres)):
+        for j in range(len(palette)):
+            t = centres[k] - palette[j]
+            d = np.linalg.norm(centres[:, None, :] - (palette[None, :, :] + t), axis=2).min(axis=0)  # (10,)
+            inliers = d <= MATCH_MAX
+            score = (int(inliers.sum()), -float(d[inliers].sum()))
+            if score > best[:2]:
+                best = (*score, t)
+    t = best[2]
+    for _ in range(3):  # refine: mean offset of each matched colour's nearest cluster
+        cost = np.linalg.norm(centres[:, None, :] - (palette[None, :, :] + t), axis=2)  # (K, 10)
+        nearest = np.argmin(cost, axis=0)
+        ok = cost[nearest, np.arange(len(palette))] <= MATCH_MAX
+        if ok.any():
+            t = np.mean(centres[nearest[ok]] - palette[ok], axis=0)
+    cost = np.linalg.norm(centres[:, None, :] - (palette[None, :, :] + t), axis=2)
+    labels = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
+    labels[cost.min(axis=1) > MATCH_MAX] = 0
+    # Each colour then takes a cluster of its own (Hungarian), up to ONE_TO_ONE_MAX away: a camera's
+    # colour response is not quite a translation (measured under a warm white balance: lime lands
+    # 9.5 from its place, nearer yellow's cluster than its own, so nearest-colour alone lost it).
+    rows, cols = linear_sum_assignment(cost)
+    close = cost[rows, cols] <= ONE_TO_ONE_MAX
+    labels[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    return labels, t
+
+
+def provisional_masks(filtered: list[np.ndarray], fg: list[np.ndarray], palette_rgb: np.ndarray, seed: int) -> tuple[
+        list[np.ndarray], dict]:
+    """Cluster the foreground in Chong space, match to the colours: (label masks, info)."""
+    from sklearn.cluster import KMeans
+
+    rng = np.random.default_rng(seed)
+    chong = [bgr_to_chong(f) for f in filtered]
+    pool = np.concatenate([c[m] for c, m in zip(chong, fg, strict=True)])
+    if len(pool) < 50 * N_COLORS:
+        raise VideoCalibrationError(f"only {len(pool)} glove-like pixels in the video: is the gloved hand in view, "
+                                    "and does the empty part of the video (if any) come last?")
+    sample = pool[rng.choice(len(pool), min(MAX_CLUSTER_PIXELS, len(pool)), replace=False)]
+    km = KMeans(n_clusters=N_CLUSTERS, n_init=3, random_state=seed).fit(sample.astype(np.float64))
+    labels, t = match_clusters(km.cluster_centers_, palette_chong(palette_rgb))
+    masks = []
+    counts = np.zeros(N_LABELS, np.int64)
+    for c, m in zip(chong, fg, strict=True):
+        mask = np.zeros(m.shape, np.uint8)
+        if m.any():
+            mask[m] = labels[km.predict(c[m].astype(np.float64))]
+        # unmatched foreground (skin, shadows) and a ring around the foreground (glove in shadow, the
+        # filter's blur) are not trained as background: they may be glove
+        near = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=RING_PX).astype(bool)
+        mask[(near & ~m) | (m & (mask == 0))] = IGNORE_LABEL
+        masks.append(mask)
+        counts += np.bincount(mask[mask != IGNORE_LABEL].ravel(), minlength=256)[:N_LABELS]
+    missing = [c for c in range(1, N_COLORS + 1) if counts[c] < 50]
+    if missing:
+        from colorglove.runtime.glove import GloveColor
+
+        names = ", ".join(GloveColor(c).name.lower() for c in missing)
+        raise VideoCalibrationError(f"no pixels of {names} were found: show every side of the glove in the video")
+    return masks, {"translation": t.tolist(), "cluster_labels": labels.tolist(), "pixels": counts.tolist()}
+
+
+def _fit(images, masks, seed):
+    """Table from (filtered) images and masks (``IGNORE_LABEL``: pixels of unknown label)."""
+    from colorglove.pipeline.stages.calibrate_colors import bake_table, fit_color_models
+
+    models = fit_color_models(images, masks, random_state=seed, filter=False)
+    return bake_table(models), models
+
+
+def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, max_seconds: float = 20.0,
+        refine: bool = True, review: Path | str | None = None, overwrite: bool = False) -> Path:
+    """Calibrate the glove's colours from a video (see the module doc); writes ARTIFACTS/colors_user.h5."""
+    from colorglove.runtime import artifacts as art
+    from colorglove.runtime.config import seed_for
+    from colorglove.runtime.glove import PALETTE_RGB
+    from colorglove.runtime.glove_design import design_id, glove_of_path
+    from colorglove.runtime.live_setup import USER_COLORS_FILENAME
+
+    artifacts = Path(artifacts)
+    out = artifacts / USER_COLORS_FILENAME
+    seed = seed_for(cfg, "calibrate-colors-video")
+    frames, fps = _read(str(source), int(max_seconds * 30))
+    n_empty = int(round(empty_seconds * fps))
+    if n_empty >= len(frames) - 4:
+        raise VideoCalibrationError(f"the video has {len(frames)} frames, too few for {empty_seconds} s of empty scene")
+    filtered = [bilateral(f) for f in frames]
+    hand = filtered[: len(filtered) - n_empty] if n_empty else filtered
+    empty = filtered[len(filtered) - n_empty:] if n_empty else filtered
+    background = np.median(np.stack(empty[:: max(1, len(empty) // 40)]), axis=0).astype(np.uint8)
+    pick = np.unique(np.linspace(0, len(hand) - 1, min(N_TRAIN_FRAMES, len(hand))).round().astype(int))
+    train = [hand[i] for i in pick]
+    fg = glove_pixels(train, background)
+    masks, info = provisional_masks(train, fg, PALETTE_RGB[1:], seed)
+    if n_empty:  # the empty scene is all background
+        for i in np.unique(np.linspace(0, n_empty - 1, min(3, n_empty)).round().astype(int)):
+            train.append(empty[i])
+            masks.append(np.zeros(empty[i].shape[:2], np.uint8))
+    table, _ = _fit(train, masks, seed)
+    log.info("video calibration: provisional table from %d frames (%s glove pixels)", len(pick),
+             f"{sum(info['pixels'][1:]):,}")
+    refined = {"frames": 0}
+    if refine and (artifacts / "database.h5").is_file():
+        table, refined = _refine(artifacts, frames[: len(frames) - n_empty] if n_empty else frames, table, seed,
+                                 background_frames=[empty[i] for i in range(0, len(empty), max(1, len(empty) // 3))]
+                                 if n_empty else [])
+    gid = glove_of_path(art.default_path(artifacts, "colorglove.glove")) or design_id()
+    metrics = {"provisional_pixels": info["pixels"], "illuminant_translation": info["translation"],
+               "refined_frames": refined["frames"]}
+    p_out = art.write_artifact(
+        out, "colorglove.colors", config=cfg, depends=cfg.section("project"),
+        datasets={"table": table.table, "confusion": np.asarray(refined.get("confusion", np.zeros((11, 11))),
+                                                                  dtype=np.int64)},
+        attrs={"metrics": json.dumps(metrics), "calibration": "user", "method": "video",
+               "source": str(source), "glove": gid.to_json(), "n_train_frames": int(len(pick))},
+    )
+    review_sheet(review or artifacts / "colors_user_review.png", train[: len(pick)], table, info, refined)
+    return p_out
+
+
+def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, background_frames: list) -> tuple:
+    """Track with the provisional table, render the good frames' tracked labels, retrain (see module doc)."""
+    from colorglove.pipeline.rendering.gl import Lighting, ShadedRenderer
+    from colorglove.runtime.tracker import Tracker
+
+    tracker = Tracker.from_artifacts(artifacts)
+    tracker.table = table
+    glove = tracker.glove
+    good = []
+    for i, f in enumerate(frames):
+        r = tracker.process(f)
+        if r.found and r.n_correspondences >= REFINE_MIN_CORRESPONDENCES and r.reprojection_px < REFINE_MAX_REPROJ_PX:
+            good.append((i, r))
+    if len(good) < 3:
+        log.warning("video calibration: only %d well-tracked frames; keeping the provisional table", len(good))
+        return table, {"frames": len(good)}
+    pick = [good[int(k)] for k in np.unique(np.linspace(0, len(good) - 1, min(N_TRAIN_FRAMES, len(good))).round())]
+    h, w = frames[0].shape[:2]
+    cam = tracker.camera_for(w, h)
+    renderer = ShadedRenderer(w, h, cam.fx, cam.fy, cam.cx, cam.cy, glove.faces)
+    face_rgb = glove.palette_rgb[glove.face_color]
+    images, masks = [], []
+    confusion = np.zeros((N_LABELS, N_LABELS), np.int64)
+    kernel = np.ones((5, 5), np.uint8)
+    try:
+        for i, r in pick:
+            _, ids, _ = renderer.render(glove.skin(r.pose), face_rgb, Lighting())
+            rendered = np.where(ids >= 0, glove.face_color[np.maximum(ids, 0)], 0).astype(np.uint8)
+            seen = r.labels
+            confusion += np.bincount(rendered.ravel().astype(np.int64) * N_LABELS + seen.ravel(),
+                                     minlength=N_LABELS * N_LABELS).reshape(N_LABELS, N_LABELS)
+            mask = np.full(rendered.shape, IGNORE_LABEL, np.uint8)
+            agree = (rendered == seen) & (rendered > 0)
+            mask[agree] = rendered[agree]
+            # background: far from the rendered hand (the tracked pose is off by a few pixels)
+            far = cv2.dilate((rendered > 0).astype(np.uint8), kernel, iterations=3) == 0
+            mask[far & (seen == 0)] = 0
+            images.append(bilateral(frames[i]))
+            masks.append(mask)
+    finally:
+        renderer.close()
+    for b in background_frames:
+        images.append(b)
+        masks.append(np.zeros(b.shape[:2], np.uint8))
+    new_table, _ = _fit(images, masks, seed)
+    log.info("video calibration: refined on %d of %d well-tracked frames", len(pick), len(good))
+    return new_table, {"frames": len(pick), "confusion": confusion}
+
+
+def review_sheet(path: Path | str, frames: list[np.ndarray], table, info: dict, refined: dict) -> Path:
+    """Frames with their labels, pixel counts per colour, and the rendered-vs-seen confusion."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from colorglove.runtime.glove import PALETTE_RGB, GloveColor
+
+    names = [GloveColor(c).name.lower() for c in range(N_LABELS)]
+    show = frames[:: max(1, len(frames) // 4)][:4]
+    fig, axes = plt.subplots(2, 4, figsize=(16, 8))
+    for k, ax in enumerate(axes[0]):
+        ax.axis("off")
+        if k < len(show):
+            lab = table.classify(show[k])
+            rgb = PALETTE_RGB[lab].copy()
+            rgb[lab == 0] = (cv2.cvtColor(show[k], cv2.COLOR_BGR2RGB)[lab == 0] * 0.35).astype(np.uint8)
+            ax.imshow(np.concatenate([cv2.cvtColor(show[k], cv2.COLOR_BGR2RGB), rgb], axis=0))
+            ax.set_title(f"frame and its labels ({k + 1})")
+    counts = np.asarray(info["pixels"][1:])
+    ax = axes[1, 0]
+    ax.bar(range(1, N_COLORS + 1), counts, color=PALETTE_RGB[1:] / 255.0)
+    ax.set_xticks(range(1, N_COLORS + 1), names[1:], rotation=60, fontsize=8)
+    ax.set_title("provisional training pixels per colour")
+    ax = axes[1, 1]
+    conf = np.asarray(refined.get("confusion", np.zeros((N_LABELS, N_LABELS))), dtype=float)
+    if conf.sum():
+        rows = conf / np.maximum(conf.sum(axis=1, keepdims=True), 1)
+        ax.imshow(rows, cmap="viridis", vmin=0, vmax=1)
+        ax.set_xticks(range(N_LABELS), names, rotation=60, fontsize=7)
+        ax.set_yticks(range(N_LABELS), names, fontsize=7)
+        ax.set_xlabel("seen (provisional table)")
+        ax.set_ylabel("rendered from the tracked pose")
+        ax.set_title(f"confusion on {refined['frames']} refined frames")
+        worst = sorted(((rows[i, j], i, j) for i in range(1, N_LABELS) for j in range(1, N_LABELS) if i != j),
+                       reverse=True)[:4]
+        axes[1, 2].axis("off")
+        axes[1, 2].text(0, 0.9, "most confused (rendered -> seen):\n" + "\n".join(
+            f"{names[i]} -> {names[j]}: {v:.1%}" for v, i, j in worst), va="top", fontsize=10)
+    else:
+        ax.axis("off")
+        ax.text(0.5, 0.5, "not refined (no database or too few well-tracked frames)", ha="center")
+        axes[1, 2].axis("off")
+    axes[1, 3].axis("off")
+    fig.suptitle("colorglove colour calibration from video: review")
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp, dpi=70)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
