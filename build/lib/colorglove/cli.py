@@ -43,11 +43,6 @@ SetOpt = Annotated[
     typer.Option("--set", help="override one key, section.key=value (repeatable), e.g. poses.n_database=5000"),
 ]
 ArtifactsOpt = Annotated[Path, typer.Option("--artifacts", "-a", help="folder of the built artifacts")]
-LiveArtifactsOpt = Annotated[
-    Path | None,
-    typer.Option("--artifacts", "-a", help="folder of the built artifacts (default: artifacts/ if built, "
-                 "else artifacts/small/ from `make demo`)"),
-]
 OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="rebuild even when the output is current")]
 
 
@@ -112,17 +107,10 @@ def config_cmd(config: ConfigOpt = "default", set_: SetOpt = None) -> None:
 def design_glove_cmd(
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
-    write_design: Annotated[Path | None, typer.Option("--write-design", help="instead: generate the design "
-                            "from scratch (seeds, colours; glove.* config keys) and write it as JSON to this file")] = None,
 ) -> None:
-    """Build the hand mesh and realise the fixed glove (configs/glove_v1.json) on it: writes glove.h5
-    and glove_sheet.png.  With --write-design, regenerates the design itself (on the default preset
-    it reproduces glove_v1.json exactly) and writes only that file."""
+    """Build the hand mesh and design the glove: writes glove.h5 and glove_sheet.png (the reference sheet)."""
     from colorglove.pipeline.stages import design_glove
 
-    if write_design is not None:
-        typer.echo(design_glove.write_design(write_design, _cfg(config, set_)))
-        return
     typer.echo(design_glove.run(_cfg(config, set_), artifacts, overwrite=overwrite))
 
 
@@ -207,34 +195,17 @@ def train_codes_cmd(
 
 @command("calibrate-colors")
 def calibrate_colors_cmd(
-    sources: Annotated[list[Path] | None, typer.Argument(help="synth clip folders (video.avi + labels/) or folders with images/ and masks/")] = None,
+    sources: Annotated[list[Path], typer.Argument(help="synth clip folders (video.avi + labels/) or folders with images/ and masks/")],
     n_train: Annotated[int, typer.Option(help="labelled frames to train on (the paper used 8)")] = 8,
     n_test: Annotated[int, typer.Option(help="labelled frames held out to measure accuracy")] = 4,
-    video: Annotated[str | None, typer.Option("--video", help="instead of masks: a video file or camera index "
-                     "showing the gloved hand ~10 s, then (see --empty-seconds) the empty scene")] = None,
-    empty_seconds: Annotated[float, typer.Option(help="--video: length of the empty scene at its end, s (0: none)")] = 0.0,
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Fit the glove's colour mixtures in the Chong space and bake them into a lookup table.
-
-    Writes ARTIFACTS/colors_user.h5, your calibration: `track` prefers it to the build's synthetic
-    colors.h5, and `build-database` never overwrites it (delete it to go back to the synthetic one).
-
-    With --video, no masks: glove pixels are found against the background, clustered in the Chong
-    colour space, matched to the ten colours, and refined by tracking (needs the database in
-    ARTIFACTS); also writes ARTIFACTS/colors_user_review.png."""
+    """Fit the glove's colour mixtures in the Chong space and bake them into a lookup table; writes colors.h5."""
     from colorglove.pipeline.stages import calibrate_colors
 
-    if video is not None:
-        from colorglove.pipeline.stages import calibrate_video
-
-        typer.echo(calibrate_video.run(_cfg(config, set_), artifacts, video, empty_seconds=empty_seconds))
-        return
-    if not sources:
-        raise ColorgloveError("give label folders (SOURCES) or --video CLIP")
     typer.echo(calibrate_colors.run(_cfg(config, set_), artifacts, sources, n_train=n_train, n_test=n_test,
-                                    overwrite=overwrite, user=True))
+                                    overwrite=overwrite))
 
 
 @command("calibrate-camera")
@@ -281,7 +252,7 @@ def letter_library_cmd(
 @command("fingerspell")
 def fingerspell_cmd(
     source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
-    artifacts: LiveArtifactsOpt = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
     out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
 ) -> None:
@@ -289,9 +260,8 @@ def fingerspell_cmd(
 
     Reads the tracker's artifacts and letters.h5."""
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
-    from colorglove.runtime.live_setup import find_artifacts
 
-    text = fingerspell_source(source, find_artifacts(artifacts), out=out, max_frames=max_frames)
+    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames)
     typer.echo("")
     typer.echo(text)
 
@@ -363,39 +333,20 @@ def track_cmd(
     source: Annotated[str, typer.Argument(help="camera index (0), video file or folder of images")],
     out: Annotated[Path, typer.Option("--out", "-o", help="JSONL file of per-frame results")] = Path("track.jsonl"),
     overlay: Annotated[Path | None, typer.Option(help="also write an overlay video (.avi or .mp4)")] = None,
-    artifacts: LiveArtifactsOpt = None,
+    artifacts: ArtifactsOpt = Path("artifacts"),
     ik: Annotated[bool, typer.Option("--ik/--no-ik", help="refine by inverse kinematics")] = True,
     smooth: Annotated[bool, typer.Option("--smooth/--no-smooth", help="temporal term in the IK")] = True,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
-    hand_length: Annotated[float | None, typer.Option("--hand-length", help="your hand, wrist crease to middle fingertip, mm (default: the database's 190 mm)")] = None,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
-    Reads glove.h5, database.h5, features.h5, codes.h5, colors_user.h5 (your calibration) or else
-    colors.h5 (the build's), and camera.h5 and priors.h5 if present.  Frames of any size are tracked
-    as they are; a size camera.h5 was not calibrated for uses the default webcam at that size."""
-    from colorglove.runtime.live_setup import find_artifacts
+    Reads glove.h5, database.h5, features.h5, codes.h5, colors.h5 (camera.h5 and priors.h5 if present)."""
     from colorglove.runtime.track_loop import track_source
 
-    summary = track_source(source, find_artifacts(artifacts), out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                           pipelined=pipelined, hand_length_mm=hand_length)
+    summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
+                           pipelined=pipelined)
     typer.echo(summary)
-
-
-@command("glove-guide")
-def glove_guide_cmd(
-    size: Annotated[float, typer.Option("--size", help="hand length, wrist crease to middle fingertip, mm")] = 190.0,
-    hand: Annotated[str, typer.Option("--hand", help="right or left (the left glove is the mirror image)")] = "right",
-    paper: Annotated[str, typer.Option("--paper", help="a4, letter or a3")] = "a4",
-    out: Annotated[Path, typer.Option("--out", "-o", help="PDF to write")] = Path("glove_guide.pdf"),
-) -> None:
-    """Write the to-scale painting guide of the glove (configs/glove_v1.json) as a PDF: palm and back
-    at 1:1 with patch seams, colour names and sRGB values, a scale bar, and where every seam lies
-    along each finger.  Reads nothing else; writes OUT."""
-    from colorglove.pipeline.stages.glove_guide import write_guide
-
-    typer.echo(write_guide(out, size_mm=size, hand=hand, paper=paper))
 
 
 def main() -> None:

@@ -10,10 +10,7 @@ Every artifact carries root attributes
   artifacts it was made from;
 - ``content_hash``: a SHA-256 over its own datasets and the attributes above,
   which is what later artifacts record as their input hash;
-- ``complete``: True, written last, just before the atomic rename;
-- ``glove``: which glove it was made for (``colorglove.runtime.glove_design``),
-  taken from its inputs unless the stage names it; absent for glove-free files
-  (camera.h5).  Not part of the content hash.
+- ``complete``: True, written last, just before the atomic rename.
 
 Writes go to a temporary file in the same folder, which is renamed over the
 target only after everything is written and flushed: a stage killed midway
@@ -173,23 +170,6 @@ def _write_tree(group: h5py.Group, data: Mapping[str, Any]) -> None:
                 group.create_dataset(key, data=arr)
 
 
-def _glove_of_inputs(inputs: Mapping[str, Path | str] | None) -> str | None:
-    """The ``glove`` attribute (JSON) every input that names a glove agrees on; None if none does."""
-    from colorglove.runtime.glove_design import GloveMismatchError, glove_of_path
-
-    found: dict[str, Any] = {}
-    for name, p in (inputs or {}).items():
-        gid = glove_of_path(p)
-        if gid is not None:
-            found[name] = gid
-    gids = list(found.values())
-    for name, gid in found.items():
-        if not gid.same_glove(gids[0]):
-            first = next(iter(found))
-            raise GloveMismatchError(f"inputs made for different gloves: {first} for {gids[0]}, {name} for {gid}")
-    return gids[0].to_json() if gids else None
-
-
 def temp_path_for(path: Path) -> Path:
     """Where an artifact is written before the rename: same folder, not its name."""
     return path.with_name(path.name + ".partial")
@@ -222,7 +202,6 @@ def writing(
     tmp = temp_path_for(path)
     config_json = config.to_json() if hasattr(config, "to_json") else json.dumps(config, sort_keys=True)
     inputs_json = json.dumps(_inputs_record(inputs), sort_keys=True)
-    glove = (attrs or {}).get("glove") or _glove_of_inputs(inputs)
     mode = "a" if resume and tmp.exists() else "w"
     f = h5py.File(tmp, mode)
     try:
@@ -235,8 +214,6 @@ def writing(
         f.attrs["complete"] = False
         for key, value in (attrs or {}).items():
             f.attrs[key] = value
-        if glove is not None:
-            f.attrs["glove"] = glove
         yield f
         f.attrs["content_hash"] = content_hash_of(f)
         f.attrs["complete"] = True

@@ -94,15 +94,6 @@ class Glove:
         v = skin(self.rest_vertices, self.weights, bone_transforms(np.atleast_2d(q), self.skeleton))
         return v[0] if single else v
 
-    def scaled(self, scale: float) -> Glove:
-        """The same glove on a hand ``scale`` times as long (mesh and skeleton about the wrist)."""
-        from dataclasses import replace
-
-        if not (np.isfinite(scale) and scale > 0):
-            raise ValueError(f"scale must be a positive number, got {scale!r}")
-        return replace(self, rest_vertices=(self.rest_vertices * float(scale)).astype(np.float32),
-                       rest_keypoints=self.rest_keypoints * float(scale))
-
     @property
     def n_patches(self) -> int:
         return int(len(self.patch_color))

@@ -12,7 +12,7 @@ halves run concurrently on two cores:
 
 - stage A, a child process (``spawn`` context), owns the source (camera
   index, video file or image folder through ``colorglove.runtime.video.open_source``),
-  reads a frame (any size, never resized: as
+  reads a frame, resizes it to the calibrated camera if needed (as
   ``colorglove.runtime.track_loop`` does) and runs ``Tracker.prepare`` (bilateral
   filter, colour table, mean-shift crop, tiny image, patch blobs).  It needs
   only the colour table and the camera, which the parent sends it, so the
@@ -74,6 +74,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from colorglove.runtime.camera import Camera
@@ -247,6 +248,7 @@ def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | No
             return removed + 1
 
     captured = dropped = 0
+    cam = preparer.camera
     try:
         frames = open_source(source)
         t_origin: float | None = None
@@ -279,10 +281,12 @@ def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | No
                     time.sleep(due - t_now)
                 t_capture = due
             t0 = time.monotonic()
-            prep = preparer.prepare(frame)  # any frame size: never resized (Tracker.camera_for)
+            if frame.shape[:2] != (cam.height, cam.width):
+                frame = cv2.resize(frame, (cam.width, cam.height))
+            prep = preparer.prepare(frame)
             t_sent = time.monotonic()
             item = (_FRAME, index, ts, t_capture, t_sent, read_ms, (t_sent - t0) * 1e3,
-                    prep.tiny, prep.crop, prep.blobs, prep.normalize_ms, frame if with_frames else None, prep.size)
+                    prep.tiny, prep.crop, prep.blobs, prep.normalize_ms, frame if with_frames else None)
             if drop:
                 dropped += offer(item)
                 counts[1] = dropped
@@ -406,10 +410,10 @@ class PipelinedTracker:
                         raise InputError(message)
                     raise RuntimeError(f"stage A (capture + prepare) failed in its child process: {message}\n{tb}")
                 (_, index, ts, t_capture, t_sent, read_ms, prepare_ms, tiny, crop, blobs, normalize_ms,
-                 frame, size) = msg
+                 frame) = msg
                 t_received = time.monotonic()
                 result = tracker.estimate(Prepared(tiny=tiny, crop=crop, blobs=blobs, labels=None,
-                                                   normalize_ms=normalize_ms, size=size))
+                                                   normalize_ms=normalize_ms))
                 if self._test_delay_s:
                     time.sleep(self._test_delay_s)
                 t_done = time.monotonic()

@@ -26,7 +26,6 @@ def track_source(
     smooth: bool = True,
     max_frames: int | None = None,
     pipelined: bool | None = None,
-    hand_length_mm: float | None = None,
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
@@ -36,7 +35,6 @@ def track_source(
     ``pipelined`` (default: for camera indices) runs capture and image
     processing in a second process (``colorglove.runtime.pipelined``): frames that
     arrive while busy are dropped, so latency stays bounded on a live camera.
-    ``hand_length_mm``: the user's hand, wrist crease to middle fingertip (``Tracker.set_hand_length``).
     """
     live = isinstance(source, int) or str(source).isdigit()
     if pipelined is None:
@@ -58,8 +56,7 @@ def track_source(
                 video = cv2.VideoWriter(str(overlay), cv2.VideoWriter_fourcc(*fourcc), 30.0,
                                         (frame.shape[1], frame.shape[0]))
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
-            camera = tracker.camera_for(frame.shape[1], frame.shape[0])
-            video.write(draw_result(frame, result, tracker.glove, matched, camera))
+            video.write(draw_result(frame, result, tracker.glove, matched, tracker.camera))
 
     summary_extra = ""
     try:
@@ -69,7 +66,6 @@ def track_source(
             from colorglove.runtime.pipelined import PipelinedTracker
 
             with PipelinedTracker(artifacts, ik=ik, smooth=smooth) as pt:
-                pt.tracker.set_hand_length(hand_length_mm)  # estimate (stage B) is the only part it changes
                 results = pt.track(source, max_frames=max_frames, drop=True, with_frames=overlay is not None)
                 with closing(results):
                     for index, t, result, *rest in results:
@@ -77,9 +73,9 @@ def track_source(
                 summary_extra = f"; {pt.stats.summary()}"
         else:
             tracker = Tracker.from_artifacts(artifacts, ik=ik, smooth=smooth)
-            tracker.set_hand_length(hand_length_mm)
-            log.info("colour table: %s calibration", tracker.colors_source)
-            for index, t, frame in open_source(source):  # any frame size: never resized (Tracker.camera_for)
+            for index, t, frame in open_source(source):
+                if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
+                    frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
                 emit(index, t, frame, tracker.process(frame), tracker)
                 if max_frames is not None and n >= max_frames:
                     break

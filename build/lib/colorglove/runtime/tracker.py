@@ -27,11 +27,9 @@ from colorglove.runtime.camera import Camera
 from colorglove.runtime.database import Database, load_dts
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.glove import Glove
-from colorglove.runtime.glove_design import check_glove
-from colorglove.runtime.hand import Keypoint, forward_kinematics
+from colorglove.runtime.hand import forward_kinematics
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import solve_fast, warm_up
-from colorglove.runtime.live_setup import camera_for_size, color_table_file
 from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
 from colorglove.runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
 from colorglove.runtime.search import BitEncoder, Searcher
@@ -56,8 +54,6 @@ class Prepared:
     blobs: list[tuple[int, np.ndarray]]
     labels: np.ndarray | None
     normalize_ms: float
-    #: (width, height) of the frame, pixels: which camera ``estimate`` uses (None: the calibrated one).
-    size: tuple[int, int] | None = None
 
 
 @dataclass
@@ -181,36 +177,19 @@ class Tracker:
         self.bilateral = bilateral
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
-        #: which colour table is in use: "user" (colors_user.h5), "synthetic" (colors.h5) or "given"
-        self.colors_source = "given"
-        #: the user's hand length over the database's (``set_hand_length``)
-        self.hand_scale = 1.0
-        self._glove_canonical = glove
         if ik:
             warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
 
     @classmethod
-    def from_artifacts(cls, folder: Path | str, *, priors: Priors | None = None, colors: str = "auto",
-                       **options) -> Tracker:
+    def from_artifacts(cls, folder: Path | str, *, priors: Priors | None = None, **options) -> Tracker:
         """Load glove, database, codes, colour table, camera (default webcam if absent) and priors
-        (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``).
-
-        colors: "auto" (the user's colors_user.h5 if present, else the build's colors.h5) or
-        "synthetic" (colors.h5: what the build's own stages, trained on synthetic clips, use)."""
+        (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``)."""
         folder = Path(folder)
         glove = Glove.load(art.default_path(folder, "colorglove.glove"))
         database = Database.load(art.default_path(folder, "colorglove.database"))
         searcher = load_searcher(folder, database)
-        if colors not in ("auto", "synthetic"):
-            raise InputError(f"colors must be 'auto' or 'synthetic', got {colors!r}")
-        colors_file, colors_source = color_table_file(folder)
-        if colors == "synthetic":
-            colors_file, colors_source = art.default_path(folder, "colorglove.colors"), "synthetic"
-        with art.open_artifact(colors_file, "colorglove.colors") as a:
+        with art.open_artifact(art.default_path(folder, "colorglove.colors"), "colorglove.colors") as a:
             table = ColorTable(a["table"])
-        check_glove(folder, {"glove": art.default_path(folder, "colorglove.glove"),
-                             "database": art.default_path(folder, "colorglove.database"),
-                             "codes": art.default_path(folder, "colorglove.codes"), "colours": colors_file})
         cam_path = art.default_path(folder, "colorglove.camera")
         camera = Camera.load(cam_path) if cam_path.exists() else Camera.default()
         pri_path = art.default_path(folder, "colorglove.tracking_priors")
@@ -221,34 +200,8 @@ class Tracker:
                 priors = Priors(float(a["r_px2"]), a["q_var"], a["p_var"])
         else:
             priors = Priors.default()
-        tracker = cls(glove=glove, database=database, searcher=searcher, table=table, camera=camera,
-                      priors=priors, **options)
-        tracker.colors_source = colors_source
-        return tracker
-
-    def set_hand_length(self, length_mm: float | None) -> None:
-        """Track a hand ``length_mm`` long (wrist crease to middle fingertip; None: the database's).
-
-        The database stays the canonical hand's: its tiny images are scale-free (crop-normalised),
-        so the search finds the same configurations; a hand s times as long at the same size in the
-        image is s times as far, so the carried poses' translations scale by s (depth and position
-        follow from the crop through ``Database.poses_for_query``), and IK fits the scaled mesh.
-        """
-        kp = self._glove_canonical.rest_keypoints
-        canonical = float(np.linalg.norm(kp[Keypoint.MIDDLE_TIP] - kp[Keypoint.WRIST]))
-        if length_mm is None:
-            scale = 1.0
-        elif not (np.isfinite(length_mm) and 100.0 <= length_mm <= 300.0):
-            raise InputError(f"hand length must be 100..300 mm (wrist crease to middle fingertip), got {length_mm!r}")
-        else:
-            scale = float(length_mm) / canonical
-        self.hand_scale = scale
-        self.glove = self._glove_canonical.scaled(scale) if scale != 1.0 else self._glove_canonical
-        self._skeleton = self.glove.skeleton
-
-    def camera_for(self, width: int, height: int) -> Camera:
-        """The camera of a width x height frame (``colorglove.runtime.live_setup.camera_for_size``)."""
-        return camera_for_size(self.camera, width, height)
+        return cls(glove=glove, database=database, searcher=searcher, table=table, camera=camera,
+                   priors=priors, **options)
 
     def reset(self) -> None:
         """Forget the previous frame (start of a new clip)."""
@@ -261,7 +214,7 @@ class Tracker:
         self.reset()
 
     def process(self, frame_bgr: np.ndarray) -> TrackResult:
-        """Track one frame: (H, W, 3) uint8 BGR of any size (see ``camera_for``)."""
+        """Track one frame: (H, W, 3) uint8 BGR of the calibrated camera's size."""
         return self.estimate(self.prepare(frame_bgr))
 
     def prepare(self, frame_bgr: np.ndarray) -> Prepared:
@@ -274,7 +227,11 @@ class Tracker:
             shape = getattr(frame_bgr, "shape", None)
             dtype = getattr(frame_bgr, "dtype", type(frame_bgr).__name__)
             raise InputError(f"expected an HxWx3 uint8 BGR image, got shape {shape} and dtype {dtype}")
-        size = (int(frame_bgr.shape[1]), int(frame_bgr.shape[0]))
+        if frame_bgr.shape[:2] != (self.camera.height, self.camera.width):
+            raise InputError(
+                f"expected a {self.camera.width}x{self.camera.height} frame (the calibrated camera), "
+                f"got {frame_bgr.shape[1]}x{frame_bgr.shape[0]}"
+            )
         t0 = time.perf_counter()
         norm, labels = frame_to_tiny(frame_bgr, self.table, filter=self.bilateral)
         if norm is not None and np.count_nonzero(labels) > MAX_GLOVE_FRACTION * labels.size:
@@ -282,7 +239,7 @@ class Tracker:
         blobs = find_blobs(labels, norm.crop) if norm is not None else []
         ms = (time.perf_counter() - t0) * 1e3
         return Prepared(tiny=None if norm is None else norm.tiny, crop=None if norm is None else norm.crop,
-                        blobs=blobs, labels=labels, normalize_ms=ms, size=size)
+                        blobs=blobs, labels=labels, normalize_ms=ms)
 
     def estimate(self, prep: Prepared) -> TrackResult:
         """The database half of a frame: search, blend, IK (uses and updates the previous pose)."""
@@ -295,10 +252,7 @@ class Tracker:
         idx, dist = self.searcher.search(prep.tiny, k=self.k, shortlist=self.shortlist)
         t2 = time.perf_counter()
         timings["search"] = (t2 - t1) * 1e3
-        camera = self.camera if prep.size is None else self.camera_for(*prep.size)
-        carried = self.database.poses_for_query(idx, prep.crop, camera)
-        if self.hand_scale != 1.0:  # see set_hand_length
-            carried[:, 0:3] *= self.hand_scale
+        carried = self.database.poses_for_query(idx, prep.crop, self.camera)
         pose_nn = blend_poses(carried, dist)
         t3 = time.perf_counter()
         timings["blend"] = (t3 - t2) * 1e3
@@ -309,7 +263,7 @@ class Tracker:
             previous = self._previous if self.smooth else None
             res = solve_fast(
                 pose_nn, vids, targets, rest_vertices=self.glove.rest_vertices, weights=self.glove.weights,
-                skeleton=self._skeleton, camera=camera, priors=self.priors, q_prior=pose_nn,
+                skeleton=self._skeleton, camera=self.camera, priors=self.priors, q_prior=pose_nn,
                 q_previous=previous, iterations=self.ik_iterations,
             )
             pose, reproj = res.pose, res.residual_px
@@ -319,7 +273,7 @@ class Tracker:
         kp = forward_kinematics(pose, self._skeleton)
         timings["total"] = prep.normalize_ms + (time.perf_counter() - t1) * 1e3
         return TrackResult(
-            found=True, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=camera.project(kp),
+            found=True, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
             reprojection_px=reproj, n_correspondences=n_corr, neighbours=idx, neighbour_distances=dist,
             tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
         )

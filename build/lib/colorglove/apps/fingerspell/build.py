@@ -174,7 +174,7 @@ def tracked_exemplars(
     from colorglove.runtime.tracker import Tracker
 
     glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
-    tracker = Tracker.from_artifacts(artifacts, colors="synthetic")  # what letters.h5's inputs name
+    tracker = Tracker.from_artifacts(artifacts)
     fps = float(cfg["synth"]["fps"])
     n_rest = max(1, int(round(REST_S * fps)))
     keypoints, labels = [], []

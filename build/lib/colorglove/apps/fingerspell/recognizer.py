@@ -844,6 +844,8 @@ def fingerspell_source(
     """
     import json
 
+    import cv2
+
     from colorglove.runtime.tracker import Tracker
     from colorglove.runtime.video import open_source
 
@@ -859,6 +861,8 @@ def fingerspell_source(
     for index, t, frame in open_source(source):
         if speller is None:
             speller = FingerSpeller(library, fps=30.0)
+        if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
+            frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
         for ev in speller.update(index, t, tracker.process(frame)):
             echo(ev.letter)
         n += 1

@@ -146,12 +146,7 @@ class ColorModels:
         return np.argmax(self.score(chong), axis=1).astype(np.uint8).reshape(image_bgr.shape[:2])
 
 
-#: A mask value that trains nothing (pixels whose label is unknown: see calibrate_video).
-IGNORE_LABEL = 255
-
-
-def _check_pairs(images_bgr: Sequence[np.ndarray], label_masks: Sequence[np.ndarray], *,
-                 allow_ignore: bool = False) -> None:
+def _check_pairs(images_bgr: Sequence[np.ndarray], label_masks: Sequence[np.ndarray]) -> None:
     if len(images_bgr) != len(label_masks):
         raise CalibrationError(f"got {len(images_bgr)} images but {len(label_masks)} label masks")
     if len(images_bgr) == 0:
@@ -165,9 +160,8 @@ def _check_pairs(images_bgr: Sequence[np.ndarray], label_masks: Sequence[np.ndar
             raise CalibrationError(
                 f"mask {index}: expected {image.shape[:2]} uint8 labels, got shape {mask.shape} dtype {mask.dtype}"
             )
-        top = int(mask[mask != IGNORE_LABEL].max(initial=0)) if allow_ignore else int(mask.max())
-        if top > N_COLORS:
-            raise CalibrationError(f"mask {index}: labels must be 0..{N_COLORS}, found {top}")
+        if int(mask.max()) > N_COLORS:
+            raise CalibrationError(f"mask {index}: labels must be 0..{N_COLORS}, found {int(mask.max())}")
 
 
 def fit_color_models(
@@ -184,8 +178,7 @@ def fit_color_models(
     """Fit one Gaussian mixture per glove colour and one for the background.
 
     images_bgr: list of (H, W, 3) uint8 BGR camera frames (unfiltered).
-    label_masks: list of (H, W) uint8 labels, 0 background, 1..10 glove colours
-        (``IGNORE_LABEL``: not trained on).
+    label_masks: list of (H, W) uint8 labels, 0 background, 1..10 glove colours.
     n_components: components per glove colour.
     n_background_components: components of the background mixture.
     random_state: seeds pixel subsampling and EM initialisation.
@@ -196,7 +189,7 @@ def fit_color_models(
     Raises: ``CalibrationError`` if a class has fewer than
         ``MIN_PIXELS_PER_CLASS`` pixels left after erosion.
     """
-    _check_pairs(images_bgr, label_masks, allow_ignore=True)
+    _check_pairs(images_bgr, label_masks)
     rng = np.random.default_rng(random_state)
     kernel = np.ones((3, 3), dtype=np.uint8)
     per_class: list[list[np.ndarray]] = [[] for _ in range(N_LABELS)]
@@ -428,29 +421,19 @@ def labelled_frames(sources: Sequence[str | Path], n_frames: int, rng: np.random
 
 
 def run(cfg, artifacts: str | Path, sources: Sequence[str | Path], *, n_train: int = 8, n_test: int = 4,
-        overwrite: bool = False, user: bool = False) -> Path:
-    """Fit the mixtures on ``n_train`` labelled frames, bake the table, measure on ``n_test`` others.
-
-    user=False (the build, on its synthetic training clips): writes colors.h5, which priors.h5 and
-    letters.h5 are trained with.  user=True (``colorglove calibrate-colors``): writes
-    colors_user.h5 beside it, which the tracker prefers and no build overwrites
-    (``colorglove.runtime.live_setup``).  Either records the glove it was made for and
-    ``calibration`` = "user" or "synthetic".
-    """
+        overwrite: bool = False) -> Path:
+    """Fit the mixtures on ``n_train`` labelled frames, bake the table, measure on ``n_test`` others; write colors.h5."""
     import json
     import logging
 
     from colorglove.pipeline import stages
     from colorglove.runtime import artifacts as art
     from colorglove.runtime.config import seed_for
-    from colorglove.runtime.glove_design import design_id, glove_of_path
-    from colorglove.runtime.live_setup import USER_COLORS_FILENAME
 
     log = logging.getLogger("colorglove")
     src_key = sorted(str(Path(s).resolve()) for s in sources)
     p = stages.plan(cfg, artifacts, "colorglove.colors", sections=(), overwrite=overwrite,
-                    extra={"sources": src_key, "n_train": n_train, "n_test": n_test},
-                    out=Path(artifacts) / USER_COLORS_FILENAME if user else None)
+                    extra={"sources": src_key, "n_train": n_train, "n_test": n_test})
     if p.current:
         return p.out
     rng = np.random.default_rng(seed_for(cfg, "calibrate-colors"))
@@ -469,8 +452,6 @@ def run(cfg, artifacts: str | Path, sources: Sequence[str | Path], *, n_train: i
     art.write_artifact(
         p.out, "colorglove.colors", config=cfg, depends=p.depends,
         datasets={"table": table.table, "confusion": np.asarray(metrics.get("confusion", np.zeros((11, 11))))},
-        attrs={"metrics": json.dumps(scalars), "n_train_frames": len(train), "n_test_frames": len(test),
-               "calibration": "user" if user else "synthetic",
-               "glove": (glove_of_path(art.default_path(artifacts, "colorglove.glove")) or design_id()).to_json()},
+        attrs={"metrics": json.dumps(scalars), "n_train_frames": len(train), "n_test_frames": len(test)},
     )
     return p.out

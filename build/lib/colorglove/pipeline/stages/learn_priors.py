@@ -86,7 +86,7 @@ def choose_p_scale(artifacts, clips, frames, priors: Priors) -> float:
             errs.append(clip_metrics(run, read_truth_keypoints(clip))["mpjpe_mm"])
         return float(np.nanmean(errs))
 
-    tracker = Tracker.from_artifacts(artifacts, colors="synthetic", priors=priors, ik=True, smooth=False)
+    tracker = Tracker.from_artifacts(artifacts, priors=priors, ik=True, smooth=False)
     reference = mpjpe(tracker)
     tracker.smooth = True
     for scale in P_SCALES:
@@ -113,7 +113,7 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
     )
     if p.current:
         return p.out
-    tracker = Tracker.from_artifacts(artifacts, colors="synthetic", priors=Priors.default(), ik=False, smooth=False)
+    tracker = Tracker.from_artifacts(artifacts, priors=Priors.default(), ik=False, smooth=False)
     q_err, resid, frames, motion = [], [], [], []
     for clip in clips:
         truth = np.array([r["pose"] for r in read_truth(clip)])
@@ -142,7 +142,7 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
     floor = np.r_[np.full(3, FLOOR_MM2), np.full(23, FLOOR_RAD2)]
     q_var = np.maximum(np.mean(q_err**2, axis=0), floor)
     # P: jitter of the IK estimate (measured Q and R, no temporal term) about its local average
-    ik = Tracker.from_artifacts(artifacts, colors="synthetic", priors=Priors(max(r_px2_of(resid), FLOOR_PX2), q_var, q_var),
+    ik = Tracker.from_artifacts(artifacts, priors=Priors(max(r_px2_of(resid), FLOOR_PX2), q_var, q_var),
                                 ik=True, smooth=False)
     jitter = []
     for clip in clips:
