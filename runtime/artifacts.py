@@ -10,7 +10,10 @@ Every artifact carries root attributes
   artifacts it was made from;
 - ``content_hash``: a SHA-256 over its own datasets and the attributes above,
   which is what later artifacts record as their input hash;
-- ``complete``: True, written last, just before the atomic rename.
+- ``complete``: True, written last, just before the atomic rename;
+- ``glove``: which glove it was made for (``colorglove.runtime.glove_design``),
+  taken from its inputs unless the stage names it; absent for glove-free files
+  (camera.h5).  Not part of the content hash.
 
 Writes go to a temporary file in the same folder, which is renamed over the
 target only after everything is written and flushed: a stage killed midway
@@ -179,6 +182,23 @@ def _write_tree(group: h5py.Group, data: Mapping[str, Any]) -> None:
                 group.create_dataset(key, data=arr)
 
 
+def _glove_of_inputs(inputs: Mapping[str, Path | str] | None) -> str | None:
+    """The ``glove`` attribute (JSON) every input that names a glove agrees on; None if none does."""
+    from colorglove.runtime.glove_design import GloveMismatchError, glove_of_path
+
+    found: dict[str, Any] = {}
+    for name, p in (inputs or {}).items():
+        gid = glove_of_path(p)
+        if gid is not None:
+            found[name] = gid
+    gids = list(found.values())
+    for name, gid in found.items():
+        if not gid.same_glove(gids[0]):
+            first = next(iter(found))
+            raise GloveMismatchError(f"inputs made for different gloves: {first} for {gids[0]}, {name} for {gid}")
+    return gids[0].to_json() if gids else None
+
+
 def temp_path_for(path: Path) -> Path:
     """Where an artifact is written before the rename: same folder, not its name."""
     return path.with_name(path.name + ".partial")
@@ -216,6 +236,7 @@ def writing(
     from colorglove.runtime import safe_io, verify
 
     inputs_json = json.dumps(_inputs_record(inputs, path), sort_keys=True)
+    glove = (attrs or {}).get("glove") or _glove_of_inputs(inputs)
     lock = safe_io.FileLock(path).acquire()  # a second writer of this artifact gets a clear refusal
     mode = "a" if resume and tmp.exists() else "w"
     try:
@@ -233,6 +254,8 @@ def writing(
         f.attrs["complete"] = False
         for key, value in (attrs or {}).items():
             f.attrs[key] = value
+        if glove is not None:
+            f.attrs["glove"] = glove
         yield f
         verify.wait_pending([Path(p) for p in (inputs or {}).values()])  # never commit from a damaged input
         f.attrs["dataset_hashes"] = json.dumps(verify.dataset_hashes(f), sort_keys=True)

@@ -34,6 +34,7 @@ def track_source(
     max_frames: int | None = None,
     pipelined: bool | None = None,
     on_frame: Callable[..., bool] | None = None,
+    hand_length_mm: float | None = None,
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
@@ -52,6 +53,7 @@ def track_source(
     arrive while busy are dropped, so latency stays bounded on a live camera.
     ``on_frame(index, t, frame, result, tracker)`` is called after each frame is written
     (the live window); returning False stops the run there, as the end of the source would.
+    ``hand_length_mm``: the user's hand, wrist crease to middle fingertip (``Tracker.set_hand_length``).
     """
     live = isinstance(source, int) or str(source).isdigit()
     if pipelined is None:
@@ -87,7 +89,8 @@ def track_source(
                     raise safe_io.OutputError(f"cannot write the overlay video {overlay} (unwritable folder or "
                                               f"unknown extension; use .avi or .mp4)")
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
-            video.write(draw_result(frame, result, tracker.glove, matched, tracker.camera))
+            camera = tracker.camera_for(frame.shape[1], frame.shape[0])
+            video.write(draw_result(frame, result, tracker.glove, matched, camera))
         return on_frame is None or frame is None or on_frame(index, t, frame, result, tracker) is not False
 
     options = {name: value for name, value in (("ik", ik), ("smooth", smooth)) if value is not None}
@@ -100,18 +103,19 @@ def track_source(
             from colorglove.runtime.pipelined import PipelinedTracker
 
             with PipelinedTracker(artifacts, **options) as pt:
+                pt.tracker.set_hand_length(hand_length_mm)  # estimate (stage B) is the only part it changes
                 results = pt.track(source, max_frames=max_frames, drop=True,
                                    with_frames=overlay is not None or on_frame is not None)
                 with closing(results):
                     for index, t, result, *rest in results:
                         if not emit(index, t, rest[0] if rest else None, result, pt.tracker):
                             break
-                summary_extra = f"; {pt.stats.summary()}"
+                summary_extra = f"; colour table: {pt.tracker.colors_source} calibration; {pt.stats.summary()}"
         else:
             tracker = Tracker.from_artifacts(artifacts, **options)
-            for index, t, frame in open_source(source):
-                if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
-                    frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
+            tracker.set_hand_length(hand_length_mm)
+            summary_extra = f"; colour table: {tracker.colors_source} calibration"
+            for index, t, frame in open_source(source):  # any frame size: never resized (Tracker.camera_for)
                 if not emit(index, t, frame, tracker.process(frame), tracker):
                     break
                 if max_frames is not None and n >= max_frames:

@@ -189,7 +189,8 @@ def tracked_exemplars(
     from colorglove.runtime.tracker import Tracker
 
     glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
-    tracker = Tracker.from_artifacts(artifacts, settings=build_settings(cfg))
+    # colors="synthetic": what letters.h5's inputs name, whatever the user calibrated.
+    tracker = Tracker.from_artifacts(artifacts, settings=build_settings(cfg), colors="synthetic")
     fps = float(cfg["synth"]["fps"])
     n_rest = max(1, int(round(REST_S * fps)))
     keypoints, labels = [], []

@@ -856,8 +856,6 @@ def fingerspell_source(
     window; spelled: ``{"letter": held letter or None, "text": spelled so far}``) is called per frame;
     returning False stops there, as the end of the source would.
     """
-    import cv2
-
     from colorglove.runtime import safe_io
     from colorglove.runtime.output import dumps, header_record
     from colorglove.runtime.tracker import Tracker
@@ -902,8 +900,6 @@ def fingerspell_source(
         for index, t, frame in open_source(source):
             if speller is None:
                 speller = FingerSpeller(library, fps=30.0)
-            if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
-                frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
             result = tracker.process(frame)
             confidences.append((index, float(result.confidence)))
             for ev in speller.update(index, t, result):

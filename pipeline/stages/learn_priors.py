@@ -88,8 +88,8 @@ def choose_p_scale(artifacts, clips, frames, priors: Priors, settings=None) -> f
             errs.append(clip_metrics(run, read_truth_keypoints(clip))["mpjpe_mm"])
         return float(np.nanmean(errs))
 
-    tracker = Tracker.from_artifacts(artifacts, priors=priors, settings=settings or TrackerSettings(),
-                                     ik=True, smooth=False)
+    tracker = Tracker.from_artifacts(artifacts, colors="synthetic", priors=priors,
+                                     settings=settings or TrackerSettings(), ik=True, smooth=False)
     reference = mpjpe(tracker)
     for scale in P_SCALES:
         err = mpjpe(tracker.with_options(smooth=True, priors=Priors(priors.r_px2, priors.q_var, priors.p_var * scale)))
@@ -133,7 +133,8 @@ def run(cfg: Config, artifacts: Path | str, clips: list[Path | str], *, overwrit
     if p.current:
         return p.out
     settings = build_settings(cfg)
-    tracker = Tracker.from_artifacts(artifacts, priors=Priors.default(), settings=settings, ik=False, smooth=False)
+    tracker = Tracker.from_artifacts(artifacts, colors="synthetic", priors=Priors.default(), settings=settings,
+                                     ik=False, smooth=False)
     q_err, resid, frames, motion = [], [], [], []
     for clip in clips:
         truth = np.array([r["pose"] for r in read_truth(clip)])
