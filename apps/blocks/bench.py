@@ -2,9 +2,10 @@
 tracked poses.
 
 Per clip and input: whether the three blocks end stacked (``BlocksRun.stacked``), and the
-grasp events scored against the script's six (start and end on block 0, then 1, then 2,
-in order): events outside that sequence are *spurious* starts or ends, expected ones
-never seen are *missed*.  The simulation's cost: wall ms per camera frame of physics and
+grasp events: the truth run's against the script's six (start and end on block 0, then 1,
+then 2, in order), every other run's against the truth run's, within ``EVENT_WINDOW``
+frames (``score_events``): events with no counterpart are *spurious* starts or ends (a
+block dropped too early is a spurious end), counterparts never seen are *missed*.  The simulation's cost: wall ms per camera frame of physics and
 grasp logic (rendering apart, reported on its own).
 
 Where tracked falls short: *hybrid* inputs (``colorglove.apps.hybrids``) put one part of
@@ -43,15 +44,35 @@ def seed_name(i: int) -> str:
     return f"apps:stack:{i}"
 
 
-def score_events(events) -> dict:
-    """{"spurious_starts", "spurious_ends", "missed"} of a run's events against ``EXPECTED``."""
-    j, sp = 0, {"start": 0, "end": 0}
+#: An event matches a reference event of the same kind and block within this many frames.
+EVENT_WINDOW = 10
+
+
+def score_events(events, reference=None, window: int = EVENT_WINDOW) -> dict:
+    """{"spurious_starts", "spurious_ends", "missed"} of a run's grasp events.
+
+    Without ``reference``: against the script's sequence ``EXPECTED`` (in order, any time).
+    With ``reference`` (the truth run's events of the same clip): an event is right when a
+    reference event of the same kind and block lies within ``window`` frames (one-to-one), so
+    a grasp released too early counts as a spurious end and a missed one."""
+    sp = {"start": 0, "end": 0}
+    if reference is None:
+        j = 0
+        for e in events:
+            if j < len(EXPECTED) and (e.kind, e.block) == EXPECTED[j]:
+                j += 1
+            else:
+                sp[e.kind] += 1
+        return {"spurious_starts": sp["start"], "spurious_ends": sp["end"], "missed": len(EXPECTED) - j}
+    used: set[int] = set()
     for e in events:
-        if j < len(EXPECTED) and (e.kind, e.block) == EXPECTED[j]:
-            j += 1
+        hit = [(abs(e.frame - r.frame), k) for k, r in enumerate(reference)
+               if k not in used and (r.kind, r.block) == (e.kind, e.block) and abs(e.frame - r.frame) <= window]
+        if hit:
+            used.add(min(hit)[1])
         else:
             sp[e.kind] += 1
-    return {"spurious_starts": sp["start"], "spurious_ends": sp["end"], "missed": len(EXPECTED) - j}
+    return {"spurious_starts": sp["start"], "spurious_ends": sp["end"], "missed": len(reference) - len(used)}
 
 
 def tracking_errors(truth: list[HandFrame], tracked: list[HandFrame]) -> dict:
@@ -74,9 +95,9 @@ def tracking_errors(truth: list[HandFrame], tracked: list[HandFrame]) -> dict:
             "found_rate": sum(f.found for f in tracked) / max(1, len(tracked))}
 
 
-def _outcome(run) -> dict:
+def _outcome(run, reference=None) -> dict:
     s = run.summary()
-    return {"stacked": s["stacked"], "stacked_levels": s["stacked_levels"], **score_events(run.events),
+    return {"stacked": s["stacked"], "stacked_levels": s["stacked_levels"], **score_events(run.events, reference),
             "events": s["events"], "sim_ms_per_frame": s["sim_ms_per_frame"]}
 
 
@@ -91,8 +112,10 @@ def tolerance(truths: list[list[HandFrame]], seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     out: dict = {"depth_offset_mm": {}, "keypoint_noise_mm": {}}
 
+    refs = [run_blocks(tr).events for tr in truths]
+
     def total(runs):
-        rows = [_outcome(r) for r in runs]
+        rows = [_outcome(r, ref) for r, ref in zip(runs, refs, strict=True)]
         return {"runs": len(rows), "stacked": sum(r["stacked"] for r in rows),
                 "spurious_starts": sum(r["spurious_starts"] for r in rows),
                 "spurious_ends": sum(r["spurious_ends"] for r in rows), "missed": sum(r["missed"] for r in rows)}
@@ -139,10 +162,12 @@ def run_bench(clips: list[Path], *, tracker=None, artifacts: Path | None = None,
             for _ in tracked_frames(str(clip / "video.avi"), artifacts, tracker=tracker, record=cache):
                 pass
         tracked = read_track(cache)
-        row = {"clip": clip.name, "truth": _outcome(run_blocks(truth)), "tracked": _outcome(run_blocks(tracked)),
+        truth_run = run_blocks(truth)
+        ref = truth_run.events  # the events this clip should give (checked against EXPECTED in "truth")
+        row = {"clip": clip.name, "truth": _outcome(truth_run), "tracked": _outcome(run_blocks(tracked), ref),
                "tracking_errors": tracking_errors(truth, tracked)}
         for kind in HYBRIDS:
-            row[kind] = _outcome(run_blocks(hybrid(kind, truth, tracked)))
+            row[kind] = _outcome(run_blocks(hybrid(kind, truth, tracked)), ref)
         per_clip.append(row)
         log.info("%s: truth %s, tracked %s", clip.name, row["truth"]["stacked"], row["tracked"]["stacked"])
     truth_only = [_outcome(run_blocks(fr)) for fr in extra_truth]

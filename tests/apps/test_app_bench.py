@@ -87,3 +87,15 @@ def test_each_hybrid_carries_only_its_part_of_the_error():
     assert set(KINDS) >= {"depth", "thumb", "fingers", "articulation", "global", "dropouts"}
     with pytest.raises(ValueError, match="unknown hybrid"):
         hybrid("latency", truth, tracked)
+
+
+def test_score_events_against_a_reference_run_counts_early_releases():
+    from colorglove.apps.blocks.app import Event
+    from colorglove.apps.blocks.bench import score_events
+
+    ref = [Event("start", 0, 30), Event("end", 0, 76)]
+    assert score_events([Event("start", 0, 33), Event("end", 0, 70)], ref) == \
+        {"spurious_starts": 0, "spurious_ends": 0, "missed": 0}
+    early = [Event("start", 0, 31), Event("end", 0, 40)]  # dropped half way
+    assert score_events(early, ref) == {"spurious_starts": 0, "spurious_ends": 1, "missed": 1}
+    assert score_events([Event("start", 4, 30)], ref) == {"spurious_starts": 1, "spurious_ends": 0, "missed": 2}
