@@ -19,6 +19,8 @@ write the table in docs/faults.md:
 
     PYTHONPATH=.. python tests/fault_suite.py [--artifacts FOLDER] [--out docs/faults.md]
 
+(it replaces only the part of docs/faults.md between its two marker comments)
+
 (without ``--artifacts`` it builds the tests' tiny preset into /tmp first).
 """
 
@@ -210,8 +212,6 @@ def _artifact_case(kind: str, how: str) -> Callable[[Ctx], str]:
             rewrite_dataset(path, name, lambda a: a.astype(np.complex64))
         elif how == "nan-filled":
             name = float_dataset(path)
-            if name is None:
-                return "n/a"
             rewrite_dataset(path, name, lambda a: np.full_like(a, np.nan))
         elif how == "missing-dataset":
             rewrite_dataset(path, largest_dataset(path), lambda a: None)
@@ -227,6 +227,8 @@ def _artifact_case(kind: str, how: str) -> Callable[[Ctx], str]:
 for _kind in RUNTIME:
     for _how in ("truncated", "zeroed", "bitflip", "wrong-shape", "wrong-dtype", "nan-filled", "missing-dataset",
                  "deleted"):
+        if _how == "nan-filled" and _kind in ("features", "colors"):
+            continue  # no floating-point data to fill
         CASES[f"{_kind}.h5 {_how}"] = ("damaged artifacts", _artifact_case(_kind, _how))
 
 
@@ -656,7 +658,7 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--artifacts", type=Path, help="a built artifacts folder with training clips")
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "faults-table.md")
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "faults.md")
     parser.add_argument("-k", default="", help="only cases whose name contains this")
     args = parser.parse_args()
     good = args.artifacts
@@ -675,8 +677,24 @@ def main() -> None:
             results[name] = run_case(name, good, Path(scratch) / f"case{i}")
             messages[name] = LAST_MESSAGE[0].replace(scratch, "...").replace(str(good), "ARTIFACTS")
             print(f"{results[name]:15s} {name}: {messages[name]}", flush=True)
-    args.out.write_text(table(results, messages))
+    write_table(args.out, table(results, messages))
     print(f"wrote {args.out}")
+
+
+BEGIN, END = "<!-- fault-table: written by tests/fault_suite.py -->", "<!-- /fault-table -->"
+
+
+def write_table(path: Path, text: str) -> None:
+    """Replace the table between the markers of ``path`` (the whole file if it has none), atomically."""
+    from colorglove.runtime.safe_io import atomic_output
+
+    old = path.read_text() if path.exists() else ""
+    if BEGIN in old and END in old:
+        new = old[: old.index(BEGIN) + len(BEGIN)] + "\n" + text + old[old.index(END):]
+    else:
+        new = f"{BEGIN}\n{text}{END}\n"
+    with atomic_output(path) as tmp:
+        tmp.write_text(new)
 
 
 if __name__ == "__main__":
