@@ -90,13 +90,6 @@ def command(name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
             except KeyboardInterrupt:
                 typer.echo("colorglove: interrupted", err=True)
                 raise typer.Exit(130) from None
-            except OSError as exc:  # permission, full disk, read-only: the user's to fix, not a bug
-                from colorglove.runtime.safe_io import USER_ERRNOS, output_error
-
-                if _state["verbose"] or exc.errno not in USER_ERRNOS:
-                    raise
-                typer.echo(f"colorglove: error: {output_error(exc, exc.filename or '?', 'access')}", err=True)
-                raise typer.Exit(2) from None
 
         return app.command(name)(wrapper)
 

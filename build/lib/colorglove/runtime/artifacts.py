@@ -141,25 +141,18 @@ def read_content_hash(path: Path | str) -> str:
     path = Path(path)
     if not path.is_file():
         raise MissingArtifactError(path, "does not exist", None)
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:  # truncated or not HDF5: the one-line error, not h5py's traceback
-        raise SchemaMismatchError(path, f"is not a readable HDF5 file ({exc})", None) from None
-    with f:
+    with h5py.File(path, "r") as f:
         value = f.attrs.get("content_hash")
         if value is None:
             raise IncompleteArtifactError(path, "has no content hash (not a finished artifact)", None)
         return str(value)
 
 
-def _inputs_record(inputs: Mapping[str, Path | str] | None, out: Path) -> dict[str, dict[str, str]]:
-    from colorglove.runtime.verify import input_record
-
+def _inputs_record(inputs: Mapping[str, Path | str] | None) -> dict[str, dict[str, str]]:
     record = {}
     for name, p in (inputs or {}).items():
         p = Path(p)
-        # relpath (relative to the artifact's folder) keeps a moved or copied folder checkable.
-        record[name] = {"path": str(p.resolve()), "content_hash": read_content_hash(p), **input_record(p, out)}
+        record[name] = {"path": str(p.resolve()), "content_hash": read_content_hash(p)}
     return record
 
 
@@ -208,16 +201,9 @@ def writing(
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path_for(path)
     config_json = config.to_json() if hasattr(config, "to_json") else json.dumps(config, sort_keys=True)
-    from colorglove.runtime import safe_io, verify
-
-    inputs_json = json.dumps(_inputs_record(inputs, path), sort_keys=True)
-    lock = safe_io.FileLock(path).acquire()  # a second writer of this artifact gets a clear refusal
+    inputs_json = json.dumps(_inputs_record(inputs), sort_keys=True)
     mode = "a" if resume and tmp.exists() else "w"
-    try:
-        f = h5py.File(tmp, mode)
-    except BaseException:
-        lock.release()
-        raise
+    f = h5py.File(tmp, mode)
     try:
         f.attrs["schema"] = spec.name
         f.attrs["schema_version"] = spec.version
@@ -229,8 +215,6 @@ def writing(
         for key, value in (attrs or {}).items():
             f.attrs[key] = value
         yield f
-        verify.wait_pending([Path(p) for p in (inputs or {}).values()])  # never commit from a damaged input
-        f.attrs["dataset_hashes"] = json.dumps(verify.dataset_hashes(f), sort_keys=True)
         f.attrs["content_hash"] = content_hash_of(f)
         f.attrs["complete"] = True
         f.flush()
@@ -243,8 +227,6 @@ def writing(
         if not resume and tmp.exists():
             tmp.unlink()
         raise
-    finally:
-        lock.release()
 
 
 def write_artifact(
@@ -338,15 +320,12 @@ def open_artifact(path: Path | str, schema: str, *, check_inputs: bool = True) -
             )
         if not bool(f.attrs.get("complete", False)):
             raise IncompleteArtifactError(path, "was not finished writing", spec.command)
-        from colorglove.runtime import verify
-
-        verify.check_opened(f, path, spec.name, spec.command)  # structure, values, hashes
         art = Artifact(path, f)
         if check_inputs:
             for name, rec in art.inputs.items():
-                src = verify.resolve_input(path, rec)  # beside the artifact first: moved folders stay checked
-                if src is None:
-                    continue  # an input not shipped with the folder cannot be checked; the file itself is
+                src = Path(rec["path"])
+                if not src.exists():
+                    continue  # a moved input cannot be checked; the artifact itself is whole
                 current = read_content_hash(src)
                 if current != rec["content_hash"]:
                     raise StaleArtifactError(

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -148,10 +147,6 @@ def load_preset(preset: str) -> dict[str, dict[str, Any]]:
             return tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-    except UnicodeDecodeError:  # a binary file: tomllib decodes UTF-8 before parsing
-        raise ConfigError(f"config file {path} is not a text (UTF-8) TOML file") from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -185,8 +180,6 @@ def _check(section: str, key: str, value: Any) -> Any:
         raise ConfigError(f"{name} must be {want.__name__}, got {type(value).__name__} {value!r}")
     if opt.choices is not None and value not in opt.choices:
         raise ConfigError(f"{name} must be one of {', '.join(opt.choices)}, got {value!r}")
-    if isinstance(value, float) and not math.isfinite(value):  # NaN passes every < and > test
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
     if opt.low is not None and value < opt.low or opt.high is not None and value > opt.high:
         raise ConfigError(f"{name} = {value!r} is out of range [{opt.low}, {opt.high}]")
     return value

@@ -18,8 +18,3 @@ class ConfigError(ColorgloveError, ValueError):
 
 class InputError(ColorgloveError, ValueError):
     """Bad input data: wrong shape or dtype, unreadable file, missing camera."""
-
-
-class OutputError(ColorgloveError, OSError):
-    """An output that cannot be written: no permission, a full disk, another writer holds its
-    lock, or it would overwrite one of the command's own inputs."""

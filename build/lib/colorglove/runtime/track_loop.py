@@ -8,11 +8,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from colorglove.runtime import safe_io
 from colorglove.runtime.draw import draw_result
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.tracker import Tracker
-from colorglove.runtime.video import open_source, result_record
+from colorglove.runtime.video import JsonlWriter, open_source, result_record
 
 log = logging.getLogger("colorglove")
 
@@ -30,13 +29,9 @@ def track_source(
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
-    Results are written and flushed as they come into a temporary file beside
-    ``out`` (``colorglove.runtime.safe_io.StreamingOutput``) that replaces
-    ``out`` at the end, so a source that fails midway (a truncated video, an
-    unreadable image, Ctrl-C) keeps every frame tracked before the failure
-    and a failure before the first frame leaves a previous ``out`` as it was.
-    ``out`` or ``overlay`` equal to the source (or to an artifact) is refused
-    before anything is opened; both are locked against a second writer.
+    Results are written as they come, so a source that fails midway (a
+    truncated video, an unreadable image) keeps every frame tracked before
+    the failure; the error is raised after the file is closed.
     ``pipelined`` (default: for camera indices) runs capture and image
     processing in a second process (``colorglove.runtime.pipelined``): frames that
     arrive while busy are dropped, so latency stays bounded on a live camera.
@@ -44,39 +39,26 @@ def track_source(
     live = isinstance(source, int) or str(source).isdigit()
     if pipelined is None:
         pipelined = live
-    artifact_files = {f"artifact {p.name}": p for p in Path(artifacts).glob("*.h5")}
-    safe_io.check_distinct({"--out": out, "--overlay": overlay}, {**safe_io.source_paths(source), **artifact_files})
-    overlay_tmp = safe_io.temp_path(overlay) if overlay is not None else None
-    overlay_lock = safe_io.FileLock(overlay).acquire() if overlay is not None else None
-    try:
-        writer = safe_io.StreamingOutput(out)
-    except BaseException:
-        if overlay_lock is not None:
-            overlay_lock.release()
-        raise
+    writer = JsonlWriter(out)
     video = None
     n = found = 0
     ms = []
 
     def emit(index, t, frame, result, tracker):
         nonlocal video, n, found
-        writer.write_line(safe_io.json_line(result_record(index, t, result)))
+        writer.write(result_record(index, t, result))
         n += 1
         found += int(result.found)
         ms.append(result.timings_ms.get("total", np.nan))
         if overlay is not None and frame is not None:
             if video is None:
                 fourcc = "MJPG" if str(overlay).endswith(".avi") else "mp4v"
-                video = cv2.VideoWriter(str(overlay_tmp), cv2.VideoWriter_fourcc(*fourcc), 30.0,
+                video = cv2.VideoWriter(str(overlay), cv2.VideoWriter_fourcc(*fourcc), 30.0,
                                         (frame.shape[1], frame.shape[0]))
-                if not video.isOpened():
-                    raise safe_io.OutputError(f"cannot write the overlay video {overlay} (unwritable folder or "
-                                              f"unknown extension; use .avi or .mp4)")
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
             video.write(draw_result(frame, result, tracker.glove, matched, tracker.camera))
 
     summary_extra = ""
-    ok = False
     try:
         if pipelined:
             from contextlib import closing
@@ -97,21 +79,11 @@ def track_source(
                 emit(index, t, frame, tracker.process(frame), tracker)
                 if max_frames is not None and n >= max_frames:
                     break
-        ok = True
     except InputError as exc:
-        kept = f"results so far kept in {out}" if writer.records else f"nothing tracked; {out} left as it was"
-        raise InputError(f"{exc} ({kept})") from exc
+        raise InputError(f"{exc} (results so far kept in {out})") from exc
     finally:
-        try:
-            writer.close() if ok else writer.abort()
-        finally:
-            if video is not None:
-                video.release()
-                if overlay_tmp.exists():
-                    safe_io.commit(overlay_tmp, Path(overlay))
-            if overlay_tmp is not None and overlay_tmp.exists():
-                overlay_tmp.unlink()
-            if overlay_lock is not None:
-                overlay_lock.release()
+        writer.close()
+        if video is not None:
+            video.release()
     return (f"{n} frames, hand found in {found}, median {np.nanmedian(ms) if ms else float('nan'):.1f} ms "
             f"per frame; results in {out}{summary_extra}")

@@ -42,15 +42,6 @@ MIN_BLOB_FRACTION = 0.002
 #: capture volume covers under 15% of a 640x480 frame; a frame where the colour table
 #: calls far more "glove" is noise, a colour-filled scene or a lens cap, not a hand.
 MAX_GLOVE_FRACTION = 0.3
-#: Plausible depth of every keypoint, mm (camera frame).  The capture volume is a desk in front
-#: of a webcam (SPEC 8: about 60 x 50 x 30 cm centred near 600 mm); these bounds leave room for
-#: a hand held close or sat back, and reject the metres-away "hands" that glove-coloured clutter
-#: and damaged inputs produce.
-PLAUSIBLE_DEPTH_MM = (150.0, 1500.0)
-#: Largest RMS reprojection error, px, of a fitted pose that is still reported.  Clean frames
-#: of the bench clips stay far below it (see docs/faults.md for the measured distribution);
-#: glove-coloured clutter that the search matches to some hand gives hundreds of pixels.
-MAX_REPROJECTION_PX = 25.0
 
 
 @dataclass
@@ -91,22 +82,6 @@ class TrackResult:
     crop: Crop | None = None
     labels: np.ndarray | None = field(default=None, repr=False)
     timings_ms: dict[str, float] = field(default_factory=dict)
-    #: Why a frame whose search found a hand is reported as not found ("" otherwise; see ``implausible``).
-    rejected: str = ""
-
-
-def implausible(pose: np.ndarray, keypoints_mm: np.ndarray, reprojection_px: float) -> str:
-    """Why a fitted hand cannot be right ("" when it can): non-finite values, a keypoint outside
-    ``PLAUSIBLE_DEPTH_MM`` or a reprojection error beyond ``MAX_REPROJECTION_PX``.
-    pose: (26,); keypoints_mm: (21, 3) camera frame; reprojection_px: RMS px (nan: no correspondences)."""
-    if not (np.isfinite(pose).all() and np.isfinite(keypoints_mm).all()):
-        return "non-finite pose"
-    z = keypoints_mm[:, 2]
-    if z.min() < PLAUSIBLE_DEPTH_MM[0] or z.max() > PLAUSIBLE_DEPTH_MM[1]:
-        return f"depth {z.min():.0f}-{z.max():.0f} mm outside {PLAUSIBLE_DEPTH_MM[0]:.0f}-{PLAUSIBLE_DEPTH_MM[1]:.0f} mm"
-    if np.isfinite(reprojection_px) and reprojection_px > MAX_REPROJECTION_PX:
-        return f"reprojection {reprojection_px:.0f} px > {MAX_REPROJECTION_PX:.0f} px"
-    return ""
 
 
 def blend_poses(poses: np.ndarray, distances: np.ndarray) -> np.ndarray:
@@ -202,8 +177,6 @@ class Tracker:
         self.bilateral = bilateral
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
-        self._verified = False
-        self._artifact_paths: list[Path] = []  # set by from_artifacts: what _wait_verified waits for
         if ik:
             warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
 
@@ -212,8 +185,6 @@ class Tracker:
         """Load glove, database, codes, colour table, camera (default webcam if absent) and priors
         (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``)."""
         folder = Path(folder)
-        from colorglove.runtime.verify import warn_missing_optional
-
         glove = Glove.load(art.default_path(folder, "colorglove.glove"))
         database = Database.load(art.default_path(folder, "colorglove.database"))
         searcher = load_searcher(folder, database)
@@ -222,8 +193,6 @@ class Tracker:
         cam_path = art.default_path(folder, "colorglove.camera")
         camera = Camera.load(cam_path) if cam_path.exists() else Camera.default()
         pri_path = art.default_path(folder, "colorglove.tracking_priors")
-        if priors is None:
-            warn_missing_optional(pri_path, "default IK priors (less accurate)")
         if priors is not None:
             pass
         elif pri_path.exists():
@@ -231,10 +200,8 @@ class Tracker:
                 priors = Priors(float(a["r_px2"]), a["q_var"], a["p_var"])
         else:
             priors = Priors.default()
-        tracker = cls(glove=glove, database=database, searcher=searcher, table=table, camera=camera,
-                      priors=priors, **options)
-        tracker._artifact_paths = sorted(folder.glob("*.h5"))
-        return tracker
+        return cls(glove=glove, database=database, searcher=searcher, table=table, camera=camera,
+                   priors=priors, **options)
 
     def reset(self) -> None:
         """Forget the previous frame (start of a new clip)."""
@@ -249,14 +216,6 @@ class Tracker:
     def process(self, frame_bgr: np.ndarray) -> TrackResult:
         """Track one frame: (H, W, 3) uint8 BGR of the calibrated camera's size."""
         return self.estimate(self.prepare(frame_bgr))
-
-    def _wait_verified(self) -> None:
-        """Before the first estimate: the background hash of the large artifacts must have passed."""
-        if not self._verified:
-            from colorglove.runtime.verify import wait_pending
-
-            wait_pending(self._artifact_paths)
-            self._verified = True
 
     def prepare(self, frame_bgr: np.ndarray) -> Prepared:
         """The image half of a frame (filter, classify, crop, tiny image, patch blobs).
@@ -284,7 +243,6 @@ class Tracker:
 
     def estimate(self, prep: Prepared) -> TrackResult:
         """The database half of a frame: search, blend, IK (uses and updates the previous pose)."""
-        self._wait_verified()
         timings: dict[str, float] = {"normalize": prep.normalize_ms}
         if prep.tiny is None:
             self._previous = None
@@ -311,14 +269,9 @@ class Tracker:
             pose, reproj = res.pose, res.residual_px
         t4 = time.perf_counter()
         timings["ik"] = (t4 - t3) * 1e3
-        kp = forward_kinematics(pose, self._skeleton)
-        why = implausible(pose, kp, reproj)
-        timings["total"] = prep.normalize_ms + (time.perf_counter() - t1) * 1e3
-        if why:  # never confidently wrong: a pose that cannot be right is "no hand", and not smoothed from
-            self._previous = None
-            return TrackResult(found=False, labels=prep.labels, timings_ms=timings, rejected=why, tiny=prep.tiny,
-                               crop=prep.crop)
         self._previous = pose
+        kp = forward_kinematics(pose, self._skeleton)
+        timings["total"] = prep.normalize_ms + (time.perf_counter() - t1) * 1e3
         return TrackResult(
             found=True, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=self.camera.project(kp),
             reprojection_px=reproj, n_correspondences=n_corr, neighbours=idx, neighbour_distances=dist,

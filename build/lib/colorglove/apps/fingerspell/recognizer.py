@@ -840,15 +840,12 @@ def fingerspell_source(
     recognizer (the library: ``letters.h5`` of the artifacts folder unless
     given), prints each letter as it registers (``echo``, default: stdout
     without a newline) and, with ``out``, writes one JSON line per letter
-    (letter, start_s, end_s, start_frame, end_frame, how), each written and
-    flushed as it registers into a temporary file beside ``out`` that replaces
-    ``out`` at the end (``colorglove.runtime.safe_io.StreamingOutput``): a
-    truncated video or Ctrl-C keeps every letter registered so far, and an
-    ``out`` that cannot be written is reported before any frame is tracked.
+    (letter, start_s, end_s, start_frame, end_frame, how).
     """
+    import json
+
     import cv2
 
-    from colorglove.runtime import safe_io
     from colorglove.runtime.tracker import Tracker
     from colorglove.runtime.video import open_source
 
@@ -857,46 +854,29 @@ def fingerspell_source(
             sys.stdout.write(s)
             sys.stdout.flush()
 
-    if out is not None:
-        artifact_files = {f"artifact {p.name}": p for p in Path(artifacts).glob("*.h5")}
-        safe_io.check_distinct({"--out": out}, {**safe_io.source_paths(source), **artifact_files})
     library = library or LetterLibrary.from_artifacts(artifacts)
     tracker = Tracker.from_artifacts(artifacts)
-    writer = safe_io.StreamingOutput(out) if out is not None else None
-
-    def emit(ev) -> None:
-        echo(ev.letter)
-        if writer is not None:
-            writer.write_line(safe_io.json_line({
-                "letter": ev.letter, "start_s": round(ev.start_s, 4), "end_s": round(ev.end_s, 4),
-                "start_frame": ev.start_frame, "end_frame": ev.end_frame, "how": ev.how}))
-
     speller: FingerSpeller | None = None
     n = 0
-    try:
-        for index, t, frame in open_source(source):
-            if speller is None:
-                speller = FingerSpeller(library, fps=30.0)
-            if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
-                frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
-            for ev in speller.update(index, t, tracker.process(frame)):
-                emit(ev)
-            n += 1
-            if max_frames is not None and n >= max_frames:
-                break
-    except BaseException:
-        if speller is not None:  # the letters seen up to the failure still register
-            for ev in speller.finish():
-                emit(ev)
-        if writer is not None:
-            writer.abort()
-        raise
+    for index, t, frame in open_source(source):
+        if speller is None:
+            speller = FingerSpeller(library, fps=30.0)
+        if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
+            frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
+        for ev in speller.update(index, t, tracker.process(frame)):
+            echo(ev.letter)
+        n += 1
+        if max_frames is not None and n >= max_frames:
+            break
     if speller is None:
-        if writer is not None:
-            writer.close()
         return ""
     for ev in speller.finish():
-        emit(ev)
-    if writer is not None:
-        writer.close()
+        echo(ev.letter)
+    if out is not None:
+        path = Path(out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("w") as f:
+            for ev in speller.events:
+                f.write(json.dumps({"letter": ev.letter, "start_s": round(ev.start_s, 4), "end_s": round(ev.end_s, 4),
+                                    "start_frame": ev.start_frame, "end_frame": ev.end_frame, "how": ev.how}) + "\n")
     return speller.text

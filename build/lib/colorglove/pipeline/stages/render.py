@@ -29,7 +29,6 @@ import numpy as np
 
 from colorglove.pipeline import stages
 from colorglove.runtime import artifacts as art
-from colorglove.runtime import safe_io
 from colorglove.runtime.config import Config
 from colorglove.runtime.glove import Glove
 from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, normalize_labels
@@ -147,18 +146,8 @@ def _chunk_path(folder: Path, i: int) -> Path:
     return folder / f"chunk_{i:05d}.npz"
 
 
-def _chunk_ok(path: Path, n: int) -> bool:
-    """A chunk a resume can reuse: loads, holds every field, ``n`` entries each (a chunk cut short
-    by a full disk or a crash fails here and is rendered again)."""
-    try:
-        with np.load(path) as c:
-            return all(k in c and len(c[k]) == n for k in FIELDS)
-    except Exception:  # noqa: BLE001 - any unreadable chunk (BadZipFile, EOFError, ValueError) is redone
-        return False
-
-
 def _save_chunk(path: Path, arrays: EntryArrays) -> None:
-    tmp = path.with_suffix(f".tmp-{os.getpid()}.npz")  # per process: two writers never share a name
+    tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **{k: getattr(arrays, k) for k in FIELDS})
     os.replace(tmp, path)
 
@@ -178,7 +167,9 @@ def run(
     )
     if p.current:
         return p.out
+    from tqdm import tqdm
 
+    from colorglove.pipeline.rendering.gl import spawn_render_pool
 
     rc = cfg["render"]
     with art.open_artifact(p.inputs["poses"], "colorglove.database_poses") as a:
@@ -191,23 +182,8 @@ def run(
     if overwrite or (chunk_dir.exists() and not stamp.exists()):
         shutil.rmtree(chunk_dir, ignore_errors=True)
     chunk_dir.mkdir(parents=True, exist_ok=True)
-    with safe_io.locked(chunk_dir):  # a second render into this folder is refused, not interleaved
-        return _render_into(cfg, p, poses, camera, chunk_dir, stamp, stop_after_chunks)
-
-
-def _render_into(cfg, p, poses, camera, chunk_dir: Path, stamp: Path, stop_after_chunks: int | None) -> Path:
-    from tqdm import tqdm
-
-    from colorglove.pipeline.rendering.gl import spawn_render_pool
-
-    rc = cfg["render"]
     stamp.touch()
     n_chunks = (len(poses) + rc["chunk"] - 1) // rc["chunk"]
-    for i in range(n_chunks):
-        c = _chunk_path(chunk_dir, i)
-        if c.exists() and not _chunk_ok(c, len(poses[i * rc["chunk"] : (i + 1) * rc["chunk"]])):
-            log.warning("%s is damaged (cut short?); rendering it again", c)
-            c.unlink()
     todo = [i for i in range(n_chunks) if not _chunk_path(chunk_dir, i).exists()]
     if len(todo) < n_chunks:
         log.info("resuming: %d of %d chunks already rendered", n_chunks - len(todo), n_chunks)

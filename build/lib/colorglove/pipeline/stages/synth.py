@@ -153,9 +153,7 @@ def run(
     bg = fx.make_background(background, rng, camera.width, camera.height, image=image)
     light_a, light_b = random_lighting(rng), random_lighting(rng)
 
-    _refuse_foreign(out)
     tmp = out.with_name(out.name + ".partial")
-    _refuse_foreign(tmp, need_meta=False)  # a ".partial" folder is removed only when it is a clip this stage left
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "labels").mkdir(parents=True)
     renderer = ShadedRenderer(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, faces)
@@ -196,36 +194,10 @@ def run(
         for line in truth_lines:
             f.write(json.dumps(line) + "\n")
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
-    _refuse_foreign(out)  # checked again: a user may have put files there while we rendered
     if out.exists():
-        old = out.with_name(f"{out.name}.old-{os.getpid()}")
-        os.replace(out, old)  # the new clip replaces the old one only once it is complete
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
+        shutil.rmtree(out)
+    os.replace(tmp, out)
     return out
-
-
-#: What a clip folder holds (everything ``run`` writes); nothing else is ever deleted.
-CLIP_FILES = frozenset({"video.avi", "truth.jsonl", "labels", "meta.json"})
-
-
-def _refuse_foreign(folder: Path, need_meta: bool = True) -> None:
-    """Refuse to replace ``folder`` when it holds anything this stage did not write (a finished
-    clip has meta.json, written last; a killed run's ``.partial`` folder need not)."""
-    if not folder.exists():
-        return
-    if not folder.is_dir():
-        raise InputError(f"{folder} exists and is not a folder; synth writes a clip folder there")
-    foreign = sorted(p.name for p in folder.iterdir() if p.name not in CLIP_FILES)
-    labels = folder / "labels"
-    if labels.is_dir():
-        foreign += [f"labels/{p.name}" for p in labels.iterdir() if not (p.suffix == ".png" and p.stem.isdigit())]
-    if foreign or (need_meta and any(folder.iterdir()) and not (folder / "meta.json").exists()):
-        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "") if foreign else "no meta.json"
-        raise InputError(f"{folder} holds files synth did not write ({shown}); refusing to replace it "
-                         f"(give a new or empty folder)")
 
 
 def truth_record(i, fps, q, face_ids, face_patch, n_patches, skeleton, camera) -> dict:
