@@ -400,9 +400,9 @@ def track_cmd(
     from colorglove.runtime.live_setup import find_artifacts
     from colorglove.runtime.track_loop import track_source
 
-    folder = find_artifacts(artifacts)
-    on_frame, close = frame_hooks(show=show, rerun=rerun, title="colorglove track")
+    on_frame, close = frame_hooks(show=show, rerun=rerun, title="colorglove track")  # a missing GUI first
     try:
+        folder = find_artifacts(artifacts)
         summary = track_source(source, folder, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
                                pipelined=pipelined, on_frame=on_frame, hand_length_mm=hand_length)
     finally:

@@ -39,6 +39,7 @@ BAD_ARGUMENTS: dict[str, list[str]] = {
     "track": ["track", "{missing}/clip.avi", "-a", "{empty}", "-o", "{out}/track.jsonl"],
     "export": ["export", "{file}", "--bvh", "{out}/hand.bvh", "-a", "{empty}"],  # wrong file
     "stream": ["stream", "{missing}/clip.avi", "--vmc", "localhost:notaport", "-a", "{empty}"],  # bad value
+    "glove-guide": ["glove-guide", "--hand", "middle", "-o", "{out}/guide.pdf"],  # bad value
     "app walk": ["app", "walk", "{missing}/clip.avi", "-a", "{empty}"],  # missing file
     "app blocks": ["app", "blocks", "{file}", "-a", "{empty}"],  # wrong file
 }

@@ -126,6 +126,7 @@ def test_a_stage_reads_only_the_sections_it_depends_on():
         if declared is None:
             continue
         read = {section for section, _ in config_reads(source)}
+        declared |= {"project"}  # stages.plan always adds [project] (the seed) to what a stage depends on
         assert read <= declared, f"{path.name} reads {sorted(read - declared)} but does not depend on it"
         checked += 1
     assert checked >= 8
