@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from colorglove.pipeline.authoring.motions import MOTIONS
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import LOWER_LIMITS, N_KEYPOINTS, UPPER_LIMITS
 
 #: Length of the shared test clip, s (15 frames at 30 fps).
@@ -181,3 +182,17 @@ def test_a_replayed_pose_file_is_current_until_its_content_changes(tiny_config, 
     write_stamp(clip, Stamp(stamp.depends, stamp.inputs, "older synth code"))
     synth.run(tiny_config, tiny_artifacts, tmp_path / "held", poses_file=tmp_path / "held.npy")
     assert (clip / "video.avi").stat().st_mtime_ns != mtime and read_stamp(clip) == stamp
+
+
+def test_a_clip_holding_the_letter_librarys_tracked_cache_is_replaceable(tmp_path):
+    """The letter library keeps tracked.npz in its clip folders; synth may replace such a clip."""
+    from colorglove.pipeline.stages.synth import _refuse_foreign
+
+    clip = tmp_path / "t00-abc-plain"
+    (clip / "labels").mkdir(parents=True)
+    for name in ("video.avi", "truth.jsonl", "meta.json", "stamp.json", "tracked.npz"):
+        (clip / name).write_bytes(b"x")
+    _refuse_foreign(clip)  # no error
+    (clip / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match="notes.txt"):
+        _refuse_foreign(clip)
