@@ -47,29 +47,26 @@ def frame_mpjpe(pred: np.ndarray, true: np.ndarray) -> float:
 
 
 def collect(tracker, clips: list[Path | str], *, swap_channels: bool = False, max_frames: int | None = None) -> ConfidenceData:
-    """Track every clip from its first frame (``tracker.min_confidence`` is set to 0 meanwhile so every
-    frame with a glove is kept).  swap_channels: feed each frame RGB where BGR is expected (the mistake
+    """Track every clip from its first frame (with a copy of ``tracker`` whose ``min_confidence`` is 0, so
+    every frame with a glove is kept).  swap_channels: feed each frame RGB where BGR is expected (the mistake
     the confidence must catch); the truth is the same, so those frames come out with large errors."""
     from colorglove.pipeline.bench.evaluate import read_truth_keypoints
 
-    saved, tracker.min_confidence = tracker.min_confidence, 0.0
+    tracker = tracker.with_options(min_confidence=0.0)
     feats, err, conf, which = [], [], [], []
-    try:
-        for c, clip in enumerate(clips):
-            truth = read_truth_keypoints(clip)
-            tracker.reset()
-            for i, _, frame in open_source(str(Path(clip) / "video.avi")):
-                if (max_frames is not None and i >= max_frames) or i >= len(truth):
-                    break
-                r = tracker.process(np.ascontiguousarray(frame[..., ::-1]) if swap_channels else frame)
-                if r.confidence_features is None:
-                    continue  # no glove seen: nothing to score
-                feats.append(r.confidence_features)
-                err.append(frame_mpjpe(r.keypoints_mm, truth[i]))
-                conf.append(r.confidence)
-                which.append(c)
-    finally:
-        tracker.min_confidence = saved
+    for c, clip in enumerate(clips):
+        truth = read_truth_keypoints(clip)
+        tracker.reset()
+        for i, _, frame in open_source(str(Path(clip) / "video.avi")):
+            if (max_frames is not None and i >= max_frames) or i >= len(truth):
+                break
+            r = tracker.process(np.ascontiguousarray(frame[..., ::-1]) if swap_channels else frame)
+            if r.confidence_features is None or r.keypoints_mm is None:
+                continue  # no glove seen, or a pose the plausibility checks rejected: nothing to score
+            feats.append(r.confidence_features)
+            err.append(frame_mpjpe(r.keypoints_mm, truth[i]))
+            conf.append(r.confidence)
+            which.append(c)
     n = len(FEATURES)
     return ConfidenceData(np.array(feats).reshape(-1, n), np.array(err), np.array(conf), np.array(which, np.int64),
                           [str(c) for c in clips])
@@ -203,3 +200,18 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def section(ctx) -> None:
+    """The bench report's ``confidence`` section: the reliability of the per-frame confidence
+    (predicted against observed rate of MPJPE < 20 mm) over the bench's clips, and its plot."""
+    from colorglove.pipeline.bench.inputs import clip_of, shared_tracker
+
+    clips = [clip_of(ctx, m) for m in ("medley", "free", "alphabet")] + [clip_of(ctx, "medley", "cluttered")]
+    data = collect(shared_tracker(ctx), clips)
+    table = reliability(data.confidence, data.good)
+    table["clips"] = [Path(c).name for c in clips]
+    table["min_confidence"] = float(shared_tracker(ctx).min_confidence)
+    ctx.report["confidence"] = table
+    ctx.plots.append(reliability_plot(data.confidence, data.good, ctx.out / "confidence_reliability.png",
+                                      title=f"confidence reliability, preset {ctx.cfg.preset}"))

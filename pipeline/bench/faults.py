@@ -152,3 +152,13 @@ def measure(artifacts: Path | str, clips: list[Path], n_scenes: int = 550, seed:
 
 if __name__ == "__main__":
     print(json.dumps(measure(sys.argv[1], [Path(c) for c in sys.argv[2:]]), indent=1))
+
+
+def section(ctx) -> None:
+    """The bench report's ``faults`` section: false "found" on glove-coloured scenes, "no hand" on
+    empty ones, the bench clips' found rate and error with the plausibility checks off and on, and
+    what verification on load costs (``measure``; 55 scenes in a quick run, 550 otherwise)."""
+    from colorglove.pipeline.bench.inputs import clip_of
+
+    clips = [clip_of(ctx, "medley"), clip_of(ctx, "medley", "cluttered")]
+    ctx.report["faults"] = measure(ctx.artifacts, clips, n_scenes=55 if ctx.quick else 550)
