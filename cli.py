@@ -335,7 +335,7 @@ def bench_cmd(
     artifacts: Annotated[Path | None, typer.Option("--artifacts", "-a", help="built artifacts (default OUT/artifacts; current stages are skipped)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None,
     only: Annotated[list[str] | None, typer.Option("--only", help="re-run only this section (repeatable: build, "
-                    "coverage, retrieval, tracking, rendering, timing, fingerspelling) and update OUT's report")] = None,
+                    "coverage, retrieval, tracking, rendering, timing, confidence, faults, fingerspelling, walk, blocks, sdk) and update OUT's report")] = None,
 ) -> None:
     """Build the preset's database, measure everything and write OUT/report.md and OUT/report.json."""
     from colorglove.apps import bench

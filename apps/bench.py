@@ -16,11 +16,14 @@ from colorglove.runtime.config import Config
 def sections() -> tuple[tuple[str, object], ...]:
     """Every section in report order: the pipeline's, then the applications'."""
     from colorglove.apps.fingerspell import bench as fingerspelling
+    from colorglove.apps.blocks import bench as blocks
     from colorglove.apps.sdk import bench as sdk
+    from colorglove.apps.walk import bench as walk
     from colorglove.pipeline.bench import confidence, faults
 
     return (*report.SECTIONS, ("confidence", confidence.section), ("faults", faults.section),
-            ("fingerspelling", fingerspelling.section), ("sdk", sdk.section))
+            ("fingerspelling", fingerspelling.section), ("walk", walk.section), ("blocks", blocks.section),
+            ("sdk", sdk.section))
 
 
 def run(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False,
