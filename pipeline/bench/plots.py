@@ -7,6 +7,7 @@ into ``report.md`` with the paper's numbers beside ours.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib
@@ -309,6 +310,7 @@ def write_markdown(r: dict, path: Path) -> Path:
               "Every letter: " + ", ".join(f"{k} {_f(v, '.2f')}" for k, v in sorted(fs.get("per_letter", {}).items())) + ".",
               "", "![confusion](fingerspelling/confusion.png)", ""]
 
+    L += _app_sections(r)
     if r["notes"]:
         L += ["## Notes", ""] + [f"- {k}: {v}" for k, v in r["notes"].items()] + [""]
     L += ["## Section wall times", "", "| section | seconds | ok |", "|---|---|---|"]
@@ -316,3 +318,38 @@ def write_markdown(r: dict, path: Path) -> Path:
     path = Path(path)
     path.write_text("\n".join(L) + "\n")
     return path
+
+
+def _app_sections(r: dict) -> list[str]:
+    """Markdown of the sections the applications and the software kit add (each only when measured)."""
+    L: list[str] = []
+    conf = r.get("confidence") or {}
+    if conf.get("frames"):
+        L += ["## Confidence (reliability)", "",
+              f"{conf['frames']} frames with a glove seen on {', '.join(conf.get('clips', []))}; "
+              f"{conf.get('frames_above_half')} above 0.5, of which {_f(conf.get('good_rate_above_half'), '.2f')} have "
+              f"MPJPE < 20 mm; expected calibration error {_f(conf.get('ece'), '.3f')}; frames under "
+              f"{_f(conf.get('min_confidence'), '.2f')} are reported as no hand.", "",
+              "| predicted | observed | frames |", "|---|---|---|"]
+        L += [f"| {_f(b['predicted'], '.2f')} | {_f(b['observed'], '.2f')} | {b['count']} |"
+              for b in conf.get("bins", []) if b.get("count")]
+        L += ["", "![reliability](confidence_reliability.png)", ""]
+    faults = r.get("faults") or {}
+    if faults.get("after"):
+        L += ["## Never confidently wrong", "", "| | plausibility checks off | on |", "|---|---|---|"]
+        for key, label in (("glove_scenes", "random glove-coloured scenes reported as a found hand"),
+                           ("empty_scenes", "empty scenes reported as a found hand")):
+            before, after = faults["before"].get(key, {}), faults["after"].get(key, {})
+            L.append(f"| {label} | {before.get('found')} of {before.get('scenes')} | "
+                     f"{after.get('found')} of {after.get('scenes')} |")
+        L += ["", f"Plausibility checks: {_f(faults.get('plausibility_us'), '.1f')} us per frame.", ""]
+    for name, title in (("walk", "Walk application"), ("blocks", "Blocks application")):
+        sec = r.get(name) or {}
+        if sec:
+            L += [f"## {title}", "", "```", json.dumps(sec, indent=1, default=str)[:4000], "```", ""]
+    sdk = (r.get("sdk") or {}).get("live_costs") or {}
+    if sdk:
+        L += ["## Live outputs: cost per frame", "", "| output | median ms |", "|---|---|"]
+        L += [f"| {k} | {_f(v.get('median_ms') if isinstance(v, dict) else None, '.2f')} |" for k, v in sdk.items()]
+        L.append("")
+    return L
