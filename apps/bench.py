@@ -15,8 +15,8 @@ from colorglove.runtime.config import Config
 
 def sections() -> tuple[tuple[str, object], ...]:
     """Every section in report order: the pipeline's, then the applications'."""
-    from colorglove.apps.fingerspell import bench as fingerspelling
     from colorglove.apps.blocks import bench as blocks
+    from colorglove.apps.fingerspell import bench as fingerspelling
     from colorglove.apps.sdk import bench as sdk
     from colorglove.apps.walk import bench as walk
     from colorglove.pipeline.bench import confidence, faults
