@@ -44,6 +44,7 @@ else ``./artifacts`` (so MediaPipe code, which passes none, runs unchanged).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -208,13 +209,12 @@ class Hands:
             bgr = cv2.resize(bgr, (cam.width, cam.height))
         if self.static_image_mode:
             tr.reset()
-        saved = tr.min_confidence
-        # The tracker decides "found" at the threshold of this API (detection or tracking).
-        tr.min_confidence = self.min_tracking_confidence if self._tracking else self.min_detection_confidence
-        try:
-            result = tr.process(bgr)
-        finally:
-            tr.min_confidence = saved
+        # "Found" at the threshold of this API (detection or tracking), on top of the tracker's own
+        # checks (its threshold and the plausibility of the pose).
+        threshold = self.min_tracking_confidence if self._tracking else self.min_detection_confidence
+        result = tr.process(bgr)
+        if result.found and result.confidence < threshold:
+            result = dataclasses.replace(result, found=False)
         self._tracking = bool(result.found) and not self.static_image_mode
         if not result.found:
             return HandsResult(None, None, None, result)

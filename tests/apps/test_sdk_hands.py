@@ -100,19 +100,23 @@ def test_no_hand_gives_none_and_thresholds_switch_with_tracking():
     assert res.multi_hand_landmarks is None and res.multi_handedness is None and res.multi_hand_world_landmarks is None
     assert hands.process(_rgb_with_blue_corner()).multi_hand_landmarks is None  # 0.6 < detection threshold 0.7
     hands.min_detection_confidence = 0.5
-    assert hands.process(_rgb_with_blue_corner()).multi_hand_landmarks is not None
-    hands.process(_rgb_with_blue_corner())
-    assert [m for _, m in stub.seen] == [0.7, 0.7, 0.5, 0.3]  # detection, detection, detection, tracking
-    assert stub.min_confidence == 0.1  # restored
+    assert hands.process(_rgb_with_blue_corner()).multi_hand_landmarks is not None  # detected at 0.6 >= 0.5
+    stub.confidence = 0.4
+    assert hands.process(_rgb_with_blue_corner()).multi_hand_landmarks is not None  # tracking: 0.4 >= 0.3
+    hands.process(bgr_by_mistake)  # lost
+    assert hands.process(_rgb_with_blue_corner()).multi_hand_landmarks is None  # detecting again: 0.4 < 0.5
+    assert stub.min_confidence == 0.1  # the tracker's own threshold is left alone
 
 
 def test_static_image_mode_resets_every_image():
-    stub = StubTracker()
-    with mp_hands.Hands(static_image_mode=True, tracker=stub) as hands:
-        for _ in range(3):
-            hands.process(_rgb_with_blue_corner())
-    assert stub.resets >= 3
-    assert all(m == 0.5 for _, m in stub.seen)  # never "tracking"
+    stub = StubTracker(confidence=0.4)
+    with mp_hands.Hands(static_image_mode=True, min_detection_confidence=0.3, min_tracking_confidence=0.1,
+                        tracker=stub) as hands:
+        found = [hands.process(_rgb_with_blue_corner()).multi_hand_landmarks is not None for _ in range(3)]
+        hands.min_detection_confidence = 0.5
+        again = [hands.process(_rgb_with_blue_corner()).multi_hand_landmarks is not None for _ in range(2)]
+    assert stub.resets >= 5
+    assert found == [True, True, True] and again == [False, False]  # never "tracking": always the detection threshold
 
 
 def test_connections_are_mediapipes():
