@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from colorglove.runtime.errors import InputError
+from colorglove.runtime.output import is_header
 
 #: Frame rate assumed for a recording without timestamps, Hz.
 DEFAULT_FPS = 30.0
@@ -60,6 +61,8 @@ def read_track(path: Path | str) -> list[HandFrame]:
                 rec = json.loads(line)
             except json.JSONDecodeError as exc:
                 raise InputError(f"{path}:{n}: not a JSON line ({exc.msg})") from None
+            if is_header(rec):  # the output schema's header record (colorglove.runtime.output)
+                continue
             found = bool(rec.get("found", True)) and rec.get("keypoints_mm") is not None
             kp = None
             if found:

@@ -89,7 +89,14 @@ def clear_error(run: Run) -> bool:
 
 
 def records(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines()]
+    """The frame records of a track JSONL (the output schema's header left out)."""
+    return _frames([json.loads(line) for line in path.read_text().splitlines()])
+
+
+def _frames(recs: list[dict]) -> list[dict]:
+    from colorglove.runtime.output import is_header
+
+    return [r for r in recs if not is_header(r)]
 
 
 def same_results(a: list[dict], b: list[dict], tol_mm: float = 1e-3) -> bool:
@@ -506,7 +513,7 @@ def _killed(ctx: Ctx) -> str:
     if not partial:
         return WRONG
     lines = partial[0].read_text().splitlines()
-    complete = [json.loads(line) for line in lines[:-1]]  # the last may be cut by the kill
+    complete = _frames([json.loads(line) for line in lines[:-1]])  # the last may be cut by the kill
     return CORRECT if len(complete) >= 2 and same_results(complete, ctx.baseline[: len(complete)]) else WRONG
 
 

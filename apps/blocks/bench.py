@@ -202,7 +202,7 @@ def render_cost(frames: list[HandFrame], video: Path, last_frame: Path) -> float
 
 def section(ctx) -> None:
     """The bench report's ``blocks`` section (``ctx``: ``pipeline.bench.report.Context``)."""
-    from colorglove.pipeline.bench.report import shared_tracker
+    from colorglove.pipeline.bench.inputs import shared_tracker
     from colorglove.pipeline.stages import synth
 
     n = N_CLIPS["quick" if ctx.quick else "full"]

@@ -138,7 +138,7 @@ def run_bench(clip: Path, *, tracker=None, artifacts: Path | None = None) -> dic
 
 def section(ctx) -> None:
     """The bench report's ``walk`` section (``ctx``: ``pipeline.bench.report.Context``)."""
-    from colorglove.pipeline.bench.report import shared_tracker
+    from colorglove.pipeline.bench.inputs import shared_tracker
     from colorglove.pipeline.stages import synth
 
     seconds = CLIP_SECONDS["quick" if ctx.quick else "full"]

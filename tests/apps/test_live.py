@@ -300,10 +300,11 @@ def start_xvfb(size: tuple[int, int]) -> tuple[subprocess.Popen, str]:
 def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, tmp_path):
     from PIL import ImageGrab
 
-    # A still hand: one found frame of the synthetic clip, repeated, so every result is the same pose.
-    from colorglove.pipeline.rendering.camera_effects import read_video
     from colorglove.runtime.output import read_jsonl
     from colorglove.runtime.tracker import Tracker
+
+    # A still hand: one found frame of the synthetic clip, repeated, so every result is the same pose.
+    from colorglove.runtime.video import read_video
 
     frames = read_video(clip_of(tiny_artifacts))
     tracker = Tracker.from_artifacts(tiny_artifacts)

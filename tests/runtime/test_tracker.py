@@ -47,9 +47,9 @@ def replay_between(tiny_config, tiny_artifacts, tmp_path_factory):
     """Like ``replay``, but each hand's fingers halfway between two database configurations, so that
     no database entry is the exact answer (on exact labels the search then finds the replayed
     entry itself and the blend is already right to half a pixel: nothing for IK to improve)."""
-    from colorglove.pipeline.rendering.camera_effects import read_video
     from colorglove.pipeline.stages import synth
     from colorglove.pipeline.stages.calibrate_colors import read_label_png
+    from colorglove.runtime.video import read_video
 
     with art.open_artifact(art.default_path(tiny_artifacts, "colorglove.database_poses"),
                            "colorglove.database_poses") as a:
@@ -121,7 +121,8 @@ def _track_all(tiny_artifacts, inputs, *, ik: bool, exact: bool):
     from colorglove.runtime.normalize import normalize_labels
     from colorglove.runtime.tracker import Prepared, Tracker, find_blobs
 
-    tr = Tracker.from_artifacts(tiny_artifacts, ik=ik, smooth=False)
+    # min_confidence 0: the confidence model is calibrated on the small preset, not the tiny test one.
+    tr = Tracker.from_artifacts(tiny_artifacts, ik=ik, smooth=False, min_confidence=0.0)
     frames, truth, labels = inputs
     out = []
     for frame, rec, lab in zip(frames, truth, labels, strict=True):
