@@ -255,13 +255,17 @@ def fingerspell_cmd(
     artifacts: ArtifactsOpt = Path("artifacts"),
     out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
+    lexicon: Annotated[bool, typer.Option("--lexicon/--raw", help="correct each word to the nearest lexicon word (the raw letters still print as they register)")] = False,
+    model: Annotated[bool, typer.Option("--model/--no-model", help="use the learnt letter model (letter_model.h5) when present")] = True,
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.
 
-    Reads the tracker's artifacts and letters.h5."""
+    Reads the tracker's artifacts, letters.h5 and letter_model.h5 (if present)."""
+    from colorglove.apps.fingerspell.letter_model import load_lexicon
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
 
-    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames)
+    text = fingerspell_source(source, artifacts, out=out, max_frames=max_frames, use_model=model,
+                              lexicon=load_lexicon() if lexicon else None)
     typer.echo("")
     typer.echo(text)
 
@@ -347,6 +351,20 @@ def track_cmd(
     summary = track_source(source, artifacts, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
                            pipelined=pipelined)
     typer.echo(summary)
+
+
+@command("letter-model")
+def letter_model_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """The finger-spelling letter classifier learnt from real signers and the authored letters.
+
+    Reads glove.h5, letters.h5, the tracker's artifacts and the real-signer landmarks (if present);
+    writes letter_model.h5 (and clips under training/real)."""
+    from colorglove.apps.fingerspell.real_signers import write_letter_model
+
+    typer.echo(write_letter_model(_cfg(config, set_), artifacts, overwrite=overwrite))
 
 
 def main() -> None:

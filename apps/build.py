@@ -2,7 +2,8 @@
 
 ``colorglove build-database`` runs this: the offline pipeline
 (``colorglove.pipeline.build.build_database``) knows nothing of the applications, and
-each application that needs artifacts of its own (finger spelling: ``letters.h5``) adds its
+each application that needs artifacts of its own (finger spelling: ``letters.h5`` and
+``letter_model.h5``) adds its
 stage here, after the database it reads.
 """
 
@@ -21,8 +22,11 @@ def build_all(
     """The database and the applications' artifacts, each stage skipped when current; returns
     {stage: StageStats} in build order."""
     from colorglove.apps.fingerspell.build import write_letter_library
+    from colorglove.apps.fingerspell.real_signers import write_letter_model
 
     stats = build_database(cfg, artifacts, stb=stb, overwrite=overwrite)
     with stages.measured("letter-library", stats):
         write_letter_library(cfg, artifacts, overwrite=overwrite)
+    with stages.measured("letter-model", stats):
+        write_letter_model(cfg, artifacts, overwrite=overwrite)
     return stats

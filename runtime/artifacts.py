@@ -66,6 +66,7 @@ SCHEMAS: dict[str, Schema] = {
         Schema("colorglove.tracking_priors", 1, "priors.h5", "colorglove learn-priors"),
         Schema("colorglove.test_artifact", 1, "test.h5", "colorglove test"),
         Schema("colorglove.letters", 2, "letters.h5", "colorglove letter-library"),
+        Schema("colorglove.letter_model", 1, "letter_model.h5", "colorglove build-database"),
     )
 }
 

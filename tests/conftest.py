@@ -30,6 +30,8 @@ TINY_OVERRIDES = [
     "synth.training_seconds=1.0",
     # Tracked letter exemplars cost minutes of rendering; one test builds a few itself.
     "fingerspell.training_repeats=0",
+    # The letter model from the authored letters alone (fitting real signers costs minutes).
+    "fingerspell_real.fit_per_letter=0",
 ]
 
 

@@ -62,6 +62,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from colorglove.apps.fingerspell.letter_model import LetterModel
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import (
@@ -165,6 +166,11 @@ MOTION_TEMPLATES: dict[str, np.ndarray] = {
     ]),
     "Z": np.array([[0.0, 0.0], [-60.0, 0.0], [0.0, 55.0], [-60.0, 55.0]]),
 }
+
+
+#: With a learnt model, a frame's most probable class at least this likely counts as the start
+#: shape of a motion letter (J, Z) when it is one.
+MODEL_NEAREST_PROBABILITY = 0.3
 
 
 def is_letter(label: str) -> bool:
@@ -482,10 +488,11 @@ def _resample(points: np.ndarray, n: int = _TRACE_POINTS) -> tuple[np.ndarray, f
 _TEMPLATES_RESAMPLED = {k: _resample(v)[0] for k, v in MOTION_TEMPLATES.items()}
 
 
-def trace_mismatch(points: np.ndarray, letter: str) -> tuple[float, float]:
+def trace_mismatch(points: np.ndarray, letter: str, template: np.ndarray | None = None) -> tuple[float, float]:
     """(RMS mismatch as a fraction of the path length, path length) of a traced path
-    ``(M, 2)`` mm (image plane) against the template of ``letter``, best over the
-    template rotations of ``MOTION_ROTATIONS_DEG``."""
+    ``(M, 2)`` mm (image plane) against the template of ``letter`` (or ``template``, (32, 2)
+    resampled to unit length from 0, e.g. a learnt one), best over the template rotations
+    of ``MOTION_ROTATIONS_DEG``."""
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) >= _TRACE_SMOOTH:
         k = np.ones(_TRACE_SMOOTH) / _TRACE_SMOOTH
@@ -493,7 +500,7 @@ def trace_mismatch(points: np.ndarray, letter: str) -> tuple[float, float]:
     res, length = _resample(pts)
     if length == 0.0:
         return float("inf"), 0.0
-    tpl = _TEMPLATES_RESAMPLED[letter]
+    tpl = _TEMPLATES_RESAMPLED[letter] if template is None else np.asarray(template, dtype=np.float64)
     best = float("inf")
     for a in np.deg2rad(MOTION_ROTATIONS_DEG):
         c, s = np.cos(a), np.sin(a)
@@ -562,6 +569,7 @@ class FingerSpeller:
         min_margin_mm: float = MIN_MARGIN_MM,
         slide_mm: float = SLIDE_MM,
         smooth: int = SHAPE_SMOOTH_FRAMES,
+        model: LetterModel | None = None,
     ):
         if not isinstance(library, LetterLibrary):
             raise InputError(f"library must be a LetterLibrary, got {type(library).__name__}")
@@ -569,7 +577,10 @@ class FingerSpeller:
             raise InputError(f"need 0 < release_votes < votes <= window, got {release_votes}, {votes}, {window}")
         if not fps > 0:
             raise InputError(f"fps must be positive, got {fps!r}")
+        if model is not None and not isinstance(model, LetterModel):
+            raise InputError(f"model must be a LetterModel, got {type(model).__name__}")
         self.library = library
+        self.model = model
         self.fps = float(fps)
         self.window = int(window)
         self.votes = int(votes)
@@ -604,6 +615,7 @@ class FingerSpeller:
         self._motion_after: dict[str, int] = {m: -1 for m in self._motion}  # traces start after this frame
         self._last_index = -1
         self._recent_local: deque[np.ndarray] = deque(maxlen=self.smooth)
+        self._recent_prob: deque[np.ndarray] = deque(maxlen=self.smooth)
 
     @property
     def text(self) -> str:
@@ -621,9 +633,21 @@ class FingerSpeller:
         self._recent_local.append(local)
         shape = np.mean(np.stack(self._recent_local), axis=0)
         m = self.library.match_local(shape[None], rotation)[0]
+        if self.model is not None:
+            return self._classify_model(kp), m
         ok = (is_letter(m.letter) and m.distance <= self.accept_mm and m.margin >= self.min_margin_mm
               and m.margin >= self.margin_fraction * m.distance)
         return (m.letter if ok else None), m
+
+    def _classify_model(self, kp: np.ndarray) -> str | None:
+        """The learnt model's vote: the most probable class of the mean probabilities of this frame
+        and the ``smooth - 1`` before it, when it is a letter at least ``vote_probability`` likely."""
+        self._recent_prob.append(self.model.probabilities(kp)[0])
+        p = np.mean(np.stack(self._recent_prob), axis=0)
+        best = int(np.argmax(p))
+        label = self.model.classes[best]
+        self._model_best = (label, float(p[best]))
+        return label if is_letter(label) and p[best] >= self.model.vote_probability else None
 
     def update(self, frame_index: int, time_s: float, observation: Any) -> list[LetterEvent]:
         """Feed one frame; returns the letters that registered with it (usually none).
@@ -638,10 +662,17 @@ class FingerSpeller:
         kp = self._keypoints(observation)
         if kp is None:
             self._recent_local.clear()
+            self._recent_prob.clear()
             frame = _Frame(int(frame_index), float(time_s), None, None, None, {})
         else:
             label, match = self.classify(kp)
             nearest = match.letter if match.distance <= self.accept_mm else None
+            if self.model is not None and self._model_best[1] >= MODEL_NEAREST_PROBABILITY:
+                # A motion letter's start shape as the learnt model sees it (real J frames are
+                # an I turned, far from the authored I).
+                cand = self._model_best[0]
+                if any(cand in s for s in self._start_labels.values()):
+                    nearest = cand
             palm = kp[[_K.WRIST, _K.INDEX_MCP, _K.MIDDLE_MCP, _K.RING_MCP, _K.LITTLE_MCP]].mean(axis=0)
             frame = _Frame(int(frame_index), float(time_s), label, nearest, palm,
                            {m: kp[MOTION_TIP[m]] for m in self._motion})
@@ -781,8 +812,17 @@ class FingerSpeller:
                 tips = [f.tips[m] for f in win if m in f.tips]
                 if len(tips) < 0.8 * n:
                     continue
-                mismatch, length = trace_mismatch(_image_plane(np.stack(tips)), m)
-                if length >= MOTION_MIN_PATH_MM[m] and mismatch <= MOTION_MAX_MISMATCH:
+                trace = _image_plane(np.stack(tips))
+                mismatch, length = trace_mismatch(trace, m)
+                ok = length >= MOTION_MIN_PATH_MM[m] and mismatch <= MOTION_MAX_MISMATCH
+                learnt = self.model.motion.get(m) if self.model is not None else None
+                if not ok and learnt is not None:
+                    # The trace a real signer makes (learnt from recorded motions), scored
+                    # against its own threshold: a fraction of the authored one's mismatch scale.
+                    lm, length = trace_mismatch(trace, m, learnt["template"])
+                    ok = length >= learnt["min_path_mm"] and lm <= learnt["max_mismatch"]
+                    mismatch = lm / max(learnt["max_mismatch"], 1e-9) * MOTION_MAX_MISMATCH
+                if ok:
                     if best is None or mismatch < best[0]:
                         best = (mismatch, win)
             if best is None:
@@ -825,6 +865,32 @@ def transcribe(
     return speller.text, speller.events
 
 
+#: Letters further apart than this, seconds (end of one to start of the next), belong to different words.
+WORD_GAP_S = 0.8
+
+
+def split_words(events: Sequence[LetterEvent], gap_s: float = WORD_GAP_S) -> list[str]:
+    """The registered letters cut into words where the hand paused longer than ``gap_s``."""
+    words: list[str] = []
+    last_end = None
+    for ev in events:
+        if last_end is None or ev.start_s - last_end > gap_s:
+            words.append("")
+        words[-1] += ev.letter
+        last_end = ev.end_s
+    return words
+
+
+def corrected_text(events: Sequence[LetterEvent], lexicon: Sequence[str], model: LetterModel | None = None,
+                   gap_s: float = WORD_GAP_S) -> str:
+    """The words of ``events`` (``split_words``), each replaced by its nearest lexicon word when
+    one is close (``letter_model.correct_word``), joined by spaces; the raw stream stays in
+    the events."""
+    from colorglove.apps.fingerspell.letter_model import correct_word
+
+    return " ".join(correct_word(w, tuple(lexicon), model) for w in split_words(events, gap_s))
+
+
 def fingerspell_source(
     source: str | int,
     artifacts: Path | str,
@@ -833,12 +899,16 @@ def fingerspell_source(
     out: Path | str | None = None,
     max_frames: int | None = None,
     echo: Callable[[str], None] | None = None,
+    use_model: bool = True,
+    lexicon: Sequence[str] | None = None,
 ) -> str:
-    """Finger-spell a camera index, video file or image folder; returns the text.
+    """Finger-spell a camera index, video file or image folder; returns the text (the raw
+    letters; with ``lexicon``, the lexicon-corrected words, see ``corrected_text``).
 
     Tracks every frame with ``Tracker.from_artifacts(artifacts)``, feeds the
     recognizer (the library: ``letters.h5`` of the artifacts folder unless
-    given), prints each letter as it registers (``echo``, default: stdout
+    given; the learnt letter model ``letter_model.h5`` when present and
+    ``use_model``), prints each letter as it registers (``echo``, default: stdout
     without a newline) and, with ``out``, writes one JSON line per letter
     (letter, start_s, end_s, start_frame, end_frame, how).
     """
@@ -855,12 +925,13 @@ def fingerspell_source(
             sys.stdout.flush()
 
     library = library or LetterLibrary.from_artifacts(artifacts)
+    model = LetterModel.from_artifacts(artifacts) if use_model else None
     tracker = Tracker.from_artifacts(artifacts)
     speller: FingerSpeller | None = None
     n = 0
     for index, t, frame in open_source(source):
         if speller is None:
-            speller = FingerSpeller(library, fps=30.0)
+            speller = FingerSpeller(library, fps=30.0, model=model)
         if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
             frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
         for ev in speller.update(index, t, tracker.process(frame)):
@@ -879,4 +950,6 @@ def fingerspell_source(
             for ev in speller.events:
                 f.write(json.dumps({"letter": ev.letter, "start_s": round(ev.start_s, 4), "end_s": round(ev.end_s, 4),
                                     "start_frame": ev.start_frame, "end_frame": ev.end_frame, "how": ev.how}) + "\n")
+    if lexicon is not None:
+        return corrected_text(speller.events, lexicon, model)
     return speller.text

@@ -1,0 +1,234 @@
+"""The real-signer benchmark (issue 22): letters of people the models never saw.
+
+``run_real_bench`` trains the letter model (``real_signers.train_model``) on one real source
+plus the authored training strings and tests it on the final split of the other source
+(csci218 -> realtime and realtime -> csci218), which nothing was tuned on:
+
+* **true keypoints**: the fitted hand model's keypoints of every final-split frame; each
+  frame's most probable class, scored per frame;
+* **tracked video**: ``tracked_per_letter`` final-split frames per letter rendered by
+  ``synth`` as hold clips (``real_signers.hold_clip``) on the plain and the cluttered
+  background and tracked; each hold is read the paper's way, by the majority of its
+  tracked frames' votes (``letter_accuracy``: the fraction of holds read right), and per
+  frame too;
+* **words**: ``build.WORDS`` spelled from the test source's final-split true keypoints
+  (each letter ``WORD_LETTER_FRAMES`` consecutive frames of one recording, then
+  ``WORD_GAP_FRAMES`` without a hand; csci218's J and Z are its recorded J / Z motions)
+  and transcribed by ``FingerSpeller`` with the model, scored like the authored words
+  (``bench.score``) raw and lexicon-corrected (``letter_model.correct_word``);
+* **J and Z motions**: csci218's final-split J and Z sequences transcribed alone (the
+  motions exist in one source only, so this is within-source, across recordings).
+
+P exists in the realtime source only: trained on csci218 the model knows P from the
+authored shapes alone, and the csci218 test has no P; ``per_letter`` says which
+direction every letter's number comes from.  ``section`` is the bench report's
+``fingerspelling.real_signers`` section.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from colorglove.apps.fingerspell import real_data as rd
+from colorglove.apps.fingerspell import real_signers as rs
+from colorglove.apps.fingerspell.letter_model import LetterModel, correct_word, load_lexicon
+from colorglove.runtime.config import Config, seed_for
+
+log = logging.getLogger("colorglove")
+
+WORD_LETTER_FRAMES = 12
+WORD_GAP_FRAMES = 6
+DIRECTIONS = (("csci218", "realtime"), ("realtime", "csci218"))
+
+
+def _per_letter(truth: np.ndarray, pred: np.ndarray) -> dict[str, float]:
+    return {x: round(float((pred[truth == x] == x).mean()), 4) for x in rs.LETTERS if (truth == x).any()}
+
+
+def _predict(model: LetterModel, kp: np.ndarray) -> np.ndarray:
+    p = model.probabilities(kp) if len(kp) else np.zeros((0, len(model.classes)))
+    return np.array([model.classes[i] for i in p.argmax(axis=1)]) if len(kp) else np.zeros(0, dtype=str)
+
+
+def _word_frames(word: str, fs: rd.FittedSource, kp: np.ndarray, motion: dict[str, list[np.ndarray]],
+                 rng: np.random.Generator) -> list[np.ndarray | None]:
+    """Observations spelling ``word`` from final-split frames of one source (see the module notes)."""
+    frames: list[np.ndarray | None] = [None] * WORD_GAP_FRAMES
+    for c in word:
+        if c in motion and motion[c]:
+            seq = motion[c][int(rng.integers(len(motion[c])))]
+            frames += list(seq)
+        else:
+            m = np.flatnonzero((fs.labels == c) & fs.final)
+            if not len(m):
+                m = np.flatnonzero(fs.labels == c)
+            m = m[np.argsort(fs.order[m], kind="stable")]
+            start = int(rng.integers(max(1, len(m) - WORD_LETTER_FRAMES + 1)))
+            take = m[start:start + WORD_LETTER_FRAMES]
+            take = np.resize(take, WORD_LETTER_FRAMES)  # a short recording repeats
+            frames += [kp[i] for i in take]
+        frames += [None] * WORD_GAP_FRAMES
+    return frames
+
+
+def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, quick: bool = False,
+                   root: Path | str = rd.DATA_DIR) -> dict[str, Any]:
+    """The benchmark; writes ``real_signers.json`` and confusion PNGs in ``out_dir``; returns the
+    report (``{"available": False, ...}`` without the data)."""
+    from colorglove.apps.fingerspell.bench import confusion_png, score
+    from colorglove.apps.fingerspell.build import WORDS, _library_for
+    from colorglove.apps.fingerspell.recognizer import transcribe
+    from colorglove.runtime import artifacts as art
+    from colorglove.runtime.glove import Glove
+
+    if not rd.available(root):
+        return {"available": False, "reason": f"real-signer data not found under {root}"}
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
+    library = _library_for(artifacts)
+    folder = Path(artifacts) / "training" / "real"
+    src = rs.fitted_sources(cfg, folder, glove.skeleton, root=root)
+    true_kp = {k: rs.true_keypoints(v, glove.skeleton) for k, v in src.items()}
+    akp, alab = rs.authored_set(cfg, artifacts)
+    authored = ("authored", akp, alab, np.char.add(alab.astype(str), (np.arange(len(alab)) // 200).astype(str)))
+    n_train_tracked = int(cfg["fingerspell_real"]["tracked_per_letter"])
+    n_test_tracked = 1 if quick else max(1, n_train_tracked)
+    backgrounds = ("plain",) if quick else ("plain", "cluttered")
+    words = (min(WORDS, key=len),) if quick else WORDS
+    lexicon = load_lexicon()
+    fps = float(cfg["synth"]["fps"])
+    mot = src["motion"]
+    motion_final = {c: [true_kp["motion"][(mot.sequence == s)] for s in np.unique(mot.sequence[(mot.labels == c) & mot.final])]
+                    for c in ("J", "Z")}
+    report: dict[str, Any] = {"available": True, "directions": {}, "fit": {k: v.info for k, v in src.items()}}
+    pooled_truth, pooled_pred, pooled_from = [], [], {}
+    for train, test in DIRECTIONS:
+        name = f"{train}->{test}"
+        parts = [authored, rs.real_part(train, src[train], true_kp[train])]
+        if n_train_tracked:
+            idx = rs.tracked_subset(src[train], n_train_tracked, final=False)
+            tkp, of = rs.track_poses(cfg, artifacts, folder, f"train-{train}", src[train].poses[idx])
+            if len(of):
+                parts.append(rs.real_part(f"{train}-tracked", src[train], tkp, idx[of]))
+        if train == "csci218":
+            parts.append(rs.real_part("motion", mot, true_kp["motion"]))
+        X, labels, groups, blocks = rs.assemble(parts)
+        model, stats = rs.train_model(X, labels, groups, blocks, seed=seed_for(cfg, f"real-bench:{name}"),
+                                      hidden=int(cfg["fingerspell_real"]["hidden"]))
+        model = model.with_(vote_probability=float(cfg["fingerspell_real"]["vote_probability"]),
+                            motion=rs.learn_motion(mot, true_kp["motion"]) if train == "csci218" else {})
+        fs = src[test]
+        fin = np.flatnonzero(fs.final)
+        pred = _predict(model, true_kp[test][fin])
+        truth = fs.labels[fin]
+        d: dict[str, Any] = {"calibration": stats, "train_frames": int(len(labels)),
+                             "true_keypoints": {"frame_accuracy": round(float((pred == truth).mean()), 4),
+                                                "per_letter": _per_letter(truth, pred), "frames": int(len(fin))}}
+        conf = np.zeros((27, 27), dtype=np.int64)
+        # Tracked video of the same letters.
+        idx = rs.tracked_subset(fs, n_test_tracked, final=True)
+        clip, of = rs.hold_clip(fs.poses[idx])
+        tracked: dict[str, Any] = {}
+        from colorglove.apps.fingerspell.build import _track_word
+        from colorglove.runtime.tracker import Tracker
+
+        tracker = Tracker.from_artifacts(artifacts)
+        for bg in backgrounds:
+            obs = _track_word(cfg, artifacts, out_dir, f"test-{test}", bg, clip, tracker, False,
+                              seed_name=f"real-bench:{test}:{bg}")
+            ok = np.array([i >= 0 and obs[f] is not None for f, i in enumerate(of)])
+            fr = np.flatnonzero(ok)
+            fpred = _predict(model, np.stack([obs[f] for f in fr])) if len(fr) else np.zeros(0, str)
+            hold_truth, hold_pred = [], []
+            for h in range(len(idx)):
+                votes = fpred[of[fr] == h] if len(fr) else np.zeros(0, str)
+                letters_only = [v for v in votes if len(v) == 1]
+                best = max(set(letters_only), key=letters_only.count) if letters_only else None
+                hold_truth.append(fs.labels[idx[h]])
+                hold_pred.append(best if best is not None else "-")
+                ti = rs.LETTERS.index(fs.labels[idx[h]])
+                conf[ti, rs.LETTERS.index(best) if best else 26] += 1
+            ht, hp = np.array(hold_truth), np.array(hold_pred)
+            tracked[bg] = {"letter_accuracy": round(float((ht == hp).mean()), 4), "per_letter": _per_letter(ht, hp),
+                           "holds": int(len(ht)),
+                           "frame_accuracy": round(float((fpred == fs.labels[idx[of[fr]]]).mean()), 4) if len(fr) else None,
+                           "tracked_fraction": round(float(ok.sum() / max(1, (of >= 0).sum())), 4)}
+            pooled_truth += hold_truth
+            pooled_pred += hold_pred
+            for x in set(hold_truth):
+                pooled_from.setdefault(x, set()).add(name)
+        d["tracked"] = tracked
+        confusion_png(conf, out_dir / f"confusion-{train}-to-{test}.png",
+                      f"real signers {name}, tracked holds ({', '.join(backgrounds)})")
+        # Words from real letter frames.
+        pairs_raw, pairs_lex = [], []
+        for w in words:
+            rng = np.random.default_rng(seed_for(cfg, f"real-words:{test}:{w}"))
+            obs = _word_frames(w, fs, true_kp[test], motion_final if test == "csci218" else {}, rng)
+            text, _ = transcribe(obs, library, fps=fps, model=model)
+            pairs_raw.append((w, text))
+            pairs_lex.append((w, correct_word(text, lexicon, model) if text else text))
+        sr, sl = score(pairs_raw), score(pairs_lex)
+        d["words"] = {"raw": {k: sr[k] for k in ("letter_accuracy", "words_correct", "n_words")},
+                      "lexicon": {k: sl[k] for k in ("letter_accuracy", "words_correct", "n_words")},
+                      "examples": [[w, r, c] for (w, r), (_, c) in zip(pairs_raw[:8], pairs_lex[:8], strict=True)]}
+        report["directions"][name] = d
+        log.info("real signers %s: true %.3f, tracked %s, words raw %.3f lexicon %.3f", name,
+                 d["true_keypoints"]["frame_accuracy"], {k: v["letter_accuracy"] for k, v in tracked.items()},
+                 sr["letter_accuracy"], sl["letter_accuracy"])
+    # J and Z motions (csci218's final-split sequences), with the deployed-style model trained on csci218.
+    report["motion"] = _motion_check(cfg, artifacts, library, src, true_kp, authored, fps)
+    pt, pp = np.array(pooled_truth), np.array(pooled_pred)
+    per_letter = {x: (round(float((pp[pt == x] == x).mean()), 4) if (pt == x).any() else None) for x in rs.LETTERS}
+    for c in ("J", "Z"):  # motion letters: read from the recorded motions, not from holds
+        if report["motion"].get(c) is not None:
+            per_letter[c] = report["motion"][c]
+    report["letter_accuracy"] = round(float((pt == pp).mean()), 4) if len(pt) else None
+    report["per_letter"] = per_letter
+    report["per_letter_from"] = {x: sorted(v) for x, v in pooled_from.items()}
+    report["scoring"] = ("letter_accuracy: fraction of tracked holds of the other source's final split read right by "
+                         "the majority of their frames, pooled over both directions and backgrounds; J and Z in "
+                         "per_letter: fraction of csci218 final-split J/Z motions transcribed as that letter")
+    (out_dir / "real_signers.json").write_text(json.dumps({"real_signers": report}, indent=1))
+    return report
+
+
+def _motion_check(cfg, artifacts, library, src, true_kp, authored, fps) -> dict[str, Any]:
+    from colorglove.apps.fingerspell.recognizer import transcribe
+
+    mot = src["motion"]
+    parts = [authored, rs.real_part("csci218", src["csci218"], true_kp["csci218"]),
+             rs.real_part("motion", mot, true_kp["motion"])]
+    X, labels, groups, blocks = rs.assemble(parts)
+    model, _ = rs.train_model(X, labels, groups, blocks, seed=seed_for(cfg, "real-bench:motion"),
+                              hidden=int(cfg["fingerspell_real"]["hidden"]))
+    model = model.with_(vote_probability=float(cfg["fingerspell_real"]["vote_probability"]),
+                        motion=rs.learn_motion(mot, true_kp["motion"]))
+    out: dict[str, Any] = {}
+    for c in ("J", "Z"):
+        seqs = np.unique(mot.sequence[(mot.labels == c) & mot.final])
+        hits = 0
+        for s in seqs:
+            kp = true_kp["motion"][mot.sequence == s]
+            # Real sequences were recorded at about 30 fps, every second frame fitted.
+            text, _ = transcribe([None] * 4 + list(kp) + [None] * 4, library, fps=fps / 2, model=model)
+            hits += c in text
+        out[c] = round(hits / len(seqs), 4) if len(seqs) else None
+        out[f"{c}_sequences"] = int(len(seqs))
+    return out
+
+
+def section(ctx) -> None:
+    """The bench report's ``fingerspelling.real_signers`` section (``ctx``: ``pipeline.bench.report.Context``).
+    Skipped, with the reason, when the real-signer data is absent."""
+    res = run_real_bench(ctx.artifacts, ctx.out / "fingerspelling" / "real_signers", ctx.cfg, quick=ctx.quick)
+    fs = ctx.report["fingerspelling"]
+    fs["real_signers"] = res
+    if res.get("available"):
+        fs["real_signers"]["details"] = "fingerspelling/real_signers/real_signers.json, confusion-*.png"

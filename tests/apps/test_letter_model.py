@@ -1,0 +1,242 @@
+"""The learnt letter model (issue 22): features, the exported classifier, the lexicon, real-data mapping.
+
+Most tests use the authored letters (no data needed); those that read the real signers'
+landmarks (``../shared/data/asl``) skip with the reason when it is absent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from colorglove.apps.fingerspell import build as fb
+from colorglove.apps.fingerspell import real_data as rd
+from colorglove.apps.fingerspell import real_signers as rs
+from colorglove.apps.fingerspell.bench import noisy_poses, score
+from colorglove.apps.fingerspell.letter_model import (
+    N_FEATURES,
+    LetterModel,
+    correct_word,
+    hand_features,
+    load_lexicon,
+)
+from colorglove.apps.fingerspell.recognizer import FingerSpeller, corrected_text, split_words, transcribe
+from colorglove.pipeline.authoring import pose_library as lib
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.errors import InputError
+from colorglove.runtime.hand import default_skeleton, forward_kinematics, rotvec_to_matrix
+
+FPS = 30.0
+needs_data = pytest.mark.skipif(not rd.available(), reason=f"real-signer data absent ({rd.DATA_DIR})")
+
+
+@pytest.fixture(scope="module")
+def skeleton():
+    return default_skeleton()
+
+
+def _authored_training(skeleton, n_words=6, seed=0):
+    """Frames of the letter library's training strings (oracle poses, 4 degrees of noise)."""
+    rng = np.random.default_rng(seed)
+    kps, labels = [], []
+    for i, word in enumerate(fb.training_words(1, rng)[:n_words] + ["AEMNST", "GQKPHU"]):
+        poses, spans = fb.word_motion(word, FPS, np.random.default_rng(100 + i), skeleton.rest_keypoints,
+                                      skeleton=skeleton)
+        q = noisy_poses(poses, np.random.default_rng(200 + i), 4.0)
+        for letter, a, b in spans:
+            if letter not in lib.MOTION_LETTERS:
+                kps.append(forward_kinematics(q[a:b + 1], skeleton))
+                labels += [letter] * (b + 1 - a)
+        kps.append(forward_kinematics(q[:8], skeleton))
+        labels += ["rest"] * 8
+    return np.concatenate(kps), np.array(labels)
+
+
+@pytest.fixture(scope="module")
+def model(skeleton):
+    kp, labels = _authored_training(skeleton)
+    blocks = np.char.add(labels.astype(str), (np.arange(len(labels)) // 4).astype(str))
+    X, lab, groups, blocks = rs.assemble([("authored", kp, labels, blocks)])
+    m, stats = rs.train_model(X, lab, groups, blocks, seed=3, hidden=32, per_group=60)
+    return m.with_(vote_probability=0.5), stats
+
+
+# -- features ------------------------------------------------------------------
+
+def test_features_ignore_hand_size_and_position_but_see_orientation(skeleton):
+    rng = np.random.default_rng(1)
+    q = np.zeros(26)
+    q[6:] = lib.ASL_LETTERS["K"]
+    q[0:3] = (0.0, 0.0, 550.0)
+    q[3:6] = lib.asl_global_rotation("K")
+    kp = forward_kinematics(q, skeleton)
+    f = hand_features(kp)
+    assert f.shape == (1, N_FEATURES)
+    moved = (kp - kp.mean(0)) * 1.23 + np.array([40.0, -25.0, 610.0])  # a bigger hand elsewhere
+    np.testing.assert_allclose(hand_features(moved), f, atol=1e-6)  # arccos near 0: ~1e-8
+    R = rotvec_to_matrix(rng.normal(size=3) * 0.6)
+    turned = hand_features((kp - kp[0]) @ R.T + kp[0])
+    n_shape = N_FEATURES - 9
+    np.testing.assert_allclose(turned[:, :n_shape], f[:, :n_shape], atol=1e-6)  # the shape part
+    assert np.abs(turned[:, n_shape:] - f[:, n_shape:]).max() > 0.1  # the orientation part
+
+
+def test_features_reject_bad_input():
+    with pytest.raises(InputError):
+        hand_features(np.zeros((20, 3)))
+    bad = np.ones((21, 3))
+    bad[3, 1] = np.nan
+    with pytest.raises(InputError):
+        hand_features(bad)
+
+
+# -- the classifier --------------------------------------------------------------
+
+def test_model_reads_held_out_authored_letters_with_calibrated_probabilities(model, skeleton):
+    m, stats = model
+    assert stats["temperature"] > 0 and stats["ece_after"] <= stats["ece_before"] + 1e-9
+    kp, labels = _authored_training(skeleton, n_words=3, seed=7)  # other strings, other noise
+    p = m.probabilities(kp)
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-9)
+    pred = np.array(m.classes)[p.argmax(axis=1)]
+    assert (pred == labels).mean() > 0.9
+
+
+def test_model_round_trips_through_its_artifact(model, tmp_path):
+    m, _ = model
+    m = m.with_(motion={"J": {"template": np.linspace(0, 1, 64).reshape(32, 2), "max_mismatch": 0.1,
+                              "min_path_mm": 20.0}})
+    path = tmp_path / "letter_model.h5"
+    from colorglove.runtime.config import resolve
+
+    art.write_artifact(path, "colorglove.letter_model", config=resolve("small"), depends={}, datasets=m.datasets())
+    back = LetterModel.load(path)
+    kp = forward_kinematics(np.r_[0, 0, 550, 0, 0, 0, lib.ASL_LETTERS["B"]], default_skeleton())
+    np.testing.assert_allclose(back.probabilities(kp), m.probabilities(kp))
+    assert back.classes == m.classes and set(back.motion) == {"J"}
+    np.testing.assert_allclose(back.motion["J"]["template"], m.motion["J"]["template"])
+
+
+def test_model_rejects_mismatched_arrays(model):
+    m, _ = model
+    with pytest.raises(InputError):
+        m.with_(b2=np.zeros(3))
+    with pytest.raises(InputError):
+        m.with_(temperature=0.0)
+
+
+def test_speller_with_the_model_spells_authored_words(model, skeleton):
+    """The streaming recognizer voting with the model (majority of ten) on words it never saw."""
+    m, _ = model
+    library = fb.letter_library(skeleton)
+    pairs = []
+    for word in ("HELLO", "QUEST", "MINT", "SEEM"):
+        rng = np.random.default_rng(hash(word) % 1000)
+        poses, _ = fb.word_motion(word, FPS, rng, skeleton.rest_keypoints, skeleton=skeleton)
+        obs = noisy_poses(poses, np.random.default_rng(5), 4.0)
+        pairs.append((word, transcribe(list(obs), library, fps=FPS, model=m)[0]))
+    assert score(pairs)["letter_accuracy"] >= 0.8, pairs
+
+
+def test_speller_rejects_a_model_of_the_wrong_type(skeleton):
+    with pytest.raises(InputError):
+        FingerSpeller(fb.letter_library(skeleton), model="not a model")
+
+
+# -- lexicon ---------------------------------------------------------------------
+
+def test_lexicon_corrects_near_words_and_keeps_far_ones():
+    lex = load_lexicon()
+    assert len(lex) > 500 and set(fb.WORDS) <= set(lex)
+    assert correct_word("HELLP", lex) == "HELLO"
+    assert correct_word("JAZ", lex) == "JAZZ"
+    assert correct_word("XQVKW", lex) == "XQVKW"  # nothing near: the raw letters stand
+    with pytest.raises(InputError):
+        correct_word("HE1LO", lex)
+
+
+def test_confusions_make_substitutions_cheaper(model):
+    m, _ = model
+    conf = np.eye(len(m.classes))
+    a, n = m.classes.index("A"), m.classes.index("N")
+    conf[n, n], conf[n, a] = 0.6, 0.4  # N read as A 40 % of the time
+    confusing = m.with_(confusion=conf)
+    # MIAT is one substitution from MINT and from MIST; only N -> A is a known confusion.
+    assert correct_word("MIAT", ("MIST", "MINT"), confusing) == "MINT"
+
+
+def test_words_split_at_pauses():
+    from colorglove.apps.fingerspell.recognizer import LetterEvent
+
+    ev = [LetterEvent(c, t, t + 0.2, 0, 0) for c, t in (("H", 0.0), ("I", 0.4), ("Y", 2.0), ("O", 2.4), ("U", 2.8))]
+    assert split_words(ev) == ["HI", "YOU"]
+    assert corrected_text(ev, ("HI", "YOU")) == "HI YOU"
+
+
+# -- the real signers' data ---------------------------------------------------------
+
+def test_aspect_ratio_is_recovered_from_rigid_bone_lengths(skeleton):
+    """Synthetic MediaPipe-like landmarks of a 16:9 camera: the estimate finds the aspect."""
+    rng = np.random.default_rng(4)
+    kps = []
+    for letter in ("A", "B", "C", "L", "Y", "W", "G", "K"):
+        for _ in range(6):
+            q = np.zeros(26)
+            q[6:] = lib.ASL_LETTERS[letter]
+            q[0:3] = (rng.uniform(-40, 40), rng.uniform(-40, 40), 500.0)
+            q[3:6] = rng.normal(size=3) * 0.8
+            kps.append(forward_kinematics(q, skeleton))
+    kp = np.stack(kps)
+    w, h = 16.0, 9.0  # image width and height, in units of 60 mm at 500 mm
+    lm = np.stack([kp[..., 0] / 60.0 / w + 0.5, kp[..., 1] / 60.0 / h + 0.5, (kp[..., 2] - 500.0) / 60.0 / w], -1)
+    aspect, zscale = rd.estimate_scales(lm)
+    assert abs(aspect - w / h) <= 0.06 and abs(zscale - 1.0) <= 0.11
+    back = rd.to_camera_mm(lm, aspect, zscale, False, skeleton)
+    np.testing.assert_allclose(rd.palm_size(back), rd.palm_size(skeleton.rest_keypoints), rtol=1e-6)
+
+
+def test_a_mirrored_hand_is_detected_by_its_fit(skeleton):
+    rng = np.random.default_rng(2)
+    qs = []
+    for letter in ("A", "C", "L", "Y", "E", "O"):
+        q = np.zeros(26)
+        q[6:] = lib.ASL_LETTERS[letter]
+        q[0:3] = (0, 0, 500.0)
+        q[3:6] = lib.asl_global_rotation(letter)
+        qs.append(q)
+    kp = forward_kinematics(np.stack(qs), skeleton)
+    lm = np.stack([kp[..., 0] / 600.0 + 0.5, kp[..., 1] / 600.0 + 0.5, (kp[..., 2] - 500) / 600.0], -1)
+    mirrored = lm.copy()
+    mirrored[..., 0] = 1.0 - mirrored[..., 0]  # the image flipped left-right: a left hand
+    assert not rd.detect_mirror(lm, 1.0, 1.0, skeleton, rng, n=6)[0]
+    assert rd.detect_mirror(mirrored, 1.0, 1.0, skeleton, rng, n=6)[0]
+
+
+def test_hold_clip_labels_only_settled_frames():
+    poses = np.arange(3 * 26, dtype=float).reshape(3, 26)
+    clip, of = rs.hold_clip(poses)
+    assert len(clip) == 3 * rs.HOLD_FRAMES + 2 * rs.BLEND_FRAMES
+    for i in range(3):
+        np.testing.assert_array_equal(clip[of == i], np.repeat(poses[i][None], rs.HOLD_FRAMES - rs.SETTLE_FRAMES, 0))
+
+
+@needs_data
+def test_real_sources_load_as_documented():
+    a = rd.load_source("csci218")
+    b = rd.load_source("realtime")
+    assert len(a.labels) == 15486 and "P" not in set(a.labels) and len(set(a.labels)) == 23
+    assert len(b.labels) == 5080 and len(set(b.labels)) == 26
+    assert 0.15 < a.final.mean() < 0.25 and 0.05 < b.final.mean() < 0.5
+    m = rd.load_motion()
+    assert set(m.labels) == {"J", "Z"} and len(np.unique(m.sequence)) == 82 + 46
+
+
+@needs_data
+def test_real_handedness_and_aspect(skeleton):
+    """csci218 was mirrored before detection (a right hand seen as a left one); realtime was not."""
+    rng = np.random.default_rng(0)
+    for name, mirrored in (("csci218", True), ("realtime", False)):
+        s = rd.load_source(name)
+        aspect, zscale = rd.estimate_scales(s.landmarks[::5])
+        assert 1.2 <= aspect <= 2.0
+        assert rd.detect_mirror(s.landmarks, aspect, zscale, skeleton, rng)[0] == mirrored
