@@ -124,7 +124,7 @@ SCHEMA: dict[str, dict[str, Option]] = {
         ),
         "tracked_per_letter": Option(6, "of those, frames per letter and source rendered and tracked for the letter model (0: none)", 0, 1000),
         "hidden": Option(64, "hidden units of the letter model's MLP", 4, 1024),
-        "vote_probability": Option(0.5, "a frame votes for its most probable letter when the letter model gives it at least this", 0.0, 1.0),
+        "vote_probability": Option(0.6, "a frame votes for its most probable letter when the letter model gives it at least this", 0.0, 1.0),
     },
 }
 

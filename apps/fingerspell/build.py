@@ -165,11 +165,14 @@ def tracked_exemplars(
     *,
     backgrounds: Sequence[str] = TRAINING_BACKGROUNDS,
     overwrite: bool = False,
+    motion_letters: bool = False,
 ) -> tuple[np.ndarray, list[str]]:
     """Sign each of ``words`` (seeded apart from the benchmark's), render it on each background
     into ``folder``, track it, and return the tracked hands of every static letter's hold and
     of the relaxed hand before and after: (keypoints (M, 21, 3) mm camera frame, labels (M,)).
-    J and Z are left out: they are told by their motion, not their shape."""
+    J and Z are left out (they are told by their motion, not their shape) unless
+    ``motion_letters``: then their traces' frames are labelled J and Z (the learnt letter
+    model needs to know those hands, or it calls a Z trace an X or a D)."""
     from colorglove.runtime.glove import Glove
     from colorglove.runtime.tracker import Tracker
 
@@ -183,7 +186,7 @@ def tracked_exemplars(
         poses, spans = word_motion(word, fps, rng, glove.rest_keypoints, skeleton=glove.skeleton)
         truth: dict[int, str] = {f: "rest" for f in [*range(n_rest), *range(len(poses) - n_rest, len(poses))]}
         for letter, a, b in spans:
-            if letter not in lib.MOTION_LETTERS:
+            if letter not in lib.MOTION_LETTERS or motion_letters:
                 truth.update({f: letter for f in range(a, b + 1)})
         for bg in backgrounds:
             observed = _track_word(cfg, artifacts, Path(folder), f"t{i:02d}-{word}", bg, poses, tracker, overwrite,

@@ -156,7 +156,8 @@ class LetterModel:
                 "b1": self.b1, "w2": self.w2, "b2": self.b2, "temperature": np.float64(self.temperature),
                 "vote_probability": np.float64(self.vote_probability), "confusion": self.confusion,
                 "motion_letters": np.array(letters, dtype="U1"),
-                "motion_templates": np.array([self.motion[x]["template"] for x in letters]).reshape(len(letters), -1, 2),
+                "motion_templates": (np.array([self.motion[x]["template"] for x in letters]) if letters
+                                     else np.zeros((0, 32, 2))),
                 "motion_max_mismatch": np.array([self.motion[x]["max_mismatch"] for x in letters], dtype=np.float64),
                 "motion_min_path_mm": np.array([self.motion[x]["min_path_mm"] for x in letters], dtype=np.float64),
                 "info": self.info}

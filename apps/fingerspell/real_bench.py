@@ -96,7 +96,7 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
     src = rs.fitted_sources(cfg, folder, glove.skeleton, root=root)
     true_kp = {k: rs.true_keypoints(v, glove.skeleton) for k, v in src.items()}
     akp, alab = rs.authored_set(cfg, artifacts)
-    authored = ("authored", akp, alab, np.char.add(alab.astype(str), (np.arange(len(alab)) // 200).astype(str)))
+    authored = ("authored", akp, alab, np.char.add(alab.astype(str), (np.arange(len(alab)) // 10).astype(str)))
     n_train_tracked = int(cfg["fingerspell_real"]["tracked_per_letter"])
     n_test_tracked = 1 if quick else max(1, n_train_tracked)
     backgrounds = ("plain",) if quick else ("plain", "cluttered")

@@ -20,9 +20,10 @@ The classifier (``train_model``): scikit-learn's MLP (one hidden layer of ``hidd
 ReLUs) on standardised ``hand_features``, each (source, class) balanced by resampling;
 a temperature fitted on a held-out fifth (by recording block) makes the probabilities
 calibrated (expected calibration error reported); exported to numpy arrays
-(``LetterModel``).  J and Z: the static model has J and Z classes (real frames of the
-motions; the authored start shapes are I and the pointing hand, labelled I and ``Z``
-only through the real data), and the speller registers them only from their motion.
+(``LetterModel``).  J and Z: the static model has J and Z classes (the frames of the
+authored traces and of the real recorded motions), so that a hand tracing a Z is not
+read as an X or a D; the speller registers J and Z only from their motion, with the
+traces ``learn_motion`` learns from the recorded ones next to the authored templates.
 
 Splits: ``real_data`` marks a final split per source (csci218: the last fifth of every
 letter's recording; realtime: its own test split).  Nothing is tuned on it; the
@@ -161,7 +162,6 @@ def authored_set(cfg: Config, artifacts: Path | str, *, tracked: bool = True) ->
     """Authored training frames: (keypoints (M, 21, 3) mm camera frame, labels (M,))."""
     from colorglove.apps.fingerspell import build
     from colorglove.apps.fingerspell.bench import noisy_poses
-    from colorglove.pipeline.authoring import pose_library as lib
     from colorglove.runtime import artifacts as art
     from colorglove.runtime.glove import Glove
 
@@ -175,16 +175,16 @@ def authored_set(cfg: Config, artifacts: Path | str, *, tracked: bool = True) ->
         poses, spans = build.word_motion(word, fps, rng, glove.rest_keypoints, skeleton=glove.skeleton)
         n_rest = max(1, int(round(build.REST_S * fps)))
         truth = {f: REST for f in [*range(n_rest), *range(len(poses) - n_rest, len(poses))]}
-        for letter, a, b in spans:
-            if letter not in lib.MOTION_LETTERS:
-                truth.update({f: letter for f in range(a, b + 1)})
+        for letter, a, b in spans:  # J and Z traces too: the model must know those hands
+            truth.update({f: letter for f in range(a, b + 1)})
         for noise in (2.0, 6.0):
             q = noisy_poses(poses, np.random.default_rng(seed_for(cfg, f"real-signers:authored:{i}:{noise}")), noise)
             f = np.array(sorted(truth))
             kps.append(forward_kinematics(q[f], glove.skeleton))
             labels += [truth[k] for k in f]
     if tracked and int(cfg["fingerspell"]["training_repeats"]) > 0:
-        kp, lab = build.tracked_exemplars(cfg, artifacts, words, Path(artifacts) / "training" / "letters")
+        kp, lab = build.tracked_exemplars(cfg, artifacts, words, Path(artifacts) / "training" / "letters",
+                                          motion_letters=True)
         kps.append(kp)
         labels += list(lab)
     return np.concatenate(kps), np.array(labels)
@@ -334,12 +334,12 @@ def write_letter_model(cfg: Config, artifacts: Path | str, *, overwrite: bool = 
     have_real = rd.available(root) and int(cfg["fingerspell_real"]["fit_per_letter"]) > 0
     p = stages.plan(cfg, artifacts, SCHEMA, inputs={"glove": "colorglove.glove", "letters": "colorglove.letters"},
                     sections=("fingerspell", "fingerspell_real", "synth", "track"), overwrite=overwrite,
-                    extra={"real_data": have_real, "code": 1})
+                    extra={"real_data": have_real, "code": 2})
     if p.current:
         return p.out
     glove = Glove.load(p.inputs["glove"])
     akp, alab = authored_set(cfg, artifacts)
-    parts = [("authored", akp, alab, np.char.add(alab.astype(str), (np.arange(len(alab)) // 200).astype(str)))]
+    parts = [("authored", akp, alab, np.char.add(alab.astype(str), (np.arange(len(alab)) // 10).astype(str)))]
     info: dict[str, Any] = {"real_data": have_real}
     if have_real:
         folder = Path(artifacts) / "training" / "real"

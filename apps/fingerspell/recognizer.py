@@ -168,6 +168,9 @@ MOTION_TEMPLATES: dict[str, np.ndarray] = {
 }
 
 
+#: With a learnt model, this many frames in a row not voting for the held letter release it
+#: (a relaxation between doubled letters takes 2 x 0.2 s, of which 3-5 frames leave the letter).
+MODEL_RELEASE_RUN = 3
 #: With a learnt model, a frame's most probable class at least this likely counts as the start
 #: shape of a motion letter (J, Z) when it is one.
 MODEL_NEAREST_PROBABILITY = 0.3
@@ -600,6 +603,14 @@ class FingerSpeller:
             self._start_labels[m] = {library.letters[i] for i in np.flatnonzero(library.group == g)}
         # Static letters that must wait until their motion twin is ruled out (I for J).
         self._deferred = {x for m in self._motion for x in self._start_labels[m] if x != m}
+        # The learnt model has a class for the hand of a motion letter (a J is an I turned):
+        # its votes count for the static twin, which waits (deferred) until the motion is
+        # ruled out, exactly as an I vote does.
+        self._vote_alias = {}
+        for m in self._motion:
+            static = sorted(x for x in self._start_labels[m] if x != m and not self._is_motion_only(x))
+            if len(static) == 1:
+                self._vote_alias[m] = static[0]
         self._history: deque[_Frame] = deque(maxlen=_frames(MOTION_MAX_S, self.fps) + self.window)
         self.reset()
 
@@ -612,6 +623,7 @@ class FingerSpeller:
         self._latched_event: LetterEvent | None = None
         self._slide_state = "wait_rest"  # doubled-letter detector: wait_rest, armed, moving
         self._pending: LetterEvent | None = None  # a deferred letter (I) waiting for J to be ruled out
+        self._released_at: dict[str, int] = {}  # letter -> frame it was released by a run (model only)
         self._motion_after: dict[str, int] = {m: -1 for m in self._motion}  # traces start after this frame
         self._last_index = -1
         self._recent_local: deque[np.ndarray] = deque(maxlen=self.smooth)
@@ -647,7 +659,9 @@ class FingerSpeller:
         best = int(np.argmax(p))
         label = self.model.classes[best]
         self._model_best = (label, float(p[best]))
-        return label if is_letter(label) and p[best] >= self.model.vote_probability else None
+        if not (is_letter(label) and p[best] >= self.model.vote_probability):
+            return None
+        return self._vote_alias.get(label, label)
 
     def update(self, frame_index: int, time_s: float, observation: Any) -> list[LetterEvent]:
         """Feed one frame; returns the letters that registered with it (usually none).
@@ -708,18 +722,28 @@ class FingerSpeller:
         return [f.label for f in list(self._history)[-self.window:]]
 
     def _step_static(self, frame: _Frame) -> list[LetterEvent]:
-        labels = self._window_labels()
+        window = list(self._history)[-self.window:]
+        labels = [f.label for f in window]
         counts: dict[str, int] = {}
-        for x in labels:
-            if x is not None:
-                counts[x] = counts.get(x, 0) + 1
+        for f in window:
+            # A letter released by a run counts again only from the frames after its release.
+            if f.label is not None and f.index > self._released_at.get(f.label, -1):
+                counts[f.label] = counts.get(f.label, 0) + 1
         new: list[LetterEvent] = []
         # The held letter grows while the hand keeps it.
         for ev in (self._latched_event, self._pending):
             if ev is not None and frame.label == (self._latched if ev is self._latched_event else ev.letter):
                 ev.end_s, ev.end_frame = frame.time_s, frame.index
-        # Release: the hand left the letter.
-        if self._latched is not None and counts.get(self._latched, 0) <= self.release_votes:
+        # Release: the hand left the letter.  The learnt model is confident about more of the
+        # frames around a letter than the library's margin test, so a short relaxation between
+        # doubled letters leaves the window's count high: with it, MODEL_RELEASE_RUN frames in a
+        # row without the letter release it too.
+        left = (self.model is not None and self._latched is not None and len(labels) >= MODEL_RELEASE_RUN
+                and all(x != self._latched for x in labels[-MODEL_RELEASE_RUN:]))
+        if self._latched is not None and (counts.get(self._latched, 0) <= self.release_votes or left):
+            if left:
+                self._released_at[self._latched] = frame.index
+                counts.pop(self._latched, None)
             self._latched, self._latched_event, self._slide_state = None, None, "wait_rest"
         pend = self._pending
         if pend is not None:

@@ -240,3 +240,30 @@ def test_real_handedness_and_aspect(skeleton):
         aspect, zscale = rd.estimate_scales(s.landmarks[::5])
         assert 1.2 <= aspect <= 2.0
         assert rd.detect_mirror(s.landmarks, aspect, zscale, skeleton, rng)[0] == mirrored
+
+
+# -- the stage (tiny database; authored letters only: the tiny preset sets fit_per_letter=0) ------------
+
+def test_letter_model_stage_and_oracle_bench_with_the_model(tmp_path, tiny_artifacts, tiny_config):
+    import shutil
+
+    folder = tmp_path / "artifacts"
+    folder.mkdir()
+    for schema in ("colorglove.glove", "colorglove.letters"):
+        shutil.copy(art.default_path(tiny_artifacts, schema), folder)
+    path = rs.write_letter_model(tiny_config, folder)
+    assert rs.write_letter_model(tiny_config, folder) == path  # current: skipped
+    m = LetterModel.from_artifacts(folder)
+    assert m is not None and set(m.classes) == set(rs.CLASSES)
+    import json
+
+    assert json.loads(m.info)["real_data"] is False
+    report = fbench_run(folder, tmp_path / "oracle", tiny_config)
+    assert report["letter_model"] and report["letter_accuracy"] >= 0.9
+    assert report["letter_accuracy_library"] is not None
+
+
+def fbench_run(folder, out, cfg):
+    from colorglove.apps.fingerspell.bench import run_bench
+
+    return run_bench(folder, out, cfg, words=("HELLO", "QUEST", "MINT"), use_tracker=False, noise_deg=3.0)
