@@ -186,7 +186,6 @@ def run_bench(
     library alone on the same observations.
     """
     from colorglove.apps.fingerspell.letter_model import LetterModel
-
     from colorglove.runtime.glove import Glove
 
     out_dir = Path(out_dir)

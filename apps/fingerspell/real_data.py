@@ -19,9 +19,10 @@ How the unknowns are resolved (``to_camera_mm``):
 * **Handedness**: the hand model is a right hand.  ``detect_mirror`` fits a sample of the
   source both as given and mirrored (camera x negated) with a skeleton calibrated to it,
   and keeps the side with the smaller median fit residual: a left hand fitted by a right
-  hand model needs fingers bent backwards, which the joint limits forbid.  csci218 comes
-  out mirrored (its README: the image was mirrored before detection, a right hand), the
-  realtime source not.
+  hand model needs fingers bent backwards, which the joint limits forbid.  csci218's
+  static letters come out mirrored (its README: the image was mirrored before detection,
+  a right hand), narrowly (median residual 9.3 against 10.9 mm); its J / Z motions
+  (7.1 against 20.8 mm) and the realtime source (9.7 against 11.6 mm) not.
 * **Metric scale and distance**: each frame is scaled so that its palm (mean wrist-to-MCP
   distance) is the glove skeleton's, and placed at ``DEPTH_MM`` in front of the camera
   with its image position kept (a motion sequence gets one scale for all its frames, so

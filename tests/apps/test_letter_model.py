@@ -233,13 +233,16 @@ def test_real_sources_load_as_documented():
 
 @needs_data
 def test_real_handedness_and_aspect(skeleton):
-    """csci218 was mirrored before detection (a right hand seen as a left one); realtime was not."""
+    """The realtime signer and csci218's J / Z motions are right hands as recorded (their fits
+    as given are 2 and 14 mm better than mirrored).  csci218's static letters come out
+    mirrored in the build, as its README says, but by 1-2 mm only and depending on the
+    sample (several contributors): not asserted here."""
     rng = np.random.default_rng(0)
-    for name, mirrored in (("csci218", True), ("realtime", False)):
-        s = rd.load_source(name)
+    for s in (rd.load_source("realtime"), rd.load_motion()):
         aspect, zscale = rd.estimate_scales(s.landmarks[::5])
         assert 1.2 <= aspect <= 2.0
-        assert rd.detect_mirror(s.landmarks, aspect, zscale, skeleton, rng)[0] == mirrored
+        mirror, evidence = rd.detect_mirror(s.landmarks, aspect, zscale, skeleton, rng, n=30)
+        assert not mirror and evidence["as_given_mm"] < evidence["mirrored_mm"]
 
 
 # -- the stage (tiny database; authored letters only: the tiny preset sets fit_per_letter=0) ------------
@@ -267,3 +270,32 @@ def fbench_run(folder, out, cfg):
     from colorglove.apps.fingerspell.bench import run_bench
 
     return run_bench(folder, out, cfg, words=("HELLO", "QUEST", "MINT"), use_tracker=False, noise_deg=3.0)
+
+
+def test_real_bench_without_the_data_says_so(tmp_path):
+    from colorglove.apps.fingerspell.real_bench import run_real_bench
+
+    res = run_real_bench(tmp_path, tmp_path / "out", None, root=tmp_path / "nothing")
+    assert res["available"] is False and "not found" in res["reason"]
+
+
+@needs_data
+def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_overrides):
+    """Both directions, true keypoints, tracked holds and words, on a handful of real frames;
+    the tiny database is too coarse for accuracy: only the report's shape is checked."""
+    import shutil
+
+    from colorglove.apps.fingerspell.real_bench import run_real_bench
+    from colorglove.runtime.config import resolve
+
+    folder = tmp_path / "artifacts"
+    shutil.copytree(tiny_artifacts, folder)
+    cfg = resolve("small", [*tiny_overrides, "fingerspell_real.fit_per_letter=2", "fingerspell_real.tracked_per_letter=0"])
+    res = run_real_bench(folder, tmp_path / "bench", cfg, quick=True)
+    assert res["available"] and set(res["directions"]) == {"csci218->realtime", "realtime->csci218"}
+    assert set(res["per_letter"]) == set(rs.LETTERS) and 0.0 <= res["letter_accuracy"] <= 1.0
+    d = res["directions"]["csci218->realtime"]
+    assert "P" in d["true_keypoints"]["per_letter"] and d["tracked"]["plain"]["holds"] > 0
+    assert set(d["words"]) >= {"raw", "lexicon"}
+    assert res["fit"]["csci218"]["mirrored"] is True and res["fit"]["realtime"]["mirrored"] is False
+    assert (tmp_path / "bench" / "real_signers.json").exists()
