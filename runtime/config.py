@@ -119,10 +119,10 @@ SCHEMA: dict[str, dict[str, Option]] = {
     },
     "fingerspell_real": {
         "fit_per_letter": Option(
-            120, "real signers' frames (and J / Z motions) per letter and source fitted to the hand model for the "
+            60, "real signers' frames (and J / Z motions) per letter and source fitted to the hand model for the "
             "letter model (0: authored letters only)", 0, 5000,
         ),
-        "tracked_per_letter": Option(6, "of those, frames per letter and source rendered and tracked for the letter model (0: none)", 0, 1000),
+        "tracked_per_letter": Option(3, "of those, frames per letter and source rendered and tracked for the letter model (0: none)", 0, 1000),
         "hidden": Option(64, "hidden units of the letter model's MLP", 4, 1024),
         "vote_probability": Option(0.6, "a frame votes for its most probable letter when the letter model gives it at least this", 0.0, 1.0),
     },

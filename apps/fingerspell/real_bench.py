@@ -100,7 +100,7 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
     n_train_tracked = int(cfg["fingerspell_real"]["tracked_per_letter"])
     n_test_tracked = 1 if quick else max(1, n_train_tracked)
     backgrounds = ("plain",) if quick else ("plain", "cluttered")
-    words = (min(WORDS, key=len),) if quick else WORDS
+    words = WORDS  # spelled from true keypoints: cheap, quick or not
     lexicon = load_lexicon()
     fps = float(cfg["synth"]["fps"])
     mot = src["motion"]
