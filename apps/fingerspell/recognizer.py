@@ -645,10 +645,14 @@ class FingerSpeller:
         self._recent_local.append(local)
         shape = np.mean(np.stack(self._recent_local), axis=0)
         m = self.library.match_local(shape[None], rotation)[0]
-        if self.model is not None:
-            return self._classify_model(kp), m
         ok = (is_letter(m.letter) and m.distance <= self.accept_mm and m.margin >= self.min_margin_mm
               and m.margin >= self.margin_fraction * m.distance)
+        if self.model is not None:
+            vote = self._classify_model(kp)
+            # The authored shapes stay a source: a hand close to one and clear of the others
+            # (the library's own test) votes for it; the learnt model reads every other hand
+            # (real signers' letters are mostly 15-50 mm from the authored shapes).
+            return (m.letter if ok else vote), m
         return (m.letter if ok else None), m
 
     def _classify_model(self, kp: np.ndarray) -> str | None:
