@@ -228,7 +228,7 @@ def section(ctx) -> None:
     """The bench report's ``fingerspelling.real_signers`` section (``ctx``: ``pipeline.bench.report.Context``).
     Skipped, with the reason, when the real-signer data is absent."""
     res = run_real_bench(ctx.artifacts, ctx.out / "fingerspelling" / "real_signers", ctx.cfg, quick=ctx.quick)
-    fs = ctx.report["fingerspelling"]
+    fs = ctx.report.setdefault("fingerspelling", {})
     fs["real_signers"] = res
     if res.get("available"):
         fs["real_signers"]["details"] = "fingerspelling/real_signers/real_signers.json, confusion-*.png"
