@@ -256,7 +256,7 @@ def fingerspell_cmd(
     out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL of the letters with start and end times")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     lexicon: Annotated[bool, typer.Option("--lexicon/--raw", help="correct each word to the nearest lexicon word (the raw letters still print as they register)")] = False,
-    model: Annotated[bool, typer.Option("--model/--no-model", help="use the learnt letter model (letter_model.h5) when present")] = True,
+    model: Annotated[bool, typer.Option("--model/--no-model", help="also vote with the learnt letter model (letter_model.h5, real signers) when present")] = False,
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.
 

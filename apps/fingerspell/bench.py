@@ -173,7 +173,7 @@ def run_bench(
     use_tracker: bool = True,
     noise_deg: float = ORACLE_NOISE_DEG[1],
     overwrite: bool = False,
-    use_model: bool = True,
+    use_model: bool = False,
 ) -> dict[str, Any]:
     """Sign, (render, track,) transcribe and score ``words``; writes ``fingerspelling.json`` and
     ``confusion.png`` in ``out_dir`` and returns the report.
@@ -181,9 +181,11 @@ def run_bench(
     use_tracker=True: each word is rendered by ``colorglove.pipeline.stages.synth`` per background (clips under
     ``out_dir/clips``, reused when current unless ``overwrite``) and tracked.  False: the
     oracle: the ground-truth poses with ``noise_deg`` of finger-angle noise (backgrounds are
-    irrelevant and ignored).  use_model: vote with the learnt letter model (``letter_model.h5``)
-    when the artifacts have one; the report's ``letter_accuracy_library`` is then the letter
-    library alone on the same observations.
+    irrelevant and ignored).  use_model: the headline votes with the learnt letter model
+    (``letter_model.h5``) too; either way, when the artifacts have a model, the report gives
+    ``letter_accuracy_model`` (library and model) and ``letter_accuracy_library`` (the library
+    alone) on the same observations.  The default is the library alone: on the small preset's
+    tracked words the model was one letter in 30 worse (docs/fingerspelling-real-signers.md).
     """
     from colorglove.apps.fingerspell.letter_model import LetterModel
     from colorglove.runtime.glove import Glove
@@ -192,7 +194,7 @@ def run_bench(
     out_dir.mkdir(parents=True, exist_ok=True)
     glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
     library = _library_for(artifacts)
-    model = LetterModel.from_artifacts(artifacts) if use_model else None
+    model = LetterModel.from_artifacts(artifacts)
     fps = float(cfg["synth"]["fps"])
     tracker = None
     if use_tracker:
@@ -201,7 +203,7 @@ def run_bench(
         tracker = Tracker.from_artifacts(artifacts)
     # The ablation: the canonical shapes alone (no tracked exemplars), on the same observations.
     canonical = letter_library(glove.skeleton) if len(library.exemplars) else None
-    rows, pairs, pairs_canonical, pairs_library = [], [], [], []
+    rows, pairs, pairs_canonical, pairs_library, pairs_model = [], [], [], [], []
     for bg in (backgrounds if use_tracker else ("none",)):
         for word in words:
             rng = np.random.default_rng(seed_for(cfg, f"fingerspell:{word}"))
@@ -211,10 +213,13 @@ def run_bench(
             else:
                 nrng = np.random.default_rng(seed_for(cfg, f"fingerspell-noise:{word}:{noise_deg}"))
                 observations = list(noisy_poses(poses, nrng, noise_deg))
-            text, events = transcribe(observations, library, fps=fps, model=model)
-            pairs.append((word, text))
+            text, events = transcribe(observations, library, fps=fps)
             if model is not None:
-                pairs_library.append((word, transcribe(observations, library, fps=fps)[0]))
+                pairs_library.append((word, text))
+                pairs_model.append((word, transcribe(observations, library, fps=fps, model=model)[0]))
+                if use_model:
+                    text, events = transcribe(observations, library, fps=fps, model=model)
+            pairs.append((word, text))
             if canonical is not None:
                 pairs_canonical.append((word, transcribe(observations, canonical, fps=fps)[0]))
             rows.append({"word": word, "background": bg, "text": text, "correct": text == word,
@@ -226,8 +231,9 @@ def run_bench(
     for bg in sorted({r["background"] for r in rows}):
         part = score([(r["word"], r["text"]) for r in rows if r["background"] == bg])
         report["by_background"][bg] = {k: part[k] for k in ("letter_accuracy", "words_correct", "n_words", "per_letter")}
-    report["letter_model"] = model is not None
+    report["letter_model"] = bool(use_model and model is not None)
     report["letter_accuracy_library"] = score(pairs_library)["letter_accuracy"] if model is not None else None
+    report["letter_accuracy_model"] = score(pairs_model)["letter_accuracy"] if model is not None else None
     report["letter_accuracy_canonical_only"] = (score(pairs_canonical)["letter_accuracy"] if canonical is not None
                                                 else report["letter_accuracy"])
     report.update(mode="tracked" if use_tracker else "oracle", noise_deg=None if use_tracker else noise_deg,

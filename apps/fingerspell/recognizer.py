@@ -927,7 +927,7 @@ def fingerspell_source(
     out: Path | str | None = None,
     max_frames: int | None = None,
     echo: Callable[[str], None] | None = None,
-    use_model: bool = True,
+    use_model: bool = False,
     lexicon: Sequence[str] | None = None,
 ) -> str:
     """Finger-spell a camera index, video file or image folder; returns the text (the raw
@@ -935,8 +935,8 @@ def fingerspell_source(
 
     Tracks every frame with ``Tracker.from_artifacts(artifacts)``, feeds the
     recognizer (the library: ``letters.h5`` of the artifacts folder unless
-    given; the learnt letter model ``letter_model.h5`` when present and
-    ``use_model``), prints each letter as it registers (``echo``, default: stdout
+    given; with ``use_model``, also the learnt letter model ``letter_model.h5`` when
+    present), prints each letter as it registers (``echo``, default: stdout
     without a newline) and, with ``out``, writes one JSON line per letter
     (letter, start_s, end_s, start_frame, end_frame, how).
     """

@@ -262,14 +262,15 @@ def test_letter_model_stage_and_oracle_bench_with_the_model(tmp_path, tiny_artif
 
     assert json.loads(m.info)["real_data"] is False
     report = fbench_run(folder, tmp_path / "oracle", tiny_config)
-    assert report["letter_model"] and report["letter_accuracy"] >= 0.9
+    assert report["letter_model"] and report["letter_accuracy"] == report["letter_accuracy_model"] >= 0.9
     assert report["letter_accuracy_library"] is not None
 
 
 def fbench_run(folder, out, cfg):
     from colorglove.apps.fingerspell.bench import run_bench
 
-    return run_bench(folder, out, cfg, words=("HELLO", "QUEST", "MINT"), use_tracker=False, noise_deg=3.0)
+    return run_bench(folder, out, cfg, words=("HELLO", "QUEST", "MINT"), use_tracker=False, noise_deg=3.0,
+                     use_model=True)
 
 
 def test_real_bench_without_the_data_says_so(tmp_path):
