@@ -260,7 +260,7 @@ def fingerspell_cmd(
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.
 
-    Reads the tracker's artifacts, letters.h5 and letter_model.h5 (if present)."""
+    Reads the tracker's artifacts, letters.h5 and, with --model, letter_model.h5 (if present)."""
     from colorglove.apps.fingerspell.letter_model import load_lexicon
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
 
