@@ -292,10 +292,13 @@ def fingerspell_cmd(
     out: Annotated[Path | None, typer.Option("--out", "-o", help="JSONL (docs/output.md): each letter as it registers (times, confidence, word) and word breaks at pauses")] = None,
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     show: Annotated[bool, typer.Option("--show", help="live window: skeleton, letter, text (q or Esc quits; needs the gui extra)")] = False,
+    lexicon: Annotated[bool, typer.Option("--lexicon/--raw", help="correct each word to the nearest lexicon word (the raw letters still print as they register)")] = False,
+    model: Annotated[bool, typer.Option("--model/--no-model", help="also vote with the learnt letter model (letter_model.h5, real signers) when present")] = False,
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.
 
-    Reads the tracker's artifacts and letters.h5."""
+    Reads the tracker's artifacts, letters.h5 and, with --model, letter_model.h5 (if present)."""
+    from colorglove.apps.fingerspell.letter_model import load_lexicon
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
     from colorglove.runtime.live_setup import find_artifacts
 
@@ -305,7 +308,8 @@ def fingerspell_cmd(
 
         window = LiveWindow(title="colorglove fingerspell")
         on_frame = lambda i, t, frame, result, spelled: window.show(frame, result, spelled=spelled)  # noqa: E731
-    text = fingerspell_source(source, find_artifacts(artifacts), out=out, max_frames=max_frames, on_frame=on_frame)
+    text = fingerspell_source(source, find_artifacts(artifacts), out=out, max_frames=max_frames, on_frame=on_frame,
+                              use_model=model, lexicon=load_lexicon() if lexicon else None)
     typer.echo("")
     typer.echo(text)
 
@@ -335,7 +339,7 @@ def bench_cmd(
     artifacts: Annotated[Path | None, typer.Option("--artifacts", "-a", help="built artifacts (default OUT/artifacts; current stages are skipped)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None,
     only: Annotated[list[str] | None, typer.Option("--only", help="re-run only this section (repeatable: build, "
-                    "coverage, retrieval, tracking, rendering, timing, confidence, faults, fingerspelling, walk, blocks, sdk) and update OUT's report")] = None,
+                    "coverage, retrieval, tracking, rendering, timing, confidence, faults, fingerspelling, fingerspelling.real_signers, walk, blocks, sdk) and update OUT's report")] = None,
 ) -> None:
     """Build the preset's database, measure everything and write OUT/report.md and OUT/report.json."""
     from colorglove.apps import bench
@@ -504,6 +508,20 @@ def _app_command(name: str, run: str):
 
 _app_command("walk", "colorglove.apps.walk.app:walk_source")
 _app_command("blocks", "colorglove.apps.blocks.app:blocks_source")
+
+
+@command("letter-model")
+def letter_model_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """The finger-spelling letter classifier learnt from real signers and the authored letters.
+
+    Reads glove.h5, letters.h5, the tracker's artifacts and the real-signer landmarks (if present);
+    writes letter_model.h5 (and clips under training/real)."""
+    from colorglove.apps.fingerspell.real_signers import write_letter_model
+
+    typer.echo(write_letter_model(_cfg(config, set_), artifacts, overwrite=overwrite))
 
 
 def main() -> None:

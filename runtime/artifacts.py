@@ -71,6 +71,7 @@ SCHEMAS: dict[str, Schema] = {
         Schema("colorglove.test_artifact", 1, "test.h5", "colorglove test"),
         Schema("colorglove.letters", 2, "letters.h5", "colorglove letter-library"),
         Schema("colorglove.tracker_settings", 1, "tracker.h5", "colorglove build-database"),
+        Schema("colorglove.letter_model", 1, "letter_model.h5", "colorglove build-database"),
     )
 }
 

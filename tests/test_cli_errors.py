@@ -31,6 +31,7 @@ BAD_ARGUMENTS: dict[str, list[str]] = {
     "calibrate-camera": ["calibrate-camera", "{file}", "-a", "{empty}"],  # wrong file
     "learn-priors": ["learn-priors", "{empty}", "-a", "{empty}"],  # folder that is no clip
     "letter-library": ["letter-library", "-a", "{empty}"],
+    "letter-model": ["letter-model", "-a", "{empty}"],
     "fingerspell": ["fingerspell", "{missing}/clip.avi", "-a", "{empty}"],
     "build-database": ["build-database", "--stb", "{missing}/stb.mat", "-a", "{out}/art"],
     "bench": ["bench", "--only", "bogus", "-o", "{out}/bench"],  # bad value

@@ -62,6 +62,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from colorglove.apps.fingerspell.letter_model import LetterModel
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.errors import InputError
 from colorglove.runtime.hand import (
@@ -168,6 +169,14 @@ MOTION_TEMPLATES: dict[str, np.ndarray] = {
     ]),
     "Z": np.array([[0.0, 0.0], [-60.0, 0.0], [0.0, 55.0], [-60.0, 55.0]]),
 }
+
+
+#: With a learnt model, this many frames in a row not voting for the held letter release it
+#: (a relaxation between doubled letters takes 2 x 0.2 s, of which 3-5 frames leave the letter).
+MODEL_RELEASE_RUN = 3
+#: With a learnt model, a frame's most probable class at least this likely counts as the start
+#: shape of a motion letter (J, Z) when it is one.
+MODEL_NEAREST_PROBABILITY = 0.3
 
 
 def is_letter(label: str) -> bool:
@@ -485,10 +494,11 @@ def _resample(points: np.ndarray, n: int = _TRACE_POINTS) -> tuple[np.ndarray, f
 _TEMPLATES_RESAMPLED = {k: _resample(v)[0] for k, v in MOTION_TEMPLATES.items()}
 
 
-def trace_mismatch(points: np.ndarray, letter: str) -> tuple[float, float]:
+def trace_mismatch(points: np.ndarray, letter: str, template: np.ndarray | None = None) -> tuple[float, float]:
     """(RMS mismatch as a fraction of the path length, path length) of a traced path
-    ``(M, 2)`` mm (image plane) against the template of ``letter``, best over the
-    template rotations of ``MOTION_ROTATIONS_DEG``."""
+    ``(M, 2)`` mm (image plane) against the template of ``letter`` (or ``template``, (32, 2)
+    resampled to unit length from 0, e.g. a learnt one), best over the template rotations
+    of ``MOTION_ROTATIONS_DEG``."""
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) >= _TRACE_SMOOTH:
         k = np.ones(_TRACE_SMOOTH) / _TRACE_SMOOTH
@@ -496,7 +506,7 @@ def trace_mismatch(points: np.ndarray, letter: str) -> tuple[float, float]:
     res, length = _resample(pts)
     if length == 0.0:
         return float("inf"), 0.0
-    tpl = _TEMPLATES_RESAMPLED[letter]
+    tpl = _TEMPLATES_RESAMPLED[letter] if template is None else np.asarray(template, dtype=np.float64)
     best = float("inf")
     for a in np.deg2rad(MOTION_ROTATIONS_DEG):
         c, s = np.cos(a), np.sin(a)
@@ -565,6 +575,7 @@ class FingerSpeller:
         min_margin_mm: float = MIN_MARGIN_MM,
         slide_mm: float = SLIDE_MM,
         smooth: int = SHAPE_SMOOTH_FRAMES,
+        model: LetterModel | None = None,
     ):
         if not isinstance(library, LetterLibrary):
             raise InputError(f"library must be a LetterLibrary, got {type(library).__name__}")
@@ -572,7 +583,10 @@ class FingerSpeller:
             raise InputError(f"need 0 < release_votes < votes <= window, got {release_votes}, {votes}, {window}")
         if not fps > 0:
             raise InputError(f"fps must be positive, got {fps!r}")
+        if model is not None and not isinstance(model, LetterModel):
+            raise InputError(f"model must be a LetterModel, got {type(model).__name__}")
         self.library = library
+        self.model = model
         self.fps = float(fps)
         self.window = int(window)
         self.votes = int(votes)
@@ -592,6 +606,14 @@ class FingerSpeller:
             self._start_labels[m] = {library.letters[i] for i in np.flatnonzero(library.group == g)}
         # Static letters that must wait until their motion twin is ruled out (I for J).
         self._deferred = {x for m in self._motion for x in self._start_labels[m] if x != m}
+        # The learnt model has a class for the hand of a motion letter (a J is an I turned):
+        # its votes count for the static twin, which waits (deferred) until the motion is
+        # ruled out, exactly as an I vote does.
+        self._vote_alias = {}
+        for m in self._motion:
+            static = sorted(x for x in self._start_labels[m] if x != m and not self._is_motion_only(x))
+            if len(static) == 1:
+                self._vote_alias[m] = static[0]
         self._history: deque[_Frame] = deque(maxlen=_frames(MOTION_MAX_S, self.fps) + self.window)
         self.reset()
 
@@ -604,9 +626,11 @@ class FingerSpeller:
         self._latched_event: LetterEvent | None = None
         self._slide_state = "wait_rest"  # doubled-letter detector: wait_rest, armed, moving
         self._pending: LetterEvent | None = None  # a deferred letter (I) waiting for J to be ruled out
+        self._released_at: dict[str, int] = {}  # letter -> frame it was released by a run (model only)
         self._motion_after: dict[str, int] = {m: -1 for m in self._motion}  # traces start after this frame
         self._last_index = -1
         self._recent_local: deque[np.ndarray] = deque(maxlen=self.smooth)
+        self._recent_prob: deque[np.ndarray] = deque(maxlen=self.smooth)
 
     @property
     def text(self) -> str:
@@ -626,7 +650,25 @@ class FingerSpeller:
         m = self.library.match_local(shape[None], rotation)[0]
         ok = (is_letter(m.letter) and m.distance <= self.accept_mm and m.margin >= self.min_margin_mm
               and m.margin >= self.margin_fraction * m.distance)
+        if self.model is not None:
+            vote = self._classify_model(kp)
+            # The authored shapes stay a source: a hand close to one and clear of the others
+            # (the library's own test) votes for it; the learnt model reads every other hand
+            # (real signers' letters are mostly 15-50 mm from the authored shapes).
+            return (m.letter if ok else vote), m
         return (m.letter if ok else None), m
+
+    def _classify_model(self, kp: np.ndarray) -> str | None:
+        """The learnt model's vote: the most probable class of the mean probabilities of this frame
+        and the ``smooth - 1`` before it, when it is a letter at least ``vote_probability`` likely."""
+        self._recent_prob.append(self.model.probabilities(kp)[0])
+        p = np.mean(np.stack(self._recent_prob), axis=0)
+        best = int(np.argmax(p))
+        label = self.model.classes[best]
+        self._model_best = (label, float(p[best]))
+        if not (is_letter(label) and p[best] >= self.model.vote_probability):
+            return None
+        return self._vote_alias.get(label, label)
 
     def update(self, frame_index: int, time_s: float, observation: Any) -> list[LetterEvent]:
         """Feed one frame; returns the letters that registered with it (usually none).
@@ -641,10 +683,17 @@ class FingerSpeller:
         kp = self._keypoints(observation)
         if kp is None:
             self._recent_local.clear()
+            self._recent_prob.clear()
             frame = _Frame(int(frame_index), float(time_s), None, None, None, {})
         else:
             label, match = self.classify(kp)
             nearest = match.letter if match.distance <= self.accept_mm else None
+            if self.model is not None and self._model_best[1] >= MODEL_NEAREST_PROBABILITY:
+                # A motion letter's start shape as the learnt model sees it (real J frames are
+                # an I turned, far from the authored I).
+                cand = self._model_best[0]
+                if any(cand in s for s in self._start_labels.values()):
+                    nearest = cand
             palm = kp[[_K.WRIST, _K.INDEX_MCP, _K.MIDDLE_MCP, _K.RING_MCP, _K.LITTLE_MCP]].mean(axis=0)
             frame = _Frame(int(frame_index), float(time_s), label, nearest, palm,
                            {m: kp[MOTION_TIP[m]] for m in self._motion})
@@ -680,18 +729,28 @@ class FingerSpeller:
         return [f.label for f in list(self._history)[-self.window:]]
 
     def _step_static(self, frame: _Frame) -> list[LetterEvent]:
-        labels = self._window_labels()
+        window = list(self._history)[-self.window:]
+        labels = [f.label for f in window]
         counts: dict[str, int] = {}
-        for x in labels:
-            if x is not None:
-                counts[x] = counts.get(x, 0) + 1
+        for f in window:
+            # A letter released by a run counts again only from the frames after its release.
+            if f.label is not None and f.index > self._released_at.get(f.label, -1):
+                counts[f.label] = counts.get(f.label, 0) + 1
         new: list[LetterEvent] = []
         # The held letter grows while the hand keeps it.
         for ev in (self._latched_event, self._pending):
             if ev is not None and frame.label == (self._latched if ev is self._latched_event else ev.letter):
                 ev.end_s, ev.end_frame = frame.time_s, frame.index
-        # Release: the hand left the letter.
-        if self._latched is not None and counts.get(self._latched, 0) <= self.release_votes:
+        # Release: the hand left the letter.  The learnt model is confident about more of the
+        # frames around a letter than the library's margin test, so a short relaxation between
+        # doubled letters leaves the window's count high: with it, MODEL_RELEASE_RUN frames in a
+        # row without the letter release it too.
+        left = (self.model is not None and self._latched is not None and len(labels) >= MODEL_RELEASE_RUN
+                and all(x != self._latched for x in labels[-MODEL_RELEASE_RUN:]))
+        if self._latched is not None and (counts.get(self._latched, 0) <= self.release_votes or left):
+            if left:
+                self._released_at[self._latched] = frame.index
+                counts.pop(self._latched, None)
             self._latched, self._latched_event, self._slide_state = None, None, "wait_rest"
         pend = self._pending
         if pend is not None:
@@ -784,8 +843,17 @@ class FingerSpeller:
                 tips = [f.tips[m] for f in win if m in f.tips]
                 if len(tips) < 0.8 * n:
                     continue
-                mismatch, length = trace_mismatch(_image_plane(np.stack(tips)), m)
-                if length >= MOTION_MIN_PATH_MM[m] and mismatch <= MOTION_MAX_MISMATCH:
+                trace = _image_plane(np.stack(tips))
+                mismatch, length = trace_mismatch(trace, m)
+                ok = length >= MOTION_MIN_PATH_MM[m] and mismatch <= MOTION_MAX_MISMATCH
+                learnt = self.model.motion.get(m) if self.model is not None else None
+                if not ok and learnt is not None:
+                    # The trace a real signer makes (learnt from recorded motions), scored
+                    # against its own threshold: a fraction of the authored one's mismatch scale.
+                    lm, length = trace_mismatch(trace, m, learnt["template"])
+                    ok = length >= learnt["min_path_mm"] and lm <= learnt["max_mismatch"]
+                    mismatch = lm / max(learnt["max_mismatch"], 1e-9) * MOTION_MAX_MISMATCH
+                if ok:
                     if best is None or mismatch < best[0]:
                         best = (mismatch, win)
             if best is None:
@@ -828,6 +896,32 @@ def transcribe(
     return speller.text, speller.events
 
 
+#: Letters further apart than this, seconds (end of one to start of the next), belong to different words.
+WORD_GAP_S = 0.8
+
+
+def split_words(events: Sequence[LetterEvent], gap_s: float = WORD_GAP_S) -> list[str]:
+    """The registered letters cut into words where the hand paused longer than ``gap_s``."""
+    words: list[str] = []
+    last_end = None
+    for ev in events:
+        if last_end is None or ev.start_s - last_end > gap_s:
+            words.append("")
+        words[-1] += ev.letter
+        last_end = ev.end_s
+    return words
+
+
+def corrected_text(events: Sequence[LetterEvent], lexicon: Sequence[str], model: LetterModel | None = None,
+                   gap_s: float = WORD_GAP_S) -> str:
+    """The words of ``events`` (``split_words``), each replaced by its nearest lexicon word when
+    one is close (``letter_model.correct_word``), joined by spaces; the raw stream stays in
+    the events."""
+    from colorglove.apps.fingerspell.letter_model import correct_word
+
+    return " ".join(correct_word(w, tuple(lexicon), model) for w in split_words(events, gap_s))
+
+
 def fingerspell_source(
     source: str | int,
     artifacts: Path | str,
@@ -838,6 +932,8 @@ def fingerspell_source(
     echo: Callable[[str], None] | None = None,
     pause_s: float = PAUSE_S,
     on_frame: Callable[..., bool] | None = None,
+    use_model: bool = False,
+    lexicon: Sequence[str] | None = None,
 ) -> str:
     """Finger-spell a camera index, video file or image folder; returns the text (words separated by
     spaces).
@@ -854,7 +950,10 @@ def fingerspell_source(
     A letter's confidence is the mean tracking confidence over the frames it was held until it
     registered (``TrackResult.confidence``).  ``on_frame(index, t, frame, result, spelled)`` (the live
     window; spelled: ``{"letter": held letter or None, "text": spelled so far}``) is called per frame;
-    returning False stops there, as the end of the source would.
+    returning False stops there, as the end of the source would.  With ``use_model``, the learnt
+    letter model ``letter_model.h5`` (real signers) votes too when present; with ``lexicon``, the
+    returned text is the lexicon-corrected words (``corrected_text``), while the raw letters still
+    print and are written as they register.
     """
     from colorglove.runtime import safe_io
     from colorglove.runtime.output import dumps, header_record
@@ -870,6 +969,7 @@ def fingerspell_source(
         artifact_files = {f"artifact {p.name}": p for p in Path(artifacts).glob("*.h5")}
         safe_io.check_distinct({"--out": out}, {**safe_io.source_paths(source), **artifact_files})
     library = library or LetterLibrary.from_artifacts(artifacts)
+    model = LetterModel.from_artifacts(artifacts) if use_model else None
     tracker = Tracker.from_artifacts(artifacts)
     writer = safe_io.StreamingOutput(out) if out is not None else None
 
@@ -899,7 +999,7 @@ def fingerspell_source(
         write(header_record(tracker.camera, fmt="colorglove.fingerspell", source=source))
         for index, t, frame in open_source(source):
             if speller is None:
-                speller = FingerSpeller(library, fps=30.0)
+                speller = FingerSpeller(library, fps=30.0, model=model)
             result = tracker.process(frame)
             confidences.append((index, float(result.confidence)))
             for ev in speller.update(index, t, result):
@@ -931,4 +1031,6 @@ def fingerspell_source(
             register(ev)
     if writer is not None:
         writer.close()
+    if lexicon is not None and speller is not None:
+        return corrected_text(speller.events, lexicon, model)
     return "".join(text).rstrip(" ")
