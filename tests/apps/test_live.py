@@ -325,7 +325,9 @@ def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, t
         shot = None
         while time.monotonic() < deadline and run.proc.poll() is None:
             time.sleep(0.5)
-            if out.exists() and len(read_jsonl(out)[1]) >= 20:
+            # track streams into a temporary file beside --out and renames it at the end
+            streaming = sorted(tmp_path.glob("track.partial-*.jsonl"))
+            if streaming and streaming[0].read_text().count("\n") >= 21:  # header + 20 frames
                 shot = np.asarray(ImageGrab.grab(xdisplay=display))  # RGB
                 break
         assert shot is not None, f"no window frames (exit {run.proc.poll()}): {run.lines[-10:]}"
