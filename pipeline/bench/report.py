@@ -1,4 +1,4 @@
-"""The benchmark report (issue 8): `colorglove bench --config PRESET --out DIR`.
+"""The benchmark report: `colorglove bench --config PRESET --out DIR`.
 
 ``run_bench(cfg, out_dir)`` builds the database (or reuses ``artifacts``),
 measures everything the paper reports plus what it could not (errors against
@@ -8,56 +8,13 @@ and ``DIR/report.json`` (nested dicts; ``schema`` "colorglove.bench").  Every
 section is a function that records its own wall time; a section that raises
 is reported under ``errors`` and leaves its keys null, the others still run.
 
-Sections and the choices they make (each section is a module beside this one, named
-as below; ``context`` holds the ``Context`` they fill, ``inputs`` what several of them read):
-
-1. build: every stage of ``colorglove.pipeline.build.build_database`` in a fresh
-   spawned process (a stage that did work ends its process; the next process
-   skips the finished stages), so each stage's peak memory is its own: the
-   peak RSS ("VmHWM", reset at the stage's start through
-   ``/proc/self/clear_refs``), and for ``render`` also the largest worker's.
-   A stage counts as rebuilt when it changed any file in the artifacts
-   folder; on a current folder every stage is a quick skip (``build.rebuilt``
-   says so and the seconds are then the skip's).
-2. coverage (Figure 8): held-out poses = finger configurations of a freshly
-   collected, differently seeded ``pose_library.collect`` (every source) at
-   uniformly random orientations of the database's range
-   (``sample_poses.orientation_candidates``), the palm centre where the
-   database puts it.  Database sizes: nested random subsets (prefixes of one
-   seeded permutation) of the built database, 4x apart; rebuilding
-   ``sample-poses`` at smaller K would sample each size more evenly, so these
-   curves are an upper bound on what a smaller build would reach.  Pose
-   distance: RMS over ``POSE_VERTICES`` well-spread vertices of the full
-   skinned pose (orientation included) after subtracting the palm centre,
-   mm.  Image distance: the exact tiny-image distance against the stored DTs.
-3. retrieval (Figure 9): queries are held-out renders perturbed by
-   ``train_codes.perturb_tiny`` and normalized frames of the medley clip; the
-   true neighbour comes from brute force against the stored DTs (what the
-   re-rank uses).  One model of ``max(256, codes.n_bits)`` bits is trained on
-   the very pairs ``train-codes`` draws (same seeds): GentleBoost bits are
-   sequential, so its first B bits ARE the B-bit model
-   (``retrieval.prefix_matches_database`` checks that against codes.h5).
-   Lookup (codes + re-rank of 300) and brute force are timed interleaved on
-   the same queries, one thread.  Runtime memory: RSS of a fresh process
-   that only loads ``Tracker.from_artifacts``, minus that of a bare
-   python + numpy process.
-4. rendering: entries per second of the build's render; the RSS of two
-   render workers sampled over a long render (/proc/PID/status VmRSS); the
-   OpenGL micro-benchmarks (each platform in its own process: a process can
-   load OpenGL with one platform only); a contact sheet of one frame per clip.
-5. tracking (Figure 11 + ground truth): every motion on the plain
-   background, medley (and free, full runs) on the cluttered one, and the
-   fitted STB motion when ``STB_FILE`` is there; metrics of
-   ``colorglove.pipeline.bench.evaluate.clip_metrics`` for nn, ik, ik_smooth.  ``reprojection``
-   (camera pixels, RMS over patch-centroid correspondences) is also computed
-   for nn, from the blended pose, so that Figure 11's three bars exist.
-6. timing: per-stage ``TrackResult.timings_ms`` over the medley clip (one
-   process, one thread; the first frames, which compile, are left out);
-   pipelined (``colorglove.runtime.pipelined.run_pipelined``, two processes):
-   throughput with every frame processed unpaced, latency in the live mode
-   (paced at the clip's fps, dropping).
-7. fingerspelling: ``colorglove.apps.fingerspell.build.run_bench`` (quick: one
-   word, plain background).
+Each section is a module beside this one and says in its own docstring what it
+measures and the choices it makes: ``build``, ``coverage`` (Figure 8),
+``retrieval`` (Figure 9), ``rendering``, ``tracking`` (Figure 11 with ground
+truth), ``timing``, ``confidence`` and ``faults``; ``context`` holds the
+``Context`` they fill and ``inputs`` what several of them read.  The
+applications add theirs (finger spelling, real signers, walk, blocks, the
+software kit's live outputs) through ``colorglove.apps.bench``.
 """
 
 from __future__ import annotations
