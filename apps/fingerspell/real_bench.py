@@ -88,6 +88,10 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
 
     if not rd.available(root):
         return {"available": False, "reason": f"real-signer data not found under {root}"}
+    if int(cfg["fingerspell_real"]["fit_per_letter"]) <= 0:
+        # No fitted real frames: nothing to train the real side on or to test (the tiny test preset).
+        return {"available": False, "reason": "fingerspell_real.fit_per_letter is 0: no real frames are fitted "
+                                              "(set it above 0; the small and default presets do)"}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))

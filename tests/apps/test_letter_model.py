@@ -281,6 +281,17 @@ def test_real_bench_without_the_data_says_so(tmp_path):
 
 
 @needs_data
+def test_real_bench_with_no_fitted_frames_says_so(tmp_path, tiny_overrides):
+    """The tiny preset fits no real frames (``fit_per_letter=0``): the section says so instead of failing."""
+    from colorglove.apps.fingerspell.real_bench import run_real_bench
+    from colorglove.runtime.config import resolve
+
+    res = run_real_bench(tmp_path, tmp_path / "out", resolve("small", tiny_overrides))
+    assert res["available"] is False and "fit_per_letter" in res["reason"]
+    assert not (tmp_path / "out").exists()
+
+
+@needs_data
 def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_overrides):
     """Both directions, true keypoints, tracked holds and words, on a handful of real frames;
     the tiny database is too coarse for accuracy: only the report's shape is checked."""
