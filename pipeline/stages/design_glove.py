@@ -39,7 +39,7 @@ from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import Config, resolve, seed_for
 from colorglove.runtime.errors import ColorgloveError, ConfigError
 from colorglove.runtime.glove import PALETTE_RGB, GloveColor
-from colorglove.runtime.glove_design import design_id, layout_hash, load_design
+from colorglove.runtime.glove_design import design_id, glove_of_path, layout_hash, load_design
 
 log = logging.getLogger("colorglove")
 
@@ -185,7 +185,14 @@ def run(cfg: Config, artifacts: Path | str, *, overwrite: bool = False) -> Path:
         )
     p = stages.plan(cfg, artifacts, "colorglove.glove", sections=("hand", "glove"), overwrite=overwrite)
     if p.current:
-        return p.out
+        # The stamp predates glove versioning, so a glove.h5 of an older design can look current;
+        # rebuilding it here makes every stage below it stale, which is what the user needs.
+        held, shipped = glove_of_path(p.out), design_id(design)
+        if held is not None and held.same_glove(shipped):
+            return p.out
+        log.warning("%s holds %s, not this colorglove's %s: rebuilding it and what depends on it",
+                    p.out, held, shipped)
+        p = stages.plan(cfg, artifacts, "colorglove.glove", sections=("hand", "glove"), overwrite=True)
     from colorglove.pipeline.geometry.hand_mesh import build_hand_mesh
     from colorglove.runtime.hand import default_skeleton
 

@@ -108,3 +108,24 @@ def test_the_glove_is_the_same_on_every_presets_mesh():
         for col in range(1, 11):  # same-coloured patches stay apart on every mesh
             i, j = np.flatnonzero(pc == col)
             assert dist[i, j] >= 40.0
+
+
+def test_a_glove_of_an_older_design_is_rebuilt_not_kept(tmp_path, tiny_artifacts, tiny_config):
+    """A glove.h5 whose stamp is current but whose glove is not the shipped one (made before gloves
+    were versioned) is rebuilt, so the stages below it become stale instead of refusing later."""
+    import shutil
+
+    import h5py
+
+    from colorglove.pipeline.stages import design_glove
+    from colorglove.runtime.glove_design import GloveId, design_id, glove_of_path
+
+    shutil.copy(tiny_artifacts / "glove.h5", tmp_path / "glove.h5")
+    with h5py.File(tmp_path / "glove.h5", "r+") as f:
+        f.attrs["glove"] = GloveId("unversioned", 0, None, "0" * 64).to_json()
+    assert not glove_of_path(tmp_path / "glove.h5").same_glove(design_id())
+    design_glove.run(tiny_config, tmp_path)
+    assert glove_of_path(tmp_path / "glove.h5").same_glove(design_id())
+    before = (tmp_path / "glove.h5").stat().st_mtime_ns
+    design_glove.run(tiny_config, tmp_path)  # now current: kept
+    assert (tmp_path / "glove.h5").stat().st_mtime_ns == before
