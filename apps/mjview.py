@@ -108,6 +108,61 @@ class VideoOut:
             self._w = None
 
 
+def caption(img: np.ndarray, text: str, camera_bgr: np.ndarray | None) -> np.ndarray:
+    """An application frame's annotations, in place: ``text`` on a light band at the top left,
+    and the camera frame the hand came from (when there is one) as a thumbnail at the bottom right."""
+    import cv2
+
+    (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+    img[8:16 + h, 6:18 + w] = (0.35 * img[8:16 + h, 6:18 + w] + 0.65 * 255).astype(np.uint8)
+    cv2.putText(img, text, (12, 12 + h), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (30, 30, 30), 1, cv2.LINE_AA)
+    if camera_bgr is not None:
+        th = cv2.resize(camera_bgr, (128, 96))
+        img[img.shape[0] - 104:img.shape[0] - 8, img.shape[1] - 136:img.shape[1] - 8] = th
+    return img
+
+
+class SceneOutputs:
+    """Where an application's rendered frames go: a video (``video``), a live window (``show``)
+    and the last frame as a PNG (``last_frame``), any of them.  A context manager: on exit the
+    video is renamed into place, the window closed and the last frame written.
+
+    ``every``: each frame is wanted (video or window); with only ``last_frame`` the caller renders
+    once, at the end, and hands that frame to ``keep``.
+    """
+
+    def __init__(self, *, video: Path | str | None = None, show: bool = False,
+                 last_frame: Path | str | None = None, fps: float = 30.0) -> None:
+        self.window = Window() if show else None
+        self.video = VideoOut(video, fps) if video is not None else None
+        self.last_frame = last_frame
+        self.every = video is not None or show
+        self.wanted = self.every or last_frame is not None
+        self.last: np.ndarray | None = None
+
+    def emit(self, bgr: np.ndarray) -> bool:
+        """One frame to the video and the window; False when the user closed the window (q or Esc)."""
+        self.last = bgr
+        if self.video is not None:
+            self.video.write(bgr)
+        return self.window is None or self.window.show(bgr)
+
+    def keep(self, bgr: np.ndarray) -> None:
+        """The frame for ``last_frame`` without showing or recording it."""
+        self.last = bgr
+
+    def __enter__(self) -> SceneOutputs:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.video is not None:
+            self.video.close()
+        if self.window is not None:
+            self.window.close()
+        if exc[0] is None and self.last_frame is not None and self.last is not None:
+            write_png(self.last_frame, self.last)
+
+
 def write_png(path: Path | str, bgr: np.ndarray) -> Path:
     """A PNG written under a temporary name, then renamed."""
     import cv2

@@ -219,17 +219,10 @@ class BlocksSim:
 
 
 def _overlay(img: np.ndarray, frame: HandFrame, sim: BlocksSim) -> np.ndarray:
-    import cv2
+    from colorglove.apps.mjview import caption
 
     held = "-" if sim.grasp is None else f"block {sim.grasp.block}"
-    text = f"holding {held}" + ("" if frame.found else "  (no hand)")
-    (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
-    img[8:16 + h, 6:18 + w] = (0.35 * img[8:16 + h, 6:18 + w] + 0.65 * 255).astype(np.uint8)
-    cv2.putText(img, text, (12, 12 + h), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (30, 30, 30), 1, cv2.LINE_AA)
-    if frame.image is not None:
-        th = cv2.resize(frame.image, (128, 96))
-        img[img.shape[0] - 104:img.shape[0] - 8, img.shape[1] - 136:img.shape[1] - 8] = th
-    return img
+    return caption(img, f"holding {held}" + ("" if frame.found else "  (no hand)"), frame.image)
 
 
 def run_blocks(frames, *, video: Path | str | None = None, show: bool = False,
@@ -238,47 +231,37 @@ def run_blocks(frames, *, video: Path | str | None = None, show: bool = False,
     """Run the scene through ``frames`` (``HandFrame``s); render into ``video`` and/or a
     window when asked, the last frame into ``last_frame`` (PNG).  ``on_frame(sim)`` is
     called after each frame (tests use it to watch a held block)."""
-    from colorglove.apps.mjview import FRAME_SIZE, Renderer, VideoOut, Window, write_png
+    from colorglove.apps.mjview import FRAME_SIZE, Renderer, SceneOutputs
 
-    window = Window() if show else None
     sim = BlocksSim(fps=fps, depth_gain=depth_gain)
-    every = video is not None or show  # a last frame alone is rendered once, at the end
-    renderer = Renderer(sim.model, FRAME_SIZE) if (every or last_frame is not None) else None
-    if renderer is not None:
-        renderer.look((-0.01, 0.0, 0.07), distance=0.78, azimuth=90.0, elevation=-30.0)
-    out = VideoOut(video, fps) if video is not None else None
     run = BlocksRun()
-    img = None
-    try:
-        for fr in frames:
-            t0 = time.perf_counter()
-            sim.step(fr.keypoints_mm if fr.found else None)
-            run.sim_ms.append((time.perf_counter() - t0) * 1e3)
-            run.frames += 1
-            run.found += int(fr.found)
-            if on_frame is not None:
-                on_frame(sim)
-            if every:
-                t1 = time.perf_counter()
-                img = _overlay(renderer.render(sim.data), fr, sim)
-                run.render_ms.append((time.perf_counter() - t1) * 1e3)
-                if out is not None:
-                    out.write(img)
-                if window is not None and not window.show(img):
-                    break
-        if renderer is not None and not every and run.frames:
+    with SceneOutputs(video=video, show=show, last_frame=last_frame, fps=fps) as outputs:
+        renderer = Renderer(sim.model, FRAME_SIZE) if outputs.wanted else None
+        if renderer is not None:
+            renderer.look((-0.01, 0.0, 0.07), distance=0.78, azimuth=90.0, elevation=-30.0)
+
+        def render(fr: HandFrame) -> np.ndarray:
             t1 = time.perf_counter()
             img = _overlay(renderer.render(sim.data), fr, sim)
             run.render_ms.append((time.perf_counter() - t1) * 1e3)
-    finally:
-        if out is not None:
-            out.close()
-        if renderer is not None:
-            renderer.close()
-        if window is not None:
-            window.close()
-    if last_frame is not None and img is not None:
-        write_png(last_frame, img)
+            return img
+
+        try:
+            for fr in frames:
+                t0 = time.perf_counter()
+                sim.step(fr.keypoints_mm if fr.found else None)
+                run.sim_ms.append((time.perf_counter() - t0) * 1e3)
+                run.frames += 1
+                run.found += int(fr.found)
+                if on_frame is not None:
+                    on_frame(sim)
+                if outputs.every and not outputs.emit(render(fr)):
+                    break
+            if renderer is not None and not outputs.every and run.frames:
+                outputs.keep(render(fr))  # a last frame alone is rendered once, at the end
+        finally:
+            if renderer is not None:
+                renderer.close()
     run.events = list(sim.events)
     run.final_pos, run.final_rot = sim.blocks()
     return run

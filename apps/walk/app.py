@@ -168,55 +168,36 @@ class WalkRun:
 
 
 def _overlay(img: np.ndarray, frame: HandFrame, walker: Walker) -> np.ndarray:
-    import cv2
+    from colorglove.apps.mjview import caption
 
     text = f"steps {walker.steps}  walked {walker.distance_m:.2f} m" + ("" if frame.found else "  (no hand)")
-    (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
-    img[8:16 + h, 6:18 + w] = (0.35 * img[8:16 + h, 6:18 + w] + 0.65 * 255).astype(np.uint8)
-    cv2.putText(img, text, (12, 12 + h), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (30, 30, 30), 1, cv2.LINE_AA)
-    if frame.image is not None:
-        th = cv2.resize(frame.image, (128, 96))
-        img[img.shape[0] - 104:img.shape[0] - 8, img.shape[1] - 136:img.shape[1] - 8] = th
-    return img
+    return caption(img, text, frame.image)
 
 
 def run_walk(frames, *, video: Path | str | None = None, show: bool = False, last_frame: Path | str | None = None,
              fps: float = 30.0) -> WalkRun:
     """Walk the character through ``frames`` (an iterable of ``HandFrame``); render into
     ``video`` and/or a window when asked, the last rendered frame into ``last_frame`` (PNG)."""
-    from colorglove.apps.mjview import VideoOut, Window, write_png
+    from colorglove.apps.mjview import SceneOutputs
 
-    window = Window() if show else None
-    every = video is not None or show  # a last frame alone is rendered once, at the end
-    view = CharacterView() if (every or last_frame is not None) else None
-    out = VideoOut(video, fps) if video is not None else None
     walker, run = Walker(), WalkRun()
-    img = None
-    try:
-        for fr in frames:
-            pose = walker.update(fr.keypoints_mm if fr.found else None)
-            run.poses.append(pose)
-            run.frames += 1
-            run.found += int(fr.found)
-            if view is not None and pose is not None:
-                view.footprint(pose)
-            if every and pose is not None:
-                img = _overlay(view.render(pose), fr, walker)
-                if out is not None:
-                    out.write(img)
-                if window is not None and not window.show(img):
+    with SceneOutputs(video=video, show=show, last_frame=last_frame, fps=fps) as outputs:
+        view = CharacterView() if outputs.wanted else None
+        try:
+            for fr in frames:
+                pose = walker.update(fr.keypoints_mm if fr.found else None)
+                run.poses.append(pose)
+                run.frames += 1
+                run.found += int(fr.found)
+                if view is not None and pose is not None:
+                    view.footprint(pose)
+                if outputs.every and pose is not None and not outputs.emit(_overlay(view.render(pose), fr, walker)):
                     break
-        if view is not None and not every and walker.last is not None:
-            img = _overlay(view.render(walker.last), fr, walker)
-    finally:
-        if out is not None:
-            out.close()
-        if view is not None:
-            view.close()
-        if window is not None:
-            window.close()
-    if last_frame is not None and img is not None:
-        write_png(last_frame, img)
+            if view is not None and not outputs.every and walker.last is not None:
+                outputs.keep(_overlay(view.render(walker.last), fr, walker))  # rendered once, at the end
+        finally:
+            if view is not None:
+                view.close()
     run.steps, run.distance_m, run.step_frames = walker.steps, walker.distance_m, list(walker.step_frames)
     return run
 
