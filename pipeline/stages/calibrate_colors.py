@@ -428,6 +428,31 @@ def labelled_frames(sources: Sequence[str | Path], n_frames: int, rng: np.random
     return images, masks
 
 
+def _source_key(source: str | Path) -> list[str]:
+    """What makes a calibration source the same source: its path and its content, so that a clip
+    re-rendered in place (a new glove, say) makes colors.h5 stale.  A clip folder is its stamp
+    (``stamp.json``, which names its inputs); another folder the names, sizes and modification
+    times of its files; a file its SHA-256."""
+    import hashlib
+
+    path = Path(source).resolve()
+    if path.is_dir():
+        stamp = path / "stamp.json"
+        if stamp.is_file():
+            content = stamp.read_bytes()
+        else:
+            content = repr(sorted((str(f.relative_to(path)), f.stat().st_size, f.stat().st_mtime_ns)
+                                  for f in path.rglob("*") if f.is_file())).encode()
+        return [str(path), hashlib.sha256(content).hexdigest()]
+    if path.is_file():
+        h = hashlib.sha256()
+        with path.open("rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        return [str(path), h.hexdigest()]
+    return [str(path), "missing"]
+
+
 def run(cfg, artifacts: str | Path, sources: Sequence[str | Path], *, n_train: int = 8, n_test: int = 4,
         overwrite: bool = False, user: bool = False) -> Path:
     """Fit the mixtures on ``n_train`` labelled frames, bake the table, measure on ``n_test`` others.
@@ -448,7 +473,7 @@ def run(cfg, artifacts: str | Path, sources: Sequence[str | Path], *, n_train: i
     from colorglove.runtime.live_setup import USER_COLORS_FILENAME
 
     log = logging.getLogger("colorglove")
-    src_key = sorted(str(Path(s).resolve()) for s in sources)
+    src_key = sorted(_source_key(s) for s in sources)
     p = stages.plan(cfg, artifacts, "colorglove.colors", sections=(), overwrite=overwrite,
                     extra={"sources": src_key, "n_train": n_train, "n_test": n_test},
                     out=Path(artifacts) / USER_COLORS_FILENAME if user else None)

@@ -203,3 +203,22 @@ def test_rgb_and_grayscale_pngs(tmp_path):
         read_label_png(tmp_path / "missing.png")
     with pytest.raises(CalibrationError, match="found 11"):
         write_label_png(tmp_path / "x.png", np.full((3, 3), 11, np.uint8))
+
+
+def test_a_source_reclipped_in_place_is_a_new_source(tmp_path):
+    """colors.h5's currency keys on what its sources hold, not only where they are: a clip re-rendered
+    in place (new stamp) or an edited image makes the calibration stale."""
+    from colorglove.pipeline.stages.calibrate_colors import _source_key
+
+    clip = tmp_path / "clip"
+    clip.mkdir()
+    (clip / "stamp.json").write_text('{"inputs": {"glove": "aaa"}}')
+    image = tmp_path / "frame.png"
+    image.write_bytes(b"one")
+    before = _source_key(clip), _source_key(image)
+    assert before == (_source_key(clip), _source_key(image))  # stable
+    (clip / "stamp.json").write_text('{"inputs": {"glove": "bbb"}}')
+    image.write_bytes(b"two")
+    after = _source_key(clip), _source_key(image)
+    assert after[0] != before[0] and after[1] != before[1]
+    assert after[0][0] == before[0][0] == str(clip.resolve())
