@@ -452,6 +452,65 @@ def _transforms_batch(q: np.ndarray, rest: np.ndarray, axes: np.ndarray) -> np.n
     return out
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _keypoints_batch(q: np.ndarray, rest: np.ndarray, axes: np.ndarray, out: np.ndarray) -> None:
+    """colorglove.runtime.kinematics.forward_kinematics: keypoints out (N, 21, 3) float64 mm, camera frame,
+    of poses q (N, 26).  rest: (21, 3) float64 mm rest keypoints, hand frame; axes: (5, 4, 3) unit axes.
+
+    The joints are chained as in ``_finger_transforms`` (the hand frame's joint positions its
+    part transforms pivot about), then moved by the global [Rg | t]: the palm's keypoints are
+    their rest positions moved, each finger's next joint is the last one plus the posed segment.
+    """
+    scratch = np.empty((8, 3, 3))
+    T = np.empty((N_PARTS, _N_ROWS, 4))
+    F2 = scratch[2]
+    F3 = scratch[3]
+    Rg = scratch[4]
+    D = scratch[5]
+    Dn = scratch[6]
+    F1 = scratch[0]
+    AB = scratch[1]
+    joint = np.empty(3)
+    for n in range(q.shape[0]):
+        qn = q[n]
+        _palm_transform(qn, T, Rg)
+        t0, t1, t2 = qn[0], qn[1], qn[2]
+        for i in range(3):  # the wrist: the hand frame's origin at rest
+            out[n, 0, i] = Rg[i, 0] * rest[0, 0] + Rg[i, 1] * rest[0, 1] + Rg[i, 2] * rest[0, 2] + qn[i]
+        for f in range(5):
+            base = 6 + 4 * f
+            _rot_about(axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2], qn[base], F1)
+            _rot_about(axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2], qn[base + 1], AB)
+            _rot_about(axes[f, 2, 0], axes[f, 2, 1], axes[f, 2, 2], qn[base + 2], F2)
+            _rot_about(axes[f, 3, 0], axes[f, 3, 1], axes[f, 3, 2], qn[base + 3], F3)
+            if f == 0:
+                _matmul3(F1, AB, D)  # thumb: azimuth, then elevation
+            else:
+                _matmul3(AB, F1, D)  # fingers: abduction, then flexion about the abducted axis
+            k0 = 1 + 4 * f
+            for a in range(3):
+                joint[a] = rest[k0, a]
+            for s in range(4):
+                k = k0 + s
+                out[n, k, 0] = Rg[0, 0] * joint[0] + Rg[0, 1] * joint[1] + Rg[0, 2] * joint[2] + t0
+                out[n, k, 1] = Rg[1, 0] * joint[0] + Rg[1, 1] * joint[1] + Rg[1, 2] * joint[2] + t1
+                out[n, k, 2] = Rg[2, 0] * joint[0] + Rg[2, 1] * joint[1] + Rg[2, 2] * joint[2] + t2
+                if s == 3:
+                    break
+                if s > 0:
+                    _matmul3(D, F2 if s == 1 else F3, Dn)
+                    for i in range(3):
+                        for j in range(3):
+                            D[i, j] = Dn[i, j]
+                o0 = rest[k + 1, 0] - rest[k, 0]
+                o1 = rest[k + 1, 1] - rest[k, 1]
+                o2 = rest[k + 1, 2] - rest[k, 2]
+                n0 = joint[0] + (D[0, 0] * o0 + D[0, 1] * o1 + D[0, 2] * o2)
+                n1 = joint[1] + (D[1, 0] * o0 + D[1, 1] * o1 + D[1, 2] * o2)
+                n2 = joint[2] + (D[2, 0] * o0 + D[2, 1] * o1 + D[2, 2] * o2)
+                joint[0], joint[1], joint[2] = n0, n1, n2
+
+
 # --------------------------------------------------------------------------- Python surface
 
 
@@ -554,6 +613,32 @@ def project_vertices_fast(
     return _pixels_batch(q2, rest, axes, rv, w, cam, distort)[1]
 
 
+def forward_kinematics_fast(q: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """Compiled colorglove.runtime.kinematics.forward_kinematics: keypoints of poses q (N, 26) or (26,)
+    -> (N, 21, 3) or (21, 3) float64 mm, camera frame, MediaPipe keypoint order.
+
+    Agrees with the numpy reference to ~1e-13 mm (the global rotation is the same Rodrigues
+    formula written another way; tests/runtime/test_pose_fast.py checks 1e-9).
+    """
+    q2, single = _poses(q, "q")
+    rest, axes = _skeleton_arrays(skeleton)
+    out = np.empty((q2.shape[0], rest.shape[0], 3))
+    _keypoints_batch(q2, rest, axes, out)
+    return out[0] if single else out
+
+
+def project_points_fast(points: np.ndarray, camera: Camera) -> np.ndarray:
+    """Compiled ``Camera.project``: points (M, 3) mm camera frame -> (M, 2) float64 pixels (OpenCV convention),
+    distortion applied when the camera has any."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"points must be (M, 3) mm, got shape {p.shape}")
+    cam, distort = _camera_params(camera)
+    out = np.empty((p.shape[0], 2))
+    _project(p, cam, distort, out)
+    return out
+
+
 def solve_fast(
     q_init: np.ndarray,
     vertex_ids: np.ndarray,
@@ -651,3 +736,4 @@ def warm_up() -> None:
         iterations=1,
     )
     bone_transforms_fast(q, sk)
+    project_points_fast(forward_kinematics_fast(q, sk), Camera.default())

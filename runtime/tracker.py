@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -34,11 +35,12 @@ from colorglove.runtime.database import Database, load_dts
 from colorglove.runtime.errors import ConfigError, InputError
 from colorglove.runtime.glove import Glove
 from colorglove.runtime.glove_design import check_glove
-from colorglove.runtime.hand import Keypoint, forward_kinematics
+from colorglove.runtime.hand import Keypoint
 from colorglove.runtime.ik import Priors
-from colorglove.runtime.ik_fast import solve_fast, warm_up
+from colorglove.runtime.ik_fast import forward_kinematics_fast, project_points_fast, solve_fast, warm_up
 from colorglove.runtime.live_setup import camera_for_size, color_table_file
 from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
+from colorglove.runtime.pose_fast import blend_poses_fast
 from colorglove.runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
 from colorglove.runtime.search import BitEncoder, Searcher
 
@@ -223,7 +225,8 @@ def blend_poses(poses: np.ndarray, distances: np.ndarray) -> np.ndarray:
     against S, N, T at 3.6-4.3) is no longer averaged away.  Measured side by
     side on the full database: mean MPJPE over eight clips 14.64 mm against
     14.95 mm with the mean, no clip worse by more than 0.1 mm.  Rotations are
-    averaged as quaternions, the rest component-wise.
+    averaged as quaternions, the rest component-wise.  The tracker runs the compiled
+    ``colorglove.runtime.pose_fast.blend_poses_fast``; this is its reference.
     """
     w = blend_weights(distances)
     out = (poses * w[:, None]).sum(axis=0)
@@ -275,6 +278,51 @@ def match_patches(
     return pairs
 
 
+def match_patches_fast(
+    blobs_tiny: list[tuple[int, tuple[float, float]]],
+    patch_color: list[int],
+    patch_centroid: list[list[float]],
+    patch_visible: list[bool],
+    gate: float = MATCH_GATE_TINY,
+) -> list[tuple[int, int]]:
+    """``match_patches`` on plain Python numbers: the same pairs, about 1.6x faster per frame.
+
+    The same arguments as ``match_patches`` as lists (``ndarray.tolist()``: float32 centroids
+    become the very same doubles numpy promotes them to), and the same arithmetic in the same
+    order, with ``sqrt(dx * dx + dy * dy)`` per pair where ``match_patches`` builds a small array
+    and calls ``np.linalg.norm`` (that call, not the arithmetic, was the cost); the reference is
+    kept for tests/runtime/test_pose_fast.py, which checks both give the same pairs.
+    """
+    pairs = []
+    for color in sorted({c for c, _ in blobs_tiny}):
+        bi = [i for i, (c, _) in enumerate(blobs_tiny) if c == color]
+        pi = [p for p, (pc, vis) in enumerate(zip(patch_color, patch_visible, strict=True)) if pc == color and vis]
+        if not pi:
+            continue
+        d = []
+        for b in bi:
+            bx, by = blobs_tiny[b][1]
+            row = []
+            for p in pi:
+                dx = bx - patch_centroid[p][0]
+                dy = by - patch_centroid[p][1]
+                row.append(math.sqrt(dx * dx + dy * dy))
+            d.append(row)
+        best, best_cost = [], math.inf
+        if len(bi) == 2 and len(pi) == 2:
+            options = [[(0, 0), (1, 1)], [(0, 1), (1, 0)]]
+        else:
+            options = [[(i, j)] for i in range(len(bi)) for j in range(len(pi))]
+            if len(bi) >= 2 and len(pi) >= 2:
+                options += [[(0, 0), (1, 1)], [(0, 1), (1, 0)]]
+        for opt in options:
+            cost = sum(d[i][j] for i, j in opt) - 1e3 * len(opt)  # prefer more pairs, then shorter
+            if cost < best_cost:
+                best, best_cost = opt, cost
+        pairs += [(bi[i], pi[j]) for i, j in best if d[i][j] <= gate]
+    return pairs
+
+
 class Tracker:
     """Frame-by-frame hand tracking against a built database.
 
@@ -314,8 +362,8 @@ class Tracker:
         #: the user's hand length over the database's (``set_hand_length``)
         self.hand_scale = 1.0
         self._glove_canonical = glove
-        if self._settings.ik:
-            warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
+        warm_up()  # compile (or load from numba's cache) the pose kernels now, not on the first frame
+        database.warm_up()
 
     settings = property(lambda self: self._settings, doc="The ``TrackerSettings`` this tracker uses.")
     k = property(lambda self: self._settings.k, doc="Neighbours blended.")
@@ -334,8 +382,6 @@ class Tracker:
         other._settings = self._settings.replace(**options)
         other.priors = self.priors if priors is None else priors
         other._previous = None
-        if other._settings.ik and not self._settings.ik:
-            warm_up()
         return other
 
     @classmethod
@@ -468,7 +514,7 @@ class Tracker:
         carried = self.database.poses_for_query(idx, prep.crop, camera)
         if self.hand_scale != 1.0:  # see set_hand_length
             carried[:, 0:3] *= self.hand_scale
-        pose_nn = blend_poses(carried, dist)
+        pose_nn = blend_poses_fast(carried, dist)
         t3 = time.perf_counter()
         timings["blend"] = (t3 - t2) * 1e3
         pose, reproj, n_corr = pose_nn, float("nan"), 0
@@ -486,7 +532,7 @@ class Tracker:
         timings["ik"] = (t4 - t3) * 1e3
         # One batched FK for the neighbours, the blend and the result (the confidence needs all three;
         # per call the cost is mostly fixed overhead).
-        kps = forward_kinematics(np.vstack([carried, pose_nn[None], pose[None]]), self._skeleton)
+        kps = forward_kinematics_fast(np.vstack([carried, pose_nn[None], pose[None]]), self._skeleton)
         kp = kps[-1]
         features = conf_model.frame_features(
             distances=dist, weights=blend_weights(dist), neighbour_keypoints=kps[:-2],
@@ -506,7 +552,7 @@ class Tracker:
         # A rejected frame is a lost frame: the next one starts without the temporal term.
         self._previous = pose if found else None
         return TrackResult(
-            found=found, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=camera.project(kp),
+            found=found, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=project_points_fast(kp, camera),
             reprojection_px=reproj, n_correspondences=n_corr, confidence=confidence,
             confidence_features=features, neighbours=idx, neighbour_distances=dist,
             tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
@@ -516,6 +562,27 @@ class Tracker:
         self, blobs: list[tuple[int, np.ndarray]], crop: Crop, neighbour: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """(vertex ids (M,), observed pixels (M, 2) OpenCV) from the query's blobs and a neighbour's patches."""
+        if not blobs:
+            return np.zeros(0, np.int64), np.zeros((0, 2))
+        db = self.database
+        # Crop.to_tiny on plain floats (the same operations in the same order), then the matching
+        x0, y0, scale = crop.cx - crop.half_size, crop.cy - crop.half_size, crop.scale
+        xy = [(float(p[0]), float(p[1])) for _, p in blobs]
+        pairs = match_patches_fast(
+            [(c, ((x - x0) * scale, (y - y0) * scale)) for (c, _), (x, y) in zip(blobs, xy, strict=True)],
+            self.glove.patch_color.tolist(), db.patch_centroid[neighbour].tolist(),
+            db.patch_visible[neighbour].tolist(),
+        )
+        vertex = db.patch_vertex[neighbour]
+        vids = np.array([vertex[p] for _, p in pairs], dtype=np.int64)
+        targets = np.array([(xy[b][0] - PIXEL_CENTRE_OFFSET, xy[b][1] - PIXEL_CENTRE_OFFSET) for b, _ in pairs],
+                           dtype=np.float64).reshape(-1, 2)
+        return vids, targets
+
+    def correspondences_reference(
+        self, blobs: list[tuple[int, np.ndarray]], crop: Crop, neighbour: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``correspondences`` through numpy and ``match_patches`` (the reference the tests compare with)."""
         if not blobs:
             return np.zeros(0, np.int64), np.zeros((0, 2))
         image_xy = np.array([xy for _, xy in blobs])
