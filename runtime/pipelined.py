@@ -14,9 +14,9 @@ halves run concurrently on two cores:
   index, video file or image folder through ``colorglove.runtime.video.open_source``),
   reads a frame (any size, never resized: as
   ``colorglove.runtime.track_loop`` does) and runs ``Tracker.prepare`` (bilateral
-  filter, colour table, mean-shift crop, tiny image, patch blobs).  It needs
-  only the colour table and the camera, which the parent sends it, so the
-  database is loaded once, in the parent.
+  filter, colour table, mean-shift crop, tiny image and, see ``split``, the
+  patch blobs).  It needs only the colour table and the camera, which the
+  parent sends it, so the database is loaded once, in the parent.
 - stage B, the calling process, runs ``Tracker.estimate`` (search, blend,
   IK) and holds the temporal state; it sees the items in capture order.
 
@@ -24,10 +24,26 @@ Why B in the main process: it holds the database (the large part: 100k tiny
 images and the memory-mapped distance transforms at full size) and the
 previous pose, and its results are what the caller consumes, so nothing big
 crosses the process boundary: A sends the tiny image, the crop and the
-blobs (~2.6 kB a frame), never the labels (307 kB at 640x480) and, unless
-``with_frames=True``, not the frame either.  On the small preset database
-prepare + decode is ~12 ms and estimate ~21 ms, so B is the slower stage and
-the one whose backlog must be bounded.
+blobs (~2.6 kB a frame) or the labels inside the crop (see ``split``), never
+the whole labels (307 kB at 640x480) and, unless ``with_frames=True``, not the
+frame either.
+
+Balance (measured 2026-12-15 at 100k, docs/speed-notes.md): the image half is
+the slower one, not the database half: decode + prepare ~10-13 ms against
+estimate ~4-6 ms per frame, so A sets the pace.  The stage boundary that can
+move without reaching into normalization is the patch blobs (~1.6 ms today,
+~0.3 ms once normalization's compiled blobs land): ``split`` says who finds
+them.  "auto" (the default) decides per frame from the measured times: B does
+when A is the busier stage (A's decode + prepare without the blobs against B's
+estimate without them, running means over the last frames), else A; the
+blobs go to the less busy process, which is what shortens the slower stage's
+period.  So the split follows when either half gets faster (normalization is
+being made 2-3x faster: then the halves come within ~1 ms of each other and
+the blobs may swing back and forth; poses are the same either way).
+"prepare" keeps them in A (the layout before), "normalize" always hands them
+to B.  A hands them over as the crop's window of labels (``blob_window``, a
+few kB to ~100 kB), and B finds them with the same function A would use
+(``blobs_in_window``), so the results do not depend on the split.
 
 Dropping (``drop=True``, the live mode).  Between A and B is a queue of
 ``queue_size`` items (default 1).  When it is full, A removes the oldest
@@ -79,7 +95,7 @@ import numpy as np
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.errors import ColorgloveError, ConfigError, InputError
 from colorglove.runtime.normalize import ColorTable, Crop
-from colorglove.runtime.tracker import Prepared, Tracker, TrackResult
+from colorglove.runtime.tracker import Prepared, Tracker, TrackResult, blob_window, blobs_in_window
 from colorglove.runtime.video import open_source
 
 # ---------------------------------------------------------------------------
@@ -96,6 +112,12 @@ TERMINATE_TIMEOUT_S = 2.0
 DEFAULT_PERIOD_S = 1.0 / 30.0
 #: Latency percentile reported besides the median.
 LATENCY_PERCENTILE = 95.0
+#: Who finds the patch blobs (see the module notes): per frame by measured load, always A, always B.
+SPLITS = ("auto", "prepare", "normalize")
+#: Weight of the newest frame in the running means that ``split="auto"`` compares (about the last 10 frames).
+BALANCE_ALPHA = 0.1
+#: Slots of the shared balance array: A's and B's per-frame work without the blobs, ms.
+_A_MS, _B_MS = 0, 1
 
 # Message kinds from stage A to stage B.
 _FRAME, _END, _ERROR = "frame", "end", "error"
@@ -120,8 +142,11 @@ class PipelineStats:
     throughput_fps: processed / wall_s.
     latency_ms_median / latency_ms_p95: capture -> result, milliseconds.
     stage_ms: medians, milliseconds: ``read`` (A: decode / wait for the
-        camera), ``prepare`` (A: resize + ``Tracker.prepare``), ``queue`` (A
-        sent -> B received), ``estimate`` (B, including any test delay).
+        camera), ``prepare`` (A: ``Tracker.prepare``, with the blobs when A
+        found them), ``queue`` (A sent -> B received), ``estimate`` (B,
+        including any test delay, with the blobs when B found them),
+        ``blobs`` (finding the patch blobs, wherever it ran).
+    blobs_in_b: processed frames whose blobs stage B found (``split``).
     """
 
     captured: int
@@ -133,13 +158,15 @@ class PipelineStats:
     latency_ms_median: float
     latency_ms_p95: float
     stage_ms: dict[str, float] = field(default_factory=dict)
+    blobs_in_b: int = 0
 
     def summary(self) -> str:
         """One line for a log."""
         stages = ", ".join(f"{k} {v:.1f}" for k, v in self.stage_ms.items())
         return (f"{self.processed} of {self.captured} frames processed ({self.dropped} dropped, hand in "
                 f"{self.found}), {self.throughput_fps:.1f} fps, latency median {self.latency_ms_median:.1f} ms "
-                f"p{LATENCY_PERCENTILE:.0f} {self.latency_ms_p95:.1f} ms; stage medians ms: {stages}")
+                f"p{LATENCY_PERCENTILE:.0f} {self.latency_ms_p95:.1f} ms; stage medians ms: {stages}; "
+                f"blobs found by stage B in {self.blobs_in_b}")
 
 
 class _Recorder:
@@ -151,12 +178,14 @@ class _Recorder:
         self.prepare: list[float] = []
         self.queue: list[float] = []
         self.estimate: list[float] = []
+        self.blobs: list[float] = []
+        self.blobs_in_b = 0
         self.found = 0
         self.t_first: float | None = None
         self.t_last: float | None = None
 
     def add(self, *, t_capture: float, t_sent: float, t_received: float, t_done: float, read_ms: float,
-            prepare_ms: float, estimate_ms: float, found: bool) -> None:
+            prepare_ms: float, estimate_ms: float, found: bool, blobs_ms: float | None, blobs_in_b: bool) -> None:
         if self.t_first is None:
             self.t_first = t_capture
         self.t_last = t_done
@@ -165,6 +194,9 @@ class _Recorder:
         self.prepare.append(prepare_ms)
         self.queue.append((t_received - t_sent) * 1e3)
         self.estimate.append(estimate_ms)
+        if blobs_ms is not None:
+            self.blobs.append(blobs_ms)
+        self.blobs_in_b += int(blobs_in_b)
         self.found += int(found)
 
     def stats(self, captured: int, dropped: int) -> PipelineStats:
@@ -180,7 +212,8 @@ class _Recorder:
             latency_ms_median=med(self.latency),
             latency_ms_p95=float(np.percentile(self.latency, LATENCY_PERCENTILE)) if n else float("nan"),
             stage_ms={"read": med(self.read), "prepare": med(self.prepare), "queue": med(self.queue),
-                      "estimate": med(self.estimate)},
+                      "estimate": med(self.estimate), "blobs": med(self.blobs)},
+            blobs_in_b=self.blobs_in_b,
         )
 
 
@@ -207,13 +240,21 @@ def _is_camera(source: str | int) -> bool:
     return isinstance(source, int) or (isinstance(source, str) and source.isdigit())
 
 
+def _running_mean(old: float, new: float) -> float:
+    """Exponential running mean of per-frame milliseconds (the first frame starts it)."""
+    return new if old <= 0.0 else old + BALANCE_ALPHA * (new - old)
+
+
 def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | None, max_frames: int | None,
-             drop: bool, with_frames: bool, out: mp.Queue, stop, counts) -> None:
+             drop: bool, with_frames: bool, out: mp.Queue, stop, counts, split: str, balance) -> None:
     """Child process body: read, prepare, hand over; finish with one ``_END`` or ``_ERROR`` message.
 
     counts: shared int64 [captured, dropped], updated live so the parent knows them even when it
-    stops the child before the final message.
+    stops the child before the final message.  split: who finds the blobs (``SPLITS``).
+    balance: shared float64 [A's ms, B's ms] per frame without the blobs, running means (A writes
+    its slot, B its own).
     """
+    camera_source = _is_camera(source)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     parent = mp.parent_process()
 
@@ -279,10 +320,22 @@ def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | No
                     time.sleep(due - t_now)
                 t_capture = due
             t0 = time.monotonic()
-            prep = preparer.prepare(frame)  # any frame size: never resized (Tracker.camera_for)
+            prep = preparer.prepare(frame, blobs=False)  # any frame size: never resized (Tracker.camera_for)
+            t1 = time.monotonic()
+            # a camera's read is mostly waiting for the next frame, a file's is decoding: work
+            balance[_A_MS] = _running_mean(balance[_A_MS], (t1 - t0) * 1e3 + (0.0 if camera_source else read_ms))
+            blobs, window, origin, blobs_ms = prep.blobs, None, None, None
+            if blobs is None:  # a hand was cropped: its blobs are still to find
+                x0, y0, x1, y1 = blob_window(prep.crop, prep.labels.shape)
+                if split == "normalize" or (split == "auto" and balance[_A_MS] > balance[_B_MS]):
+                    window, origin = np.ascontiguousarray(prep.labels[y0:y1, x0:x1]), (x0, y0)
+                else:
+                    blobs = blobs_in_window(prep.labels[y0:y1, x0:x1], (x0, y0), prep.crop)
+                    blobs_ms = (time.monotonic() - t1) * 1e3
             t_sent = time.monotonic()
             item = (_FRAME, index, ts, t_capture, t_sent, read_ms, (t_sent - t0) * 1e3,
-                    prep.tiny, prep.crop, prep.blobs, prep.normalize_ms, prep.crop_fill, frame if with_frames else None,
+                    prep.tiny, prep.crop, blobs, window, origin, blobs_ms,
+                    prep.normalize_ms + (blobs_ms or 0.0), prep.crop_fill, frame if with_frames else None,
                     prep.size)
             if drop:
                 dropped += offer(item)
@@ -314,19 +367,26 @@ class PipelinedTracker:
     options: ``TrackerSettings`` overrides (``ik=False``, ``smooth=False``, ``bilateral=False``, ...)
     of the settings stored with the artifacts, as for ``Tracker.from_artifacts``.
     queue_size: items pending between the stages (>= 1; 1 keeps latency lowest).
+    split: who finds the patch blobs: "auto" (per frame, the less busy process, by measured
+        times), "prepare" (stage A, the layout before 2026-12-15) or "normalize" (stage B).
+        See the module notes; the results are the same for all three.
     _test_delay_s: extra seconds stage B sleeps after each estimate (tests: a slow B).
 
     ``stats`` holds the ``PipelineStats`` of the last ``track`` once it has ended.
     Only one ``track`` runs at a time per instance.
     """
 
-    def __init__(self, artifacts: Path | str, *, queue_size: int = 1, _test_delay_s: float = 0.0, **options):
+    def __init__(self, artifacts: Path | str, *, queue_size: int = 1, split: str = "auto", _test_delay_s: float = 0.0,
+                 **options):
         if isinstance(queue_size, bool) or not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"queue_size must be an integer >= 1, got {queue_size!r}")
+        if split not in SPLITS:
+            raise ConfigError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
         if not (np.isfinite(_test_delay_s) and _test_delay_s >= 0):
             raise ConfigError(f"_test_delay_s must be >= 0 seconds, got {_test_delay_s!r}")
         self.tracker = Tracker.from_artifacts(artifacts, **options)
         self.queue_size = queue_size
+        self.split = split
         self._test_delay_s = float(_test_delay_s)
         self.stats: PipelineStats | None = None
         self._proc = None
@@ -385,10 +445,12 @@ class PipelinedTracker:
         self._queue = ctx.Queue(maxsize=self.queue_size)
         self._stop = ctx.Event()
         counts = ctx.Array("q", 2, lock=False)  # [captured, dropped], written by A only
+        balance = ctx.Array("d", 2, lock=False)  # [A ms, B ms]: each side writes its own slot
         preparer = _Preparer(tracker.table, tracker.camera, tracker.bilateral)
         self._proc = ctx.Process(
             target=_stage_a, name="colorglove-stage-a", daemon=True,
-            args=(source, preparer, pace, fps, max_frames, drop, with_frames, self._queue, self._stop, counts),
+            args=(source, preparer, pace, fps, max_frames, drop, with_frames, self._queue, self._stop, counts,
+                  self.split, balance),
         )
         rec = _Recorder()
         final: tuple[int, int] | None = None
@@ -406,19 +468,27 @@ class PipelinedTracker:
                     if user_error:
                         raise InputError(message)
                     raise RuntimeError(f"stage A (capture + prepare) failed in its child process: {message}\n{tb}")
-                (_, index, ts, t_capture, t_sent, read_ms, prepare_ms, tiny, crop, blobs, normalize_ms,
-                 crop_fill, frame, size) = msg
+                (_, index, ts, t_capture, t_sent, read_ms, prepare_ms, tiny, crop, blobs, window, origin, blobs_ms,
+                 normalize_ms, crop_fill, frame, size) = msg
                 t_received = time.monotonic()
-                result = tracker.estimate(Prepared(tiny=tiny, crop=crop, blobs=blobs, labels=None,
-                                                   normalize_ms=normalize_ms, crop_fill=crop_fill, size=size))
+                in_b = blobs is None and window is not None
+                if in_b:  # A left this frame's blobs to us (split)
+                    blobs = blobs_in_window(window, origin, crop)
+                    blobs_ms = (time.monotonic() - t_received) * 1e3
+                    normalize_ms += blobs_ms
+                t_estimate = time.monotonic()
+                result = tracker.estimate(Prepared(tiny=tiny, crop=crop, blobs=blobs if blobs is not None else [],
+                                                   labels=None, normalize_ms=normalize_ms, crop_fill=crop_fill,
+                                                   size=size))
                 if self._test_delay_s:
                     time.sleep(self._test_delay_s)
                 t_done = time.monotonic()
+                balance[_B_MS] = _running_mean(balance[_B_MS], (t_done - t_estimate) * 1e3)
                 result.timings_ms["latency"] = (t_done - t_capture) * 1e3
                 result.timings_ms["queue"] = (t_received - t_sent) * 1e3
                 rec.add(t_capture=t_capture, t_sent=t_sent, t_received=t_received, t_done=t_done,
                         read_ms=read_ms, prepare_ms=prepare_ms, estimate_ms=(t_done - t_received) * 1e3,
-                        found=result.found)
+                        found=result.found, blobs_ms=blobs_ms, blobs_in_b=in_b)
                 yield (index, ts, result, frame) if with_frames else (index, ts, result)
         finally:
             self._shutdown()
@@ -501,6 +571,7 @@ def run_pipelined(
     ik: bool | None = None,
     smooth: bool | None = None,
     queue_size: int = 1,
+    split: str = "auto",
     on_result: Callable[[int, float, TrackResult], None] | None = None,
 ) -> PipelineStats:
     """Track ``source`` pipelined to its end (or ``max_frames`` captured) and return the run's stats.
@@ -511,7 +582,7 @@ def run_pipelined(
     override the stored settings (None: keep them).
     """
     options = {name: value for name, value in (("ik", ik), ("smooth", smooth)) if value is not None}
-    with PipelinedTracker(artifacts, queue_size=queue_size, **options) as pt:
+    with PipelinedTracker(artifacts, queue_size=queue_size, split=split, **options) as pt:
         results = pt.track(source, max_frames=max_frames, drop=drop, fps=fps)
         with contextlib.closing(results):
             for index, ts, result in results:

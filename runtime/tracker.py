@@ -152,7 +152,8 @@ class Prepared:
 
     tiny: np.ndarray | None
     crop: Crop | None
-    blobs: list[tuple[int, np.ndarray]]
+    #: (colour, centroid (2,) continuous image pixels) per patch blob; None: not found yet (``prepare(blobs=False)``)
+    blobs: list[tuple[int, np.ndarray]] | None
     labels: np.ndarray | None
     normalize_ms: float
     #: Glove share of the crop (a confidence feature), computed here because ``labels`` may be dropped.
@@ -477,10 +478,13 @@ class Tracker:
             wait_pending(self._artifact_paths)
             self._verified = True
 
-    def prepare(self, frame_bgr: np.ndarray) -> Prepared:
+    def prepare(self, frame_bgr: np.ndarray, *, blobs: bool = True) -> Prepared:
         """The image half of a frame (filter, classify, crop, tiny image, patch blobs).
 
         Stateless, so it can run in another process than ``estimate`` (see colorglove.runtime.pipelined).
+        blobs=False leaves the patch blobs out (``Prepared.blobs`` None when a hand was cropped; the
+        caller adds them with ``blob_window`` and ``blobs_in_window``: pipelined mode may do that
+        in the other process).
         """
         if not isinstance(frame_bgr, np.ndarray) or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3 \
                 or frame_bgr.dtype != np.uint8:
@@ -492,10 +496,10 @@ class Tracker:
         norm, labels = frame_to_tiny(frame_bgr, self.table, filter=self.bilateral)
         if norm is not None and np.count_nonzero(labels) > MAX_GLOVE_FRACTION * labels.size:
             norm = None  # "no hand": see MAX_GLOVE_FRACTION
-        blobs = find_blobs(labels, norm.crop) if norm is not None else []
+        found = (find_blobs(labels, norm.crop) if blobs else None) if norm is not None else []
         ms = (time.perf_counter() - t0) * 1e3
         crop = None if norm is None else norm.crop
-        return Prepared(tiny=None if norm is None else norm.tiny, crop=crop, blobs=blobs, labels=labels,
+        return Prepared(tiny=None if norm is None else norm.tiny, crop=crop, blobs=found, labels=labels,
                         normalize_ms=ms, crop_fill=conf_model.crop_fill(labels, crop), size=size)
 
     def estimate(self, prep: Prepared) -> TrackResult:
@@ -506,6 +510,8 @@ class Tracker:
             self._previous = None
             timings["total"] = prep.normalize_ms
             return TrackResult(found=False, labels=prep.labels, timings_ms=timings)
+        if prep.blobs is None:
+            raise InputError("estimate needs the patch blobs: prepare(frame, blobs=False) left them out")
         t1 = time.perf_counter()
         idx, dist = self.searcher.search(prep.tiny, k=self.k, shortlist=self.shortlist)
         t2 = time.perf_counter()
@@ -599,13 +605,24 @@ class Tracker:
 
 def find_blobs(labels: np.ndarray, crop: Crop) -> list[tuple[int, np.ndarray]]:
     """The query's patch blobs inside the crop: (colour, centroid (2,) in continuous image pixels)."""
+    x0, y0, x1, y1 = blob_window(crop, labels.shape)
+    return blobs_in_window(labels[y0:y1, x0:x1], (x0, y0), crop)
+
+
+def blob_window(crop: Crop, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1): the pixels of labels of ``shape`` (H, W) that ``find_blobs`` looks at (the crop, clipped)."""
     x0 = max(int(crop.cx - crop.half_size), 0)
     y0 = max(int(crop.cy - crop.half_size), 0)
-    x1 = min(int(np.ceil(crop.cx + crop.half_size)), labels.shape[1])
-    y1 = min(int(np.ceil(crop.cy + crop.half_size)), labels.shape[0])
+    x1 = min(int(np.ceil(crop.cx + crop.half_size)), shape[1])
+    y1 = min(int(np.ceil(crop.cy + crop.half_size)), shape[0])
+    return x0, y0, x1, y1
+
+
+def blobs_in_window(window: np.ndarray, origin: tuple[int, int], crop: Crop) -> list[tuple[int, np.ndarray]]:
+    """``find_blobs`` of labels[y0:y1, x0:x1] (``window``, from ``blob_window``) with origin (x0, y0)."""
     min_px = max(4, int(MIN_BLOB_FRACTION * (2 * crop.half_size) ** 2))
-    blobs = color_blobs(labels[y0:y1, x0:x1], min_pixels=min_px)
-    return [(b.color, np.array(b.centroid) + np.array([x0, y0])) for b in blobs]
+    blobs = color_blobs(window, min_pixels=min_px)
+    return [(b.color, np.array(b.centroid) + np.array(origin)) for b in blobs]
 
 
 def load_searcher(folder: Path, database: Database) -> Searcher:

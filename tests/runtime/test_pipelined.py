@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from colorglove.runtime.errors import ConfigError, InputError
-from colorglove.runtime.pipelined import PipelinedTracker, run_pipelined
+from colorglove.runtime.pipelined import SPLITS, PipelinedTracker, run_pipelined
 from colorglove.runtime.tracker import Tracker
 from colorglove.runtime.video import open_source
 
@@ -47,11 +47,12 @@ def _assert_reaped(proc):
     assert not [p for p in mp.active_children() if p.name == "colorglove-stage-a"]
 
 
-def test_every_frame_mode_equals_the_single_process_tracker(tiny_artifacts, clip):
+@pytest.mark.parametrize("split", SPLITS)
+def test_every_frame_mode_equals_the_single_process_tracker(tiny_artifacts, clip, split):
     reference = Tracker.from_artifacts(tiny_artifacts)
     expected = [(i, t, reference.process(f)) for i, t, f in open_source(str(clip))]
     assert sum(r.found for _, _, r in expected) > 0, "the clip should show the hand"
-    with PipelinedTracker(tiny_artifacts) as pt:
+    with PipelinedTracker(tiny_artifacts, split=split) as pt:
         got = list(pt.track(str(clip), drop=False))
         stats = pt.stats
     assert len(got) == len(expected)
@@ -62,11 +63,17 @@ def test_every_frame_mode_equals_the_single_process_tracker(tiny_artifacts, clip
         if er.found:
             np.testing.assert_allclose(r.pose, er.pose, rtol=0, atol=1e-9)
             np.testing.assert_array_equal(r.neighbours, er.neighbours)
+            assert r.n_correspondences == er.n_correspondences
             assert r.timings_ms["latency"] >= r.timings_ms["queue"] >= 0
     assert (stats.captured, stats.processed, stats.dropped) == (len(expected), len(expected), 0)
     assert stats.found == sum(r.found for _, _, r in expected)
     assert stats.latency_ms_p95 >= stats.latency_ms_median > 0
-    assert set(stats.stage_ms) == {"read", "prepare", "queue", "estimate"}
+    assert set(stats.stage_ms) == {"read", "prepare", "queue", "estimate", "blobs"}
+    with_hand = sum(r.tiny is not None for _, _, r in expected)
+    if split == "prepare":
+        assert stats.blobs_in_b == 0
+    elif split == "normalize":
+        assert stats.blobs_in_b == with_hand > 0
 
 
 def test_max_frames_and_run_pipelined(tiny_artifacts, clip):
@@ -83,6 +90,9 @@ def test_slow_stage_b_drops_frames_and_latency_stays_bounded(tiny_artifacts, cli
     with PipelinedTracker(tiny_artifacts, _test_delay_s=SLOW_B_S) as pt:
         got = list(pt.track(str(looped), drop=True))
         stats = pt.stats
+    # split="auto": B is the busy stage, so A finds the blobs (B may get the first few, sent before
+    # B had measured its first frame)
+    assert stats.blobs_in_b <= 3 < stats.processed, stats
     indices = [i for i, _, _ in got]
     assert stats.captured >= 60
     assert 0 < stats.processed < stats.captured
@@ -154,6 +164,8 @@ def test_frames_can_travel_with_the_results(tiny_artifacts, clip):
 def test_bad_arguments_are_config_errors(tiny_artifacts, clip, tmp_path):
     with pytest.raises(ConfigError, match="queue_size"):
         PipelinedTracker(tiny_artifacts, queue_size=0)
+    with pytest.raises(ConfigError, match="split must be one of auto, prepare, normalize"):
+        PipelinedTracker(tiny_artifacts, split="search")
     with PipelinedTracker(tiny_artifacts) as pt:
         with pytest.raises(ConfigError, match="drop=False needs a file source"):
             pt.track(0, drop=False)
