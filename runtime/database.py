@@ -6,9 +6,9 @@ one entry's global pose can be carried over to any query crop by scale and
 viewing direction alone (``Database.pose_for_query``).
 
 ``Database.poses_for_query`` carries the neighbours' poses with one compiled loop
-(``colorglove.runtime.pose_fast.carry_poses``: about 2.3x faster than the numpy and scipy reference per frame, which stays as
-``Database.poses_for_query_reference``; tests/runtime/test_pose_fast.py checks they agree to
-1e-9 on random poses, crops and cameras).  The first call of a process compiles it (numba caches
+(``colorglove.runtime.pose_fast.carry_poses``: 18-44x faster per frame than the numpy and
+scipy reference, docs/speed-notes.md), which stays as ``Database.poses_for_query_reference``;
+tests/runtime/test_pose_fast.py checks they agree to 1e-9 on random poses, crops and cameras.  The first call of a process compiles it (numba caches
 it beside this file; later processes load it in well under a second).
 """
 

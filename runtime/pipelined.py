@@ -29,8 +29,8 @@ the whole labels (307 kB at 640x480) and, unless ``with_frames=True``, not the
 frame either.
 
 Balance (measured 2026-12-15 at 100k, docs/speed-notes.md): the image half is
-the slower one, not the database half: decode + prepare ~10-13 ms against
-estimate ~4-6 ms per frame, so A sets the pace.  The stage boundary that can
+the slower one, not the database half: decode + prepare 11.5-15 ms of CPU against
+estimate 4-7 ms per frame, so A sets the pace.  The stage boundary that can
 move without reaching into normalization is the patch blobs (~1.6 ms today,
 ~0.3 ms once normalization's compiled blobs land): ``split`` says who finds
 them.  "auto" (the default) decides per frame from the measured times: B does

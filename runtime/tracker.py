@@ -286,7 +286,7 @@ def match_patches_fast(
     patch_visible: list[bool],
     gate: float = MATCH_GATE_TINY,
 ) -> list[tuple[int, int]]:
-    """``match_patches`` on plain Python numbers: the same pairs, about 1.6x faster per frame.
+    """``match_patches`` on plain Python numbers: the same pairs (``correspondences`` 2.5-4x faster at 100k).
 
     The same arguments as ``match_patches`` as lists (``ndarray.tolist()``: float32 centroids
     become the very same doubles numpy promotes them to), and the same arithmetic in the same
