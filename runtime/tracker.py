@@ -405,6 +405,12 @@ class Tracker:
         self.glove = self._glove_canonical.scaled(scale) if scale != 1.0 else self._glove_canonical
         self._skeleton = self.glove.skeleton
 
+    def with_hand_length(self, length_mm: float | None) -> Tracker:
+        """A copy tracking a hand ``length_mm`` long (``set_hand_length``); this tracker is left unchanged."""
+        other = self.with_options()
+        other.set_hand_length(length_mm)
+        return other
+
     def camera_for(self, width: int, height: int) -> Camera:
         """The camera of a width x height frame (``colorglove.runtime.live_setup.camera_for_size``)."""
         return camera_for_size(self.camera, width, height)

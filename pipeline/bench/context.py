@@ -203,7 +203,7 @@ def empty_report(cfg: Config) -> dict:
         "build": {"seconds": {}, "peak_mb": {}}, "coverage": [],
         "retrieval": {k: None for k in ("bits", "mean_rank", "std_rank", "recall_at_300", "lookup_ms",
                                         "bruteforce_ms", "speedup")},
-        "tracking": {}, "crop": {},
+        "tracking": {}, "crop": {}, "accuracy": {},
         "timing": {k: None for k in ("frame_ms_median", "frame_ms_p95", "pipelined_fps",
                                      "pipelined_latency_ms")} | {"stage_ms": {}},
         "memory": {"runtime_rss_mb": None}, "rendering": {}, "fingerspelling": {"letter_accuracy": None},

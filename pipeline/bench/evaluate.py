@@ -16,7 +16,9 @@ the hand (``found_rate`` says how many that is):
 - ``reprojection_px``: mean RMS image distance between observed patch
   centroids and the fitted model's corresponding vertices (NaN for ``nn``,
   which fits nothing);
-- ``found_rate``: fraction of frames with a hand found.
+- ``found_rate``: fraction of frames with a hand found;
+- ``fingertip_mm``, ``joint_angle_deg``, ``per_joint_mm``: when the run kept its poses and the
+  true poses are given (``colorglove.pipeline.bench.accuracy`` defines them).
 """
 
 from __future__ import annotations
@@ -39,12 +41,13 @@ class ClipRun:
     timings: list[dict]
     results: list  # TrackResult per frame (kept for pictures)
     confidence: np.ndarray | None = None  # (T,) TrackResult.confidence (0 where no glove was seen)
+    poses: np.ndarray | None = None  # (T, 26) TrackResult.pose, nan where not found
 
 
 def track_clip(tracker, clip: Path | str, *, keep_results: bool = False, max_frames: int | None = None) -> ClipRun:
     """Run a tracker over a synth clip's video from its first frame."""
     tracker.reset()
-    found, kps, rep, tim, res, conf = [], [], [], [], [], []
+    found, kps, rep, tim, res, conf, poses = [], [], [], [], [], [], []
     for i, _, frame in open_source(str(Path(clip) / "video.avi")):
         if max_frames is not None and i >= max_frames:
             break
@@ -54,9 +57,11 @@ def track_clip(tracker, clip: Path | str, *, keep_results: bool = False, max_fra
         rep.append(r.reprojection_px)
         tim.append(r.timings_ms)
         conf.append(r.confidence)
+        poses.append(r.pose if r.found else np.full(26, np.nan))
         if keep_results:
             res.append(r)
-    return ClipRun(np.array(found), np.array(kps), np.array(rep), tim, res, np.array(conf, dtype=np.float64))
+    return ClipRun(np.array(found), np.array(kps), np.array(rep), tim, res, np.array(conf, dtype=np.float64),
+                   np.array(poses, dtype=np.float64).reshape(-1, 26))
 
 
 def read_truth_keypoints(clip: Path | str) -> np.ndarray:
@@ -64,6 +69,13 @@ def read_truth_keypoints(clip: Path | str) -> np.ndarray:
     from colorglove.runtime.output import read_jsonl
 
     return np.array([r["keypoints_mm"] for r in read_jsonl(Path(clip) / "truth.jsonl")[1]])
+
+
+def read_truth_poses(clip: Path | str) -> np.ndarray:
+    """(T, 26) true poses of a synth clip (``colorglove.runtime.hand`` layout, mm and radians)."""
+    from colorglove.runtime.output import read_jsonl
+
+    return np.array([r["pose"] for r in read_jsonl(Path(clip) / "truth.jsonl")[1]], dtype=np.float64).reshape(-1, 26)
 
 
 def local_average(x: np.ndarray, radius: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -82,12 +94,17 @@ def local_average(x: np.ndarray, radius: int = 2) -> tuple[np.ndarray, np.ndarra
     return avg, valid
 
 
-def clip_metrics(run: ClipRun, truth: np.ndarray) -> dict[str, float]:
-    """The metrics of the module docstring for one run against (T, 21, 3) truth."""
+def clip_metrics(run: ClipRun, truth: np.ndarray, true_poses: np.ndarray | None = None) -> dict[str, float]:
+    """The metrics of the module docstring for one run against (T, 21, 3) truth (and, given,
+    (T, 26) true poses: the fingertip, joint-angle and per-joint errors too)."""
     n = min(len(run.found), len(truth))
     f = run.found[:n]
     pred, true = run.keypoints[:n], truth[:n]
     out = {"found_rate": float(f.mean()) if n else 0.0, "frames": int(n)}
+    if true_poses is not None:
+        from colorglove.pipeline.bench.accuracy import accuracy_metrics
+
+        out |= accuracy_metrics(f, pred, None if run.poses is None else run.poses[:n], true, true_poses[:n])
     if not f.any():
         return out | {k: float("nan") for k in ("mpjpe_mm", "wrist_mm", "depth_mm", "jitter_mm", "reprojection_px")}
     p, t = pred[f], true[f]

@@ -251,6 +251,10 @@ def write_markdown(r: dict, path: Path) -> Path:
                      f"{_f(x.get('depth_mm'))} | {_f(x.get('jitter_mm'))} | {_f(x.get('reprojection'), '.2f')} | "
                      f"{_f(x.get('found_rate'), '.2f')} |")
     L += ["", "![figure 11](figure11.png)", "", "![errors against truth](tracking_truth.png)", ""]
+    if r.get("accuracy"):
+        from colorglove.pipeline.bench.accuracy import markdown as accuracy_markdown
+
+        L += accuracy_markdown(r)
     if r.get("crop"):
         L += ["Crop against the true labels' crop (every 5th frame): *off* when the centre is more than "
               "0.25 of the true half side away or the size differs by more than 25%.", "",

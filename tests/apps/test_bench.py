@@ -21,9 +21,12 @@ REQUIRED = [
 NULLABLE = ["timing.pipelined_fps", "timing.pipelined_latency_ms", "fingerspelling.letter_accuracy"]
 BUILD_STAGES = ["design-glove", "collect-poses", "sample-poses", "render", "features", "train-codes",
                 "calibrate-colors", "learn-priors"]
-TRACK_KEYS = ["mpjpe_mm", "wrist_mm", "depth_mm", "jitter_mm", "reprojection", "found_rate"]
-PLOTS = ["coverage.png", "retrieval.png", "figure11.png", "tracking_truth.png", "timing.png", "render_rss.png",
-         "contact_sheet.png"]
+TRACK_KEYS = ["mpjpe_mm", "wrist_mm", "depth_mm", "jitter_mm", "reprojection", "found_rate", "fingertip_mm",
+              "joint_angle_deg", "per_joint_mm"]
+#: Issue 19's clips: hands 10% off the model (tracked as is and told their size); STB with its true motion.
+SIZE_RUNS = ["medley-hand90", "medley-hand90-told", "medley-hand110", "medley-hand110-told"]
+PLOTS = ["coverage.png", "retrieval.png", "figure11.png", "tracking_truth.png", "tracking_per_joint.png", "timing.png",
+         "render_rss.png", "contact_sheet.png"]
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +55,8 @@ def test_quick_bench_writes_every_required_key(quick_report):
 
 def test_tracking_has_every_motion_variant_and_metric(quick_report):
     _, report = quick_report
-    runs = list(MOTIONS) + ["medley-cluttered"] + (["stb"] if tracking.STB_FILE.is_file() else [])
+    stb = ["stb", "stb-real", "stb-real-cluttered"] if tracking.STB_FILE.is_file() else []
+    runs = list(MOTIONS) + ["medley-cluttered"] + SIZE_RUNS + stb
     for run in runs:
         for variant in ("nn", "ik", "ik_smooth"):
             m = report["tracking"][run][variant]
@@ -61,10 +65,29 @@ def test_tracking_has_every_motion_variant_and_metric(quick_report):
             assert 0.0 <= m["found_rate"] <= 1.0
             if m["found_rate"] > 0:
                 assert m["mpjpe_mm"] > 0.0 and m["depth_mm"] >= 0.0, (run, variant)
-    assert "stb" in report["tracking"]
+    assert "stb" in report["tracking"] and "stb-real" in report["tracking"] and "stb-real-cluttered" in report["tracking"]
+    for run in runs:
+        assert len(report["tracking"][run]["ik_smooth"]["per_joint_mm"]) == 21, run
+    letters = report["tracking"]["alphabet"]["ik_smooth"]["per_letter_mm"]
+    assert set(letters) <= {chr(ord("A") + i) for i in range(26)} and letters  # a quick clip holds some letters
     # the medley clip is found and its three variants all have a reprojection (nn from the blended pose)
     for variant in ("nn", "ik", "ik_smooth"):
         assert report["tracking"]["medley"][variant]["reprojection"] is not None
+
+
+def test_the_accuracy_goals_sit_beside_the_measured_figures(quick_report):
+    _, report = quick_report
+    goals = report["accuracy"]["goals"]
+    assert len(goals) == 12
+    for g in goals:
+        assert g["target"] > 0 and g["met"] in (True, False, None), g
+        if g["measured"] is not None:  # met is the comparison with the target, never invented
+            assert g["met"] == (g["measured"] < g["target"]), g
+    by = {g["goal"]: g for g in goals}
+    medley = by["medley: MPJPE < 8 mm"]
+    assert medley["measured"] == report["tracking"]["medley"]["ik_smooth"]["mpjpe_mm"]
+    told = by["hand 110% of the model, size told: depth error < 15 mm"]
+    assert told["measured"] == report["tracking"]["medley-hand110-told"]["ik_smooth"]["depth_mm"]
 
 
 def test_coverage_and_retrieval_are_consistent(quick_report):
@@ -91,8 +114,8 @@ def test_coverage_and_retrieval_are_consistent(quick_report):
 def test_report_files(quick_report):
     out, report = quick_report
     md = (out / "report.md").read_text()
-    for heading in ("## Headline", "## Build", "## Coverage", "## Code quality", "## Tracking", "## Timing",
-                    "## Rendering"):
+    for heading in ("## Headline", "## Build", "## Coverage", "## Code quality", "## Tracking", "## Accuracy goals",
+                    "## Timing", "## Rendering"):
         assert heading in md, heading
     assert report["machine"]["cpu"] in md
     for png in PLOTS:
