@@ -79,21 +79,6 @@ def _rzxy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     return rz @ rx @ ry
 
 
-#: Share of each letter's slot in the ``alphabet`` motion during which the letter is held.
-ALPHABET_HOLD = 0.6
-
-
-def alphabet_letter_frames(n: int) -> list[str | None]:
-    """(n,) the letter the ``alphabet`` motion of n frames holds at each frame, None in transitions
-    (the slots of ``key_pose_sequence`` with hold ``ALPHABET_HOLD``; the bench's per-letter errors)."""
-    letters = sorted(lib.ASL_LETTERS)
-    u = np.arange(n) / n * len(letters)
-    i = np.minimum(u.astype(int), len(letters) - 1)
-    # At frac == hold the smoothstep is still 0 (held); the last letter has no next one to go to.
-    held = ((u - i) <= ALPHABET_HOLD + 1e-9) | (i == len(letters) - 1)
-    return [letters[k] if h else None for k, h in zip(i, held, strict=True)]
-
-
 def key_pose_sequence(keys: list[np.ndarray], n: int, *, hold: float = 0.5) -> np.ndarray:
     """(n, D) sequence visiting key poses in turn: each held for ``hold`` of its slot,
     then a smoothstep transition to the next."""
@@ -138,10 +123,10 @@ def make_motion(name: str, n: int, fps: float, rng: np.random.Generator, rest_ke
         c, r = global_trajectory(n, fps, rng, amount=0.3, spin=0.3)
     elif name == "alphabet":
         letters = sorted(lib.ASL_LETTERS)
-        fingers = key_pose_sequence([lib.ASL_LETTERS[k] for k in letters], n, hold=ALPHABET_HOLD)
+        fingers = key_pose_sequence([lib.ASL_LETTERS[k] for k in letters], n, hold=0.6)
         c, _ = global_trajectory(n, fps, rng, amount=0.15, spin=0.0)
         rots_keys = [rotvec_to_matrix(lib.asl_global_rotation(k)) for k in letters]
-        r = _key_rotations(rots_keys, n, hold=ALPHABET_HOLD)
+        r = _key_rotations(rots_keys, n, hold=0.6)
     elif name == "poses":
         keys = list(lib.GESTURES.values())
         fingers = key_pose_sequence(keys, n, hold=0.6)

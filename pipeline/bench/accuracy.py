@@ -15,8 +15,13 @@ Metrics (per clip and variant, over the frames where the tracker found the hand,
 - ``per_joint_mm``: (21,) the root-relative error of each keypoint (the wrist's is 0 by
   construction), MediaPipe order;
 - ``per_letter_mm`` (the alphabet clip only): root-relative MPJPE over the frames where each
-  letter is held (``motions.alphabet_letter_frames``; transitions left out), null for a letter
+  letter is held (``alphabet_letter_frames``; transitions left out), null for a letter
   the clip holds in no found frame (a quick run's short clip shows only some letters).
+
+The hand-size clips are rendered by ``synth.run`` from a folder holding only a scaled copy of the
+glove artifact (``write_scaled_glove``), and the letter frames are recomputed here rather than
+added to ``motions``: a change to ``synth`` or ``motions`` would change every clip's code stamp
+and re-render the build's training clips and letter library.
 """
 
 from __future__ import annotations
@@ -99,7 +104,7 @@ def per_letter_errors(found: np.ndarray, keypoints: np.ndarray, true_keypoints: 
     """{letter: root-relative MPJPE (mm) over its held, found frames} (NaN where there is none).
 
     letters: (T,) the letter held at each frame, None in transitions
-    (``colorglove.pipeline.authoring.motions.alphabet_letter_frames``).
+    (``alphabet_letter_frames``).
     """
     n = min(len(found), len(true_keypoints), len(letters))
     err = np.full(n, np.nan)
@@ -111,6 +116,52 @@ def per_letter_errors(found: np.ndarray, keypoints: np.ndarray, true_keypoints: 
         sel = np.array([letters[i] == letter for i in range(n)], bool) & f
         out[letter] = float(err[sel].mean()) if sel.any() else float("nan")
     return out
+
+
+#: Share of each letter's slot the ``alphabet`` motion holds the letter (``motions.make_motion``
+#: passes hold=0.6 to ``key_pose_sequence``; tests check the frames against the motion itself).
+ALPHABET_HOLD = 0.6
+
+
+def alphabet_letter_frames(n: int) -> list[str | None]:
+    """(n,) the letter the ``alphabet`` motion of n frames holds at each frame, None in transitions.
+
+    The motion visits the letters in alphabetical order, one slot of n/26 frames each, holding
+    the letter for ``ALPHABET_HOLD`` of the slot, then blending into the next (the last letter
+    has no next one and is held throughout its slot).
+    """
+    from colorglove.pipeline.authoring.pose_library import ASL_LETTERS
+
+    letters = sorted(ASL_LETTERS)
+    u = np.arange(n) / n * len(letters)
+    i = np.minimum(u.astype(int), len(letters) - 1)
+    # At frac == hold the smoothstep is still 0 (held); 1e-9 absorbs the rounding of u.
+    held = ((u - i) <= ALPHABET_HOLD + 1e-9) | (i == len(letters) - 1)
+    return [letters[k] if h else None for k, h in zip(i, held, strict=True)]
+
+
+def write_scaled_glove(glove_path: Path | str, scale: float, out: Path | str) -> Path:
+    """Write ``out`` (a glove.h5): the glove artifact ``glove_path`` on a hand ``scale`` times as long.
+
+    Mesh, skeleton and patch distances are scaled about the wrist (the hand frame's origin), as
+    ``Glove.scaled`` does; colours, patches and weights are unchanged.  The content hash depends
+    only on the source's content and the scale, so writing it again leaves clips made from it current.
+    """
+    from colorglove.runtime import artifacts as art
+    from colorglove.runtime.errors import InputError
+
+    if not (np.isfinite(scale) and 0.5 <= scale <= 2.0):
+        raise InputError(f"hand scale must be 0.5..2 times the glove's, got {scale!r}")
+    with art.open_artifact(glove_path, "colorglove.glove") as a:
+        data = {k: a[k] for k in a.file}
+        config = a.config
+        attrs = {k: a.attrs[k] for k in ("glove", "color_tries") if k in a.attrs}
+    s = float(scale)
+    data["mesh"]["rest_vertices"] = (data["mesh"]["rest_vertices"] * s).astype(np.float32)
+    data["skeleton"]["rest_keypoints"] = data["skeleton"]["rest_keypoints"] * s
+    data["patch_distance_mm"] = (data["patch_distance_mm"] * s).astype(data["patch_distance_mm"].dtype)
+    return art.write_artifact(out, "colorglove.glove", config=config, datasets=data, attrs=attrs,
+                              depends={"scaled_from": art.read_content_hash(glove_path), "hand_scale": s})
 
 
 def model_hand_length(glove) -> float:

@@ -88,22 +88,20 @@ def heldout_of(ctx: Context) -> dict:
 
 
 def clip_of(ctx: Context, motion: str, background: str = "plain", poses_file: Path | None = None, *,
-            name: str | None = None, hand_scale: float = 1.0) -> Path:
+            name: str | None = None, artifacts: Path | None = None, seed_name: str | None = None) -> Path:
     """A synth clip in DIR/clips/ (rendered once per run; skipped when current).
 
-    name: the clip's folder (default ``motion`` or ``motion-background``).  hand_scale: a hand
-    that many times the glove's length (``synth.run``), seeded like the model-size clip of the
-    same motion and background so the two differ only in the hand's size.
+    name: the clip's folder (default ``motion`` or ``motion-background``).  artifacts: where
+    ``synth`` reads the glove (default the bench's artifacts).  seed_name: ``synth.run``'s.
     """
     from colorglove.pipeline.stages import synth
 
     name = name or (motion if background == "plain" else f"{motion}-{background}")
     if name not in ctx.cache.setdefault("clips", {}):
         out = ctx.out / "clips" / name
-        seed_name = f"synth:{motion}:{background}" if hand_scale != 1.0 and poses_file is None else None
-        ctx.cache["clips"][name] = synth.run(ctx.cfg, ctx.artifacts, out, motion=motion, background=background,
-                                            poses_file=poses_file, seconds=ctx.sizes.clip_seconds,
-                                            seed_name=seed_name, hand_scale=hand_scale)
+        ctx.cache["clips"][name] = synth.run(ctx.cfg, artifacts or ctx.artifacts, out, motion=motion,
+                                            background=background, poses_file=poses_file,
+                                            seconds=ctx.sizes.clip_seconds, seed_name=seed_name)
     return ctx.cache["clips"][name]
 
 

@@ -66,7 +66,7 @@ def evaluate_clip_all(ctx: Context, clip: Path, tracker=None, letters: list | No
     """{variant: metrics} for one clip (``evaluate.clip_metrics`` with the true poses + ``reprojection``).
 
     tracker: the one to use (default ``shared_tracker``).  letters: (T,) the letter held at each
-    frame (``motions.alphabet_letter_frames``): adds ``per_letter_mm``.
+    frame (``accuracy.alphabet_letter_frames``): adds ``per_letter_mm``.
     """
     from colorglove.pipeline.bench.accuracy import per_letter_errors
     from colorglove.pipeline.bench.evaluate import clip_metrics, read_truth_keypoints, read_truth_poses
@@ -134,15 +134,24 @@ def stb_real_clips(ctx: Context) -> dict[str, Path]:
 def hand_size_runs(ctx: Context) -> dict[str, dict]:
     """{name: {variant: metrics}} of the medley on hands of ``accuracy.HAND_SIZES``, each tracked with
     the database's model size and (``<name>-told``) after telling the tracker the true length."""
-    from colorglove.pipeline.bench.accuracy import HAND_SIZE_MOTION, HAND_SIZES, model_hand_length
-    from colorglove.pipeline.bench.inputs import glove_of
+    from colorglove.pipeline.bench.accuracy import (
+        HAND_SIZE_MOTION,
+        HAND_SIZES,
+        model_hand_length,
+        write_scaled_glove,
+    )
+    from colorglove.pipeline.bench.inputs import artifact_path, glove_of
 
     out = {}
     base = shared_tracker(ctx)
     length = model_hand_length(glove_of(ctx))
     for suffix, scale in HAND_SIZES:
         name = f"{HAND_SIZE_MOTION}-{suffix}"
-        clip = clip_of(ctx, HAND_SIZE_MOTION, "plain", name=name, hand_scale=scale)
+        gloves = ctx.out / "hand-sizes" / suffix  # a glove.h5 only: all synth reads from an artifacts folder
+        write_scaled_glove(artifact_path(ctx, "colorglove.glove"), scale, gloves / "glove.h5")
+        # seeded like the model-size clip: the same motion, only the hand's size differs
+        clip = clip_of(ctx, HAND_SIZE_MOTION, "plain", name=name, artifacts=gloves,
+                       seed_name=f"synth:{HAND_SIZE_MOTION}:plain")
         out[name] = evaluate_clip_all(ctx, clip)
         out[f"{name}-told"] = evaluate_clip_all(ctx, clip, tracker=base.with_hand_length(scale * length))
     return out
@@ -151,7 +160,7 @@ def hand_size_runs(ctx: Context) -> dict[str, dict]:
 def section_tracking(ctx: Context) -> None:
     """Figure 11 and errors against ground truth on every motion, cluttered runs and STB; how
     well each clip's camera-frame crop agrees with its true labels' (``report["crop"]``)."""
-    from colorglove.pipeline.authoring.motions import MOTIONS, alphabet_letter_frames
+    from colorglove.pipeline.authoring.motions import MOTIONS
     from colorglove.pipeline.bench import accuracy
     from colorglove.pipeline.bench import plots as bench_plots
     from colorglove.pipeline.bench.evaluate import crop_agreement, read_truth_keypoints
@@ -161,7 +170,7 @@ def section_tracking(ctx: Context) -> None:
     for motion, bg in runs:
         name = motion if bg == "plain" else f"{motion}-{bg}"
         clip = clip_of(ctx, motion, bg)
-        letters = alphabet_letter_frames(len(read_truth_keypoints(clip))) if name == "alphabet" else None
+        letters = accuracy.alphabet_letter_frames(len(read_truth_keypoints(clip))) if name == "alphabet" else None
         tr[name] = evaluate_clip_all(ctx, clip, letters=letters)
         ctx.report["crop"][name] = crop_agreement([clip], shared_tracker(ctx).table)
     clip = stb_clip(ctx)

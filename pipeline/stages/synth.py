@@ -97,7 +97,6 @@ def run(
     background_image: Path | str | None = None,
     seconds: float | None = None,
     seed_name: str | None = None,
-    hand_scale: float = 1.0,
     overwrite: bool = False,
 ) -> Path:
     """Render one clip into folder ``out``; returns it.
@@ -105,8 +104,6 @@ def run(
     The clip's randomness (motion, lighting, background, noise) is seeded from
     the config's seed and ``seed_name`` (default ``synth:<motion>:<background>``),
     so training clips pass their own name and never repeat a test clip.
-    hand_scale: render a hand this many times as long as the glove's (``Glove.scaled``, about the
-    wrist; the bench's clips of a hand 10% smaller or larger than the database's model).
     """
     from colorglove.pipeline.rendering.gl import ShadedRenderer, random_lighting
 
@@ -116,10 +113,6 @@ def run(
         raise InputError(f"unknown motion {motion!r}; known: {', '.join(MOTIONS)} (or give --poses FILE)")
     glove_path = art.default_path(artifacts, "colorglove.glove")
     glove = Glove.load(glove_path)
-    if not (np.isfinite(hand_scale) and 0.5 <= hand_scale <= 2.0):
-        raise InputError(f"hand scale must be 0.5..2 times the glove's, got {hand_scale!r}")
-    if hand_scale != 1.0:
-        glove = glove.scaled(hand_scale)
     camera = camera_for(cfg)
     fps = cfg["synth"]["fps"]
     n = int(round((seconds or cfg["synth"]["seconds"]) * fps))
@@ -131,8 +124,6 @@ def run(
                    "cx": camera.cx, "cy": camera.cy},
         "glove_hash": art.read_content_hash(glove_path),
     }
-    if hand_scale != 1.0:  # only then: a model-size clip's meta and stamp stay what they were
-        meta["hand_scale"] = float(hand_scale)
     inputs = {"glove": meta["glove_hash"]}
     if poses_file is not None:
         if not Path(poses_file).exists():
@@ -142,8 +133,7 @@ def run(
         inputs["background_image"] = file_sha256(background_image)
     # A replayed clip's length is its sequence's (known once loaded), so it is not in its stamp.
     extra = {"motion": name, "background": background, "seed": seed,
-             **({"frames": n} if poses_file is None else {}),
-             **({"hand_scale": float(hand_scale)} if hand_scale != 1.0 else {})}
+             **({"frames": n} if poses_file is None else {})}
     stamp = clip_stamp(cfg, extra, inputs)
     if not overwrite and stamp_is_current(out, stamp):
         log.info("%s is current; skipping (use --overwrite to rebuild)", out)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from colorglove.pipeline.authoring.motions import alphabet_letter_frames
 from colorglove.pipeline.bench import accuracy
 from colorglove.runtime.hand import (
     FINGER_SLICE,
@@ -97,12 +96,12 @@ def test_per_letter_errors_average_each_letters_held_frames():
 
 def test_alphabet_letter_frames_follow_the_motions_slots():
     n = 26 * 10
-    letters = alphabet_letter_frames(n)
+    letters = accuracy.alphabet_letter_frames(n)
     assert len(letters) == n and letters[0] == "A" and letters[-1] == "Z"
     held = [x for x in letters if x is not None]
     assert sorted(set(held)) == [chr(ord("A") + i) for i in range(26)]
     assert letters.count("A") == 7 and letters[7] is None  # 60% of a 10-frame slot held, frames 0..6
-    assert len(alphabet_letter_frames(10)) == 10
+    assert len(accuracy.alphabet_letter_frames(10)) == 10
 
 
 def test_angle_dofs_name_the_twenty_finger_dofs_in_pose_order():
@@ -141,15 +140,17 @@ def test_stb_real_motion_keeps_the_global_motion():
     assert np.allclose(rotvec_to_matrix(out[:, 3:6]), rotvec_to_matrix(q[:4, 3:6]))
 
 
-def test_alphabet_letter_frames_are_the_frames_that_hold_each_letter():
-    from colorglove.pipeline.authoring import motions
+def test_alphabet_letter_frames_are_the_frames_of_the_alphabet_motion_that_hold_each_letter():
+    """Checked against the motion itself (``make_motion``), not a copy of its arithmetic."""
     from colorglove.pipeline.authoring import pose_library as lib
+    from colorglove.pipeline.authoring.motions import make_motion
 
-    n = 200
-    fingers = motions.key_pose_sequence([lib.ASL_LETTERS[k] for k in sorted(lib.ASL_LETTERS)], n,
-                                        hold=motions.ALPHABET_HOLD)
-    letters = alphabet_letter_frames(n)
-    for i, letter in enumerate(letters):
-        if letter is not None:
-            assert np.allclose(fingers[i], lib.ASL_LETTERS[letter]), (i, letter)
-    assert letters.count(None) > 0.3 * n  # the transitions are left out
+    sk = default_skeleton()
+    for n in (10, 90, 300):
+        poses = make_motion("alphabet", n, 30.0, np.random.default_rng(0), sk.rest_keypoints)
+        letters = accuracy.alphabet_letter_frames(n)
+        for i, letter in enumerate(letters):
+            if letter is not None:
+                assert np.allclose(poses[i, FINGER_SLICE], lib.clip_fingers(lib.ASL_LETTERS[letter])), (n, i, letter)
+        if n >= 90:
+            assert letters.count(None) > 0.3 * n  # the transitions are left out

@@ -196,19 +196,3 @@ def test_a_clip_holding_the_letter_librarys_tracked_cache_is_replaceable(tmp_pat
     (clip / "notes.txt").write_text("mine")
     with pytest.raises(InputError, match="notes.txt"):
         _refuse_foreign(clip)
-
-
-def test_a_scaled_hand_plays_the_same_motion_at_its_size(clip, tiny_config, tiny_artifacts, tmp_path):
-    """hand_scale: the same seed gives the same motion, every keypoint 1.1 times as far from the wrist."""
-    from colorglove.pipeline.bench.evaluate import read_truth_keypoints
-    from colorglove.pipeline.stages import synth
-
-    big = synth.run(tiny_config, tiny_artifacts, tmp_path / "big", motion="medley", background="plain",
-                    seconds=CLIP_SECONDS, seed_name="synth:medley:plain", hand_scale=1.1)
-    a, b = read_truth_keypoints(clip), read_truth_keypoints(big)
-    assert a.shape == b.shape
-    np.testing.assert_allclose(b - b[:, :1], 1.1 * (a - a[:, :1]), atol=0.01)  # truth is rounded to 1 um
-    assert json.loads((big / "meta.json").read_text())["hand_scale"] == 1.1
-    assert "hand_scale" not in json.loads((clip / "meta.json").read_text())
-    with pytest.raises(InputError, match="hand scale"):
-        synth.run(tiny_config, tiny_artifacts, tmp_path / "bad", motion="medley", hand_scale=0.0)
