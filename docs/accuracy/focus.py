@@ -8,7 +8,6 @@ import sys
 import time
 from pathlib import Path
 
-from colorglove.pipeline.authoring.motions import alphabet_letter_frames
 from colorglove.pipeline.bench import accuracy, tracking
 from colorglove.pipeline.bench.context import BenchSizes, Context, clean, empty_report
 from colorglove.pipeline.bench.evaluate import read_truth_keypoints
@@ -26,7 +25,7 @@ t0 = time.perf_counter()
 tr = {}
 for m in ("medley", "alphabet"):
     clip = clip_of(ctx, m)
-    tr[m] = tracking.evaluate_clip_all(ctx, clip, letters=alphabet_letter_frames(len(read_truth_keypoints(clip)))
+    tr[m] = tracking.evaluate_clip_all(ctx, clip, letters=accuracy.alphabet_letter_frames(len(read_truth_keypoints(clip)))
                                        if m == "alphabet" else None)
 for name, clip in tracking.stb_real_clips(ctx).items():
     tr[name] = tracking.evaluate_clip_all(ctx, clip)
