@@ -87,15 +87,21 @@ def heldout_of(ctx: Context) -> dict:
     return ctx.cache["heldout"]
 
 
-def clip_of(ctx: Context, motion: str, background: str = "plain", poses_file: Path | None = None) -> Path:
-    """A synth clip in DIR/clips/ (rendered once per run; skipped when current)."""
+def clip_of(ctx: Context, motion: str, background: str = "plain", poses_file: Path | None = None, *,
+            name: str | None = None, artifacts: Path | None = None, seed_name: str | None = None) -> Path:
+    """A synth clip in DIR/clips/ (rendered once per run; skipped when current).
+
+    name: the clip's folder (default ``motion`` or ``motion-background``).  artifacts: where
+    ``synth`` reads the glove (default the bench's artifacts).  seed_name: ``synth.run``'s.
+    """
     from colorglove.pipeline.stages import synth
 
-    name = motion if background == "plain" else f"{motion}-{background}"
+    name = name or (motion if background == "plain" else f"{motion}-{background}")
     if name not in ctx.cache.setdefault("clips", {}):
         out = ctx.out / "clips" / name
-        ctx.cache["clips"][name] = synth.run(ctx.cfg, ctx.artifacts, out, motion=motion, background=background,
-                                            poses_file=poses_file, seconds=ctx.sizes.clip_seconds)
+        ctx.cache["clips"][name] = synth.run(ctx.cfg, artifacts or ctx.artifacts, out, motion=motion,
+                                            background=background, poses_file=poses_file,
+                                            seconds=ctx.sizes.clip_seconds, seed_name=seed_name)
     return ctx.cache["clips"][name]
 
 
