@@ -339,7 +339,7 @@ def bench_cmd(
     artifacts: Annotated[Path | None, typer.Option("--artifacts", "-a", help="built artifacts (default OUT/artifacts; current stages are skipped)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None,
     only: Annotated[list[str] | None, typer.Option("--only", help="re-run only this section (repeatable: build, "
-                    "coverage, retrieval, tracking, rendering, timing, confidence, faults, fingerspelling, fingerspelling.real_signers, walk, blocks, sdk) and update OUT's report")] = None,
+                    "coverage, retrieval, tracking, rendering, timing, memory, peer, confidence, faults, fingerspelling, fingerspelling.real_signers, walk, blocks, sdk) and update OUT's report")] = None,
 ) -> None:
     """Build the preset's database, measure everything and write OUT/report.md and OUT/report.json."""
     from colorglove.apps import bench
@@ -371,13 +371,15 @@ def synth_cmd(
     seconds: Annotated[float | None, typer.Option(help="clip length (default: synth.seconds)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
+    bare_hand: Annotated[bool, typer.Option("--bare-hand", help="skin-toned hand instead of the glove's colours "
+                         "(same motion, light, noise, background and seed; no labels/): input for bare-hand trackers")] = False,
 ) -> None:
     """Render synthetic 640x480 webcam footage of the glove with ground truth. Reads glove.h5."""
     from colorglove.pipeline.stages import synth
 
     typer.echo(synth.run(_cfg(config, set_), artifacts, out, motion=motion, background=background,
                          poses_file=poses, background_image=background_image, seconds=seconds,
-                         overwrite=overwrite))
+                         overwrite=overwrite, bare_hand=bare_hand))
 
 
 @command("track")

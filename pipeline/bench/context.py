@@ -206,7 +206,7 @@ def empty_report(cfg: Config) -> dict:
         "tracking": {}, "crop": {},
         "timing": {k: None for k in ("frame_ms_median", "frame_ms_p95", "pipelined_fps",
                                      "pipelined_latency_ms")} | {"stage_ms": {}},
-        "memory": {"runtime_rss_mb": None}, "rendering": {}, "fingerspelling": {"letter_accuracy": None},
+        "memory": {"runtime_rss_mb": None, "tracking_rss_mb": None}, "peer": {}, "rendering": {}, "fingerspelling": {"letter_accuracy": None},
         "notes": {}, "errors": {}, "sections": {}, "plots": [],
     }
     return r

@@ -272,6 +272,9 @@ def write_markdown(r: dict, path: Path) -> Path:
           f"Pipelined: {_f(tm.get('pipelined_fps'))} fps at {_f(tm.get('pipelined_latency_ms'))} ms latency "
           f"(paper: {p['pipelined_fps']:.0f} Hz at {p['pipelined_latency_ms']:.0f} ms on four cores).", "",
           "![timing](timing.png)", ""]
+    from colorglove.pipeline.bench import peer
+
+    L += peer.markdown(r)
 
     rd = r.get("rendering", {})
     L += ["## Rendering", ""]

@@ -11,7 +11,8 @@ is reported under ``errors`` and leaves its keys null, the others still run.
 Each section is a module beside this one and says in its own docstring what it
 measures and the choices it makes: ``build``, ``coverage`` (Figure 8),
 ``retrieval`` (Figure 9), ``rendering``, ``tracking`` (Figure 11 with ground
-truth), ``timing``, ``confidence`` and ``faults``; ``context`` holds the
+truth), ``timing``, ``memory`` and ``peer`` (both in ``peer``: MediaPipe side by side),
+``confidence`` and ``faults``; ``context`` holds the
 ``Context`` they fill and ``inputs`` what several of them read.  The
 applications add theirs (finger spelling, real signers, walk, blocks, the
 software kit's live outputs) through ``colorglove.apps.bench``.
@@ -26,7 +27,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from colorglove.pipeline.bench import build, coverage, rendering, retrieval, timing, tracking
+from colorglove.pipeline.bench import build, coverage, peer, rendering, retrieval, timing, tracking
 from colorglove.pipeline.bench.context import (
     DEFAULT_BUILD,
     SCHEMA,
@@ -69,6 +70,8 @@ SECTIONS: tuple[tuple[str, Callable[[Context], None]], ...] = (
     ("tracking", tracking.section_tracking),
     ("rendering", rendering.section_rendering),  # after tracking: its contact sheet shows the clips tracking rendered
     ("timing", timing.section_timing),
+    ("memory", peer.section_memory),  # resident memory after 1,000 tracked frames, in a process of its own
+    ("peer", peer.section_peer),  # MediaPipe Hands beside colorglove, one core (issue 18)
 )
 
 

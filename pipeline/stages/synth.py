@@ -98,12 +98,20 @@ def run(
     seconds: float | None = None,
     seed_name: str | None = None,
     overwrite: bool = False,
+    bare_hand: bool = False,
 ) -> Path:
     """Render one clip into folder ``out``; returns it.
 
     The clip's randomness (motion, lighting, background, noise) is seeded from
     the config's seed and ``seed_name`` (default ``synth:<motion>:<background>``),
     so training clips pass their own name and never repeat a test clip.
+
+    bare_hand: render the glove's faces in the skin tone of the forearm (``SKIN_RGB``) instead of
+    its colours: the same motion, lighting, background, noise and seed (the seed does not depend
+    on it, and every random draw happens in the same order), so the clip is the gloved one's
+    twin for a bare-hand tracker (MediaPipe in the bench's ``peer`` section).  Its truth.jsonl is
+    the gloved clip's; it writes no ``labels/`` (there are no glove colours to label) and its
+    meta.json says ``"bare_hand": true``.
     """
     from colorglove.pipeline.rendering.gl import ShadedRenderer, random_lighting
 
@@ -123,6 +131,7 @@ def run(
         "camera": {"width": camera.width, "height": camera.height, "fx": camera.fx, "fy": camera.fy,
                    "cx": camera.cx, "cy": camera.cy},
         "glove_hash": art.read_content_hash(glove_path),
+        **({"bare_hand": True} if bare_hand else {}),  # absent when gloved: older clips stay current
     }
     inputs = {"glove": meta["glove_hash"]}
     if poses_file is not None:
@@ -133,7 +142,7 @@ def run(
         inputs["background_image"] = file_sha256(background_image)
     # A replayed clip's length is its sequence's (known once loaded), so it is not in its stamp.
     extra = {"motion": name, "background": background, "seed": seed,
-             **({"frames": n} if poses_file is None else {})}
+             **({"frames": n} if poses_file is None else {}), **({"bare_hand": True} if bare_hand else {})}
     stamp = clip_stamp(cfg, extra, inputs)
     if not overwrite and stamp_is_current(out, stamp):
         log.info("%s is current; skipping (use --overwrite to rebuild)", out)
@@ -158,7 +167,9 @@ def run(
     rest = np.concatenate([glove.rest_vertices, fa_v])
     weights = np.concatenate([glove.weights, fa_w])
     faces = np.concatenate([glove.faces, fa_f + n_glove_v])
-    face_rgb = np.concatenate([glove.palette_rgb[glove.face_color], np.repeat(SKIN_RGB[None], len(fa_f), axis=0)])
+    glove_rgb = (np.repeat(SKIN_RGB[None], len(glove.faces), axis=0) if bare_hand
+                 else glove.palette_rgb[glove.face_color])
+    face_rgb = np.concatenate([glove_rgb, np.repeat(SKIN_RGB[None], len(fa_f), axis=0)])
     face_label = np.concatenate([glove.face_color, np.zeros(len(fa_f), np.uint8)]).astype(np.uint8)
     face_patch = np.concatenate([glove.face_patch, np.full(len(fa_f), -1, np.int16)])
     image = cv2.imread(str(background_image)) if background_image else None
@@ -171,7 +182,7 @@ def run(
     tmp = out.with_name(out.name + ".partial")
     _refuse_foreign(tmp, need_meta=False)  # a ".partial" folder is removed only when it is a clip this stage left
     shutil.rmtree(tmp, ignore_errors=True)
-    (tmp / "labels").mkdir(parents=True)
+    (tmp if bare_hand else tmp / "labels").mkdir(parents=True)
     renderer = ShadedRenderer(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, faces)
     from colorglove.pipeline.rendering.gl import Lighting
     from colorglove.runtime.hand import bone_transforms, skin
@@ -200,7 +211,8 @@ def run(
                 ids_now = ids
             frame = fx.add_sensor_noise(fx.blend_subframes(subframes), rng)
             labels = np.where(ids_now >= 0, face_label[np.maximum(ids_now, 0)], 0).astype(np.uint8)
-            write_label_png(tmp / "labels" / f"{i:06d}.png", labels, glove.palette_rgb[1:])
+            if not bare_hand:
+                write_label_png(tmp / "labels" / f"{i:06d}.png", labels, glove.palette_rgb[1:])
             truth_lines.append(truth_record(i, fps, poses[i], ids_now, face_patch, glove.n_patches, skeleton, camera))
             yield frame
 
