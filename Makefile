@@ -19,7 +19,7 @@ export PYOPENGL_PLATFORM ?= osmesa
 export MPLBACKEND ?= Agg
 export MUJOCO_GL ?= osmesa
 
-.PHONY: setup system-deps demo build-database test test-fast bench bench-small lint clean
+.PHONY: setup system-deps peer-setup demo build-database test test-fast bench bench-small lint clean
 
 setup: system-deps $(STAMP)
 
@@ -73,6 +73,18 @@ $(STAMP): pyproject.toml
 	@$(PY) -c 'import OpenGL; assert OpenGL.__version__ == "3.1.10", OpenGL.__version__'
 	@touch $(STAMP)
 
+# The bench's peer, MediaPipe Hands, in an environment of its own (it needs numpy < 2 and
+# protobuf < 5); its wheel carries the Hands models, so nothing is downloaded when it runs.
+# A failed install does not stop the bench: its peer section then reports why.
+PEER_VENV := .venv-peer
+PEER_STAMP := $(PEER_VENV)/.peer-installed
+peer-setup: $(PEER_STAMP)
+
+$(PEER_STAMP):
+	@( test -x $(PEER_VENV)/bin/python || $(PYTHON) -m venv $(PEER_VENV) ) \
+	  && $(PEER_VENV)/bin/python -m pip install -q 'mediapipe==0.10.21' && touch $(PEER_STAMP) \
+	  || echo "peer-setup: could not install mediapipe==0.10.21 into $(PEER_VENV); the bench's peer section will say so"
+
 # The small embedded preset end to end: glove, poses, database, codes,
 # a synthetic clip tracked against its ground truth.
 demo: setup
@@ -90,10 +102,10 @@ test-fast: setup
 	$(PY) -m pytest -q -m "not slow"
 
 # The benchmark report of the default preset (long: builds the full database).
-bench: setup
+bench: setup peer-setup
 	$(CLI) bench --config $(PRESET) --artifacts $(ARTIFACTS) --out bench-out/$(PRESET)
 
-bench-small: setup
+bench-small: setup peer-setup
 	$(CLI) bench --config small --quick --artifacts artifacts/small --out bench-out/small
 
 lint: setup

@@ -264,8 +264,9 @@ def section_peer(ctx: Context) -> None:
         for name in order:
             video = glove[motions[0]] if name == "colorglove" else bare[motions[0]]
             mem = workers[name].request(cmd="loop", video=str(video / "video.avi"), frames=MEMORY_FRAMES)
-            rows = [f for m in motions for f in first[name][m]]
-            acc = accuracy(rows, [t for m in motions for t in truth[m][:len(first[name][m])]])
+            n = {m: min(len(first[name][m]), len(truth[m])) for m in motions}  # frame i against truth i, per clip
+            rows = [f for m in motions for f in first[name][m][:n[m]]]
+            acc = accuracy(rows, [t for m in motions for t in truth[m][:n[m]]])
             entry = {"frame_ms_median": float(np.median(ms[name])) if ms[name] else None,
                      "frame_ms_p95": float(np.percentile(ms[name], 95)) if ms[name] else None,
                      "frames_timed": len(ms[name]),

@@ -24,6 +24,8 @@ import os
 import sys
 import time
 
+import numpy as np
+
 PROTOCOL_VERSION = 1
 
 
@@ -61,7 +63,8 @@ def run_clip(tracker, video: str) -> dict:
     for t0, frame in _frames(video):
         r = tracker.process(frame)
         ms = (time.perf_counter() - t0) * 1e3
-        kp = r.keypoints_mm.tolist() if r.found and r.keypoints_mm is not None else None
+        ok = r.found and r.keypoints_mm is not None and bool(np.isfinite(r.keypoints_mm).all())
+        kp = r.keypoints_mm.tolist() if ok else None  # JSON has no NaN: a non-finite answer is no answer
         rows.append({"ms": ms, "found": kp is not None, "keypoints_mm": kp})
     return {"frames": rows, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
 

@@ -15,7 +15,7 @@ REQUIRED = [
     "schema", "schema_version", "git_commit", "preset", "database_size", "code_bits",
     "retrieval.bits", "retrieval.mean_rank", "retrieval.std_rank", "retrieval.recall_at_300",
     "retrieval.lookup_ms", "retrieval.bruteforce_ms", "retrieval.speedup",
-    "timing.frame_ms_median", "timing.frame_ms_p95", "memory.runtime_rss_mb",
+    "timing.frame_ms_median", "timing.frame_ms_p95", "memory.runtime_rss_mb", "memory.tracking_rss_mb",
 ]
 #: May be null: modules another issue adds, and data that may be absent.
 NULLABLE = ["timing.pipelined_fps", "timing.pipelined_latency_ms", "fingerspelling.letter_accuracy"]
