@@ -13,8 +13,8 @@ answers each request read from stdin:
   ``mp.solutions.hands.Hands`` in tracking (video) mode; answers ``{"frames": [{"ms", "found",
   "keypoints_mm", "handedness", "score"}, ...], "rss_mb", "hwm_mb"}``.  ``ms``: wall time of the
   frame including decode and the BGR to RGB conversion MediaPipe needs.
-- ``{"cmd": "loop", "video": PATH, "frames": N}``: track N frames with one ``Hands`` (the clip
-  replayed as often as needed); answers ``{"frames": N, "rss_mb", "hwm_mb"}``.
+- ``{"cmd": "loop", "videos": [PATH, ...], "frames": N}``: track N frames with one ``Hands`` (the
+  clips one after the other, replayed as often as needed); answers ``{"frames": N, "rss_mb", "hwm_mb"}``.
 - ``{"cmd": "quit"}``.
 
 Poses come back in colorglove's keypoint layout (``to_colorglove``): MediaPipe's world landmarks
@@ -118,18 +118,21 @@ def run_clip(mp, model: int, video: str, mirror: bool) -> dict:
     return {"frames": rows, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
 
 
-def run_loop(mp, model: int, video: str, n: int, mirror: bool) -> dict:
+def run_loop(mp, model: int, videos: list[str], n: int, mirror: bool) -> dict:
     done = 0
     with _hands(mp, model) as hands:
         while done < n:
             before = done
-            for _, frame in _frames(video):
-                _process(hands, frame, mirror)
-                done += 1
+            for video in videos:
+                for _, frame in _frames(video):
+                    _process(hands, frame, mirror)
+                    done += 1
+                    if done >= n:
+                        break
                 if done >= n:
                     break
             if done == before:
-                raise ValueError(f"{video} has no frames")
+                raise ValueError(f"{videos} have no frames")
     return {"frames": done, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
 
 
@@ -166,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             if req["cmd"] == "clip":
                 say(run_clip(mp, args.model, req["video"], args.mirror))
             elif req["cmd"] == "loop":
-                say(run_loop(mp, args.model, req["video"], int(req["frames"]), args.mirror))
+                say(run_loop(mp, args.model, list(req["videos"]), int(req["frames"]), args.mirror))
             else:
                 say({"error": f"unknown command {req['cmd']!r}"})
         except Exception as exc:  # reported to the bench, which records it

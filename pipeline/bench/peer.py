@@ -13,7 +13,7 @@ hits all three alike.  MediaPipe runs in its own virtual environment (``make pee
 
 Per tracker: wall ms per frame including decode (median, p95; the first
 ``TIMING_WARMUP_FRAMES`` of each clip left out), resident memory (VmRSS, and the peak VmHWM)
-after ``MEMORY_FRAMES`` tracked frames, and accuracy against the clips' ground truth (the same
+after ``MEMORY_FRAMES`` tracked frames (the clips replayed), and accuracy against the clips' ground truth (the same
 21 keypoints in the same order): MediaPipe's world landmarks are metres about the hand's centre,
 so only root-relative MPJPE (both skeletons moved to their wrist; mean over the 20 other
 keypoints) and Procrustes-aligned MPJPE (the prediction rotated, scaled and moved onto the truth;
@@ -24,7 +24,8 @@ When the peer's environment is missing or mediapipe does not import, the section
 ``{"available": false, "reason": ...}`` and returns; the rest of the bench runs.
 
 ``memory``: ``memory.tracking_rss_mb``, colorglove's resident memory after ``MEMORY_FRAMES``
-tracked frames of the medley clip (replayed when shorter) in a fresh worker process: what a user's
+tracked frames of the bench's clips (``MOTIONS``, replayed when shorter; the more distinct frames,
+the more of the search's memory-mapped store is paged in) in a fresh worker process: what a user's
 tracking process holds, as opposed to ``memory.runtime_rss_mb`` after loading.
 """
 
@@ -262,8 +263,8 @@ def section_peer(ctx: Context) -> None:
                     first[name].setdefault(m, ans["frames"])  # accuracy from the first round
                     after[name] = ans
         for name in order:
-            video = glove[motions[0]] if name == "colorglove" else bare[motions[0]]
-            mem = workers[name].request(cmd="loop", video=str(video / "video.avi"), frames=MEMORY_FRAMES)
+            videos = [str((glove[m] if name == "colorglove" else bare[m]) / "video.avi") for m in motions]
+            mem = workers[name].request(cmd="loop", videos=videos, frames=MEMORY_FRAMES)
             n = {m: min(len(first[name][m]), len(truth[m])) for m in motions}  # frame i against truth i, per clip
             rows = [f for m in motions for f in first[name][m][:n[m]]]
             acc = accuracy(rows, [t for m in motions for t in truth[m][:n[m]]])
@@ -296,19 +297,22 @@ def section_peer(ctx: Context) -> None:
 
 def section_memory(ctx: Context) -> None:
     """``memory.tracking_rss_mb``: colorglove's VmRSS after ``MEMORY_FRAMES`` tracked frames (own process)."""
-    clip = clip_of(ctx, "medley")
+    motions = MOTIONS_QUICK if ctx.quick else MOTIONS
+    videos = [str(clip_of(ctx, m) / "video.avi") for m in motions]
     w = start_colorglove(ctx.artifacts, bench_core(), ctx.out / "peer" / "memory.log")
     try:
         if not w.hello.get("ready"):
             raise PeerError(f"colorglove's worker did not start: {w.hello.get('reason')}")
-        ans = w.request(cmd="loop", video=str(clip / "video.avi"), frames=MEMORY_FRAMES)
+        ans = w.request(cmd="loop", videos=videos, frames=MEMORY_FRAMES)
     finally:
         w.close()
     mem = ctx.report["memory"]
     mem.update(tracking_rss_mb=ans["rss_mb"], tracking_hwm_mb=ans["hwm_mb"], tracking_frames=ans["frames"],
                tracking_rss_mb_loaded=w.hello.get("rss_mb"),
+               tracking_clips=list(motions),
                tracking_note=(f"VmRSS / VmHWM of a process that loaded {ctx.artifacts.name} and tracked "
-                              f"{ans['frames']} frames of the medley clip (replayed), IK and smoothing on"))
+                              f"{ans['frames']} frames of the {' and '.join(motions)} clips (replayed), IK and "
+                              "smoothing on"))
 
 
 def markdown(r: dict) -> list[str]:

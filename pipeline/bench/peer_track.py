@@ -8,8 +8,8 @@ timed, measured and compared by the same code:
 - ``{"cmd": "clip", "video": PATH}``: track the clip from a reset tracker; answers
   ``{"frames": [{"ms", "found", "keypoints_mm"}, ...], "rss_mb", "hwm_mb"}`` (``ms`` includes
   decode; ``keypoints_mm``: (21, 3) camera frame, mm, null when no hand was reported).
-- ``{"cmd": "loop", "video": PATH, "frames": N}``: track N frames, replaying the clip as often as
-  needed (the tracker reset at each replay, like a new clip); answers ``{"frames", "rss_mb", "hwm_mb"}``.
+- ``{"cmd": "loop", "videos": [PATH, ...], "frames": N}``: track N frames, the clips one after the
+  other, replayed as often as needed (the tracker reset at each clip); answers ``{"frames", "rss_mb", "hwm_mb"}``.
 - ``{"cmd": "quit"}``.
 
 A process of its own, so that its resident memory (VmRSS, VmHWM of /proc/self/status) is the
@@ -69,20 +69,23 @@ def run_clip(tracker, video: str) -> dict:
     return {"frames": rows, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
 
 
-def run_loop(tracker, video: str, n: int) -> dict:
+def run_loop(tracker, videos: list[str], n: int) -> dict:
     from colorglove.runtime.errors import InputError
 
     done = 0
     while done < n:
         before = done
-        tracker.reset()
-        for _, frame in _frames(video):
-            tracker.process(frame)
-            done += 1
+        for video in videos:
+            tracker.reset()
+            for _, frame in _frames(video):
+                tracker.process(frame)
+                done += 1
+                if done >= n:
+                    break
             if done >= n:
                 break
         if done == before:
-            raise InputError(f"{video} has no frames")
+            raise InputError(f"{videos} have no frames")
     return {"frames": done, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
 
 
@@ -118,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
             if req["cmd"] == "clip":
                 say(run_clip(tracker, req["video"]))
             elif req["cmd"] == "loop":
-                say(run_loop(tracker, req["video"], int(req["frames"])))
+                say(run_loop(tracker, list(req["videos"]), int(req["frames"])))
             else:
                 say({"error": f"unknown command {req['cmd']!r}"})
         except Exception as exc:  # reported to the bench, which records it

@@ -172,7 +172,7 @@ def test_mediapipe_tracks_the_bare_hand_clip(clip_pair, tmp_path):
     try:
         assert w.hello["ready"] and w.hello["mediapipe"] == "0.10.21"
         ans = w.request(cmd="clip", video=str(bare / "video.avi"))
-        mem = w.request(cmd="loop", video=str(bare / "video.avi"), frames=30)
+        mem = w.request(cmd="loop", videos=[str(bare / "video.avi")], frames=30)
     finally:
         w.close()
     frames = ans["frames"]
