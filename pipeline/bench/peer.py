@@ -58,8 +58,9 @@ MEMORY_FRAMES = 1000
 MOTIONS = ("medley", "free")
 MOTIONS_QUICK = ("medley",)
 ROUNDS, ROUNDS_QUICK = 3, 2
-#: A worker that says nothing for this long is taken to have hung (a clip takes seconds).
-REPLY_TIMEOUT_S = 600.0
+#: A worker that says nothing for this long is taken to have hung (a clip takes seconds on an idle
+#: core; 1,000 frames took 6 minutes on this machine under a load average of 12).
+REPLY_TIMEOUT_S = 1800.0
 #: The keypoints root-relative errors are taken about (colorglove.runtime.hand_layout.Keypoint.WRIST).
 ROOT = 0
 
