@@ -33,13 +33,13 @@ Only numpy and OpenCV are used (runtime floor).
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from colorglove.runtime import normalize_kernels as _kernels
 from colorglove.runtime.colorspace import bgr_to_chong
 from colorglove.runtime.errors import InputError
 
@@ -241,24 +241,11 @@ class ColorTable:
         Returns: (H, W) uint8 labels 0..N_COLORS.
         """
         _check_frame(frame_bgr)
-        k, s = self._k, self._shift
-        if sys.byteorder != "little":  # pragma: no cover - the packed path assumes little-endian
-            q = (frame_bgr >> s).astype(np.int32)
-            return self._flat[(q[..., 0] << (2 * k)) | (q[..., 1] << k) | q[..., 2]]
-        # Pack each pixel into one uint32 (b | g<<8 | r<<16 | a<<24) and pull the
-        # kept bits of each channel into place with shifts and masks: a handful
-        # of whole-array integer ops instead of three gathers (~1.3 ms at 640x480).
-        packed = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2BGRA).view(np.uint32)[..., 0]
-        mask = np.uint32(self.bins - 1)
-        index = packed & np.uint32(mask << s)
-        index <<= np.uint32(3 * k - 8)  # b: bits s..7 -> 2k..3k-1 (3k-8 >= 1 for k >= 3)
-        part = packed >> np.uint32(8 + s - k)  # g: bits 8+s..15 -> k..2k-1
-        part &= np.uint32(mask << k)
-        index |= part
-        packed >>= np.uint32(16 + s)  # r: bits 16+s..23 -> 0..k-1
-        packed &= mask
-        index |= packed
-        return np.take(self._flat, index)
+        labels = np.empty(frame_bgr.shape[:2], dtype=np.uint8)
+        # One compiled pass (4-5x the old packed whole-array version, which
+        # needed a BGRA copy and an np.take over the image; docs/speed-notes.md).
+        _kernels.classify_pixels(frame_bgr, self._flat, self._k, labels)
+        return labels
 
 
 # ---------------------------------------------------------------------------
