@@ -400,25 +400,6 @@ def mean_shift_crop(
 # ---------------------------------------------------------------------------
 
 
-def _interp_integrals(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of a stack of integral images at a grid of points.
-
-    integrals: (n, R+1, C+1) cumulative sums (``cv2.integral``), source pixels.
-    ys: (p,) float row positions in 0..R; xs: (q,) float columns in 0..C.
-    Returns: (n, p, q) float64.  This gives exact area integrals: the integral
-    of a piecewise-constant image is bilinear inside each pixel.
-    """
-    rows_max, cols_max = integrals.shape[1] - 1, integrals.shape[2] - 1
-    y0 = np.minimum(np.floor(ys).astype(np.intp), max(rows_max - 1, 0))
-    x0 = np.minimum(np.floor(xs).astype(np.intp), max(cols_max - 1, 0))
-    y1 = np.minimum(y0 + 1, rows_max)
-    x1 = np.minimum(x0 + 1, cols_max)
-    fy = (ys - y0)[None, :, None]
-    fx = (xs - x0)[None, None, :]
-    along_y = integrals[:, y0, :] * (1.0 - fy) + integrals[:, y1, :] * fy
-    return along_y[:, :, x0] * (1.0 - fx) + along_y[:, :, x1] * fx
-
-
 #: Clutter rejection (``robust_crop``): a glove pixel counts towards locating the hand
 #: only if at least CLUTTER_MIN_COLORS glove colours occur within CLUTTER_WINDOW_PX of it
 #: (the glove's patches are small and many-coloured; a poster or a mug of one glove-like
@@ -556,19 +537,10 @@ def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.nd
     xs = np.clip(x_edges - col0, 0, col1 - col0)
     ys = np.clip(y_edges - row0, 0, row1 - row0)
     cell_area = (2.0 * crop.half_size / size) ** 2
-    present = np.flatnonzero(np.bincount(region.ravel(), minlength=N_LABELS)[1:]) + 1
-    mass = np.zeros((N_LABELS, size, size), dtype=np.float64)
-    if len(present):
-        integrals = np.empty((len(present), region.shape[0] + 1, region.shape[1] + 1), dtype=np.int32)
-        for i, color in enumerate(present):
-            # CMP_EQ writes 255 for a match; divided out below.
-            integrals[i] = cv2.integral(cv2.compare(region, int(color), cv2.CMP_EQ), sdepth=cv2.CV_32S)
-        corners = _interp_integrals(integrals, ys, xs) / 255.0
-        mass[present] = corners[:, 1:, 1:] - corners[:, :-1, 1:] - corners[:, 1:, :-1] + corners[:, :-1, :-1]
-    mass[BACKGROUND] = cell_area - mass[1:].sum(axis=0)
-    # Guard against round-off flipping exact ties (e.g. half-and-half cells).
-    np.round(mass, 9, out=mass)
-    tiny[:] = np.argmax(mass, axis=0)
+    # Compiled: the integral images are read only around the cell corners, so
+    # the kernel counts pixels into the bands between those rows and columns
+    # (5-9x; the same integers, then the same float steps, see the kernel).
+    _kernels.tiny_majority(region, xs, ys, cell_area, tiny)
     return tiny
 
 

@@ -15,6 +15,8 @@ integer pixel indices of the array given, unless a docstring says otherwise.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -48,3 +50,122 @@ def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray
             g = np.int64(frame[row, col, 1]) >> s
             r = np.int64(frame[row, col, 2]) >> s
             out[row, col] = flat[(b << (2 * k)) | (g << k) | r]
+
+
+# ---------------------------------------------------------------------------
+# Tiny image
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area: float, out: np.ndarray) -> None:
+    """Per-cell majority label by exact covered area (the body of ``normalize.tiny_image``).
+
+    region: (R, C) uint8 labels, the source window the crop touches.
+    xs, ys: (size + 1,) float64 cell edges in region pixels, clipped to 0..C and 0..R.
+    cell_area: area of one cell, source pixels squared (``(2 * half_size / size) ** 2``).
+    out: (size, size) uint8, written: the label covering most of each cell, ties to the lower label.
+
+    Why it equals the old version: that one built, per colour present, the
+    integral image of a 0/255 mask (``cv2.integral``), interpolated it
+    bilinearly at the cell corners, divided by 255, took corner differences,
+    set background = cell_area - the colours' sum, rounded to 9 decimals and
+    took the argmax.  The integral image is only ever read at the rows
+    ``y0, y0 + 1`` and columns ``x0, x0 + 1`` around each corner, so this kernel
+    counts each colour's pixels into the bands between those rows and columns
+    (one increment per pixel) and cumulates the bands: the same integers at
+    the same places.  The floating-point steps after it are the old ones, in
+    the old order (``np.round(x, 9)`` is ``rint(x * 1e9) / 1e9``; numpy sums
+    the colour axis one colour after the other).
+    """
+    rows, cols = region.shape
+    n = xs.shape[0]
+    size = n - 1
+    # Integral-image positions read at each corner, as in the old _interp_integrals (tests/runtime/reference_normalize.py).
+    y0 = np.empty(n, np.int64)
+    y1 = np.empty(n, np.int64)
+    x0 = np.empty(n, np.int64)
+    x1 = np.empty(n, np.int64)
+    fy = np.empty(n)
+    fx = np.empty(n)
+    for i in range(n):
+        y0[i] = min(int(math.floor(ys[i])), max(rows - 1, 0))
+        y1[i] = min(y0[i] + 1, rows)
+        fy[i] = ys[i] - y0[i]
+        x0[i] = min(int(math.floor(xs[i])), max(cols - 1, 0))
+        x1[i] = min(x0[i] + 1, cols)
+        fx[i] = xs[i] - x0[i]
+    # Bands: row_band[r] = how many needed integral rows are <= r, so pixel row r
+    # counts towards integral row Y (pixels above Y) iff band(r) < index of Y.
+    need_r = np.zeros(rows + 1, np.bool_)
+    need_c = np.zeros(cols + 1, np.bool_)
+    for i in range(n):
+        need_r[y0[i]] = True
+        need_r[y1[i]] = True
+        need_c[x0[i]] = True
+        need_c[x1[i]] = True
+    row_index = np.empty(rows + 1, np.int64)  # integral row -> its band index
+    row_band = np.empty(rows, np.int64)  # pixel row -> first band it counts in
+    n_rb = 0
+    for r in range(rows + 1):
+        if need_r[r]:
+            row_index[r] = n_rb
+            n_rb += 1
+        if r < rows:
+            row_band[r] = n_rb
+    col_index = np.empty(cols + 1, np.int64)
+    col_band = np.empty(cols, np.int64)
+    n_cb = 0
+    for c in range(cols + 1):
+        if need_c[c]:
+            col_index[c] = n_cb
+            n_cb += 1
+        if c < cols:
+            col_band[c] = n_cb
+    # counts[label, i, j]: pixels of that label counting towards needed row i and column j.
+    counts = np.zeros((_N_LABELS, n_rb + 1, n_cb + 1), np.int64)
+    present = np.zeros(_N_LABELS, np.bool_)
+    for r in range(rows):
+        rb = row_band[r]
+        for c in range(cols):
+            label = region[r, c]
+            present[label] = True
+            counts[label, rb, col_band[c]] += 1
+    for label in range(1, _N_LABELS):
+        if not present[label]:
+            continue
+        for i in range(n_rb + 1):
+            for j in range(1, n_cb + 1):
+                counts[label, i, j] += counts[label, i, j - 1]
+        for i in range(1, n_rb + 1):
+            for j in range(n_cb + 1):
+                counts[label, i, j] += counts[label, i - 1, j]
+    corners = np.zeros((n, n))
+    mass = np.zeros((_N_LABELS, size, size))
+    for label in range(1, _N_LABELS):
+        if not present[label]:
+            continue  # the old version left absent colours at exactly 0
+        for i in range(n):
+            ra, rb = row_index[y0[i]], row_index[y1[i]]
+            wa, wb = 1.0 - fy[i], fy[i]
+            for j in range(n):
+                ca, cb = col_index[x0[j]], col_index[x1[j]]
+                # 255 * count: the old integral was of a 0/255 mask (int32, exact).
+                a0 = np.float64(255 * counts[label, ra, ca]) * wa + np.float64(255 * counts[label, rb, ca]) * wb
+                a1 = np.float64(255 * counts[label, ra, cb]) * wa + np.float64(255 * counts[label, rb, cb]) * wb
+                corners[i, j] = (a0 * (1.0 - fx[j]) + a1 * fx[j]) / 255.0
+        for i in range(size):
+            for j in range(size):
+                mass[label, i, j] = corners[i + 1, j + 1] - corners[i, j + 1] - corners[i + 1, j] + corners[i, j]
+    for i in range(size):
+        for j in range(size):
+            total = 0.0
+            for label in range(1, _N_LABELS):
+                total += mass[label, i, j]
+            mass[0, i, j] = cell_area - total
+            best, best_value = 0, np.rint(mass[0, i, j] * 1e9) / 1e9
+            for label in range(1, _N_LABELS):
+                value = np.rint(mass[label, i, j] * 1e9) / 1e9
+                if value > best_value:
+                    best, best_value = label, value
+            out[i, j] = best
