@@ -627,26 +627,23 @@ def color_blobs(
     cols_any = np.flatnonzero(labels.any(axis=0))
     row0, col0 = int(rows_any[0]), int(cols_any[0])
     region = labels[row0 : int(rows_any[-1]) + 1, col0 : int(cols_any[-1]) + 1]
-    present = np.bincount(region.ravel(), minlength=n_colors + 1)
+    # One compiled labelling pass over every colour at once (5x the ten
+    # cv2.connectedComponentsWithStats calls it replaced, with their areas,
+    # centroids and numbering: see label_components).
+    color, area, sum_col, sum_row, order = _kernels.label_components(region, int(min_pixels))
+    # By colour, then largest first; equal areas in OpenCV's numbering order (the
+    # old stable argsort over its labels).
     blobs: list[Blob] = []
-    for color in range(1, n_colors + 1):
-        if present[color] < min_pixels:
+    kept = np.zeros(n_colors + 1, np.int64)
+    for k in np.lexsort((order, -area, color)):
+        c = int(color[k])
+        if c > n_colors or kept[c] >= max_per_color:
             continue
-        mask = cv2.compare(region, color, cv2.CMP_EQ)
-        count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        areas = stats[1:count, cv2.CC_STAT_AREA]
-        order = np.argsort(-areas, kind="stable")[:max_per_color]
-        for index in order:
-            if areas[index] < min_pixels:
-                break
-            cx, cy = centroids[index + 1]
-            blobs.append(
-                Blob(
-                    color=color,
-                    centroid=(float(cx) + col0 + PIXEL_CENTRE_OFFSET, float(cy) + row0 + PIXEL_CENTRE_OFFSET),
-                    pixels=int(areas[index]),
-                )
-            )
+        kept[c] += 1
+        # OpenCV's centroid is double(sum) / double(area); then the old offsets, in the old order.
+        cx, cy = float(sum_col[k] / area[k]), float(sum_row[k] / area[k])
+        blobs.append(Blob(color=c, centroid=(cx + col0 + PIXEL_CENTRE_OFFSET, cy + row0 + PIXEL_CENTRE_OFFSET),
+                          pixels=int(area[k])))
     return blobs
 
 

@@ -169,3 +169,91 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
                 if value > best_value:
                     best, best_value = label, value
             out[i, j] = best
+
+
+# ---------------------------------------------------------------------------
+# Patch blobs
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def _find_root(parent: np.ndarray, p: int) -> int:
+    """Root of pixel ``p``'s set, halving the path on the way (union-find)."""
+    while parent[p] != p:
+        parent[p] = parent[parent[p]]
+        p = parent[p]
+    return p
+
+
+@numba.njit(cache=True, nogil=True)
+def label_components(region: np.ndarray, min_pixels: int):
+    """8-connected components of every glove colour at once, with their statistics.
+
+    region: (R, C) uint8 labels; a component is a maximal 8-connected set of
+        pixels of one non-zero label.
+    min_pixels: components with fewer pixels are not returned.
+    Returns (color, area, sum_col, sum_row, order), each (n,) int64: per
+        component its label, pixel count, sums of the column and row indices
+        (region pixels, integers, exact), and the key OpenCV numbers it by.
+
+    Equal to one ``cv2.connectedComponentsWithStats(region == colour,
+    connectivity=8)`` per colour: the same pixel sets (a union-find over the
+    four earlier neighbours W, NW, N, NE of the same label); OpenCV's centroid
+    is exactly ``double(sum) / double(area)`` of these sums; and its label
+    numbers follow the first 2x2 block of each component in block-raster
+    order (its default algorithm, Spaghetti, labels 2x2 blocks; checked on
+    random masks in tests/runtime/test_normalize_exact.py), which is the order
+    ``order`` encodes, so ties in area break as they did.
+    """
+    rows, cols = region.shape
+    n = rows * cols
+    parent = np.empty(n, np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            p = r * cols + c
+            parent[p] = p
+            label = region[r, c]
+            if label == 0:
+                continue
+            if c > 0 and region[r, c - 1] == label:
+                a, b = _find_root(parent, p), _find_root(parent, p - 1)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+            if r > 0:
+                for dc in (-1, 0, 1):
+                    cc = c + dc
+                    if 0 <= cc < cols and region[r - 1, cc] == label:
+                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
+                        if a != b:
+                            parent[max(a, b)] = min(a, b)
+    index = np.full(n, -1, np.int64)  # root pixel -> component number
+    color = np.empty(n, np.int64)
+    area = np.empty(n, np.int64)
+    sum_col = np.empty(n, np.int64)
+    sum_row = np.empty(n, np.int64)
+    order = np.empty(n, np.int64)
+    block_cols = (cols + 1) // 2
+    count = 0
+    for r in range(rows):
+        for c in range(cols):
+            if region[r, c] == 0:
+                continue
+            root = _find_root(parent, r * cols + c)
+            k = index[root]
+            if k < 0:
+                k = count
+                index[root] = k
+                count += 1
+                color[k] = region[r, c]
+                area[k] = 0
+                sum_col[k] = 0
+                sum_row[k] = 0
+                order[k] = (r // 2) * block_cols + c // 2
+            area[k] += 1
+            sum_col[k] += c
+            sum_row[k] += r
+            key = (r // 2) * block_cols + c // 2
+            if key < order[k]:
+                order[k] = key
+    keep = area[:count] >= min_pixels
+    return color[:count][keep], area[:count][keep], sum_col[:count][keep], sum_row[:count][keep], order[:count][keep]

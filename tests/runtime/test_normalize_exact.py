@@ -210,8 +210,31 @@ def test_tiny_image_exact_ties():
 
 
 def test_blobs_equal_areas_keep_opencv_order():
-    """Components of one colour with equal areas: the kept two and their order are OpenCV's."""
+    """Components of one colour with equal areas: the kept two and their order are OpenCV's.
+
+    OpenCV numbers components by their first 2x2 block, not their first pixel:
+    here the square starting at row 0 comes third, after two starting at row 1.
+    """
     labels = np.zeros((40, 60), np.uint8)
-    for x0, y0 in [(50, 1), (2, 30), (20, 10), (35, 25), (1, 2)]:
+    for x0, y0 in [(30, 0), (0, 1), (20, 1), (35, 25), (2, 30)]:
         labels[y0 : y0 + 3, x0 : x0 + 3] = 4  # five 9-pixel squares
-    assert _blob_key(fast.color_blobs(labels)) == _blob_key(ref.color_blobs(labels))
+    got = fast.color_blobs(labels)
+    assert _blob_key(got) == _blob_key(ref.color_blobs(labels))
+    assert [b.centroid for b in got] == [(1.5, 2.5), (21.5, 2.5)]
+
+
+def test_components_match_opencv_numbering_and_centroids():
+    """label_components gives OpenCV's pixel sets, areas, centroids and numbering order on random masks."""
+    from colorglove.runtime.normalize_kernels import label_components
+
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        shape = (int(rng.integers(2, 90)), int(rng.integers(2, 90)))
+        mask = (rng.random(shape) < rng.uniform(0.05, 0.6)).astype(np.uint8)
+        n, _, stats, centroids = cv2.connectedComponentsWithStats(mask * 255, connectivity=8)
+        color, area, sum_col, sum_row, order = label_components(mask, 1)
+        assert (color == 1).all()
+        by_number = np.argsort(order)
+        np.testing.assert_array_equal(area[by_number], stats[1:n, cv2.CC_STAT_AREA])
+        np.testing.assert_array_equal(sum_col[by_number] / area[by_number], centroids[1:n, 0])
+        np.testing.assert_array_equal(sum_row[by_number] / area[by_number], centroids[1:n, 1])
