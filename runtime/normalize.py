@@ -352,47 +352,51 @@ def mean_shift_crop(
         or the window degenerates (all pixels on a line or a point).
     """
     _check_labels(labels)
+    return _mean_shift(labels, None, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, max_iter=max_iter,
+                       tol=tol, size=size, start=start, max_half=max_half)
+
+
+def _mean_shift(
+    labels: np.ndarray,
+    mask_small: np.ndarray | None,
+    *,
+    min_pixels: int = MIN_GLOVE_PIXELS,
+    bandwidth_factor: float = BANDWIDTH_FACTOR,
+    max_iter: int = MEAN_SHIFT_MAX_ITER,
+    tol: float = MEAN_SHIFT_TOL,
+    size: int = TINY_SIZE,
+    start: Crop | None = None,
+    max_half: float | None = None,
+) -> Crop | None:
+    """``mean_shift_crop`` of ``labels`` restricted to a 1/CLUTTER_SCALE mask (None: no mask).
+
+    mask_small: (ceil(H / CLUTTER_SCALE), ceil(W / CLUTTER_SCALE)) uint8; a
+    pixel counts when its label is > 0 and its block of the mask is > 0, as
+    the old ``labels * mask`` with the mask replicated to full size would give,
+    without building it.
+    Window statistics are ``cv2.moments``'s, reproduced bit for bit from
+    integral images of the counted pixels (runtime/normalize_kernels.py,
+    ``mean_shift``): one pass over the hand's box instead of a moments pass
+    and a full-size masked frame per iteration.  Pixel (col, row) has centre
+    (col + 0.5, row + 0.5) and is inside when |col + 0.5 - cx| <= h and
+    |row + 0.5 - cy| <= h.
+    """
     if not bandwidth_factor > 0:
         raise NormalizeError(f"bandwidth_factor must be > 0, got {bandwidth_factor}")
     if max_iter < 1:
         raise NormalizeError(f"max_iter must be >= 1, got {max_iter}")
     height, width = labels.shape
-    # Window statistics come from image moments of the window's pixel
-    # rectangle (cv2.moments, binary: any label > 0 counts 1), exact and much
-    # cheaper than gathering glove pixel coordinates (np.nonzero alone costs
-    # ~1.2 ms at 640x480).  Pixel (col, row) has centre (col + 0.5, row + 0.5)
-    # and is inside when |col + 0.5 - cx| <= h and |row + 0.5 - cy| <= h.
-    total = cv2.countNonZero(labels)
-    if total < max(1, min_pixels):
-        return None
     cx, cy = width / 2.0, height / 2.0
     half = max(width, height) / 2.0  # the first window spans the whole image
     if start is not None:
         cx, cy, half = start.cx, start.cy, start.half_size
-    for _ in range(max_iter):
-        col0 = max(0, int(np.ceil(cx - half - PIXEL_CENTRE_OFFSET)))
-        col1 = min(width, int(np.floor(cx + half - PIXEL_CENTRE_OFFSET)) + 1)
-        row0 = max(0, int(np.ceil(cy - half - PIXEL_CENTRE_OFFSET)))
-        row1 = min(height, int(np.floor(cy + half - PIXEL_CENTRE_OFFSET)) + 1)
-        if col1 <= col0 or row1 <= row0:
-            return None
-        moments = cv2.moments(labels[row0:row1, col0:col1], binaryImage=True)
-        count = moments["m00"]
-        if count < max(1, min_pixels):
-            return None
-        new_cx = moments["m10"] / count + col0 + PIXEL_CENTRE_OFFSET
-        new_cy = moments["m01"] / count + row0 + PIXEL_CENTRE_OFFSET
-        spread = float(np.sqrt(max(moments["mu20"], moments["mu02"]) / count))
-        new_half = bandwidth_factor * spread
-        if max_half is not None:
-            new_half = min(new_half, max_half)
-        if not new_half >= MIN_HALF_SIZE:
-            return None
-        moved = max(abs(new_cx - cx), abs(new_cy - cy), abs(new_half - half))
-        cx, cy, half = float(new_cx), float(new_cy), float(new_half)
-        if moved < tol:
-            break
-    return Crop(cx, cy, half, size)
+    use_mask = mask_small is not None
+    mask = mask_small if use_mask else np.zeros((1, 1), np.uint8)
+    found, cx, cy, half = _kernels.mean_shift(
+        labels, mask, use_mask, CLUTTER_SCALE, float(cx), float(cy), float(half), int(min_pixels),
+        float(bandwidth_factor), int(max_iter), float(tol), float(max_half or 0.0), max_half is not None,
+        float(MIN_HALF_SIZE))
+    return Crop(float(cx), float(cy), float(half), size) if found else None
 
 
 # ---------------------------------------------------------------------------
@@ -425,35 +429,45 @@ _BRIDGE = np.ones((3, 3), np.uint8)
 
 def _multicolour_small(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(labels at 1/CLUTTER_SCALE, uint8 mask of its many-coloured glove pixels), both (h, w)."""
-    small = labels[::CLUTTER_SCALE, ::CLUTTER_SCALE]
+    small = np.ascontiguousarray(labels[::CLUTTER_SCALE, ::CLUTTER_SCALE])
     k = max(1, CLUTTER_WINDOW_PX // CLUTTER_SCALE) | 1
-    count = np.zeros(small.shape, np.uint8)
-    present = np.bincount(small.ravel(), minlength=N_LABELS)
-    for c in range(1, N_LABELS):
-        if present[c]:
-            near = cv2.boxFilter((small == c).astype(np.uint8), -1, (k, k), normalize=False)
-            count += (near > 0).astype(np.uint8)
-    return small, ((count >= CLUTTER_MIN_COLORS) & (small > 0)).astype(np.uint8)
-
-
-def _full_size(mask_small: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A 1/CLUTTER_SCALE mask replicated back to ``shape`` (uint8 0/1)."""
-    full = np.repeat(np.repeat(mask_small, CLUTTER_SCALE, axis=0), CLUTTER_SCALE, axis=1)
-    return full[: shape[0], : shape[1]]
+    multi = np.empty(small.shape, np.uint8)
+    # Compiled, and only at glove pixels (was: a box filter per colour over the whole small image).
+    _kernels.many_coloured(small, k, CLUTTER_MIN_COLORS, multi)
+    return small, multi
 
 
 def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
     """(h, w) bool: one-coloured 8-connected regions of ``small`` with more than max_area pixels."""
     large = np.zeros(small.shape, bool)
+    pixels = np.bincount(small.ravel(), minlength=N_LABELS)
     for c in range(1, N_LABELS):
-        mask = (small == c).astype(np.uint8)
-        if cv2.countNonZero(mask) <= max_area:
+        if pixels[c] <= max_area:  # no region of this colour can be larger (usually all of them)
             continue
+        mask = (small == c).astype(np.uint8)
         n, regions, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         ids = np.nonzero(stats[1:, cv2.CC_STAT_AREA] > max_area)[0] + 1
         if ids.size:
             large |= np.isin(regions, ids)
     return large
+
+
+def _dilate_near(core: np.ndarray, reach: int) -> np.ndarray:
+    """(h, w) bool: within the (2 reach + 1) ellipse of a ``core`` pixel (``cv2.dilate`` of ``core``).
+
+    Dilates only the box of ``core``'s pixels grown by ``reach``: nothing
+    outside it is that close to a core pixel, and inside it every core pixel
+    is present, so the result equals the whole-image dilation.
+    """
+    near = np.zeros(core.shape, bool)
+    rows, cols = np.flatnonzero(core.any(axis=1)), np.flatnonzero(core.any(axis=0))
+    if len(rows) == 0:
+        return near
+    r0, r1 = max(int(rows[0]) - reach, 0), min(int(rows[-1]) + reach + 1, core.shape[0])
+    c0, c1 = max(int(cols[0]) - reach, 0), min(int(cols[-1]) + reach + 1, core.shape[1])
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    near[r0:r1, c0:c1] = cv2.dilate(np.ascontiguousarray(core[r0:r1, c0:c1]), disc) > 0
+    return near
 
 
 def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
@@ -473,7 +487,8 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
        a poster touching the hand, or one beside it, cannot pull the window
        open.
     On a clean image it gives ``mean_shift_crop``'s crop, up to pixels the
-    reach excludes.
+    reach excludes.  Both mean-shifts read the full-resolution labels through
+    the small masks (``_mean_shift``): no full-size mask is built.
     """
     _check_labels(labels)
     small, multi = _multicolour_small(labels)
@@ -485,20 +500,18 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
         return None
     hand = regions == int(np.argmax(votes))
     core = ((multi > 0) & hand).astype(np.uint8)
-    # Dilating by one small pixel before upsampling keeps the full-resolution edge
-    # pixels a replicated 1/4-scale mask would cut off.
-    located = mean_shift_crop(labels * _full_size(cv2.dilate(core, _BRIDGE), labels.shape),
-                              min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size)
+    # Dilating by one small pixel keeps the full-resolution edge pixels a
+    # replicated 1/4-scale mask would cut off.
+    located = _mean_shift(labels, cv2.dilate(core, _BRIDGE), min_pixels=min_pixels,
+                          bandwidth_factor=bandwidth_factor, size=size)
     if located is None:
         return None
     reach = max(1, int(round(CLUTTER_REACH * located.half_size / CLUTTER_SCALE)))
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
-    near = cv2.dilate(core, disc) > 0
+    near = _dilate_near(core, reach)
     patch_limit = CLUTTER_MAX_PATCH * np.count_nonzero(hand & (glove > 0))
     keep = (hand & near & ~_large_one_coloured(small, patch_limit)).astype(np.uint8)
-    keep = _full_size(cv2.dilate(keep, _BRIDGE), labels.shape)
-    return mean_shift_crop(labels * keep, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size,
-                           start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
+    return _mean_shift(labels, cv2.dilate(keep, _BRIDGE), min_pixels=min_pixels, bandwidth_factor=bandwidth_factor,
+                       size=size, start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
 
 
 def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.ndarray:

@@ -257,3 +257,199 @@ def label_components(region: np.ndarray, min_pixels: int):
                 order[k] = key
     keep = area[:count] >= min_pixels
     return color[:count][keep], area[:count][keep], sum_col[:count][keep], sum_row[:count][keep], order[:count][keep]
+
+
+# ---------------------------------------------------------------------------
+# Mean-shift crop
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def _rect_sum(integral: np.ndarray, top: int, left: int, r0: int, r1: int, c0: int, c1: int) -> int:
+    """Sum over rows r0..r1-1, columns c0..c1-1 (image pixels) of the image ``integral`` integrates.
+
+    integral: (h + 1, w + 1) int64 integral image of the rectangle whose
+    top-left pixel is (top, left); outside it the image is zero.
+    """
+    h, w = integral.shape[0] - 1, integral.shape[1] - 1
+    r0, r1 = max(r0 - top, 0), min(r1 - top, h)
+    c0, c1 = max(c0 - left, 0), min(c1 - left, w)
+    if r1 <= r0 or c1 <= c0:
+        return 0
+    return integral[r1, c1] - integral[r0, c1] - integral[r1, c0] + integral[r0, c0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _glove_integrals(labels: np.ndarray, mask: np.ndarray, use_mask: bool, scale: int):
+    """Integral images of the glove pixels' powers of x and y over the box that can hold them.
+
+    A pixel counts when ``labels[row, col] > 0`` and (with ``use_mask``)
+    ``mask[row // scale, col // scale] > 0``: the old ``labels * mask`` with
+    the small mask replicated to full size, never built.  Returns (top, left,
+    s0, s_x, s_xx, s_y, s_yy): the box's top-left pixel and five (h+1, w+1)
+    int64 integral images of 1, col, col**2, row, row**2 (image indices).
+    """
+    height, width = labels.shape
+    top, bottom, left, right = 0, height, 0, width
+    if use_mask:  # the box of the mask's blocks (the old masked image is zero elsewhere)
+        top, bottom, left, right = height, 0, width, 0
+        for i in range(mask.shape[0]):
+            for j in range(mask.shape[1]):
+                if mask[i, j]:
+                    top = min(top, i * scale)
+                    bottom = max(bottom, min((i + 1) * scale, height))
+                    left = min(left, j * scale)
+                    right = max(right, min((j + 1) * scale, width))
+        if bottom <= top:
+            top, bottom, left, right = 0, 0, 0, 0
+    h, w = bottom - top, right - left
+    s0 = np.zeros((h + 1, w + 1), np.int64)
+    s_x = np.zeros((h + 1, w + 1), np.int64)
+    s_xx = np.zeros((h + 1, w + 1), np.int64)
+    s_y = np.zeros((h + 1, w + 1), np.int64)
+    s_yy = np.zeros((h + 1, w + 1), np.int64)
+    for i in range(h):
+        row = top + i
+        a0 = a_x = a_xx = 0
+        for j in range(w):
+            col = left + j
+            if labels[row, col] > 0 and (not use_mask or mask[row // scale, col // scale] > 0):
+                a0 += 1
+                a_x += col
+                a_xx += col * col
+            s0[i + 1, j + 1] = s0[i, j + 1] + a0
+            s_x[i + 1, j + 1] = s_x[i, j + 1] + a_x
+            s_xx[i + 1, j + 1] = s_xx[i, j + 1] + a_xx
+            s_y[i + 1, j + 1] = s_y[i, j + 1] + a0 * row
+            s_yy[i + 1, j + 1] = s_yy[i, j + 1] + a0 * row * row
+    return top, left, s0, s_x, s_xx, s_y, s_yy
+
+
+@numba.njit(cache=True, nogil=True)
+def _window_moments(top, left, s0, s_x, s_xx, s_y, s_yy, row0, row1, col0, col1):
+    """``cv2.moments(window, binaryImage=True)``'s m00, m10, m01, mu20, mu02, reproduced bit for bit.
+
+    The window is rows row0..row1-1, columns col0..col1-1 of the glove image
+    the integrals describe.  OpenCV sums each 32x32 tile of the window (from
+    its top-left corner) in integers, of 0/255 pixels, scales the tile's sums
+    by 1/255 in doubles and adds the tiles up in raster order with moments
+    shifted by the tile's offset (modules/imgproc/src/moments.cpp, ``moments``
+    and ``completeMomentState``).  This does exactly that, with each tile's
+    integer sums from the integral images instead of a pass over its pixels
+    (tiles without glove pixels add exact zeros, so they are skipped).
+    """
+    s = 1.0 / 255
+    m00 = m10 = m01 = m20 = m02 = 0.0
+    for ty in range(row0, row1, _MOMENTS_TILE):
+        ty1 = min(ty + _MOMENTS_TILE, row1)
+        for tx in range(col0, col1, _MOMENTS_TILE):
+            tx1 = min(tx + _MOMENTS_TILE, col1)
+            n = _rect_sum(s0, top, left, ty, ty1, tx, tx1)
+            if n == 0:
+                continue
+            sx = _rect_sum(s_x, top, left, ty, ty1, tx, tx1)
+            sxx = _rect_sum(s_xx, top, left, ty, ty1, tx, tx1)
+            sy = _rect_sum(s_y, top, left, ty, ty1, tx, tx1)
+            syy = _rect_sum(s_yy, top, left, ty, ty1, tx, tx1)
+            # The tile's own moments (coordinates from its corner), as OpenCV's tile function returns them.
+            mom0 = np.float64(255 * n) * s
+            mom1 = np.float64(255 * (sx - tx * n)) * s
+            mom2 = np.float64(255 * (sy - ty * n)) * s
+            mom3 = np.float64(255 * (sxx - 2 * tx * sx + tx * tx * n)) * s
+            mom5 = np.float64(255 * (syy - 2 * ty * sy + ty * ty * n)) * s
+            x = np.float64(tx - col0)
+            y = np.float64(ty - row0)
+            xm = x * mom0
+            ym = y * mom0
+            m00 += mom0
+            m10 += mom1 + xm
+            m01 += mom2 + ym
+            m20 += mom3 + x * (mom1 * 2 + xm)
+            m02 += mom5 + y * (mom2 * 2 + ym)
+    cx = cy = 0.0
+    if abs(m00) > 2.220446049250313e-16:  # DBL_EPSILON
+        inv_m00 = 1.0 / m00
+        cx = m10 * inv_m00
+        cy = m01 * inv_m00
+    return m00, m10, m01, m20 - m10 * cx, m02 - m01 * cy
+
+
+@numba.njit(cache=True, nogil=True)
+def mean_shift(labels, mask, use_mask, scale, cx, cy, half, min_pixels, bandwidth_factor, max_iter, tol,
+               max_half, use_max_half, min_half):
+    """The loop of ``normalize.mean_shift_crop``, on the glove pixels ``_glove_integrals`` selects.
+
+    labels: (H, W) uint8; mask: (ceil(H/scale), ceil(W/scale)) uint8, used
+    when ``use_mask``; cx, cy, half: the start window (continuous pixels);
+    the other arguments as ``mean_shift_crop``'s (``use_max_half`` says
+    whether ``max_half`` applies).  Returns (found, cx, cy, half).
+
+    The iteration is the old one line by line (window bounds, the tests that
+    give "no hand", the new centre ``m10 / m00 + col0 + 0.5``, the half side
+    ``bandwidth_factor * sqrt(max(mu20, mu02) / m00)``, convergence), with
+    ``cv2.moments`` replaced by ``_window_moments``, which gives its values.
+    """
+    height, width = labels.shape
+    top, left, s0, s_x, s_xx, s_y, s_yy = _glove_integrals(labels, mask, use_mask, scale)
+    total = s0[-1, -1]
+    need = max(1, min_pixels)
+    if total < need:
+        return False, cx, cy, half
+    for _ in range(max_iter):
+        col0 = max(0, int(math.ceil(cx - half - 0.5)))
+        col1 = min(width, int(math.floor(cx + half - 0.5)) + 1)
+        row0 = max(0, int(math.ceil(cy - half - 0.5)))
+        row1 = min(height, int(math.floor(cy + half - 0.5)) + 1)
+        if col1 <= col0 or row1 <= row0:
+            return False, cx, cy, half
+        count, m10, m01, mu20, mu02 = _window_moments(top, left, s0, s_x, s_xx, s_y, s_yy, row0, row1, col0, col1)
+        if count < need:
+            return False, cx, cy, half
+        new_cx = m10 / count + col0 + 0.5
+        new_cy = m01 / count + row0 + 0.5
+        spread = np.sqrt((mu02 if mu02 > mu20 else mu20) / count)
+        new_half = bandwidth_factor * spread
+        if use_max_half and max_half < new_half:
+            new_half = max_half
+        if not new_half >= min_half:
+            return False, cx, cy, half
+        moved = max(abs(new_cx - cx), abs(new_cy - cy), abs(new_half - half))
+        cx, cy, half = new_cx, new_cy, new_half
+        if moved < tol:
+            break
+    return True, cx, cy, half
+
+
+# ---------------------------------------------------------------------------
+# Clutter rejection (robust crop)
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def many_coloured(small: np.ndarray, window: int, min_colors: int, out: np.ndarray) -> None:
+    """Mark glove pixels with at least ``min_colors`` glove colours within a ``window`` square around them.
+
+    small: (h, w) uint8 labels; window: odd side, pixels; out: (h, w) uint8, written 0/1.
+    Equal to the old per-colour ``cv2.boxFilter(small == c, (window, window),
+    normalize=False) > 0`` count: a colour is "near" when any pixel of it lies
+    in the window clipped to the image (OpenCV's reflected border only
+    repeats pixels that are in the clipped window already).  Evaluated only at
+    glove pixels, the only ones the result keeps.
+    """
+    h, w = small.shape
+    r = window // 2
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = 0
+            if small[y, x] == 0:
+                continue
+            bits = 0
+            for yy in range(max(0, y - r), min(h, y + r + 1)):
+                for xx in range(max(0, x - r), min(w, x + r + 1)):
+                    bits |= 1 << small[yy, xx]
+            bits >>= 1  # background is not a colour
+            n = 0
+            while bits:
+                n += bits & 1
+                bits >>= 1
+            out[y, x] = 1 if n >= min_colors else 0
