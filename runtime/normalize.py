@@ -244,7 +244,8 @@ class ColorTable:
         labels = np.empty(frame_bgr.shape[:2], dtype=np.uint8)
         # One compiled pass (4-5x the old packed whole-array version, which
         # needed a BGRA copy and an np.take over the image; docs/speed-notes.md).
-        _kernels.classify_pixels(frame_bgr, self._flat, self._k, labels)
+        # Contiguous input keeps to the one compiled signature (a view is copied).
+        _kernels.classify_pixels(np.ascontiguousarray(frame_bgr), self._flat, self._k, labels)
         return labels
 
 
@@ -393,7 +394,7 @@ def _mean_shift(
     use_mask = mask_small is not None
     mask = mask_small if use_mask else np.zeros((1, 1), np.uint8)
     found, cx, cy, half = _kernels.mean_shift(
-        labels, mask, use_mask, CLUTTER_SCALE, float(cx), float(cy), float(half), int(min_pixels),
+        np.ascontiguousarray(labels), np.ascontiguousarray(mask), use_mask, CLUTTER_SCALE, float(cx), float(cy), float(half), int(min_pixels),
         float(bandwidth_factor), int(max_iter), float(tol), float(max_half or 0.0), max_half is not None,
         float(MIN_HALF_SIZE))
     return Crop(float(cx), float(cy), float(half), size) if found else None
@@ -643,7 +644,7 @@ def color_blobs(
     # One compiled labelling pass over every colour at once (5x the ten
     # cv2.connectedComponentsWithStats calls it replaced, with their areas,
     # centroids and numbering: see label_components).
-    color, area, sum_col, sum_row, order = _kernels.label_components(region, int(min_pixels))
+    color, area, sum_col, sum_row, order = _kernels.label_components(np.ascontiguousarray(region), int(min_pixels))
     # By colour, then largest first; equal areas in OpenCV's numbering order (the
     # old stable argsort over its labels).
     blobs: list[Blob] = []

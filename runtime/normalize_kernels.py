@@ -453,3 +453,19 @@ def many_coloured(small: np.ndarray, window: int, min_colors: int, out: np.ndarr
                 n += bits & 1
                 bits >>= 1
             out[y, x] = 1 if n >= min_colors else 0
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel here with tiny inputs: call once at start-up.
+
+    ``colorglove.runtime.normalize`` passes C-contiguous arrays and the same
+    scalar types every time, so each kernel has the one signature compiled here.
+    """
+    labels = np.zeros((8, 8), np.uint8)
+    labels[2:6, 2:6] = 1
+    classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
+    tiny_majority(labels, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
+    label_components(labels, 1)
+    mask = np.ones((2, 2), np.uint8)
+    mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
+    many_coloured(labels, 3, 1, np.empty((8, 8), np.uint8))

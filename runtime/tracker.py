@@ -28,6 +28,7 @@ import numpy as np
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime import confidence as conf_model
+from colorglove.runtime import normalize_kernels
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.database import Database, load_dts
@@ -316,6 +317,7 @@ class Tracker:
         self._glove_canonical = glove
         if self._settings.ik:
             warm_up()  # compile (or load from numba's cache) the IK kernels now, not on the first frame
+        normalize_kernels.warm_up()  # the same for prepare's kernels (colorglove.runtime.normalize)
 
     settings = property(lambda self: self._settings, doc="The ``TrackerSettings`` this tracker uses.")
     k = property(lambda self: self._settings.k, doc="Neighbours blended.")
