@@ -28,7 +28,10 @@ that image.  ``Blob.centroid`` and ``Crop.cx, cy`` follow it too.  OpenCV
 and the usual pinhole intrinsics put pixel centres at integers: subtract
 ``PIXEL_CENTRE_OFFSET`` (0.5) to convert a point from here to there.
 
-Only numpy and OpenCV are used (runtime floor).
+numpy, OpenCV and numba (runtime floor).  The per-pixel work runs in compiled
+kernels (``colorglove.runtime.normalize_kernels``) that give the numpy/OpenCV
+versions' results bit for bit; those versions are kept as the reference in
+tests/runtime/reference_normalize.py (tests/runtime/test_normalize_exact.py).
 """
 
 from __future__ import annotations
@@ -202,7 +205,6 @@ class ColorTable:
         self.bins = int(table.shape[0])
         self._flat = self.table.ravel()
         self._k = int(self.bins).bit_length() - 1  # bits per channel kept
-        self._shift = 8 - self._k
 
     def __repr__(self) -> str:
         return f"ColorTable(bins={self.bins})"

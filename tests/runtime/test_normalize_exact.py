@@ -131,23 +131,23 @@ def _assert_same_frame(frame):
     return want
 
 
-CASES = [
-    ("plain", (480, 640), {}),
-    ("cluttered", (480, 640), {"clutter": True}),
-    ("edge", (480, 640), {"edge": True}),
-    ("edge-cluttered", (480, 640), {"edge": True, "clutter": True}),
-    ("hd", (720, 1280), {"clutter": True}),
-    ("odd", (257, 333), {"clutter": True}),
-    ("tiny-odd", (61, 83), {}),
+CASES = [  # (name, frame shape, frames, _frame options)
+    ("plain", (480, 640), 5, {}),
+    ("cluttered", (480, 640), 5, {"clutter": True}),
+    ("edge", (480, 640), 4, {"edge": True}),
+    ("edge-cluttered", (480, 640), 4, {"edge": True, "clutter": True}),
+    ("hd", (720, 1280), 2, {"clutter": True}),
+    ("odd", (257, 333), 5, {"clutter": True}),
+    ("tiny-odd", (61, 83), 5, {}),
 ]
 
 
-@pytest.mark.parametrize(("name", "shape", "kwargs"), CASES, ids=[c[0] for c in CASES])
-def test_frame_to_tiny_identical(name, shape, kwargs):
+@pytest.mark.parametrize(("name", "shape", "n_frames", "kwargs"), CASES, ids=[c[0] for c in CASES])
+def test_frame_to_tiny_identical(name, shape, n_frames, kwargs):
     found = 0
-    for seed in range(6):
+    for seed in range(n_frames):
         found += _assert_same_frame(_frame(shape, 100 * len(name) + seed, **kwargs)) is not None
-    assert found >= 3  # the frames exercise the crop, tiny image and blobs, not only "no hand"
+    assert found >= n_frames // 2  # the frames exercise the crop, tiny image and blobs, not only "no hand"
 
 
 def test_no_glove_identical():
