@@ -57,7 +57,7 @@ def classify(table: ColorTable, frame_bgr: np.ndarray) -> np.ndarray:
     Returns: (H, W) uint8 labels 0..N_COLORS.
     """
     _check_frame(frame_bgr)
-    k, s = table._k, table._shift
+    k, s = table._k, 8 - table._k  # (ColorTable._shift, gone from the package)
     if sys.byteorder != "little":  # pragma: no cover - the packed path assumes little-endian
         q = (frame_bgr >> s).astype(np.int32)
         return table._flat[(q[..., 0] << (2 * k)) | (q[..., 1] << k) | q[..., 2]]
