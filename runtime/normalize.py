@@ -552,6 +552,8 @@ def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.nd
     # no colour mass, so it ends up as background.
     xs = np.clip(x_edges - col0, 0, col1 - col0)
     ys = np.clip(y_edges - row0, 0, row1 - row0)
+    if int(region.max()) > N_COLORS:  # the kernel indexes its counts by label
+        raise NormalizeError(f"labels must be 0..{N_COLORS}, found {int(region.max())}")
     cell_area = (2.0 * crop.half_size / size) ** 2
     # Compiled: the integral images are read only around the cell corners, so
     # the kernel counts pixels into the bands between those rows and columns

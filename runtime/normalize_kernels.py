@@ -65,6 +65,7 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
     xs, ys: (size + 1,) float64 cell edges in region pixels, clipped to 0..C and 0..R.
     cell_area: area of one cell, source pixels squared (``(2 * half_size / size) ** 2``).
     out: (size, size) uint8, written: the label covering most of each cell, ties to the lower label.
+    Every label must be <= N_COLORS (``tiny_image`` checks it).
 
     Why it equals the old version: that one built, per colour present, the
     integral image of a 0/255 mask (``cv2.integral``), interpolated it
@@ -446,7 +447,9 @@ def many_coloured(small: np.ndarray, window: int, min_colors: int, out: np.ndarr
             bits = 0
             for yy in range(max(0, y - r), min(h, y + r + 1)):
                 for xx in range(max(0, x - r), min(w, x + r + 1)):
-                    bits |= 1 << small[yy, xx]
+                    v = small[yy, xx]
+                    if v < _N_LABELS:  # labels above N_COLORS were never counted as colours
+                        bits |= 1 << v
             bits >>= 1  # background is not a colour
             n = 0
             while bits:

@@ -238,3 +238,16 @@ def test_components_match_opencv_numbering_and_centroids():
         np.testing.assert_array_equal(area[by_number], stats[1:n, cv2.CC_STAT_AREA])
         np.testing.assert_array_equal(sum_col[by_number] / area[by_number], centroids[1:n, 0])
         np.testing.assert_array_equal(sum_row[by_number] / area[by_number], centroids[1:n, 1])
+
+
+def test_labels_above_the_colours():
+    """A label above N_COLORS: tiny_image says so (the kernel never reads out of bounds); the crop and
+    the blobs treat it as the old code did (glove for the crop, not a colour of its own, no blob)."""
+    labels = _random_labels(np.random.default_rng(3), (120, 160), 8)
+    labels[40:60, 50:90] = 200
+    with pytest.raises(fast.NormalizeError, match="labels must be 0..10, found 200"):
+        fast.tiny_image(labels, Crop(80.0, 60.0, 50.0))
+    for robust in (False, True):
+        crop = (fast.robust_crop if robust else fast.mean_shift_crop)(labels)
+        assert _crop_key(crop) == _crop_key((ref.robust_crop if robust else ref.mean_shift_crop)(labels))
+    assert _blob_key(fast.color_blobs(labels)) == _blob_key(ref.color_blobs(labels))
