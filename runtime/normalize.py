@@ -449,9 +449,10 @@ def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
             continue
         mask = (small == c).astype(np.uint8)
         n, regions, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        ids = np.nonzero(stats[1:, cv2.CC_STAT_AREA] > max_area)[0] + 1
-        if ids.size:
-            large |= np.isin(regions, ids)
+        too_big = stats[:, cv2.CC_STAT_AREA] > max_area
+        too_big[0] = False  # region 0 is the background of this colour's mask
+        if too_big.any():
+            large |= too_big[regions]  # a table lookup per pixel (np.isin sorts)
     return large
 
 
