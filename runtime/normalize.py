@@ -28,18 +28,21 @@ that image.  ``Blob.centroid`` and ``Crop.cx, cy`` follow it too.  OpenCV
 and the usual pinhole intrinsics put pixel centres at integers: subtract
 ``PIXEL_CENTRE_OFFSET`` (0.5) to convert a point from here to there.
 
-Only numpy and OpenCV are used (runtime floor).
+numpy, OpenCV and numba (runtime floor).  The per-pixel work runs in compiled
+kernels (``colorglove.runtime.normalize_kernels``) that give the numpy/OpenCV
+versions' results bit for bit; those versions are kept as the reference in
+tests/runtime/reference_normalize.py (tests/runtime/test_normalize_exact.py).
 """
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from colorglove.runtime import normalize_kernels as _kernels
 from colorglove.runtime.colorspace import bgr_to_chong
 from colorglove.runtime.errors import InputError
 
@@ -202,7 +205,6 @@ class ColorTable:
         self.bins = int(table.shape[0])
         self._flat = self.table.ravel()
         self._k = int(self.bins).bit_length() - 1  # bits per channel kept
-        self._shift = 8 - self._k
 
     def __repr__(self) -> str:
         return f"ColorTable(bins={self.bins})"
@@ -241,24 +243,12 @@ class ColorTable:
         Returns: (H, W) uint8 labels 0..N_COLORS.
         """
         _check_frame(frame_bgr)
-        k, s = self._k, self._shift
-        if sys.byteorder != "little":  # pragma: no cover - the packed path assumes little-endian
-            q = (frame_bgr >> s).astype(np.int32)
-            return self._flat[(q[..., 0] << (2 * k)) | (q[..., 1] << k) | q[..., 2]]
-        # Pack each pixel into one uint32 (b | g<<8 | r<<16 | a<<24) and pull the
-        # kept bits of each channel into place with shifts and masks: a handful
-        # of whole-array integer ops instead of three gathers (~1.3 ms at 640x480).
-        packed = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2BGRA).view(np.uint32)[..., 0]
-        mask = np.uint32(self.bins - 1)
-        index = packed & np.uint32(mask << s)
-        index <<= np.uint32(3 * k - 8)  # b: bits s..7 -> 2k..3k-1 (3k-8 >= 1 for k >= 3)
-        part = packed >> np.uint32(8 + s - k)  # g: bits 8+s..15 -> k..2k-1
-        part &= np.uint32(mask << k)
-        index |= part
-        packed >>= np.uint32(16 + s)  # r: bits 16+s..23 -> 0..k-1
-        packed &= mask
-        index |= packed
-        return np.take(self._flat, index)
+        labels = np.empty(frame_bgr.shape[:2], dtype=np.uint8)
+        # One compiled pass (4-5x the old packed whole-array version, which
+        # needed a BGRA copy and an np.take over the image; docs/speed-notes.md).
+        # Contiguous input keeps to the one compiled signature (a view is copied).
+        _kernels.classify_pixels(np.ascontiguousarray(frame_bgr), self._flat, self._k, labels)
+        return labels
 
 
 # ---------------------------------------------------------------------------
@@ -365,71 +355,56 @@ def mean_shift_crop(
         or the window degenerates (all pixels on a line or a point).
     """
     _check_labels(labels)
+    return _mean_shift(labels, None, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, max_iter=max_iter,
+                       tol=tol, size=size, start=start, max_half=max_half)
+
+
+def _mean_shift(
+    labels: np.ndarray,
+    mask_small: np.ndarray | None,
+    *,
+    min_pixels: int = MIN_GLOVE_PIXELS,
+    bandwidth_factor: float = BANDWIDTH_FACTOR,
+    max_iter: int = MEAN_SHIFT_MAX_ITER,
+    tol: float = MEAN_SHIFT_TOL,
+    size: int = TINY_SIZE,
+    start: Crop | None = None,
+    max_half: float | None = None,
+) -> Crop | None:
+    """``mean_shift_crop`` of ``labels`` restricted to a 1/CLUTTER_SCALE mask (None: no mask).
+
+    mask_small: (ceil(H / CLUTTER_SCALE), ceil(W / CLUTTER_SCALE)) uint8; a
+    pixel counts when its label is > 0 and its block of the mask is > 0, as
+    the old ``labels * mask`` with the mask replicated to full size would give,
+    without building it.
+    Window statistics are ``cv2.moments``'s, reproduced bit for bit from
+    integral images of the counted pixels (runtime/normalize_kernels.py,
+    ``mean_shift``): one pass over the hand's box instead of a moments pass
+    and a full-size masked frame per iteration.  Pixel (col, row) has centre
+    (col + 0.5, row + 0.5) and is inside when |col + 0.5 - cx| <= h and
+    |row + 0.5 - cy| <= h.
+    """
     if not bandwidth_factor > 0:
         raise NormalizeError(f"bandwidth_factor must be > 0, got {bandwidth_factor}")
     if max_iter < 1:
         raise NormalizeError(f"max_iter must be >= 1, got {max_iter}")
     height, width = labels.shape
-    # Window statistics come from image moments of the window's pixel
-    # rectangle (cv2.moments, binary: any label > 0 counts 1), exact and much
-    # cheaper than gathering glove pixel coordinates (np.nonzero alone costs
-    # ~1.2 ms at 640x480).  Pixel (col, row) has centre (col + 0.5, row + 0.5)
-    # and is inside when |col + 0.5 - cx| <= h and |row + 0.5 - cy| <= h.
-    total = cv2.countNonZero(labels)
-    if total < max(1, min_pixels):
-        return None
     cx, cy = width / 2.0, height / 2.0
     half = max(width, height) / 2.0  # the first window spans the whole image
     if start is not None:
         cx, cy, half = start.cx, start.cy, start.half_size
-    for _ in range(max_iter):
-        col0 = max(0, int(np.ceil(cx - half - PIXEL_CENTRE_OFFSET)))
-        col1 = min(width, int(np.floor(cx + half - PIXEL_CENTRE_OFFSET)) + 1)
-        row0 = max(0, int(np.ceil(cy - half - PIXEL_CENTRE_OFFSET)))
-        row1 = min(height, int(np.floor(cy + half - PIXEL_CENTRE_OFFSET)) + 1)
-        if col1 <= col0 or row1 <= row0:
-            return None
-        moments = cv2.moments(labels[row0:row1, col0:col1], binaryImage=True)
-        count = moments["m00"]
-        if count < max(1, min_pixels):
-            return None
-        new_cx = moments["m10"] / count + col0 + PIXEL_CENTRE_OFFSET
-        new_cy = moments["m01"] / count + row0 + PIXEL_CENTRE_OFFSET
-        spread = float(np.sqrt(max(moments["mu20"], moments["mu02"]) / count))
-        new_half = bandwidth_factor * spread
-        if max_half is not None:
-            new_half = min(new_half, max_half)
-        if not new_half >= MIN_HALF_SIZE:
-            return None
-        moved = max(abs(new_cx - cx), abs(new_cy - cy), abs(new_half - half))
-        cx, cy, half = float(new_cx), float(new_cy), float(new_half)
-        if moved < tol:
-            break
-    return Crop(cx, cy, half, size)
+    use_mask = mask_small is not None
+    mask = mask_small if use_mask else np.zeros((1, 1), np.uint8)
+    found, cx, cy, half = _kernels.mean_shift(
+        np.ascontiguousarray(labels), np.ascontiguousarray(mask), use_mask, CLUTTER_SCALE, float(cx), float(cy), float(half), int(min_pixels),
+        float(bandwidth_factor), int(max_iter), float(tol), float(max_half or 0.0), max_half is not None,
+        float(MIN_HALF_SIZE))
+    return Crop(float(cx), float(cy), float(half), size) if found else None
 
 
 # ---------------------------------------------------------------------------
 # 4. Tiny image
 # ---------------------------------------------------------------------------
-
-
-def _interp_integrals(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of a stack of integral images at a grid of points.
-
-    integrals: (n, R+1, C+1) cumulative sums (``cv2.integral``), source pixels.
-    ys: (p,) float row positions in 0..R; xs: (q,) float columns in 0..C.
-    Returns: (n, p, q) float64.  This gives exact area integrals: the integral
-    of a piecewise-constant image is bilinear inside each pixel.
-    """
-    rows_max, cols_max = integrals.shape[1] - 1, integrals.shape[2] - 1
-    y0 = np.minimum(np.floor(ys).astype(np.intp), max(rows_max - 1, 0))
-    x0 = np.minimum(np.floor(xs).astype(np.intp), max(cols_max - 1, 0))
-    y1 = np.minimum(y0 + 1, rows_max)
-    x1 = np.minimum(x0 + 1, cols_max)
-    fy = (ys - y0)[None, :, None]
-    fx = (xs - x0)[None, None, :]
-    along_y = integrals[:, y0, :] * (1.0 - fy) + integrals[:, y1, :] * fy
-    return along_y[:, :, x0] * (1.0 - fx) + along_y[:, :, x1] * fx
 
 
 #: Clutter rejection (``robust_crop``): a glove pixel counts towards locating the hand
@@ -457,35 +432,46 @@ _BRIDGE = np.ones((3, 3), np.uint8)
 
 def _multicolour_small(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(labels at 1/CLUTTER_SCALE, uint8 mask of its many-coloured glove pixels), both (h, w)."""
-    small = labels[::CLUTTER_SCALE, ::CLUTTER_SCALE]
+    small = np.ascontiguousarray(labels[::CLUTTER_SCALE, ::CLUTTER_SCALE])
     k = max(1, CLUTTER_WINDOW_PX // CLUTTER_SCALE) | 1
-    count = np.zeros(small.shape, np.uint8)
-    present = np.bincount(small.ravel(), minlength=N_LABELS)
-    for c in range(1, N_LABELS):
-        if present[c]:
-            near = cv2.boxFilter((small == c).astype(np.uint8), -1, (k, k), normalize=False)
-            count += (near > 0).astype(np.uint8)
-    return small, ((count >= CLUTTER_MIN_COLORS) & (small > 0)).astype(np.uint8)
-
-
-def _full_size(mask_small: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A 1/CLUTTER_SCALE mask replicated back to ``shape`` (uint8 0/1)."""
-    full = np.repeat(np.repeat(mask_small, CLUTTER_SCALE, axis=0), CLUTTER_SCALE, axis=1)
-    return full[: shape[0], : shape[1]]
+    multi = np.empty(small.shape, np.uint8)
+    # Compiled, and only at glove pixels (was: a box filter per colour over the whole small image).
+    _kernels.many_coloured(small, k, CLUTTER_MIN_COLORS, multi)
+    return small, multi
 
 
 def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
     """(h, w) bool: one-coloured 8-connected regions of ``small`` with more than max_area pixels."""
     large = np.zeros(small.shape, bool)
+    pixels = np.bincount(small.ravel(), minlength=N_LABELS)
     for c in range(1, N_LABELS):
-        mask = (small == c).astype(np.uint8)
-        if cv2.countNonZero(mask) <= max_area:
+        if pixels[c] <= max_area:  # no region of this colour can be larger (usually all of them)
             continue
+        mask = (small == c).astype(np.uint8)
         n, regions, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        ids = np.nonzero(stats[1:, cv2.CC_STAT_AREA] > max_area)[0] + 1
-        if ids.size:
-            large |= np.isin(regions, ids)
+        too_big = stats[:, cv2.CC_STAT_AREA] > max_area
+        too_big[0] = False  # region 0 is the background of this colour's mask
+        if too_big.any():
+            large |= too_big[regions]  # a table lookup per pixel (np.isin sorts)
     return large
+
+
+def _dilate_near(core: np.ndarray, reach: int) -> np.ndarray:
+    """(h, w) bool: within the (2 reach + 1) ellipse of a ``core`` pixel (``cv2.dilate`` of ``core``).
+
+    Dilates only the box of ``core``'s pixels grown by ``reach``: nothing
+    outside it is that close to a core pixel, and inside it every core pixel
+    is present, so the result equals the whole-image dilation.
+    """
+    near = np.zeros(core.shape, bool)
+    rows, cols = np.flatnonzero(core.any(axis=1)), np.flatnonzero(core.any(axis=0))
+    if len(rows) == 0:
+        return near
+    r0, r1 = max(int(rows[0]) - reach, 0), min(int(rows[-1]) + reach + 1, core.shape[0])
+    c0, c1 = max(int(cols[0]) - reach, 0), min(int(cols[-1]) + reach + 1, core.shape[1])
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    near[r0:r1, c0:c1] = cv2.dilate(np.ascontiguousarray(core[r0:r1, c0:c1]), disc) > 0
+    return near
 
 
 def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
@@ -505,7 +491,8 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
        a poster touching the hand, or one beside it, cannot pull the window
        open.
     On a clean image it gives ``mean_shift_crop``'s crop, up to pixels the
-    reach excludes.
+    reach excludes.  Both mean-shifts read the full-resolution labels through
+    the small masks (``_mean_shift``): no full-size mask is built.
     """
     _check_labels(labels)
     small, multi = _multicolour_small(labels)
@@ -517,20 +504,18 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
         return None
     hand = regions == int(np.argmax(votes))
     core = ((multi > 0) & hand).astype(np.uint8)
-    # Dilating by one small pixel before upsampling keeps the full-resolution edge
-    # pixels a replicated 1/4-scale mask would cut off.
-    located = mean_shift_crop(labels * _full_size(cv2.dilate(core, _BRIDGE), labels.shape),
-                              min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size)
+    # Dilating by one small pixel keeps the full-resolution edge pixels a
+    # replicated 1/4-scale mask would cut off.
+    located = _mean_shift(labels, cv2.dilate(core, _BRIDGE), min_pixels=min_pixels,
+                          bandwidth_factor=bandwidth_factor, size=size)
     if located is None:
         return None
     reach = max(1, int(round(CLUTTER_REACH * located.half_size / CLUTTER_SCALE)))
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
-    near = cv2.dilate(core, disc) > 0
+    near = _dilate_near(core, reach)
     patch_limit = CLUTTER_MAX_PATCH * np.count_nonzero(hand & (glove > 0))
     keep = (hand & near & ~_large_one_coloured(small, patch_limit)).astype(np.uint8)
-    keep = _full_size(cv2.dilate(keep, _BRIDGE), labels.shape)
-    return mean_shift_crop(labels * keep, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor, size=size,
-                           start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
+    return _mean_shift(labels, cv2.dilate(keep, _BRIDGE), min_pixels=min_pixels, bandwidth_factor=bandwidth_factor,
+                       size=size, start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
 
 
 def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.ndarray:
@@ -568,20 +553,13 @@ def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.nd
     # no colour mass, so it ends up as background.
     xs = np.clip(x_edges - col0, 0, col1 - col0)
     ys = np.clip(y_edges - row0, 0, row1 - row0)
+    if int(region.max()) > N_COLORS:  # the kernel indexes its counts by label
+        raise NormalizeError(f"labels must be 0..{N_COLORS}, found {int(region.max())}")
     cell_area = (2.0 * crop.half_size / size) ** 2
-    present = np.flatnonzero(np.bincount(region.ravel(), minlength=N_LABELS)[1:]) + 1
-    mass = np.zeros((N_LABELS, size, size), dtype=np.float64)
-    if len(present):
-        integrals = np.empty((len(present), region.shape[0] + 1, region.shape[1] + 1), dtype=np.int32)
-        for i, color in enumerate(present):
-            # CMP_EQ writes 255 for a match; divided out below.
-            integrals[i] = cv2.integral(cv2.compare(region, int(color), cv2.CMP_EQ), sdepth=cv2.CV_32S)
-        corners = _interp_integrals(integrals, ys, xs) / 255.0
-        mass[present] = corners[:, 1:, 1:] - corners[:, :-1, 1:] - corners[:, 1:, :-1] + corners[:, :-1, :-1]
-    mass[BACKGROUND] = cell_area - mass[1:].sum(axis=0)
-    # Guard against round-off flipping exact ties (e.g. half-and-half cells).
-    np.round(mass, 9, out=mass)
-    tiny[:] = np.argmax(mass, axis=0)
+    # Compiled: the integral images are read only around the cell corners, so
+    # the kernel counts pixels into the bands between those rows and columns
+    # (5-9x; the same integers, then the same float steps, see the kernel).
+    _kernels.tiny_majority(region, xs, ys, cell_area, tiny)
     return tiny
 
 
@@ -668,26 +646,23 @@ def color_blobs(
     cols_any = np.flatnonzero(labels.any(axis=0))
     row0, col0 = int(rows_any[0]), int(cols_any[0])
     region = labels[row0 : int(rows_any[-1]) + 1, col0 : int(cols_any[-1]) + 1]
-    present = np.bincount(region.ravel(), minlength=n_colors + 1)
+    # One compiled labelling pass over every colour at once (5x the ten
+    # cv2.connectedComponentsWithStats calls it replaced, with their areas,
+    # centroids and numbering: see label_components).
+    color, area, sum_col, sum_row, order = _kernels.label_components(np.ascontiguousarray(region), int(min_pixels))
+    # By colour, then largest first; equal areas in OpenCV's numbering order (the
+    # old stable argsort over its labels).
     blobs: list[Blob] = []
-    for color in range(1, n_colors + 1):
-        if present[color] < min_pixels:
+    kept = np.zeros(n_colors + 1, np.int64)
+    for k in np.lexsort((order, -area, color)):
+        c = int(color[k])
+        if c > n_colors or kept[c] >= max_per_color:
             continue
-        mask = cv2.compare(region, color, cv2.CMP_EQ)
-        count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        areas = stats[1:count, cv2.CC_STAT_AREA]
-        order = np.argsort(-areas, kind="stable")[:max_per_color]
-        for index in order:
-            if areas[index] < min_pixels:
-                break
-            cx, cy = centroids[index + 1]
-            blobs.append(
-                Blob(
-                    color=color,
-                    centroid=(float(cx) + col0 + PIXEL_CENTRE_OFFSET, float(cy) + row0 + PIXEL_CENTRE_OFFSET),
-                    pixels=int(areas[index]),
-                )
-            )
+        kept[c] += 1
+        # OpenCV's centroid is double(sum) / double(area); then the old offsets, in the old order.
+        cx, cy = float(sum_col[k] / area[k]), float(sum_row[k] / area[k])
+        blobs.append(Blob(color=c, centroid=(cx + col0 + PIXEL_CENTRE_OFFSET, cy + row0 + PIXEL_CENTRE_OFFSET),
+                          pixels=int(area[k])))
     return blobs
 
 

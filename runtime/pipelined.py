@@ -254,8 +254,11 @@ def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | No
     balance: shared float64 [A's ms, B's ms] per frame without the blobs, running means (A writes
     its slot, B its own).
     """
+    from colorglove.runtime import normalize_kernels
+
     camera_source = _is_camera(source)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    normalize_kernels.warm_up()  # this process never builds a Tracker: load the kernels before the first frame
     parent = mp.parent_process()
 
     def parent_gone() -> bool:

@@ -1,0 +1,474 @@
+"""Compiled kernels behind ``colorglove.runtime.normalize`` (issue 18: the exact fast path).
+
+Each kernel does one job of the numpy/OpenCV implementation it replaced and
+gives the *same* result, bit for bit: integer work is done in integers (any
+order gives the same sums), and every floating-point value the output depends
+on is computed with the same operations in the same order as before (the
+docstrings say which).  tests/runtime/test_normalize_exact.py checks each one
+against the old implementation, kept in tests/runtime/reference_normalize.py.
+
+Kernels are compiled by numba on first use and cached beside this file
+(``cache=True``); ``warm_up()`` compiles or loads them all with tiny inputs so
+that cost stays out of the first tracked frame.  Coordinates: (row, col)
+integer pixel indices of the array given, unless a docstring says otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Side of the tiles ``cv2.moments`` sums in integers before adding them up in
+#: doubles (modules/imgproc/src/moments.cpp); emulated by ``mean_shift_window``.
+_MOMENTS_TILE = 32
+#: Labels including background (colorglove.runtime.normalize.N_LABELS; repeated
+#: here so this module imports nothing of ours).
+_N_LABELS = 11
+
+
+# ---------------------------------------------------------------------------
+# Colour table
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray) -> None:
+    """Label every pixel by table lookup: ``out[r, c] = flat[(b >> s) << 2k | (g >> s) << k | r >> s]``.
+
+    frame: (H, W, 3) uint8 BGR; flat: (bins**3,) uint8, the table raveled in
+    ``[b, g, r]`` order; k: bits kept per channel (bins = 2**k), s = 8 - k;
+    out: (H, W) uint8, written.  The same index the old whole-array packing
+    computed, one pixel at a time (no temporaries, no gather over the image).
+    """
+    s = 8 - k
+    height, width = out.shape
+    for row in range(height):
+        for col in range(width):
+            b = np.int64(frame[row, col, 0]) >> s
+            g = np.int64(frame[row, col, 1]) >> s
+            r = np.int64(frame[row, col, 2]) >> s
+            out[row, col] = flat[(b << (2 * k)) | (g << k) | r]
+
+
+# ---------------------------------------------------------------------------
+# Tiny image
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area: float, out: np.ndarray) -> None:
+    """Per-cell majority label by exact covered area (the body of ``normalize.tiny_image``).
+
+    region: (R, C) uint8 labels, the source window the crop touches.
+    xs, ys: (size + 1,) float64 cell edges in region pixels, clipped to 0..C and 0..R.
+    cell_area: area of one cell, source pixels squared (``(2 * half_size / size) ** 2``).
+    out: (size, size) uint8, written: the label covering most of each cell, ties to the lower label.
+    Every label must be <= N_COLORS (``tiny_image`` checks it).
+
+    Why it equals the old version: that one built, per colour present, the
+    integral image of a 0/255 mask (``cv2.integral``), interpolated it
+    bilinearly at the cell corners, divided by 255, took corner differences,
+    set background = cell_area - the colours' sum, rounded to 9 decimals and
+    took the argmax.  The integral image is only ever read at the rows
+    ``y0, y0 + 1`` and columns ``x0, x0 + 1`` around each corner, so this kernel
+    counts each colour's pixels into the bands between those rows and columns
+    (one increment per pixel) and cumulates the bands: the same integers at
+    the same places.  The floating-point steps after it are the old ones, in
+    the old order (``np.round(x, 9)`` is ``rint(x * 1e9) / 1e9``; numpy sums
+    the colour axis one colour after the other).
+    """
+    rows, cols = region.shape
+    n = xs.shape[0]
+    size = n - 1
+    # Integral-image positions read at each corner, as in the old _interp_integrals (tests/runtime/reference_normalize.py).
+    y0 = np.empty(n, np.int64)
+    y1 = np.empty(n, np.int64)
+    x0 = np.empty(n, np.int64)
+    x1 = np.empty(n, np.int64)
+    fy = np.empty(n)
+    fx = np.empty(n)
+    for i in range(n):
+        y0[i] = min(int(math.floor(ys[i])), max(rows - 1, 0))
+        y1[i] = min(y0[i] + 1, rows)
+        fy[i] = ys[i] - y0[i]
+        x0[i] = min(int(math.floor(xs[i])), max(cols - 1, 0))
+        x1[i] = min(x0[i] + 1, cols)
+        fx[i] = xs[i] - x0[i]
+    # Bands: row_band[r] = how many needed integral rows are <= r, so pixel row r
+    # counts towards integral row Y (pixels above Y) iff band(r) < index of Y.
+    need_r = np.zeros(rows + 1, np.bool_)
+    need_c = np.zeros(cols + 1, np.bool_)
+    for i in range(n):
+        need_r[y0[i]] = True
+        need_r[y1[i]] = True
+        need_c[x0[i]] = True
+        need_c[x1[i]] = True
+    row_index = np.empty(rows + 1, np.int64)  # integral row -> its band index
+    row_band = np.empty(rows, np.int64)  # pixel row -> first band it counts in
+    n_rb = 0
+    for r in range(rows + 1):
+        if need_r[r]:
+            row_index[r] = n_rb
+            n_rb += 1
+        if r < rows:
+            row_band[r] = n_rb
+    col_index = np.empty(cols + 1, np.int64)
+    col_band = np.empty(cols, np.int64)
+    n_cb = 0
+    for c in range(cols + 1):
+        if need_c[c]:
+            col_index[c] = n_cb
+            n_cb += 1
+        if c < cols:
+            col_band[c] = n_cb
+    # counts[label, i, j]: pixels of that label counting towards needed row i and column j.
+    counts = np.zeros((_N_LABELS, n_rb + 1, n_cb + 1), np.int64)
+    present = np.zeros(_N_LABELS, np.bool_)
+    for r in range(rows):
+        rb = row_band[r]
+        for c in range(cols):
+            label = region[r, c]
+            present[label] = True
+            counts[label, rb, col_band[c]] += 1
+    for label in range(1, _N_LABELS):
+        if not present[label]:
+            continue
+        for i in range(n_rb + 1):
+            for j in range(1, n_cb + 1):
+                counts[label, i, j] += counts[label, i, j - 1]
+        for i in range(1, n_rb + 1):
+            for j in range(n_cb + 1):
+                counts[label, i, j] += counts[label, i - 1, j]
+    corners = np.zeros((n, n))
+    mass = np.zeros((_N_LABELS, size, size))
+    for label in range(1, _N_LABELS):
+        if not present[label]:
+            continue  # the old version left absent colours at exactly 0
+        for i in range(n):
+            ra, rb = row_index[y0[i]], row_index[y1[i]]
+            wa, wb = 1.0 - fy[i], fy[i]
+            for j in range(n):
+                ca, cb = col_index[x0[j]], col_index[x1[j]]
+                # 255 * count: the old integral was of a 0/255 mask (int32, exact).
+                a0 = np.float64(255 * counts[label, ra, ca]) * wa + np.float64(255 * counts[label, rb, ca]) * wb
+                a1 = np.float64(255 * counts[label, ra, cb]) * wa + np.float64(255 * counts[label, rb, cb]) * wb
+                corners[i, j] = (a0 * (1.0 - fx[j]) + a1 * fx[j]) / 255.0
+        for i in range(size):
+            for j in range(size):
+                mass[label, i, j] = corners[i + 1, j + 1] - corners[i, j + 1] - corners[i + 1, j] + corners[i, j]
+    for i in range(size):
+        for j in range(size):
+            total = 0.0
+            for label in range(1, _N_LABELS):
+                total += mass[label, i, j]
+            mass[0, i, j] = cell_area - total
+            best, best_value = 0, np.rint(mass[0, i, j] * 1e9) / 1e9
+            for label in range(1, _N_LABELS):
+                value = np.rint(mass[label, i, j] * 1e9) / 1e9
+                if value > best_value:
+                    best, best_value = label, value
+            out[i, j] = best
+
+
+# ---------------------------------------------------------------------------
+# Patch blobs
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def _find_root(parent: np.ndarray, p: int) -> int:
+    """Root of pixel ``p``'s set, halving the path on the way (union-find)."""
+    while parent[p] != p:
+        parent[p] = parent[parent[p]]
+        p = parent[p]
+    return p
+
+
+@numba.njit(cache=True, nogil=True)
+def label_components(region: np.ndarray, min_pixels: int):
+    """8-connected components of every glove colour at once, with their statistics.
+
+    region: (R, C) uint8 labels; a component is a maximal 8-connected set of
+        pixels of one non-zero label.
+    min_pixels: components with fewer pixels are not returned.
+    Returns (color, area, sum_col, sum_row, order), each (n,) int64: per
+        component its label, pixel count, sums of the column and row indices
+        (region pixels, integers, exact), and the key OpenCV numbers it by.
+
+    Equal to one ``cv2.connectedComponentsWithStats(region == colour,
+    connectivity=8)`` per colour: the same pixel sets (a union-find over the
+    four earlier neighbours W, NW, N, NE of the same label); OpenCV's centroid
+    is exactly ``double(sum) / double(area)`` of these sums; and its label
+    numbers follow the first 2x2 block of each component in block-raster
+    order (its default algorithm, Spaghetti, labels 2x2 blocks; checked on
+    random masks in tests/runtime/test_normalize_exact.py), which is the order
+    ``order`` encodes, so ties in area break as they did.
+    """
+    rows, cols = region.shape
+    n = rows * cols
+    parent = np.empty(n, np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            p = r * cols + c
+            parent[p] = p
+            label = region[r, c]
+            if label == 0:
+                continue
+            if c > 0 and region[r, c - 1] == label:
+                a, b = _find_root(parent, p), _find_root(parent, p - 1)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+            if r > 0:
+                for dc in (-1, 0, 1):
+                    cc = c + dc
+                    if 0 <= cc < cols and region[r - 1, cc] == label:
+                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
+                        if a != b:
+                            parent[max(a, b)] = min(a, b)
+    index = np.full(n, -1, np.int64)  # root pixel -> component number
+    color = np.empty(n, np.int64)
+    area = np.empty(n, np.int64)
+    sum_col = np.empty(n, np.int64)
+    sum_row = np.empty(n, np.int64)
+    order = np.empty(n, np.int64)
+    block_cols = (cols + 1) // 2
+    count = 0
+    for r in range(rows):
+        for c in range(cols):
+            if region[r, c] == 0:
+                continue
+            root = _find_root(parent, r * cols + c)
+            k = index[root]
+            if k < 0:
+                k = count
+                index[root] = k
+                count += 1
+                color[k] = region[r, c]
+                area[k] = 0
+                sum_col[k] = 0
+                sum_row[k] = 0
+                order[k] = (r // 2) * block_cols + c // 2
+            area[k] += 1
+            sum_col[k] += c
+            sum_row[k] += r
+            key = (r // 2) * block_cols + c // 2
+            if key < order[k]:
+                order[k] = key
+    keep = area[:count] >= min_pixels
+    return color[:count][keep], area[:count][keep], sum_col[:count][keep], sum_row[:count][keep], order[:count][keep]
+
+
+# ---------------------------------------------------------------------------
+# Mean-shift crop
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def _rect_sum(integral: np.ndarray, top: int, left: int, r0: int, r1: int, c0: int, c1: int) -> int:
+    """Sum over rows r0..r1-1, columns c0..c1-1 (image pixels) of the image ``integral`` integrates.
+
+    integral: (h + 1, w + 1) int64 integral image of the rectangle whose
+    top-left pixel is (top, left); outside it the image is zero.
+    """
+    h, w = integral.shape[0] - 1, integral.shape[1] - 1
+    r0, r1 = max(r0 - top, 0), min(r1 - top, h)
+    c0, c1 = max(c0 - left, 0), min(c1 - left, w)
+    if r1 <= r0 or c1 <= c0:
+        return 0
+    return integral[r1, c1] - integral[r0, c1] - integral[r1, c0] + integral[r0, c0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _glove_integrals(labels: np.ndarray, mask: np.ndarray, use_mask: bool, scale: int):
+    """Integral images of the glove pixels' powers of x and y over the box that can hold them.
+
+    A pixel counts when ``labels[row, col] > 0`` and (with ``use_mask``)
+    ``mask[row // scale, col // scale] > 0``: the old ``labels * mask`` with
+    the small mask replicated to full size, never built.  Returns (top, left,
+    s0, s_x, s_xx, s_y, s_yy): the box's top-left pixel and five (h+1, w+1)
+    int64 integral images of 1, col, col**2, row, row**2 (image indices).
+    """
+    height, width = labels.shape
+    top, bottom, left, right = 0, height, 0, width
+    if use_mask:  # the box of the mask's blocks (the old masked image is zero elsewhere)
+        top, bottom, left, right = height, 0, width, 0
+        for i in range(mask.shape[0]):
+            for j in range(mask.shape[1]):
+                if mask[i, j]:
+                    top = min(top, i * scale)
+                    bottom = max(bottom, min((i + 1) * scale, height))
+                    left = min(left, j * scale)
+                    right = max(right, min((j + 1) * scale, width))
+        if bottom <= top:
+            top, bottom, left, right = 0, 0, 0, 0
+    h, w = bottom - top, right - left
+    s0 = np.zeros((h + 1, w + 1), np.int64)
+    s_x = np.zeros((h + 1, w + 1), np.int64)
+    s_xx = np.zeros((h + 1, w + 1), np.int64)
+    s_y = np.zeros((h + 1, w + 1), np.int64)
+    s_yy = np.zeros((h + 1, w + 1), np.int64)
+    for i in range(h):
+        row = top + i
+        a0 = a_x = a_xx = 0
+        for j in range(w):
+            col = left + j
+            if labels[row, col] > 0 and (not use_mask or mask[row // scale, col // scale] > 0):
+                a0 += 1
+                a_x += col
+                a_xx += col * col
+            s0[i + 1, j + 1] = s0[i, j + 1] + a0
+            s_x[i + 1, j + 1] = s_x[i, j + 1] + a_x
+            s_xx[i + 1, j + 1] = s_xx[i, j + 1] + a_xx
+            s_y[i + 1, j + 1] = s_y[i, j + 1] + a0 * row
+            s_yy[i + 1, j + 1] = s_yy[i, j + 1] + a0 * row * row
+    return top, left, s0, s_x, s_xx, s_y, s_yy
+
+
+@numba.njit(cache=True, nogil=True)
+def _window_moments(top, left, s0, s_x, s_xx, s_y, s_yy, row0, row1, col0, col1):
+    """``cv2.moments(window, binaryImage=True)``'s m00, m10, m01, mu20, mu02, reproduced bit for bit.
+
+    The window is rows row0..row1-1, columns col0..col1-1 of the glove image
+    the integrals describe.  OpenCV sums each 32x32 tile of the window (from
+    its top-left corner) in integers, of 0/255 pixels, scales the tile's sums
+    by 1/255 in doubles and adds the tiles up in raster order with moments
+    shifted by the tile's offset (modules/imgproc/src/moments.cpp, ``moments``
+    and ``completeMomentState``).  This does exactly that, with each tile's
+    integer sums from the integral images instead of a pass over its pixels
+    (tiles without glove pixels add exact zeros, so they are skipped).
+    """
+    s = 1.0 / 255
+    m00 = m10 = m01 = m20 = m02 = 0.0
+    for ty in range(row0, row1, _MOMENTS_TILE):
+        ty1 = min(ty + _MOMENTS_TILE, row1)
+        for tx in range(col0, col1, _MOMENTS_TILE):
+            tx1 = min(tx + _MOMENTS_TILE, col1)
+            n = _rect_sum(s0, top, left, ty, ty1, tx, tx1)
+            if n == 0:
+                continue
+            sx = _rect_sum(s_x, top, left, ty, ty1, tx, tx1)
+            sxx = _rect_sum(s_xx, top, left, ty, ty1, tx, tx1)
+            sy = _rect_sum(s_y, top, left, ty, ty1, tx, tx1)
+            syy = _rect_sum(s_yy, top, left, ty, ty1, tx, tx1)
+            # The tile's own moments (coordinates from its corner), as OpenCV's tile function returns them.
+            mom0 = np.float64(255 * n) * s
+            mom1 = np.float64(255 * (sx - tx * n)) * s
+            mom2 = np.float64(255 * (sy - ty * n)) * s
+            mom3 = np.float64(255 * (sxx - 2 * tx * sx + tx * tx * n)) * s
+            mom5 = np.float64(255 * (syy - 2 * ty * sy + ty * ty * n)) * s
+            x = np.float64(tx - col0)
+            y = np.float64(ty - row0)
+            xm = x * mom0
+            ym = y * mom0
+            m00 += mom0
+            m10 += mom1 + xm
+            m01 += mom2 + ym
+            m20 += mom3 + x * (mom1 * 2 + xm)
+            m02 += mom5 + y * (mom2 * 2 + ym)
+    cx = cy = 0.0
+    if abs(m00) > 2.220446049250313e-16:  # DBL_EPSILON
+        inv_m00 = 1.0 / m00
+        cx = m10 * inv_m00
+        cy = m01 * inv_m00
+    return m00, m10, m01, m20 - m10 * cx, m02 - m01 * cy
+
+
+@numba.njit(cache=True, nogil=True)
+def mean_shift(labels, mask, use_mask, scale, cx, cy, half, min_pixels, bandwidth_factor, max_iter, tol,
+               max_half, use_max_half, min_half):
+    """The loop of ``normalize.mean_shift_crop``, on the glove pixels ``_glove_integrals`` selects.
+
+    labels: (H, W) uint8; mask: (ceil(H/scale), ceil(W/scale)) uint8, used
+    when ``use_mask``; cx, cy, half: the start window (continuous pixels);
+    the other arguments as ``mean_shift_crop``'s (``use_max_half`` says
+    whether ``max_half`` applies).  Returns (found, cx, cy, half).
+
+    The iteration is the old one line by line (window bounds, the tests that
+    give "no hand", the new centre ``m10 / m00 + col0 + 0.5``, the half side
+    ``bandwidth_factor * sqrt(max(mu20, mu02) / m00)``, convergence), with
+    ``cv2.moments`` replaced by ``_window_moments``, which gives its values.
+    """
+    height, width = labels.shape
+    top, left, s0, s_x, s_xx, s_y, s_yy = _glove_integrals(labels, mask, use_mask, scale)
+    total = s0[-1, -1]
+    need = max(1, min_pixels)
+    if total < need:
+        return False, cx, cy, half
+    for _ in range(max_iter):
+        col0 = max(0, int(math.ceil(cx - half - 0.5)))
+        col1 = min(width, int(math.floor(cx + half - 0.5)) + 1)
+        row0 = max(0, int(math.ceil(cy - half - 0.5)))
+        row1 = min(height, int(math.floor(cy + half - 0.5)) + 1)
+        if col1 <= col0 or row1 <= row0:
+            return False, cx, cy, half
+        count, m10, m01, mu20, mu02 = _window_moments(top, left, s0, s_x, s_xx, s_y, s_yy, row0, row1, col0, col1)
+        if count < need:
+            return False, cx, cy, half
+        new_cx = m10 / count + col0 + 0.5
+        new_cy = m01 / count + row0 + 0.5
+        spread = np.sqrt((mu02 if mu02 > mu20 else mu20) / count)
+        new_half = bandwidth_factor * spread
+        if use_max_half and max_half < new_half:
+            new_half = max_half
+        if not new_half >= min_half:
+            return False, cx, cy, half
+        moved = max(abs(new_cx - cx), abs(new_cy - cy), abs(new_half - half))
+        cx, cy, half = new_cx, new_cy, new_half
+        if moved < tol:
+            break
+    return True, cx, cy, half
+
+
+# ---------------------------------------------------------------------------
+# Clutter rejection (robust crop)
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def many_coloured(small: np.ndarray, window: int, min_colors: int, out: np.ndarray) -> None:
+    """Mark glove pixels with at least ``min_colors`` glove colours within a ``window`` square around them.
+
+    small: (h, w) uint8 labels; window: odd side, pixels; out: (h, w) uint8, written 0/1.
+    Equal to the old per-colour ``cv2.boxFilter(small == c, (window, window),
+    normalize=False) > 0`` count: a colour is "near" when any pixel of it lies
+    in the window clipped to the image (OpenCV's reflected border only
+    repeats pixels that are in the clipped window already).  Evaluated only at
+    glove pixels, the only ones the result keeps.
+    """
+    h, w = small.shape
+    r = window // 2
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = 0
+            if small[y, x] == 0:
+                continue
+            bits = 0
+            for yy in range(max(0, y - r), min(h, y + r + 1)):
+                for xx in range(max(0, x - r), min(w, x + r + 1)):
+                    v = small[yy, xx]
+                    if v < _N_LABELS:  # labels above N_COLORS were never counted as colours
+                        bits |= 1 << v
+            bits >>= 1  # background is not a colour
+            n = 0
+            while bits:
+                n += bits & 1
+                bits >>= 1
+            out[y, x] = 1 if n >= min_colors else 0
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel here with tiny inputs: call once at start-up.
+
+    ``colorglove.runtime.normalize`` passes C-contiguous arrays and the same
+    scalar types every time, so each kernel has the one signature compiled here.
+    """
+    labels = np.zeros((8, 8), np.uint8)
+    labels[2:6, 2:6] = 1
+    classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
+    tiny_majority(labels, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
+    label_components(labels, 1)
+    mask = np.ones((2, 2), np.uint8)
+    mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
+    many_coloured(labels, 3, 1, np.empty((8, 8), np.uint8))
