@@ -396,7 +396,7 @@ def track_cmd(
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
-    Reads glove.h5, database.h5, features.h5, codes.h5, colors_user.h5 (your calibration) or else
+    Reads glove.h5, database.h5, rerank.h5, codes.h5, colors_user.h5 (your calibration) or else
     colors.h5 (the build's), and camera.h5, priors.h5 and tracker.h5 (the [search] / [track] settings
     the build was given) if present.  Frames of any size are tracked as they are; a size camera.h5 was
     not calibrated for uses the default webcam at that size."""
@@ -522,6 +522,19 @@ def letter_model_cmd(
     from colorglove.apps.fingerspell.real_signers import write_letter_model
 
     typer.echo(write_letter_model(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
+@command("rerank-store")
+def rerank_store_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """The tracker's re-rank store: every database entry's glove pixels as row runs (seconds at 100k).
+
+    Reads database.h5; writes rerank.h5 (what `track` re-ranks against instead of features.h5)."""
+    from colorglove.pipeline.stages import rerank
+
+    typer.echo(rerank.run(_cfg(config, set_), artifacts, overwrite=overwrite))
 
 
 def main() -> None:

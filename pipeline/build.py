@@ -41,6 +41,7 @@ def build_database(
         features,
         learn_priors,
         render,
+        rerank,
         sample_poses,
         synth,
         tracker_setup,
@@ -67,6 +68,8 @@ def build_database(
         render.run(cfg, folder, overwrite=overwrite)
     with stages.measured("features", stats):
         features.run(cfg, folder, overwrite=overwrite)
+    with stages.measured("rerank-store", stats):
+        rerank.run(cfg, folder, overwrite=overwrite)  # what the tracker re-ranks against (not features.h5)
     with stages.measured("train-codes", stats):
         train_codes.run(cfg, folder, overwrite=overwrite)
     with stages.measured("tracker-setup", stats):

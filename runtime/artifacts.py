@@ -64,6 +64,7 @@ SCHEMAS: dict[str, Schema] = {
         Schema("colorglove.database_poses", 1, "database_poses.h5", "colorglove sample-poses"),
         Schema("colorglove.database", 1, "database.h5", "colorglove render"),
         Schema("colorglove.features", 1, "features.h5", "colorglove features"),
+        Schema("colorglove.rerank", 1, "rerank.h5", "colorglove rerank-store"),
         Schema("colorglove.codes", 1, "codes.h5", "colorglove train-codes"),
         Schema("colorglove.colors", 1, "colors.h5", "colorglove calibrate-colors"),
         Schema("colorglove.camera", 1, "camera.h5", "colorglove calibrate-camera"),

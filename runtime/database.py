@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 @dataclass(frozen=True)
 class Database:
-    """tiny: (N, 40, 40) uint8.  poses: (N, 26) in the render camera's frame.
+    """tiny: (N, 40, 40) uint8 (an array, or the tracker's lazy ``rerank.TinyImages``).  poses: (N, 26) in the render camera's frame.
     crop: (N, 4) Crop arrays in render pixels.  patch_centroid: (N, P, 2) tiny coords (nan: hidden).
     patch_visible: (N, P) bool.  patch_vertex: (N, P) int32 (-1: hidden).
     render_focal_px, render_centre_px: the render camera (OpenCV convention).
@@ -39,13 +40,21 @@ class Database:
     palm_centre: np.ndarray
 
     @classmethod
-    def load(cls, path: Path | str) -> Database:
+    def load(cls, path: Path | str, *, tiny: Any = None) -> Database:
+        """Read database.h5.  tiny: the entries' tiny images if the caller holds them already
+        (the tracker passes its re-rank store's ``TinyImages``, which paints them on demand,
+        so that 1.6 KB per entry, 160 MB at 100,000, is not read into memory); None reads them."""
         with art.open_artifact(path, "colorglove.database") as a:
             fx, fy, cx, cy = (float(v) for v in a["render_camera"])
             poses = a["poses"]
             crop = a["crop"]
+            if tiny is None:
+                tiny = a["tiny"]
+            elif len(tiny) != len(poses):
+                raise art.ArtifactError(path, f"has {len(poses)} entries, the tiny images given {len(tiny)}",
+                                        art.SCHEMAS["colorglove.database"].command)
             return cls(
-                tiny=a["tiny"],
+                tiny=tiny,
                 poses=poses,
                 crop=crop,
                 patch_centroid=a["patch/centroid"],

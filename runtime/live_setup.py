@@ -36,10 +36,12 @@ class NoDatabaseError(ColorgloveError):
 
 
 def has_database(folder: Path | str) -> bool:
-    """True when the folder holds the files a tracker loads (glove, database, features, codes, colours)."""
+    """True when the folder holds a built database (glove, database, codes, colours).  rerank.h5 is
+    not asked for: a folder built before it existed is still found, and the tracker then says
+    which command writes it."""
     folder = Path(folder)
     return all(art.default_path(folder, s).is_file() for s in (
-        "colorglove.glove", "colorglove.database", "colorglove.features", "colorglove.codes", "colorglove.colors"))
+        "colorglove.glove", "colorglove.database", "colorglove.codes", "colorglove.colors"))
 
 
 def find_artifacts(folder: Path | str | None) -> Path:

@@ -7,14 +7,21 @@ binary vectors: bit ``n`` is bit ``n % 8`` (least significant first) of byte
 ``n // 8``, so ``(N, B // 8)`` uint8 rows go straight into
 ``faiss.IndexBinaryFlat``.
 
-Search: Hamming top-``shortlist`` with faiss (exact, one thread), then an
-exact re-rank of the shortlist with the tiny-image distance against the
-stored distance transforms (compiled kernel), k best returned.
+Search: Hamming top-``shortlist``, then an exact re-rank of the shortlist with the tiny-image
+distance, k best returned.  Two implementations with identical results:
+
+* ``FastSearcher`` (the tracker's): a compiled popcount scan with a histogram select
+  (``colorglove.runtime.hamming``) and the re-rank from every entry's glove-pixel runs
+  (``colorglove.runtime.rerank``, ``rerank.h5``, some 30 MB at 100,000 entries).
+* ``Searcher`` (the reference, and the builder's): faiss ``IndexBinaryFlat`` (exact, one thread)
+  and the re-rank against the stored distance transforms (``features.h5``, 1.6 GB at 100,000).
+
+Both shortlist the ``shortlist`` smallest by (Hamming distance, index) and sort the re-ranked
+candidates by (distance, index), so the same set is re-ranked and the same neighbours come out.
 """
 
 from __future__ import annotations
 
-import faiss
 import numpy as np
 
 from colorglove.runtime.config import SCHEMA
@@ -29,6 +36,8 @@ from colorglove.runtime.distance import (
     squared_distance_transforms,
 )
 from colorglove.runtime.errors import ColorgloveError, InputError
+from colorglove.runtime.hamming import hamming_top, pack_words
+from colorglove.runtime.rerank import RerankStore
 
 DEFAULT_K = SCHEMA["search"]["k"].default  # neighbours blended per frame (docs/method.md section 5)
 DEFAULT_SHORTLIST = SCHEMA["search"]["shortlist"].default  # Hamming neighbours re-ranked exactly (docs/method.md section 6)
@@ -126,7 +135,7 @@ def hamming_distances(code: np.ndarray, codes: np.ndarray) -> np.ndarray:
 
 
 class Searcher:
-    """k nearest tiny images: Hamming shortlist (faiss) + exact re-rank.
+    """k nearest tiny images: Hamming shortlist (faiss) + exact re-rank (the reference path).
 
     codes: ``(N, B // 8)`` uint8 packed codes of the database (``encoder.encode``).
     tiny: ``(N, 40, 40)`` uint8 tiny images of the database.
@@ -158,6 +167,8 @@ class Searcher:
         self.tiny = tiny
         self.dts = dts
         self.encoder = encoder
+        import faiss  # here, not at the top: the tracker's FastSearcher needs none of its memory
+
         # faiss brings its own OpenMP pool; one thread so it does not fight the other stages
         faiss.omp_set_num_threads(1)
         self.index = faiss.IndexBinaryFlat(encoder.n_bits)
@@ -191,9 +202,13 @@ class Searcher:
         k, shortlist = self._check_k(k, shortlist)
         dt, code = self.encode_query(query_tiny)
         cand, _ = self.hamming_shortlist(code, shortlist)
-        d = distances_to(query_tiny, dt, self.tiny, self.dts, cand)
+        d = self._rerank(query_tiny, dt, cand)
         best = np.lexsort((cand, d))[:k]
         return cand[best], d[best]
+
+    def _rerank(self, query_tiny: np.ndarray, query_dt: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """Exact image distances ``(M,)`` float64 from the query to the candidates ``(M,)``."""
+        return distances_to(query_tiny, query_dt, self.tiny, self.dts, cand)
 
     def search_bruteforce(self, query_tiny: np.ndarray, k: int = DEFAULT_K) -> tuple[np.ndarray, np.ndarray]:
         """The k nearest by exact image distance over the whole database (reference; ~0.3 s at 100,000)."""
@@ -211,10 +226,67 @@ class Searcher:
         return min(int(k), len(self)), int(shortlist)
 
 
+class FastSearcher(Searcher):
+    """k nearest tiny images, the tracker's way: compiled Hamming scan + re-rank from pixel runs.
+
+    codes: ``(N, B // 8)`` uint8 packed codes of the database (``encoder.encode``).
+    store: the ``RerankStore`` of the same N entries (``rerank.h5``).  encoder: the
+    ``BitEncoder`` that made ``codes``.
+
+    Same methods and results as ``Searcher`` (shortlists, distances and neighbours identical:
+    tests/runtime/test_fast_search.py), without faiss and without the distance-transform
+    store.  ``tiny`` paints the database's tiny images from the store on demand; there is no
+    ``dts``.  The codes are copied once into 64-bit words (2.4 MB at 100,000 entries).
+    """
+
+    def __init__(self, codes: np.ndarray, store: RerankStore, encoder: BitEncoder):
+        encoder._check_fitted()
+        if not isinstance(store, RerankStore):
+            raise SearchError(f"store: expected a RerankStore, got {type(store).__name__}")
+        n = len(store)
+        if n == 0:
+            raise SearchError("the database is empty")
+        codes = np.asarray(codes)
+        if codes.dtype != np.uint8 or codes.shape != (n, encoder.n_bytes):
+            raise SearchError(
+                f"codes: expected ({n}, {encoder.n_bytes}) uint8 for {n} entries and a {encoder.n_bits}-bit "
+                f"encoder, got {codes.shape} {codes.dtype}"
+            )
+        self.words = pack_words(codes)
+        # the uint8 view of the same memory (``rank_of_true_neighbour`` and the bench read it)
+        self.codes = self.words.view(np.uint8)[:, : encoder.n_bytes]
+        self.store = store
+        self.tiny = store.tiny_images()
+        self.encoder = encoder
+
+    def __len__(self) -> int:
+        return len(self.store)
+
+    def hamming_shortlist(self, code: np.ndarray, shortlist: int) -> tuple[np.ndarray, np.ndarray]:
+        """Top-``shortlist`` database indices by Hamming distance to ``code``: (idx int64, hamming int32),
+        sorted by (distance, index) (the same set as faiss's)."""
+        code = np.asarray(code, np.uint8).reshape(1, -1)
+        if code.shape[1] != self.encoder.n_bytes:
+            raise SearchError(f"code: expected {self.encoder.n_bytes} bytes, got {code.shape[1]}")
+        return hamming_top(self.words, pack_words(code)[0], shortlist)
+
+    def _rerank(self, query_tiny: np.ndarray, query_dt: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        return self.store.distances(query_tiny, query_dt, cand)
+
+    def search_bruteforce(self, query_tiny: np.ndarray, k: int = DEFAULT_K) -> tuple[np.ndarray, np.ndarray]:
+        """The k nearest by exact image distance over the whole database (reference; ~0.15 s at 100,000)."""
+        k, _ = self._check_k(k, k)
+        query_tiny = check_tiny(query_tiny, name="query_tiny", batched=False)
+        d = self.store.distances(query_tiny, squared_distance_transforms(query_tiny))
+        best = np.lexsort((np.arange(d.size), d))[:k]  # ties go to the lower index, as bruteforce_knn
+        return best.astype(np.int64), d[best]
+
+
 __all__ = [
     "DEFAULT_K",
     "DEFAULT_SHORTLIST",
     "BitEncoder",
+    "FastSearcher",
     "NotFittedError",
     "SearchError",
     "Searcher",

@@ -30,7 +30,7 @@ from colorglove.runtime import artifacts as art
 from colorglove.runtime import confidence as conf_model
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import SCHEMA
-from colorglove.runtime.database import Database, load_dts
+from colorglove.runtime.database import Database
 from colorglove.runtime.errors import ConfigError, InputError
 from colorglove.runtime.glove import Glove
 from colorglove.runtime.glove_design import check_glove
@@ -39,8 +39,9 @@ from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import solve_fast, warm_up
 from colorglove.runtime.live_setup import camera_for_size, color_table_file
 from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
+from colorglove.runtime.rerank import RerankStore
 from colorglove.runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
-from colorglove.runtime.search import BitEncoder, Searcher
+from colorglove.runtime.search import BitEncoder, FastSearcher, Searcher
 
 #: Largest distance, tiny pixels, between a query blob and the neighbour's patch it is matched to.
 MATCH_GATE_TINY = 8.0
@@ -291,7 +292,7 @@ class Tracker:
         *,
         glove: Glove,
         database: Database,
-        searcher: Searcher,
+        searcher: Searcher | FastSearcher,
         table: ColorTable,
         camera: Camera,
         priors: Priors,
@@ -354,8 +355,9 @@ class Tracker:
         from colorglove.runtime.verify import warn_missing_optional
 
         glove = Glove.load(art.default_path(folder, "colorglove.glove"))
-        database = Database.load(art.default_path(folder, "colorglove.database"))
-        searcher = load_searcher(folder, database)
+        store = RerankStore.load(art.default_path(folder, "colorglove.rerank"))
+        database = Database.load(art.default_path(folder, "colorglove.database"), tiny=store.tiny_images())
+        searcher = load_searcher(folder, store)
         if colors not in ("auto", "synthetic"):
             raise InputError(f"colors must be 'auto' or 'synthetic', got {colors!r}")
         colors_file, colors_source = color_table_file(folder)
@@ -365,7 +367,8 @@ class Tracker:
             table = ColorTable(a["table"])
         check_glove(folder, {"glove": art.default_path(folder, "colorglove.glove"),
                              "database": art.default_path(folder, "colorglove.database"),
-                             "codes": art.default_path(folder, "colorglove.codes"), "colours": colors_file})
+                             "codes": art.default_path(folder, "colorglove.codes"),
+                             "rerank": art.default_path(folder, "colorglove.rerank"), "colours": colors_file})
         cam_path = art.default_path(folder, "colorglove.camera")
         camera = Camera.load(cam_path) if cam_path.exists() else Camera.default()
         pri_path = art.default_path(folder, "colorglove.tracking_priors")
@@ -541,10 +544,13 @@ def find_blobs(labels: np.ndarray, crop: Crop) -> list[tuple[int, np.ndarray]]:
     return [(b.color, np.array(b.centroid) + np.array([x0, y0])) for b in blobs]
 
 
-def load_searcher(folder: Path, database: Database) -> Searcher:
-    """The Hamming index and re-rank store from codes.h5 and features.h5 (memory-mapped when possible)."""
-    with art.open_artifact(art.default_path(folder, "colorglove.codes"), "colorglove.codes") as a:
+def load_searcher(folder: Path, store: RerankStore) -> FastSearcher:
+    """The search from codes.h5 and the re-rank store (rerank.h5; features.h5 is not read)."""
+    path = art.default_path(folder, "colorglove.codes")
+    with art.open_artifact(path, "colorglove.codes") as a:
         encoder = BitEncoder.from_arrays(a["encoder/feature_index"], a["encoder/thresholds"])
         codes = a["codes"]
-    dts = load_dts(art.default_path(folder, "colorglove.features"))
-    return Searcher(codes, database.tiny, dts, encoder)
+    if len(codes) != len(store):
+        raise art.ArtifactError(path, f"has {len(codes)} codes for the {len(store)} entries of rerank.h5",
+                                art.SCHEMAS["colorglove.codes"].command)
+    return FastSearcher(codes, store, encoder)

@@ -120,6 +120,7 @@ SPECS: dict[str, dict[str, tuple[str, tuple[int | str, ...], str | None]]] = {
         "render_camera": ("f", (4,), "finite"),
     },
     "colorglove.features": {"dts": ("u", ("N", 10, "S", "S"), None)},
+    "colorglove.rerank": {"offsets": ("i", ("M",), None), "runs": ("u", ("R", 3), None)},
     "colorglove.codes": {
         "codes": ("u", ("N", "B"), None),
         "encoder/feature_index": ("iu", ("K",), None),

@@ -1,0 +1,360 @@
+"""The re-rank's store: every database entry's glove pixels as row runs (``rerank.h5``).
+
+The exact re-rank (``colorglove.runtime.distance``, docs/method.md section 4) needs, for a
+candidate ``b`` of the Hamming shortlist, two sums over glove pixels:
+
+* ``b -> query``: the query's exact squared DT at every glove pixel of ``b``.  Only ``b``'s
+  pixels and labels are needed.
+* ``query -> b``: ``b``'s stored DT at every glove pixel of the query.  The stored value is
+  ``quantize_dt`` of the exact squared distance from the pixel to the nearest pixel of the
+  same colour in ``b`` (clipped at ``MISSING_SQ``; a missing colour costs ``MISSING_SQ``).
+  That nearest pixel can be found from ``b``'s pixels directly, and the stored code is a
+  function of the integer squared distance alone (``_STORED_SQ``), so no DT is needed.
+
+So the store holds, per entry and colour, the horizontal runs of glove pixels (row ``y``,
+columns ``x0..x1`` inclusive, tiny-image pixels): a pixel's squared distance to a run is
+``(y - ry)^2 + max(0, rx0 - x, x - rx1)^2``, and the ``b -> query`` sum over a run is a
+difference of the query DT's row prefix sums.  About 3 bytes per run, some 30 MB at 100,000
+entries, against the 1.6 GB of ``features.h5`` that the runtime no longer reads.
+
+Exactness: every term of both sums is the same float32 value the DT-store kernel
+(``distance._distance_kernel``) adds, and the sums are exact in float64 whatever their
+order (terms are multiples of 2^-29 below 1600, at most 1600 of them: under 2^51), so
+every distance is bit-identical to ``distances_to`` against ``quantize_dt`` DTs (or, with
+``stored="exact"``, against uint16 squared DTs).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from colorglove.runtime import artifacts as art
+from colorglove.runtime.distance import (
+    DEQUANT_LUT,
+    MISSING_SQ,
+    N_COLORS,
+    TINY_SIZE,
+    TinyImageError,
+    check_dt,
+    check_tiny,
+    quantize_dt,
+)
+
+#: integer squared distance d2 (0..MISSING_SQ) -> the squared distance the ``features`` stage's
+#: uint8 code of it stands for (float32, pixels^2): ``DEQUANT_LUT[quantize_dt(d2)]``.
+_STORED_SQ = DEQUANT_LUT[quantize_dt(np.arange(MISSING_SQ + 1, dtype=np.uint16))]
+_STORED_SQ.setflags(write=False)
+#: the same for uint16 exact squared DTs (the form ``squared_distance_transforms`` returns).
+_EXACT_SQ = np.arange(MISSING_SQ + 1, dtype=np.float32)
+_EXACT_SQ.setflags(write=False)
+STORED_FORMS = {"quantized": _STORED_SQ, "exact": _EXACT_SQ}
+#: the query's pixels of one colour are padded to a multiple of this many (one 256-bit vector of
+#: float32), so that the compiled inner loop has no scalar remainder
+_LANES = 8
+#: row of the padding pixels: (100 - 39)^2 > MISSING_SQ
+_PAD_ROW = 100
+
+
+#: the artifact schema of the store's file
+SCHEMA = "colorglove.rerank"
+
+
+class RerankStoreError(TinyImageError):
+    """Run arrays that are not a valid re-rank store."""
+
+
+# --------------------------------------------------------------------------- building
+
+
+@numba.njit(cache=True)
+def _count_runs(tiny, counts):
+    """counts[i, c - 1] = number of horizontal runs of colour c in tiny[i] ((N, 40, 40) uint8)."""
+    n, s = tiny.shape[0], tiny.shape[1]
+    for i in range(n):
+        for y in range(s):
+            prev = 0
+            for x in range(s):
+                lab = tiny[i, y, x]
+                if lab != 0 and lab != prev:
+                    counts[i, lab - 1] += 1
+                prev = lab
+
+
+@numba.njit(cache=True)
+def _fill_runs(tiny, offsets, runs):
+    """Write every run (y, x0, x1) at its entry's and colour's slot, rows in order."""
+    n, s = tiny.shape[0], tiny.shape[1]
+    cursor = np.empty(N_COLORS, np.int64)
+    for i in range(n):
+        for c in range(N_COLORS):
+            cursor[c] = offsets[i * N_COLORS + c]
+        for y in range(s):
+            x = 0
+            while x < s:
+                lab = tiny[i, y, x]
+                if lab == 0:
+                    x += 1
+                    continue
+                x0 = x
+                while x + 1 < s and tiny[i, y, x + 1] == lab:
+                    x += 1
+                k = cursor[lab - 1]
+                runs[k, 0] = y
+                runs[k, 1] = x0
+                runs[k, 2] = x
+                cursor[lab - 1] = k + 1
+                x += 1
+
+
+def runs_from_tiny(tiny: np.ndarray, chunk: int = 8192) -> tuple[np.ndarray, np.ndarray]:
+    """Tiny images ``(N, 40, 40)`` uint8 -> (offsets ``(N * 10 + 1,)`` int64, runs ``(R, 3)`` uint8).
+
+    Entry ``i``'s runs of colour ``c`` are ``runs[offsets[i * 10 + c - 1] : offsets[i * 10 + c]]``,
+    each ``(y, x0, x1)`` in tiny pixels (row, first and last column, inclusive), rows ascending.
+    About 1 s per 100,000 entries (two compiled passes).
+    """
+    tiny = check_tiny(tiny, name="tiny", batched=True)
+    n = tiny.shape[0]
+    counts = np.zeros((n, N_COLORS), np.int64)
+    for start in range(0, n, chunk):
+        _count_runs(tiny[start : start + chunk], counts[start : start + chunk])
+    offsets = np.zeros(n * N_COLORS + 1, np.int64)
+    np.cumsum(counts.ravel(), out=offsets[1:])
+    runs = np.empty((int(offsets[-1]), 3), np.uint8)
+    _fill_runs(tiny, offsets, runs)
+    return offsets, runs
+
+
+# --------------------------------------------------------------------------- the distance
+
+
+@numba.njit(cache=True, fastmath={"nnan", "ninf", "nsz", "reassoc", "contract"})
+def _rerank_kernel(q_y, q_x, q_n, q_real, prefix, table, offsets, runs, cand, out):
+    """d(query, db[cand[m]]) for every m from the runs; see ``RerankStore.distances``.
+
+    q_y, q_x: (10, L) float32 query glove pixels (row, column), colour c's in row c - 1, each
+    row's first q_n[c - 1] used: its real pixels, then far-away pads up to a multiple of
+    ``_LANES``.  q_real: (nq,) int64 flat positions (c - 1) * L + j of the real pixels (the pads
+    are left out of the sum).  prefix: (10, 40, 41) int64 row prefix sums of the query's exact
+    squared DT.  table: (MISSING_SQ + 1,) float32, squared distance -> stored value.  offsets,
+    runs: the store.  out: (M,) float64.
+
+    The fastmath flags license vectorizing the float32 minimum and the float64 sum, and change
+    no result: every value is finite and non-negative; each float32 operand is an integer below
+    2^24, so every float32 operation is exact (fused or not); the float64 sum is exact in any
+    order (module docstring).  Deliberately absent: "arcp" and "afn", which would approximate
+    the division and the square root.
+    """
+    root_missing = np.sqrt(np.float64(MISSING_SQ))
+    nq = q_real.shape[0]
+    width = q_y.shape[1]
+    best = np.empty((N_COLORS, width), np.float32)
+    flat_best = best.reshape(N_COLORS * width)
+    for m in range(cand.shape[0]):
+        base = cand[m] * N_COLORS
+        best[:, :] = MISSING_SQ
+        s_bwd = 0
+        n_bwd = 0
+        for c in range(N_COLORS):
+            n = q_n[c]
+            for r in range(offsets[base + c], offsets[base + c + 1]):
+                ry = runs[r, 0]
+                x0 = runs[r, 1]
+                x1 = runs[r, 2]
+                # candidate -> query: the query's DT summed over the run
+                s_bwd += prefix[c, ry, x1 + 1] - prefix[c, ry, x0]
+                n_bwd += np.int64(x1) - np.int64(x0) + 1
+                # query -> candidate: squared distance of each query pixel of colour c to the run,
+                # kept if nearer (a branch-free loop over the pixels, which the compiler vectorizes)
+                fy = np.float32(ry)
+                f0 = np.float32(x0)
+                f1 = np.float32(x1)
+                for j in range(n):
+                    dy = q_y[c, j] - fy
+                    dx = max(max(f0 - q_x[c, j], q_x[c, j] - f1), np.float32(0.0))
+                    best[c, j] = min(best[c, j], dy * dy + dx * dx)
+        s_fwd = 0.0
+        for j in range(nq):
+            s_fwd += table[np.int64(flat_best[q_real[j]])]
+        if nq > 0:
+            fwd = np.sqrt(s_fwd / nq)
+        else:
+            fwd = root_missing if n_bwd > 0 else 0.0
+        if n_bwd > 0:
+            bwd = np.sqrt(np.float64(s_bwd) / n_bwd)
+        else:
+            bwd = root_missing if nq > 0 else 0.0
+        out[m] = fwd + bwd
+
+
+@numba.njit(cache=True)
+def _paint(offsets, runs, i, out):
+    """Entry i's tiny image from its runs into out ((40, 40) uint8, zeroed by the caller)."""
+    for c in range(N_COLORS):
+        for r in range(offsets[i * N_COLORS + c], offsets[i * N_COLORS + c + 1]):
+            for x in range(runs[r, 1], runs[r, 2] + 1):
+                out[runs[r, 0], x] = c + 1
+
+
+def _query_arrays(query_tiny: np.ndarray, query_dt: np.ndarray):
+    """The query's side of ``_rerank_kernel``: (q_y, q_x, q_n, q_real, prefix)."""
+    flat = query_tiny.ravel()
+    pix = np.flatnonzero(flat)
+    lab = flat[pix].astype(np.int64)
+    counts = np.bincount(lab, minlength=N_COLORS + 1)[1:]
+    q_n = (-(-counts // _LANES) * _LANES).astype(np.int64)
+    width = max(int(q_n.max()), _LANES)
+    # Pads sit _PAD_ROW rows below the image: farther than MISSING_SQ from every run, so they never
+    # lower anything that is summed.
+    q_y = np.full((N_COLORS, width), _PAD_ROW, np.float32)
+    q_x = np.zeros((N_COLORS, width), np.float32)
+    order = np.argsort(lab, kind="stable")
+    pix, lab = pix[order], lab[order]
+    first = np.zeros(N_COLORS + 1, np.int64)
+    np.cumsum(counts, out=first[1:])
+    q_real = (lab - 1) * width + np.arange(pix.size) - first[lab - 1]
+    q_y.ravel()[q_real] = pix // TINY_SIZE
+    q_x.ravel()[q_real] = pix % TINY_SIZE
+    # the query's DT is exact (integers <= MISSING_SQ), so integer prefix sums are exact too
+    sq = np.minimum(query_dt.astype(np.int64), MISSING_SQ)
+    prefix = np.zeros((N_COLORS, TINY_SIZE, TINY_SIZE + 1), np.int64)
+    np.cumsum(sq, axis=2, out=prefix[:, :, 1:])
+    return q_y, q_x, q_n, q_real.astype(np.int64), prefix
+
+
+class TinyImages:
+    """The database's tiny images, painted from the store on demand (the runtime keeps no copy).
+
+    ``images[i]`` -> ``(40, 40)`` uint8; ``images[idx]`` for an index array -> ``(M, 40, 40)``;
+    ``len(images)``, ``images.shape`` and ``np.asarray(images)`` (all of them, 1.6 KB each)
+    behave as for the array.
+    """
+
+    dtype = np.dtype(np.uint8)
+
+    def __init__(self, store: RerankStore):
+        self._store = store
+
+    def __len__(self) -> int:
+        return len(self._store)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (len(self), TINY_SIZE, TINY_SIZE)
+
+    @property
+    def ndim(self) -> int:
+        return 3
+
+    def __getitem__(self, key):
+        if isinstance(key, (int, np.integer)):
+            return self._store.tiny(int(key))
+        idx = np.arange(len(self))[key]
+        if np.ndim(idx) == 0:
+            return self._store.tiny(int(idx))
+        return np.stack([self._store.tiny(int(i)) for i in np.ravel(idx)]).reshape(
+            *np.shape(idx), TINY_SIZE, TINY_SIZE)
+
+    def __array__(self, dtype=None, copy=None):
+        out = self[np.arange(len(self))] if len(self) else np.zeros((0, TINY_SIZE, TINY_SIZE), np.uint8)
+        return out if dtype is None else out.astype(dtype)
+
+
+class RerankStore:
+    """Every database entry's glove pixels as row runs, and the exact re-rank against them.
+
+    offsets: ``(N * 10 + 1,)`` int64, non-decreasing from 0 to R.  runs: ``(R, 3)`` uint8
+    ``(y, x0, x1)`` tiny pixels (see ``runs_from_tiny``).  stored: which DT store the
+    distances reproduce: "quantized" (``quantize_dt``, what ``features.h5`` holds and the
+    tracker has always re-ranked against) or "exact" (uint16 squared DTs).
+    """
+
+    def __init__(self, offsets: np.ndarray, runs: np.ndarray, *, stored: str = "quantized"):
+        offsets = np.ascontiguousarray(offsets)
+        runs = np.ascontiguousarray(runs)
+        if stored not in STORED_FORMS:
+            raise RerankStoreError(f"stored must be one of {sorted(STORED_FORMS)}, got {stored!r}")
+        if offsets.ndim != 1 or offsets.size < 1 or (offsets.size - 1) % N_COLORS or \
+                not np.issubdtype(offsets.dtype, np.integer):
+            raise RerankStoreError(f"offsets: expected (N * 10 + 1,) integers, got {offsets.shape} {offsets.dtype}")
+        if runs.ndim != 2 or runs.shape[1] != 3 or runs.dtype != np.uint8:
+            raise RerankStoreError(f"runs: expected (R, 3) uint8, got {runs.shape} {runs.dtype}")
+        offsets = offsets.astype(np.int64, copy=False)
+        if offsets[0] != 0 or offsets[-1] != runs.shape[0] or np.any(np.diff(offsets) < 0):
+            raise RerankStoreError(f"offsets must rise from 0 to the number of runs ({runs.shape[0]})")
+        if runs.size and (runs.max(axis=0) >= TINY_SIZE).any() or np.any(runs[:, 1] > runs[:, 2]):
+            raise RerankStoreError("runs: every (y, x0, x1) must lie in the 40x40 image with x0 <= x1")
+        self.offsets = offsets
+        self.runs = runs
+        self.stored = stored
+        self._table = STORED_FORMS[stored]
+
+    @classmethod
+    def load(cls, path: Path | str) -> RerankStore:
+        """Read ``rerank.h5`` (schema ``colorglove.rerank``; typed errors name the file and
+        ``colorglove rerank-store``, which rebuilds it, when it is missing, wrong or stale)."""
+        with art.open_artifact(path, SCHEMA) as a:
+            stored = str(a.attrs.get("stored", "quantized"))
+            try:
+                return cls(a["offsets"], a["runs"], stored=stored)
+            except RerankStoreError as exc:
+                raise art.ArtifactError(path, f"is not a valid re-rank store ({exc})",
+                                        art.SCHEMAS[SCHEMA].command) from None
+
+    def to_datasets(self) -> dict[str, np.ndarray]:
+        """What ``rerank.h5`` holds (``load`` reads it back)."""
+        return {"offsets": self.offsets, "runs": self.runs}
+
+    @classmethod
+    def from_tiny(cls, tiny: np.ndarray, *, stored: str = "quantized") -> RerankStore:
+        """The store of tiny images ``(N, 40, 40)`` uint8."""
+        return cls(*runs_from_tiny(tiny), stored=stored)
+
+    def __len__(self) -> int:
+        return (self.offsets.size - 1) // N_COLORS
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.offsets.nbytes + self.runs.nbytes)
+
+    def tiny(self, i: int) -> np.ndarray:
+        """Entry ``i``'s tiny image, ``(40, 40)`` uint8 (identical to the database's)."""
+        if not 0 <= i < len(self):
+            raise RerankStoreError(f"entry {i} is not in [0, {len(self)})")
+        out = np.zeros((TINY_SIZE, TINY_SIZE), np.uint8)
+        _paint(self.offsets, self.runs, int(i), out)
+        return out
+
+    def tiny_images(self) -> TinyImages:
+        """All tiny images as a lazy array-like (``TinyImages``)."""
+        return TinyImages(self)
+
+    def distances(
+        self, query_tiny: np.ndarray, query_dt: np.ndarray, candidates: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Image distance from one query to database entries (the re-rank), pixels.
+
+        query_tiny: ``(40, 40)`` uint8.  query_dt: its exact squared DT ``(10, 40, 40)``
+        (``squared_distance_transforms``; integers).  candidates: ``(M,)`` indices, all entries
+        if None.  Returns ``(M,)`` float64, bit-identical to ``distances_to`` against the
+        stored DTs of form ``self.stored``.
+        """
+        query_tiny = check_tiny(query_tiny, name="query_tiny", batched=False)
+        query_dt = check_dt(query_dt, name="query_dt", batched=False)
+        if query_dt.dtype == np.uint8 or not np.issubdtype(query_dt.dtype, np.integer):
+            raise RerankStoreError(f"query_dt must be the exact squared DT (integers, e.g. uint16 from "
+                                   f"squared_distance_transforms), got dtype {query_dt.dtype}")
+        n = len(self)
+        cand = np.arange(n, dtype=np.int64) if candidates is None else np.asarray(candidates, np.int64)
+        if cand.size and (cand.min() < 0 or cand.max() >= n):
+            raise RerankStoreError(f"candidate indices must be in [0, {n}), got [{cand.min()}, {cand.max()}]")
+        q_y, q_x, q_n, q_real, prefix = _query_arrays(query_tiny, query_dt)
+        out = np.empty(cand.shape[0], np.float64)
+        _rerank_kernel(q_y, q_x, q_n, q_real, prefix, self._table, self.offsets, self.runs, cand, out)
+        return out
+
+
+__all__ = ["SCHEMA", "STORED_FORMS", "RerankStore", "RerankStoreError", "TinyImages", "runs_from_tiny"]
