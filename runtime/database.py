@@ -40,30 +40,42 @@ class Database:
     palm_centre: np.ndarray
 
     @classmethod
-    def load(cls, path: Path | str, *, tiny: Any = None) -> Database:
-        """Read database.h5.  tiny: the entries' tiny images if the caller holds them already
-        (the tracker passes its re-rank store's ``TinyImages``, which paints them on demand,
-        so that 1.6 KB per entry, 160 MB at 100,000, is not read into memory); None reads them."""
+    def load(cls, path: Path | str, *, tiny: Any = None, mapped: bool = False) -> Database:
+        """Read database.h5.
+
+        tiny: the entries' tiny images if the caller holds them already (the tracker passes its
+        re-rank store's ``TinyImages``, which paints them on demand, so that 1.6 KB per entry,
+        160 MB at 100,000, is not read into memory); None reads them.
+        mapped: memory-map the per-entry arrays (poses, crop, patch data: 50 MB at 100,000)
+        instead of reading them, where the file stores them contiguous and uncompressed (as
+        ``render`` writes them): a frame reads some ten entries, so only the pages of entries
+        actually used become resident.  Copy-on-write (``np.memmap`` mode "c"): writable like
+        the arrays it replaces (scipy refuses read-only buffers), and the file is never written.
+        """
+        path = Path(path)
         with art.open_artifact(path, "colorglove.database") as a:
             fx, fy, cx, cy = (float(v) for v in a["render_camera"])
-            poses = a["poses"]
-            crop = a["crop"]
+
+            def read(key: str) -> np.ndarray:
+                return _mapped(path, a.dataset(key), mode="c") if mapped else a[key]
+
+            poses = read("poses")
             if tiny is None:
-                tiny = a["tiny"]
+                tiny = read("tiny")
             elif len(tiny) != len(poses):
                 raise art.ArtifactError(path, f"has {len(poses)} entries, the tiny images given {len(tiny)}",
                                         art.SCHEMAS["colorglove.database"].command)
             return cls(
                 tiny=tiny,
                 poses=poses,
-                crop=crop,
-                patch_centroid=a["patch/centroid"],
-                patch_visible=a["patch/visible"],
-                patch_vertex=a["patch/vertex"],
+                crop=read("crop"),
+                patch_centroid=read("patch/centroid"),
+                patch_visible=read("patch/visible"),
+                patch_vertex=read("patch/vertex"),
                 render_focal_px=fx,
                 render_centre_px=cx,
                 distance_mm=float(a.config["render"]["distance_mm"]),
-                palm_centre=_palm_centre_of(poses[0], a.config["render"]["distance_mm"]),
+                palm_centre=_palm_centre_of(np.asarray(poses[0]), a.config["render"]["distance_mm"]),
             )
 
     def __len__(self) -> int:
@@ -124,9 +136,14 @@ def load_dts(path: Path | str) -> np.ndarray:
     cache, not 1.6 GB of private memory; read into memory otherwise.
     """
     with art.open_artifact(path, "colorglove.features") as a:
-        ds = a.dataset("dts")
-        offset = ds.id.get_offset()
-        shape, dtype = ds.shape, ds.dtype
-        if offset is None or ds.chunks is not None or ds.compression:
-            return ds[()]
-    return np.memmap(path, mode="r", dtype=dtype, shape=shape, offset=offset)
+        return _mapped(Path(path), a.dataset("dts"))
+
+
+def _mapped(path: Path, ds: Any, mode: str = "r") -> np.ndarray:
+    """An h5py dataset of ``path`` as an ``np.memmap`` (``mode`` "r": read-only, "c":
+    copy-on-write) when it is contiguous and uncompressed (pages are read from the file as they
+    are touched); read into memory otherwise."""
+    offset = ds.id.get_offset()
+    if offset is None or ds.chunks is not None or ds.compression or ds.size == 0:
+        return ds[()]
+    return np.memmap(path, mode=mode, dtype=ds.dtype, shape=ds.shape, offset=offset)

@@ -110,7 +110,7 @@ def _fill_runs(tiny, offsets, runs):
 
 
 def runs_from_tiny(tiny: np.ndarray, chunk: int = 8192) -> tuple[np.ndarray, np.ndarray]:
-    """Tiny images ``(N, 40, 40)`` uint8 -> (offsets ``(N * 10 + 1,)`` int64, runs ``(R, 3)`` uint8).
+    """Tiny images ``(N, 40, 40)`` uint8 -> (offsets ``(N * 10 + 1,)`` int32, runs ``(R, 3)`` uint8).
 
     Entry ``i``'s runs of colour ``c`` are ``runs[offsets[i * 10 + c - 1] : offsets[i * 10 + c]]``,
     each ``(y, x0, x1)`` in tiny pixels (row, first and last column, inclusive), rows ascending.
@@ -121,7 +121,10 @@ def runs_from_tiny(tiny: np.ndarray, chunk: int = 8192) -> tuple[np.ndarray, np.
     counts = np.zeros((n, N_COLORS), np.int64)
     for start in range(0, n, chunk):
         _count_runs(tiny[start : start + chunk], counts[start : start + chunk])
-    offsets = np.zeros(n * N_COLORS + 1, np.int64)
+    total = int(counts.sum())
+    if total >= 2**31:
+        raise RerankStoreError(f"{total} runs do not fit the store's int32 offsets")
+    offsets = np.zeros(n * N_COLORS + 1, np.int32)
     np.cumsum(counts.ravel(), out=offsets[1:])
     runs = np.empty((int(offsets[-1]), 3), np.uint8)
     _fill_runs(tiny, offsets, runs)
@@ -199,30 +202,46 @@ def _paint(offsets, runs, i, out):
                 out[runs[r, 0], x] = c + 1
 
 
-def _query_arrays(query_tiny: np.ndarray, query_dt: np.ndarray):
-    """The query's side of ``_rerank_kernel``: (q_y, q_x, q_n, q_real, prefix)."""
-    flat = query_tiny.ravel()
-    pix = np.flatnonzero(flat)
-    lab = flat[pix].astype(np.int64)
-    counts = np.bincount(lab, minlength=N_COLORS + 1)[1:]
-    q_n = (-(-counts // _LANES) * _LANES).astype(np.int64)
-    width = max(int(q_n.max()), _LANES)
+@numba.njit(cache=True)
+def _query_arrays(query_tiny, query_dt):
+    """The query's side of ``_rerank_kernel``: (q_y, q_x, q_n, q_real, prefix).
+
+    query_tiny: (40, 40) uint8.  query_dt: (10, 40, 40) exact squared DT (integers).
+    """
+    counts = np.zeros(N_COLORS, np.int64)
+    for y in range(TINY_SIZE):
+        for x in range(TINY_SIZE):
+            lab = query_tiny[y, x]
+            if lab != 0:
+                counts[lab - 1] += 1
+    q_n = (counts + (_LANES - 1)) // _LANES * _LANES
+    width = max(q_n.max(), _LANES)
     # Pads sit _PAD_ROW rows below the image: farther than MISSING_SQ from every run, so they never
     # lower anything that is summed.
-    q_y = np.full((N_COLORS, width), _PAD_ROW, np.float32)
+    q_y = np.full((N_COLORS, width), np.float32(_PAD_ROW), np.float32)
     q_x = np.zeros((N_COLORS, width), np.float32)
-    order = np.argsort(lab, kind="stable")
-    pix, lab = pix[order], lab[order]
-    first = np.zeros(N_COLORS + 1, np.int64)
-    np.cumsum(counts, out=first[1:])
-    q_real = (lab - 1) * width + np.arange(pix.size) - first[lab - 1]
-    q_y.ravel()[q_real] = pix // TINY_SIZE
-    q_x.ravel()[q_real] = pix % TINY_SIZE
+    q_real = np.empty(counts.sum(), np.int64)
+    fill = np.zeros(N_COLORS, np.int64)
+    k = 0
+    for y in range(TINY_SIZE):
+        for x in range(TINY_SIZE):
+            lab = query_tiny[y, x]
+            if lab != 0:
+                c = lab - 1
+                q_y[c, fill[c]] = y
+                q_x[c, fill[c]] = x
+                q_real[k] = c * width + fill[c]
+                fill[c] += 1
+                k += 1
     # the query's DT is exact (integers <= MISSING_SQ), so integer prefix sums are exact too
-    sq = np.minimum(query_dt.astype(np.int64), MISSING_SQ)
     prefix = np.zeros((N_COLORS, TINY_SIZE, TINY_SIZE + 1), np.int64)
-    np.cumsum(sq, axis=2, out=prefix[:, :, 1:])
-    return q_y, q_x, q_n, q_real.astype(np.int64), prefix
+    for c in range(N_COLORS):
+        for y in range(TINY_SIZE):
+            acc = 0
+            for x in range(TINY_SIZE):
+                acc += min(np.int64(query_dt[c, y, x]), MISSING_SQ)
+                prefix[c, y, x + 1] = acc
+    return q_y, q_x, q_n, q_real, prefix
 
 
 class TinyImages:
@@ -266,7 +285,7 @@ class TinyImages:
 class RerankStore:
     """Every database entry's glove pixels as row runs, and the exact re-rank against them.
 
-    offsets: ``(N * 10 + 1,)`` int64, non-decreasing from 0 to R.  runs: ``(R, 3)`` uint8
+    offsets: ``(N * 10 + 1,)`` int32 (other integers are converted), non-decreasing from 0 to R.  runs: ``(R, 3)`` uint8
     ``(y, x0, x1)`` tiny pixels (see ``runs_from_tiny``).  stored: which DT store the
     distances reproduce: "quantized" (``quantize_dt``, what ``features.h5`` holds and the
     tracker has always re-ranked against) or "exact" (uint16 squared DTs).
@@ -282,7 +301,9 @@ class RerankStore:
             raise RerankStoreError(f"offsets: expected (N * 10 + 1,) integers, got {offsets.shape} {offsets.dtype}")
         if runs.ndim != 2 or runs.shape[1] != 3 or runs.dtype != np.uint8:
             raise RerankStoreError(f"runs: expected (R, 3) uint8, got {runs.shape} {runs.dtype}")
-        offsets = offsets.astype(np.int64, copy=False)
+        if offsets[-1] >= 2**31:
+            raise RerankStoreError(f"{offsets[-1]} runs do not fit int32 offsets")
+        offsets = offsets.astype(np.int32, copy=False)
         if offsets[0] != 0 or offsets[-1] != runs.shape[0] or np.any(np.diff(offsets) < 0):
             raise RerankStoreError(f"offsets must rise from 0 to the number of runs ({runs.shape[0]})")
         if runs.size and (runs.max(axis=0) >= TINY_SIZE).any() or np.any(runs[:, 1] > runs[:, 2]):

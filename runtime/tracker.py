@@ -356,7 +356,8 @@ class Tracker:
 
         glove = Glove.load(art.default_path(folder, "colorglove.glove"))
         store = RerankStore.load(art.default_path(folder, "colorglove.rerank"))
-        database = Database.load(art.default_path(folder, "colorglove.database"), tiny=store.tiny_images())
+        database = Database.load(art.default_path(folder, "colorglove.database"), tiny=store.tiny_images(),
+                                 mapped=True)
         searcher = load_searcher(folder, store)
         if colors not in ("auto", "synthetic"):
             raise InputError(f"colors must be 'auto' or 'synthetic', got {colors!r}")

@@ -55,8 +55,11 @@ log = logging.getLogger("colorglove")
 
 #: Files at least this large are hashed in a background thread (see the module docstring).
 BACKGROUND_BYTES = 256 << 20
-#: Rows hashed per read: keeps memory flat for the largest datasets.
-_SLICE_BYTES = 64 << 20
+#: Bytes hashed or checked per read: keeps memory flat for the largest datasets.  8 MB, not 64:
+#: checking database.h5 (218 MB at 100k) when the tracker loads held two 64 MB slices at once
+#: (hash and finiteness), which set the tracking process's peak resident memory (328 MB against
+#: 203 MB after loading); hashing throughput is the same in 8 MB reads.
+_SLICE_BYTES = 8 << 20
 
 
 class CorruptArtifactError(ArtifactError):
