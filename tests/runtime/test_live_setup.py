@@ -18,7 +18,7 @@ from colorglove.runtime.live_setup import (
     find_artifacts,
 )
 
-TRACKER_FILES = ("glove.h5", "database.h5", "features.h5", "codes.h5", "colors.h5")
+TRACKER_FILES = ("glove.h5", "database.h5", "codes.h5", "colors.h5")  # what has_database asks for
 
 
 def test_track_without_artifacts_finds_the_small_database_or_says_how_to_build_one(tmp_path, monkeypatch):

@@ -14,7 +14,7 @@ from colorglove.runtime.errors import ConfigError
 from colorglove.runtime.tracker import TrackerSettings
 
 #: What Tracker.from_artifacts loads (copied so that a test can write its own tracker.h5).
-TRACKER_FILES = ("colorglove.glove", "colorglove.database", "colorglove.features", "colorglove.codes",
+TRACKER_FILES = ("colorglove.glove", "colorglove.database", "colorglove.rerank", "colorglove.codes",
                  "colorglove.colors", "colorglove.tracking_priors", "colorglove.camera")
 
 
