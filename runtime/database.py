@@ -49,7 +49,8 @@ class Database:
         mapped: memory-map the per-entry arrays (poses, crop, patch data: 50 MB at 100,000)
         instead of reading them, where the file stores them contiguous and uncompressed (as
         ``render`` writes them): a frame reads some ten entries, so only the pages of entries
-        actually used become resident.  Copy-on-write (``np.memmap`` mode "c"): writable like
+        used become resident (with the kernel's fault-around, whole 64 KB blocks: 38 of these
+        50 MB were resident after 1,000 frames of varied clips at 100k).  Copy-on-write (``np.memmap`` mode "c"): writable like
         the arrays it replaces (scipy refuses read-only buffers), and the file is never written.
         """
         path = Path(path)

@@ -216,3 +216,24 @@ def test_tracker_names_a_missing_or_stale_rerank_store_and_its_command(tiny_arti
     art.write_artifact(folder / "database.h5", "colorglove.database", config=config, datasets=data)
     with pytest.raises(art.StaleArtifactError, match=r"rerank\.h5: was built from database.*`colorglove rerank-store`"):
         Tracker.from_artifacts(folder)
+
+
+def test_mapped_database_equals_the_read_one_and_never_writes_the_file(tiny_artifacts, tmp_path):
+    from colorglove.runtime.database import Database
+    from colorglove.runtime.rerank import RerankStore
+
+    path = tmp_path / "database.h5"
+    shutil.copy2(tiny_artifacts / "database.h5", path)
+    before = path.read_bytes()
+    read = Database.load(path)
+    mapped = Database.load(path, tiny=RerankStore.load(tiny_artifacts / "rerank.h5").tiny_images(), mapped=True)
+    assert isinstance(mapped.poses, np.memmap) and len(mapped) == len(read)
+    for name in ("poses", "crop", "patch_centroid", "patch_visible", "patch_vertex"):
+        np.testing.assert_array_equal(getattr(mapped, name), getattr(read, name))
+    np.testing.assert_array_equal(mapped.palm_centre, read.palm_centre)
+    np.testing.assert_array_equal(mapped.tiny[[0, 3]], read.tiny[[0, 3]])
+    mapped.poses[0, 0] += 1.0  # copy-on-write: this process's copy only
+    del mapped
+    assert path.read_bytes() == before
+    with pytest.raises(art.ArtifactError, match="tiny images given"):
+        Database.load(path, tiny=np.zeros((3, 40, 40), np.uint8))
