@@ -43,13 +43,16 @@ def _hamming_top(words, query, m, dist, out_idx, out_d):
     """
     n, w = words.shape
     n_bits = 64 * w
+    flat = words.reshape(n * w)
+    for i in range(n):  # the scan alone: no store to the histogram in this loop, which keeps it tight
+        s = 0
+        base = i * w
+        for k in range(w):
+            s += _popcount64(flat[base + k] ^ query[k])
+        dist[i] = s
     hist = np.zeros(n_bits + 2, np.int64)
     for i in range(n):
-        s = np.uint64(0)
-        for k in range(w):
-            s += _popcount64(words[i, k] ^ query[k])
-        dist[i] = s
-        hist[s] += 1
+        hist[dist[i]] += 1
     # threshold t: every entry nearer than t is taken, and the first (by index) `left` at t
     taken = 0
     t = 0

@@ -262,6 +262,10 @@ class FastSearcher(Searcher):
     def __len__(self) -> int:
         return len(self.store)
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) every kernel of a search now, not in the first frame."""
+        self.search(self.tiny[0], k=1, shortlist=1)
+
     def hamming_shortlist(self, code: np.ndarray, shortlist: int) -> tuple[np.ndarray, np.ndarray]:
         """Top-``shortlist`` database indices by Hamming distance to ``code``: (idx int64, hamming int32),
         sorted by (distance, index) (the same set as faiss's)."""

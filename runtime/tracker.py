@@ -554,4 +554,6 @@ def load_searcher(folder: Path, store: RerankStore) -> FastSearcher:
     if len(codes) != len(store):
         raise art.ArtifactError(path, f"has {len(codes)} codes for the {len(store)} entries of rerank.h5",
                                 art.SCHEMAS["colorglove.codes"].command)
-    return FastSearcher(codes, store, encoder)
+    searcher = FastSearcher(codes, store, encoder)
+    searcher.warm_up()
+    return searcher
