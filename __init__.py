@@ -3,7 +3,7 @@
 The repository root is this package (``pyproject.toml`` maps it to ``colorglove``), so
 the folders a reader sees are the import namespace's rooms, and arrows point down only:
 
-- ``colorglove.runtime``: what live tracking needs (numpy, OpenCV, h5py, faiss, numba);
+- ``colorglove.runtime``: what live tracking needs (numpy, OpenCV, h5py, numba);
   imports nothing else of ours.
 - ``colorglove.pipeline``: the offline stages that build a database (pyrender,
   scikit-learn, ...) and the benchmark's sections; imports ``runtime``.

@@ -1,1 +1,1 @@
-"""colorglove runtime: everything live tracking needs (numpy, OpenCV, h5py, faiss, numba only)."""
+"""colorglove runtime: everything live tracking needs (numpy, scipy, OpenCV, h5py, numba only; faiss only for the reference search)."""

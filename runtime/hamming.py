@@ -6,7 +6,7 @@ into ``(N, W)`` uint64 words (zero-padded to whole words, which adds nothing to 
 
 Which entries: the ``m`` smallest by (Hamming distance, index), i.e. ties at the last
 distance taken go to the lower index, which is also what faiss's heap keeps (checked against
-faiss in tests/runtime/test_hamming.py).  Returned sorted by (distance, index).  The scan costs
+faiss in tests/runtime/test_fast_search.py).  Returned sorted by (distance, index).  The scan costs
 one XOR and one POPCNT per word per entry (about 0.2 ms for 100,000 192-bit codes); the select
 reads the histogram of the distances, so no sort of the whole database is needed.
 """

@@ -137,6 +137,8 @@ def hamming_distances(code: np.ndarray, codes: np.ndarray) -> np.ndarray:
 class Searcher:
     """k nearest tiny images: Hamming shortlist (faiss) + exact re-rank (the reference path).
 
+    Needs faiss (the ``build`` extra): the tracker uses ``FastSearcher``, which does not.
+
     codes: ``(N, B // 8)`` uint8 packed codes of the database (``encoder.encode``).
     tiny: ``(N, 40, 40)`` uint8 tiny images of the database.
     dts: ``(N, 10, 40, 40)`` stored distance transforms: uint8 ``quantize_dt``
