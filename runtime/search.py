@@ -280,7 +280,7 @@ class FastSearcher(Searcher):
         return self.store.distances(query_tiny, query_dt, cand)
 
     def search_bruteforce(self, query_tiny: np.ndarray, k: int = DEFAULT_K) -> tuple[np.ndarray, np.ndarray]:
-        """The k nearest by exact image distance over the whole database (reference; ~0.15 s at 100,000)."""
+        """The k nearest by exact image distance over the whole database (reference; 0.16 s CPU at 100,000)."""
         k, _ = self._check_k(k, k)
         query_tiny = check_tiny(query_tiny, name="query_tiny", batched=False)
         d = self.store.distances(query_tiny, squared_distance_transforms(query_tiny))
