@@ -26,6 +26,7 @@ BAD_ARGUMENTS: dict[str, list[str]] = {
     "sample-poses": ["sample-poses", "-a", "{empty}"],
     "render": ["render", "-a", "{empty}"],
     "features": ["features", "-a", "{empty}"],
+    "rerank-store": ["rerank-store", "-a", "{empty}"],
     "train-codes": ["train-codes", "-a", "{empty}"],
     "calibrate-colors": ["calibrate-colors", "{missing}", "-a", "{empty}"],  # missing folder
     "calibrate-camera": ["calibrate-camera", "{file}", "-a", "{empty}"],  # wrong file
