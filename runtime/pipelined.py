@@ -20,8 +20,8 @@ halves run concurrently on two cores:
 - stage B, the calling process, runs ``Tracker.estimate`` (search, blend,
   IK) and holds the temporal state; it sees the items in capture order.
 
-Why B in the main process: it holds the database (the large part: 100k tiny
-images and the memory-mapped distance transforms at full size) and the
+Why B in the main process: it holds the database (the large part: the codes,
+the re-rank store of glove-pixel runs and the memory-mapped poses) and the
 previous pose, and its results are what the caller consumes, so nothing big
 crosses the process boundary: A sends the tiny image, the crop and the
 blobs (~2.6 kB a frame) or the labels inside the crop (see ``split``), never
