@@ -369,6 +369,7 @@ def synth_cmd(
     poses: Annotated[Path | None, typer.Option("--poses", help="replay a pose sequence (.npy or fit-keypoints .h5)")] = None,
     background_image: Annotated[Path | None, typer.Option(help="image for --background image")] = None,
     seconds: Annotated[float | None, typer.Option(help="clip length (default: synth.seconds)")] = None,
+    webcam: Annotated[str | None, typer.Option("--webcam", help="test footage through a webcam's colour: warm, cool, dim, matrix, exposure or compressed (docs/webcam.md)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -377,7 +378,7 @@ def synth_cmd(
 
     typer.echo(synth.run(_cfg(config, set_), artifacts, out, motion=motion, background=background,
                          poses_file=poses, background_image=background_image, seconds=seconds,
-                         overwrite=overwrite))
+                         overwrite=overwrite, webcam=webcam))
 
 
 @command("track")

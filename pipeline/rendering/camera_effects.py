@@ -20,12 +20,20 @@ Webcam model, kept simple on purpose: a fixed white balance (no auto white
 balance: the light's colour temperature simply tints the image, see
 ``color_temperature_rgb``), slight defocus, linear motion blur during the
 exposure, signal-dependent Gaussian noise, MJPG/mp4v compression.
+
+``WEBCAM_CONDITIONS`` (``apply_webcam``) go further, for test footage only: a
+white-balance error from a 2,800 K to a 7,500 K cast, another colour matrix and
+gamma, auto-exposure hunting, analog gain noise, 4:2:0 chroma subsampling and
+heavy JPEG compression (docs/webcam.md).  H.264 is not among them: this
+OpenCV's FFmpeg has no H.264 encoder (``cv2.VideoWriter`` with avc1/H264
+fails to open), so per-frame JPEG at low quality stands for compression.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
@@ -451,3 +459,163 @@ def encode_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: flo
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+# ---------------------------------------------------------------------------
+# Webcam colour (test conditions, never training material)
+# ---------------------------------------------------------------------------
+
+#: The camera colour matrix of the ``matrix`` condition (linear RGB -> linear RGB, rows sum to 1
+#: so white stays white): strong over-saturation and a hue twist (red towards magenta, green
+#: towards yellow), as cheap sensors' colour correction does; the default pipeline has none.
+OTHER_COLOR_MATRIX = (
+    (1.45, -0.30, -0.15),
+    (-0.20, 1.35, -0.15),
+    (0.05, -0.40, 1.35),
+)
+#: The rendered frames are sRGB encoded (IEC 61966-2-1); a webcam's own transfer curve differs.
+SRGB_GAMMA_NOMINAL = 2.2
+
+
+@dataclass(frozen=True)
+class WebcamModel:
+    """What one webcam does to colour, applied to a finished sRGB frame (``apply_webcam``).
+
+    white_balance_k: a white-balance error, as the cast a light of K kelvin gives a camera
+        balanced for daylight: the frame (already lit by the scene's own 2,700-6,500 K light) is
+        multiplied by ``color_temperature_rgb(K)`` in linear RGB (6500 K: no change; 2800 K:
+        orange, about (1.4, 0.95, 0.5); 7500 K: slightly blue), as a camera whose auto white
+        balance settled on the wrong white does.
+    color_matrix: (3, 3) linear-RGB matrix applied after white balance (None: identity).
+    gamma: the camera's transfer curve, a pure power ``1 / gamma`` (None: the sRGB curve).
+    exposure_ev: fixed exposure change, stops (EV; -1 halves the light).
+    auto_exposure_ev / auto_exposure_period_s: auto exposure hunting: a sinusoidal exposure
+        change of that amplitude (EV) and period (s), from a random phase.
+    gain_noise: the sensor noise's standard deviation as a multiple of the default
+        (``add_sensor_noise``): an analog gain raised in a dim room amplifies noise.
+    chroma_subsampling: 4:2:0 (Cr and Cb at half resolution in both axes), as USB webcams' YUV modes.
+    jpeg_quality: per-frame JPEG at this quality (1..100), what MJPG webcams send (None: none).
+    """
+
+    name: str
+    white_balance_k: float = REFERENCE_WHITE_K
+    color_matrix: tuple[tuple[float, float, float], ...] | None = None
+    gamma: float | None = None
+    exposure_ev: float = 0.0
+    auto_exposure_ev: float = 0.0
+    auto_exposure_period_s: float = 4.0
+    gain_noise: float = 1.0
+    chroma_subsampling: bool = False
+    jpeg_quality: int | None = None
+    description: str = ""
+
+    def __post_init__(self):
+        if not KELVIN_RANGE[0] <= self.white_balance_k <= KELVIN_RANGE[1]:
+            raise EffectInputError(f"white_balance_k must be in {KELVIN_RANGE} K, got {self.white_balance_k}")
+        if self.color_matrix is not None and np.asarray(self.color_matrix).shape != (3, 3):
+            raise EffectInputError(f"color_matrix must be 3x3, got {np.asarray(self.color_matrix).shape}")
+        if self.gamma is not None and not 1.0 <= self.gamma <= 3.0:
+            raise EffectInputError(f"gamma must be in [1, 3], got {self.gamma}")
+        if self.gain_noise < 1.0:
+            raise EffectInputError(f"gain_noise must be >= 1 (the default noise is already in), got {self.gain_noise}")
+        if self.auto_exposure_period_s <= 0:
+            raise EffectInputError(f"auto_exposure_period_s must be > 0, got {self.auto_exposure_period_s}")
+        if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
+            raise EffectInputError(f"jpeg_quality must be 1..100, got {self.jpeg_quality}")
+
+
+#: Named test conditions (``colorglove synth --webcam NAME``; the bench's webcam section).
+#: Each also carries what every cheap webcam does (4:2:0, MJPG at quality ~85, a little
+#: auto-exposure hunting) unless its point is to do more of it.
+WEBCAM_CONDITIONS: dict[str, WebcamModel] = {
+    m.name: m
+    for m in (
+        WebcamModel("warm", white_balance_k=2800.0, auto_exposure_ev=0.15, chroma_subsampling=True,
+                    jpeg_quality=85, description="white balance off by a 2,800 K cast (orange)"),
+        WebcamModel("cool", white_balance_k=7500.0, auto_exposure_ev=0.15, chroma_subsampling=True,
+                    jpeg_quality=85, description="white balance off by a 7,500 K cast (blue)"),
+        WebcamModel("dim", exposure_ev=-1.3, gain_noise=4.0, auto_exposure_ev=0.2, chroma_subsampling=True,
+                    jpeg_quality=85, description="dim room: 1.3 stops under, 4x gain noise"),
+        WebcamModel("matrix", color_matrix=OTHER_COLOR_MATRIX, gamma=1.8, chroma_subsampling=True,
+                    jpeg_quality=85, description="another colour matrix (over-saturated, hue twist) and gamma 1.8"),
+        WebcamModel("exposure", auto_exposure_ev=0.7, auto_exposure_period_s=3.0, chroma_subsampling=True,
+                    jpeg_quality=85, description="auto exposure hunting +-0.7 EV over 3 s"),
+        WebcamModel("compressed", chroma_subsampling=True, jpeg_quality=12,
+                    description="heavy compression: 4:2:0 and JPEG quality 12"),
+    )
+}
+
+
+def webcam_condition(name: str) -> WebcamModel:
+    """The ``WEBCAM_CONDITIONS`` entry called ``name``; ``EffectInputError`` naming the known ones."""
+    try:
+        return WEBCAM_CONDITIONS[name]
+    except KeyError:
+        raise EffectInputError(f"unknown webcam condition {name!r}; known: {', '.join(WEBCAM_CONDITIONS)}") from None
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] -> linear light in [0, 1] (IEC 61966-2-1), float32."""
+    x = np.asarray(x, np.float32)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    """Linear light in [0, 1] -> sRGB-encoded values in [0, 1], float32."""
+    x = np.clip(np.asarray(x, np.float32), 0.0, 1.0)
+    return np.where(x <= 0.0031308, x * 12.92, 1.055 * x ** (1 / 2.4) - 0.055).astype(np.float32)
+
+
+def chroma_subsample(img: np.ndarray) -> np.ndarray:
+    """4:2:0 chroma subsampling: ``(H, W, 3) uint8`` BGR in and out; Cr and Cb averaged over
+    2x2 blocks and interpolated back, luma untouched (colour bleeds across sharp patch seams)."""
+    img = _check_image(img)
+    h, w = img.shape[:2]
+    ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
+    small = cv2.resize(ycc[..., 1:], ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA)
+    ycc[..., 1:] = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    return cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR)
+
+
+def jpeg_roundtrip(img: np.ndarray, quality: int) -> np.ndarray:
+    """Encode as JPEG at ``quality`` (1..100) and decode: ``(H, W, 3) uint8`` BGR in and out."""
+    img = _check_image(img)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise EffectInputError(f"cv2.imencode failed at JPEG quality {quality}")
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+
+
+def apply_webcam(img: np.ndarray, model: WebcamModel, rng: np.random.Generator, time_s: float = 0.0,
+                 phase: float = 0.0) -> np.ndarray:
+    """One frame through ``model``'s webcam: ``(H, W, 3) uint8`` BGR (sRGB encoded) in and out.
+
+    In linear RGB: exposure (fixed and hunting at ``time_s`` seconds, from ``phase`` radians),
+    white-balance gains, colour matrix; then the camera's transfer curve, extra gain noise
+    (``rng``), 4:2:0 chroma and JPEG.  A model with every knob at its default returns the frame
+    unchanged (bit for bit).
+    """
+    img = _check_image(img)
+    out = img
+    ev = model.exposure_ev + model.auto_exposure_ev * np.sin(2 * np.pi * time_s / model.auto_exposure_period_s + phase)
+    colour = (ev != 0.0 or model.white_balance_k != REFERENCE_WHITE_K or model.color_matrix is not None
+              or model.gamma is not None)
+    if colour:
+        lin = srgb_to_linear(img[..., ::-1].astype(np.float32) / 255.0)  # RGB, linear
+        gains = np.float32(2.0**ev) * color_temperature_rgb(model.white_balance_k)
+        lin = lin * gains
+        if model.color_matrix is not None:
+            lin = lin @ np.asarray(model.color_matrix, np.float32).T
+        lin = np.clip(lin, 0.0, 1.0)
+        enc = linear_to_srgb(lin) if model.gamma is None else lin ** np.float32(1.0 / model.gamma)
+        out = _to_u8(enc[..., ::-1] * 255.0)
+    if model.gain_noise > 1.0:
+        # The default noise is in the frame already; adding independent noise of variance
+        # (k^2 - 1) times the default gives k times the default standard deviation in total.
+        k2 = model.gain_noise**2 - 1.0
+        out = add_sensor_noise(out, rng, sigma=READ_NOISE_DN * np.sqrt(k2), shot_gain=SHOT_NOISE_GAIN_DN * k2)
+    if model.chroma_subsampling:
+        out = chroma_subsample(out)
+    if model.jpeg_quality is not None:
+        out = jpeg_roundtrip(out, model.jpeg_quality)
+    return out

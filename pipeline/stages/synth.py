@@ -98,8 +98,12 @@ def run(
     seconds: float | None = None,
     seed_name: str | None = None,
     overwrite: bool = False,
+    webcam: str | None = None,
 ) -> Path:
     """Render one clip into folder ``out``; returns it.
+
+    ``webcam``: a ``camera_effects.WEBCAM_CONDITIONS`` name (docs/webcam.md): the same clip (same
+    seed, motion, light, background) seen through that webcam's colour; test material only.
 
     The clip's randomness (motion, lighting, background, noise) is seeded from
     the config's seed and ``seed_name`` (default ``synth:<motion>:<background>``),
@@ -111,6 +115,7 @@ def run(
     background = background or cfg["synth"]["background"]
     if motion not in MOTIONS and poses_file is None:
         raise InputError(f"unknown motion {motion!r}; known: {', '.join(MOTIONS)} (or give --poses FILE)")
+    cam_model = fx.webcam_condition(webcam) if webcam else None  # an unknown name fails before any work
     glove_path = art.default_path(artifacts, "colorglove.glove")
     glove = Glove.load(glove_path)
     camera = camera_for(cfg)
@@ -134,6 +139,8 @@ def run(
     # A replayed clip's length is its sequence's (known once loaded), so it is not in its stamp.
     extra = {"motion": name, "background": background, "seed": seed,
              **({"frames": n} if poses_file is None else {})}
+    if cam_model is not None:  # only then, so clips without one keep their meta and stamp
+        meta["webcam"] = extra["webcam"] = webcam
     stamp = clip_stamp(cfg, extra, inputs)
     if not overwrite and stamp_is_current(out, stamp):
         log.info("%s is current; skipping (use --overwrite to rebuild)", out)
@@ -166,6 +173,10 @@ def run(
         raise InputError(f"background 'image' needs a readable --background-image, got {background_image}")
     bg = fx.make_background(background, rng, camera.width, camera.height, image=image)
     light_a, light_b = random_lighting(rng), random_lighting(rng)
+    # The webcam's own randomness (gain noise, exposure phase) has its own stream, so the scene
+    # and its default noise are those of the clip without --webcam.
+    cam_rng = np.random.default_rng(seed_for(cfg, f"webcam:{webcam}:{name}:{background}")) if cam_model else None
+    cam_phase = float(cam_rng.uniform(0, 2 * np.pi)) if cam_model else 0.0
 
     _refuse_foreign(out)
     tmp = out.with_name(out.name + ".partial")
@@ -199,6 +210,8 @@ def run(
                 subframes.append(fx.composite(rgb, mask, bg, feather_px=0.6))
                 ids_now = ids
             frame = fx.add_sensor_noise(fx.blend_subframes(subframes), rng)
+            if cam_model is not None:
+                frame = fx.apply_webcam(frame, cam_model, cam_rng, i / fps, cam_phase)
             labels = np.where(ids_now >= 0, face_label[np.maximum(ids_now, 0)], 0).astype(np.uint8)
             write_label_png(tmp / "labels" / f"{i:06d}.png", labels, glove.palette_rgb[1:])
             truth_lines.append(truth_record(i, fps, poses[i], ids_now, face_patch, glove.n_patches, skeleton, camera))
