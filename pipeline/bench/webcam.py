@@ -1,0 +1,278 @@
+"""Issue 15's Must-show table: tracking under simulated webcam colour with three colour tables.
+
+For each ``camera_effects.WEBCAM_CONDITIONS`` entry (and the unaltered footage as a reference),
+on a held-out medley clip seen through that webcam, the tracker's MPJPE (and found rate, and the
+table's glove-pixel accuracy on the clip's true labels) with
+
+- (a) ``synthetic``: the build's colors.h5, trained on default synthetic footage;
+- (b) ``masks``: ``calibrate-colors`` on 8 labelled frames (plus 4 held out) of a calibration
+  clip through the same webcam (the painted-mask route);
+- (c) ``video``: ``calibrate-colors --video`` on that calibration clip, no masks: the hand
+  for ``CALIBRATION_SECONDS``, then the empty scene for ``EMPTY_SECONDS`` (the hand moved aside).
+
+The calibration clip and the test clip are two medley clips of different seeds (different motion
+and lighting) in one scene: the same cluttered desk photo (``scene_image``) behind both, as a
+user calibrates where they then track (a table calibrated in front of one wall knows nothing of
+another wall's colour; the synthetic table was trained over many).  Each condition's clips are derived from the two default clips by
+``derive_clip``: the default video's decoded frames through ``apply_webcam`` (what
+``colorglove synth --webcam`` does before encoding; here after one near-lossless MJPG round
+trip, so the scene is identical across conditions and rendered once).
+
+``measure(cfg, artifacts, work)`` returns the table as a dict; ``section(ctx)`` is the bench
+section (report key ``webcam``); ``python -m colorglove.pipeline.bench.webcam ARTIFACTS WORK
+[--config small] [--seconds 3]`` prints it as JSON and a Markdown table.  Nothing is written
+into ARTIFACTS: each table gets a folder under WORK of links to the artifacts plus its own
+colors_user.h5.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("colorglove")
+
+#: The tables compared (the Must-show's (a), (b), (c)).
+TABLES = ("synthetic", "masks", "video")
+#: Labelled frames of the calibration clip for the mask route: the paper's 8, and 4 held out.
+MASK_TRAIN_FRAMES, MASK_TEST_FRAMES = 8, 4
+#: Frames of the test clip on which each table's glove-pixel accuracy is measured.
+ACCURACY_FRAMES = 6
+#: Clip lengths, s: the user shows the hand "about ten seconds"; shorter keeps the bench minutes.
+TEST_SECONDS, CALIBRATION_SECONDS = 3.0, 5.0
+#: The empty scene at the end of the calibration clip (the hand moved 4 m aside), s.
+EMPTY_SECONDS = 2.0
+#: How far aside the hand goes for the empty scene, mm (camera x).
+AWAY_MM = 4000.0
+
+
+def calibration_poses(cfg, artifacts: Path, path: Path, n_hand: int, n_empty: int) -> Path:
+    """(n_hand + n_empty, 26) poses as .npy: a medley, then its last pose ``AWAY_MM`` aside (out
+    of view), so the calibration clip ends with the empty scene ``calibrate-colors --video`` asks for."""
+    from colorglove.pipeline.authoring.motions import make_motion
+    from colorglove.runtime import artifacts as art
+    from colorglove.runtime.config import seed_for
+    from colorglove.runtime.glove import Glove
+
+    glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
+    rng = np.random.default_rng(seed_for(cfg, "webcam-bench:calibration-motion"))
+    poses = make_motion("medley", n_hand, float(cfg["synth"]["fps"]), rng, glove.rest_keypoints)
+    away = np.repeat(poses[-1:], n_empty, axis=0).copy()
+    away[:, 0] += AWAY_MM
+    all_poses = np.concatenate([poses, away])
+    if not (path.is_file() and np.array_equal(np.load(path), all_poses)):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.stem + ".partial.npy")
+        np.save(tmp, all_poses)
+        os.replace(tmp, path)
+    return path
+
+
+def derive_clip(src: Path | str, out: Path | str, condition: str | None, seed: int,
+                max_frames: int | None = None) -> Path:
+    """Clip folder ``out``: ``src``'s video through webcam ``condition`` (None: a copy), same truth and labels.
+
+    ``max_frames``: keep only the first that many frames (video, truth and labels).
+    The webcam's randomness (gain noise, exposure phase) is seeded by ``seed``.  Written to
+    ``out.partial`` and renamed; an ``out`` with a meta.json naming the same source, condition
+    and seed is kept.
+    """
+    from colorglove.pipeline.rendering import camera_effects as fx
+    from colorglove.runtime.video import open_source
+
+    src, out = Path(src), Path(out)
+    meta = json.loads((src / "meta.json").read_text())
+    meta.update(webcam=condition, derived_from=str(src.resolve()), webcam_seed=int(seed))
+    if max_frames is not None:
+        meta["frames"] = min(int(meta["frames"]), int(max_frames))
+    if (out / "meta.json").is_file() and json.loads((out / "meta.json").read_text()) == meta:
+        return out
+    model = fx.webcam_condition(condition) if condition else None
+    rng = np.random.default_rng(seed)
+    phase = float(rng.uniform(0, 2 * np.pi))
+    fps = float(meta["fps"])
+    tmp = out.with_name(out.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+
+    def frames():
+        for i, _t, frame in open_source(str(src / "video.avi")):
+            if i >= meta["frames"]:
+                return
+            yield frame if model is None else fx.apply_webcam(frame, model, rng, i / fps, phase)
+
+    fx.encode_video(frames(), tmp / "video.avi", fps=fps)
+    lines = (src / "truth.jsonl").read_text().splitlines(keepends=True)
+    (tmp / "truth.jsonl").write_text("".join(lines[: 1 + meta["frames"]]))  # the header, then the frames kept
+    (tmp / "labels").mkdir()
+    for i in range(meta["frames"]):
+        shutil.copy2(src / "labels" / f"{i:06d}.png", tmp / "labels" / f"{i:06d}.png")
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
+    if out.exists():
+        shutil.rmtree(out)  # a derived clip of an older run (this module wrote it: it has our meta keys)
+    os.replace(tmp, out)
+    return out
+
+
+def linked_artifacts(artifacts: Path | str, folder: Path | str) -> Path:
+    """``folder`` holding a symlink to every artifact of ``artifacts`` but a user colour table,
+    so a calibration written into it never touches ``artifacts`` and the tracker falls back to
+    the synthetic colors.h5 until one is written."""
+    from colorglove.runtime.live_setup import USER_COLORS_FILENAME
+
+    artifacts, folder = Path(artifacts).resolve(), Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for p in artifacts.glob("*.h5"):
+        if p.name == USER_COLORS_FILENAME:
+            continue
+        link = folder / p.name
+        if not link.is_symlink():
+            link.symlink_to(p)
+    return folder
+
+
+def scene_image(path: Path, seed: int, width: int = 800, height: int = 600) -> Path:
+    """A cluttered desk (``make_background``), larger than a frame, as the scene both clips share."""
+    import cv2
+
+    from colorglove.pipeline.rendering.camera_effects import make_background
+
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.stem + ".partial.png")
+        cv2.imwrite(str(tmp), make_background("cluttered", np.random.default_rng(seed), width, height))
+        os.replace(tmp, path)
+    return path
+
+
+def _glove_accuracy(table, clip: Path, seed: int) -> float:
+    from colorglove.pipeline.stages.calibrate_colors import evaluate, labelled_frames
+
+    images, masks = labelled_frames([clip], ACCURACY_FRAMES, np.random.default_rng(seed))
+    return float(evaluate(table, images, masks)["glove_pixel_accuracy"])
+
+
+def measure_condition(cfg, artifacts: Path, test: Path, calib: Path, calib_hand: Path, work: Path) -> dict:
+    """{table: {mpjpe_mm, found_rate, glove_pixel_accuracy, ...}} for one condition's clips."""
+    from colorglove.pipeline.bench.evaluate import clip_metrics, read_truth_keypoints, track_clip
+    from colorglove.pipeline.stages import calibrate_colors, calibrate_video
+    from colorglove.runtime.tracker import Tracker
+
+    truth = read_truth_keypoints(test)
+    out = {}
+    for name in TABLES:
+        folder = linked_artifacts(artifacts, work / f"art-{name}")
+        try:
+            if name == "masks":
+                calibrate_colors.run(cfg, folder, [calib_hand], n_train=MASK_TRAIN_FRAMES, n_test=MASK_TEST_FRAMES,
+                                     user=True, overwrite=True)
+            elif name == "video":
+                calibrate_video.run(cfg, folder, str(calib / "video.avi"), empty_seconds=EMPTY_SECONDS,
+                                    review=work / "video_review.png", overwrite=True)
+        except calibrate_video.VideoCalibrationError as exc:  # a refusal is a result of the table
+            log.warning("webcam bench: %s / %s: calibration refused: %s", work.name, name, exc)
+            out[name] = {"error": str(exc), "found_rate": 0.0, "mpjpe_mm": None, "glove_pixel_accuracy": None}
+            continue
+        tracker = Tracker.from_artifacts(folder)
+        m = clip_metrics(track_clip(tracker, test), truth)
+        m["glove_pixel_accuracy"] = _glove_accuracy(tracker.table, test, seed=1)
+        m["colour_table"] = tracker.colors_source
+        out[name] = m
+        log.info("webcam bench: %s / %s: MPJPE %.1f mm, found %.2f, glove-pixel accuracy %.3f", work.name, name,
+                 m.get("mpjpe_mm", float("nan")), m["found_rate"], m["glove_pixel_accuracy"])
+    return out
+
+
+def measure(cfg, artifacts: Path | str, work: Path | str, *, conditions: list[str] | None = None,
+            test_seconds: float = TEST_SECONDS, calibration_seconds: float = CALIBRATION_SECONDS) -> dict:
+    """The Must-show table (module doc) for ``conditions`` (default: every one, and ``default``)."""
+    from colorglove.pipeline.rendering.camera_effects import WEBCAM_CONDITIONS
+    from colorglove.pipeline.stages import synth
+    from colorglove.runtime.config import seed_for
+
+    artifacts, work = Path(artifacts), Path(work)
+    conditions = conditions or ["default", *WEBCAM_CONDITIONS]
+    scene = scene_image(work / "scene.png", seed_for(cfg, "webcam-bench:scene"))
+    base_test = synth.run(cfg, artifacts, work / "base-test", motion="medley", seconds=test_seconds,
+                          seed_name="webcam-bench:test", background="image", background_image=scene)
+    fps = float(cfg["synth"]["fps"])
+    n_hand = int(round(calibration_seconds * fps))
+    base_calib = synth.run(cfg, artifacts, work / "base-calibration", background="image", background_image=scene,
+                           poses_file=calibration_poses(cfg, artifacts, work / "calibration_poses.npy", n_hand,
+                                                        int(round(EMPTY_SECONDS * fps))),
+                           seed_name="webcam-bench:calibration")
+    rows = {}
+    for cond in conditions:
+        webcam = None if cond == "default" else cond
+        d = work / cond
+        test = derive_clip(base_test, d / "test", webcam, seed_for(cfg, f"webcam-bench:{cond}:test"))
+        seed = seed_for(cfg, f"webcam-bench:{cond}:calibration")
+        calib = derive_clip(base_calib, d / "calibration", webcam, seed)
+        # the masks' frames are drawn from the hand part only (the empty scene has no glove to label)
+        calib_hand = derive_clip(base_calib, d / "calibration-hand", webcam, seed, max_frames=n_hand)
+        rows[cond] = measure_condition(cfg, artifacts, test, calib, calib_hand, d)
+    return {"conditions": rows, "test_seconds": test_seconds, "calibration_seconds": calibration_seconds,
+            "mask_frames": MASK_TRAIN_FRAMES, "metric": "root-relative MPJPE over found frames, mm (bench.evaluate)",
+            "description": {c: WEBCAM_CONDITIONS[c].description for c in conditions if c in WEBCAM_CONDITIONS}}
+
+
+def markdown(result: dict) -> str:
+    """The table as Markdown: one row per condition, MPJPE / found rate per colour table."""
+    head = "| condition | " + " | ".join(f"({k}) {t} MPJPE mm (found, glove px acc.)" for k, t in zip("abc", TABLES))
+    lines = [head + " | (c) - (b) mm |", "|---" * (len(TABLES) + 2) + "|"]
+
+    def cell(m: dict) -> str:
+        if "error" in m:
+            return "refused"
+        mp = m.get("mpjpe_mm")
+        mp = "n/a" if mp is None or not np.isfinite(mp) else f"{mp:.1f}"
+        return f"{mp} ({m['found_rate']:.2f}, {m['glove_pixel_accuracy']:.3f})"
+
+    for cond, row in result["conditions"].items():
+        b, c = row["masks"].get("mpjpe_mm"), row["video"].get("mpjpe_mm")
+        diff = f"{c - b:+.1f}" if b is not None and c is not None and np.isfinite(b) and np.isfinite(c) else "n/a"
+        lines.append(f"| {cond} | " + " | ".join(cell(row[t]) for t in TABLES) + f" | {diff} |")
+    return "\n".join(lines)
+
+
+def section(ctx) -> None:
+    """The bench report's ``webcam`` section: the Must-show table of issue 15 (``measure``; a quick
+    run measures ``default``, ``warm`` and ``compressed`` on 1 s clips)."""
+    from colorglove.pipeline.bench.context import clean
+
+    kw = {"conditions": ["default", "warm", "compressed"], "test_seconds": 1.0, "calibration_seconds": 2.0} \
+        if ctx.quick else {}
+    ctx.report["webcam"] = clean(measure(ctx.cfg, ctx.artifacts, ctx.out / "webcam", **kw))
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    from colorglove.pipeline.bench.context import clean
+    from colorglove.runtime.config import resolve
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("artifacts", type=Path, help="built artifacts (read only)")
+    ap.add_argument("work", type=Path, help="folder for the clips, linked artifacts and calibrations")
+    ap.add_argument("--config", default="small")
+    ap.add_argument("--conditions", nargs="*", default=None)
+    ap.add_argument("--seconds", type=float, default=TEST_SECONDS, help="test clip length, s")
+    ap.add_argument("--calibration-seconds", type=float, default=CALIBRATION_SECONDS)
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    result = measure(resolve(a.config, []), a.artifacts, a.work, conditions=a.conditions, test_seconds=a.seconds,
+                     calibration_seconds=a.calibration_seconds)
+    (a.work / "webcam.json").write_text(json.dumps(clean(result), indent=1, allow_nan=False))
+    print(json.dumps(clean(result), indent=1, allow_nan=False))
+    print(markdown(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
