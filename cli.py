@@ -252,14 +252,26 @@ def calibrate_camera_cmd(
     desk_view: Annotated[int | None, typer.Option(help="index of the frame showing the board flat on the desk (gives the desk plane)")] = None,
     step: Annotated[int, typer.Option(help="video/camera: keep every k-th frame")] = 10,
     max_frames: Annotated[int, typer.Option(help="video/camera: at most this many frames")] = 60,
+    size: Annotated[str | None, typer.Option("--size", help="camera index: ask it for WxH frames, e.g. 1280x720 (default: its own default mode; a video keeps its size)")] = None,
+    print_board: Annotated[Path | None, typer.Option("--print-board", help="write the checkerboard of --pattern / --square-mm as a to-scale PDF there, and stop")] = None,
+    paper: Annotated[str, typer.Option("--paper", help="--print-board: a4, letter or a3")] = "a4",
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Calibrate intrinsics and distortion (and optionally the desk plane) from checkerboard views; writes camera.h5."""
+    """Calibrate intrinsics and distortion (and optionally the desk plane) from checkerboard views.
+
+    Reads SOURCE; writes ARTIFACTS/camera.h5 and prints its RMS reprojection error with a verdict
+    (good under 0.5 px, usable under 1 px, else redo, and what to do).  With --print-board, writes
+    only that PDF (to scale, with a 100 mm scale bar)."""
     from colorglove.pipeline.stages import calibrate_camera as cc
 
-    typer.echo(cc.run(_cfg(config, set_), artifacts, source, pattern=cc.parse_pattern(pattern), square_mm=square_mm,
-                      desk_view=desk_view, step=step, max_frames=max_frames, overwrite=overwrite))
+    if print_board is not None:
+        typer.echo(cc.print_board(print_board, paper=paper, pattern=cc.parse_pattern(pattern), square_mm=square_mm))
+        return
+    path = cc.run(_cfg(config, set_), artifacts, source, pattern=cc.parse_pattern(pattern), square_mm=square_mm,
+                  desk_view=desk_view, step=step, max_frames=max_frames, overwrite=overwrite,
+                  size=cc.parse_size(size))
+    typer.echo(cc.summary(path))
 
 
 @command("learn-priors")

@@ -34,6 +34,13 @@ camera.h5 (schema ``colorglove.camera``)
 
 With no source the stage writes ``Camera.default()`` (the documented 640x480
 webcam with fx = fy = 533 px) and logs that it did.
+
+The board to print: ``print_board`` (``colorglove calibrate-camera --print-board board.pdf``)
+writes it to scale, with a 100 mm scale bar to check that the printer did not scale the page.
+A camera index is opened at ``size`` (``--size WxH``, requested from the driver; the size it
+delivers is what is calibrated, and a different one is refused); a video or a folder keeps its
+own size.  Every calibration ends with a verdict on its RMS reprojection error
+(``verdict``: good under 0.5 px, usable under 1 px, else redo) saying what to do.
 """
 
 from __future__ import annotations
@@ -104,6 +111,19 @@ RENDER_BLUR_SIGMA_PX = 0.6
 RENDER_NOISE_SIGMA = 2.0
 #: Pose draws per view before giving up on fitting the board in the image.
 RENDER_MAX_TRIES = 200
+
+# The printed board (print_board)
+#: Paper sizes (portrait width, height), mm; the same as the glove guide's.
+PAPERS = {"a4": (210.0, 297.0), "letter": (215.9, 279.4), "a3": (297.0, 420.0)}
+#: Unprinted page margin most printers need, mm.
+BOARD_PAGE_MARGIN_MM = 10.0
+#: Room below the board for the scale bar and instructions, mm.
+BOARD_FOOTER_MM = 22.0
+#: Length of the printed scale bar, mm.
+BOARD_SCALE_BAR_MM = 100.0
+#: Verdict thresholds on the RMS reprojection error, px: under the first "good", under the second "usable".
+RMS_GOOD_PX = 0.5
+RMS_USABLE_PX = 1.0
 
 
 # ---------------------------------------------------------------------------
@@ -292,8 +312,60 @@ def calibrate(
 # ---------------------------------------------------------------------------
 
 
+def parse_size(text: str | None) -> tuple[int, int] | None:
+    """'1280x720' -> (1280, 720) pixels (None passes through)."""
+    if text is None:
+        return None
+    parts = str(text).lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts) or min(int(p) for p in parts) < 16:
+        raise InputError(f"--size must look like WIDTHxHEIGHT in pixels (e.g. 1280x720), got {text!r}")
+    return int(parts[0]), int(parts[1])
+
+
+def open_camera(index: int, size: tuple[int, int] | None):
+    """``cv2.VideoCapture`` of camera ``index``, asked for ``size`` (width, height) px when given.
+
+    The driver may answer with another mode; the first frame's size is checked against the
+    request and a mismatch is an ``InputError`` naming both (a calibration is only valid at the
+    size it was made at, so it must be the size ``track`` will see).
+    """
+    cap = cv2.VideoCapture(int(index))
+    if not cap.isOpened():
+        raise InputError(f"no camera at index {index} (is one connected, and free?)")
+    if size is not None:
+        cap.set(cv2.CAP_PROP_FRAME_WIDTH, float(size[0]))
+        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, float(size[1]))
+    ok, frame = cap.read()
+    if not ok or frame is None:
+        cap.release()
+        raise InputError(f"camera {index} opened but delivered no frame")
+    got = (frame.shape[1], frame.shape[0])
+    if size is not None and got != tuple(size):
+        cap.release()
+        raise InputError(f"camera {index} was asked for {size[0]}x{size[1]} and delivers {got[0]}x{got[1]}; "
+                         f"give a size it supports (e.g. --size {got[0]}x{got[1]})")
+    log.info("camera %d delivers %dx%d frames%s", index, got[0], got[1],
+             "" if size is not None else " (its default mode; --size WxH asks for another)")
+    return cap
+
+
+def _camera_frames(index: int, size: tuple[int, int] | None):
+    cap = open_camera(index, size)
+    i = 0
+    try:
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                raise InputError(f"camera {index} stopped delivering frames after {i} frames")
+            yield i, 0.0, frame
+            i += 1
+    finally:
+        cap.release()
+
+
 def frames_from(
-    source: str | Path | int, *, step: int = DEFAULT_FRAME_STEP, max_frames: int = DEFAULT_MAX_FRAMES
+    source: str | Path | int, *, step: int = DEFAULT_FRAME_STEP, max_frames: int = DEFAULT_MAX_FRAMES,
+    size: tuple[int, int] | None = None,
 ) -> list[np.ndarray]:
     """Frames to calibrate from: every image of a folder, or every ``step``-th frame of a video / camera.
 
@@ -302,6 +374,8 @@ def frames_from(
         the board between them).
     step: keep frames 0, step, 2 step, ... of a video or camera (frames).
     max_frames: stop after this many kept frames (video or camera).
+    size: (width, height) px to ask a camera index for (``open_camera``); a video or a folder
+        has its own size, and giving one is an ``InputError``.
     Returns (H, W, 3) uint8 BGR frames.  A video that ends short of its
     announced length keeps the frames read before (logged).
     """
@@ -312,9 +386,12 @@ def frames_from(
     if max_frames < 1:
         raise InputError(f"max_frames must be >= 1, got {max_frames}")
     is_folder = not isinstance(source, int) and Path(source).is_dir()
+    live = isinstance(source, int) or str(source).isdigit()
     src = source if isinstance(source, int) else str(source)
+    if size is not None and not live:
+        raise InputError(f"--size is for a camera index; {source} has its own frame size")
     frames: list[np.ndarray] = []
-    it = open_source(src)
+    it = _camera_frames(int(src), size) if live else open_source(src)
     try:
         for i, _t, frame in it:
             if is_folder:
@@ -352,6 +429,102 @@ def source_hash(source: str | Path) -> str:
             for chunk in iter(lambda fh=fh: fh.read(1 << 20), b""):
                 h.update(chunk)
     return h.hexdigest()
+
+
+def verdict(rms_px: float) -> tuple[str, str]:
+    """(word, what to do) for an RMS reprojection error in pixels: good, usable or redo."""
+    if not np.isfinite(rms_px):
+        return "none", "no calibration (the default webcam): calibrate with checkerboard views for accurate depth"
+    if rms_px < RMS_GOOD_PX:
+        return "good", f"under {RMS_GOOD_PX} px: nothing to do"
+    if rms_px < RMS_USABLE_PX:
+        return "usable", (f"under {RMS_USABLE_PX} px but above {RMS_GOOD_PX} px: tracking works; for better "
+                          "depth redo it with the board flat (taped to a board), well lit and held still")
+    return "redo", (f"{RMS_USABLE_PX} px or more: redo it: the board must be flat and printed at 100 % (check the "
+                    "scale bar), --pattern must count inner corners, hold it still (motion blur) and show it "
+                    "tilted in every part of the image, near and far; the worst views are listed above")
+
+
+def summary(path: str | Path) -> str:
+    """One line about a camera.h5: size, focal length, RMS error and its verdict."""
+    from colorglove.runtime import artifacts as art
+
+    with art.open_artifact(path, "colorglove.camera") as a:
+        rms = float(np.asarray(a["rms_px"]))
+        w, h = (int(v) for v in np.asarray(a["image_size"]))
+        fx = float(np.asarray(a["K"])[0, 0])
+    word, advice = verdict(rms)
+    err = "no reprojection error" if not np.isfinite(rms) else f"RMS reprojection error {rms:.3f} px"
+    return f"{path}: {w}x{h}, fx {fx:.1f} px, {err}: {word} ({advice})"
+
+
+# ---------------------------------------------------------------------------
+# The printed board
+# ---------------------------------------------------------------------------
+
+
+def print_board(out: str | Path, *, paper: str = "a4", pattern: Sequence[int] = DEFAULT_PATTERN,
+                square_mm: float = DEFAULT_SQUARE_MM) -> Path:
+    """Write a to-scale checkerboard PDF of ``pattern`` inner corners and ``square_mm`` squares.
+
+    One page of ``paper`` (``PAPERS``): (cols + 1) x (rows + 1) squares at 1:1, turned to fit the
+    page, a white quiet zone around them, a ``BOARD_SCALE_BAR_MM`` scale bar with 10 mm ticks
+    and what to do with it.  Written to a temporary name and renamed.  Raises ``InputError``
+    when the board does not fit on the paper.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    cols, rows = _check_pattern(pattern)
+    if paper not in PAPERS:
+        raise InputError(f"--paper must be one of {', '.join(PAPERS)}, got {paper!r}")
+    if not square_mm > 0:
+        raise InputError(f"--square-mm must be positive, got {square_mm!r}")
+    w, h = PAPERS[paper]
+    nx, ny = cols + 1, rows + 1  # squares
+    room_w, room_h = w - 2 * BOARD_PAGE_MARGIN_MM, h - 2 * BOARD_PAGE_MARGIN_MM - BOARD_FOOTER_MM
+    fits = [(a, b) for a, b in ((nx, ny), (ny, nx)) if a * square_mm <= room_w and b * square_mm <= room_h]
+    if not fits:
+        largest = max(min(room_w / a, room_h / b) for a, b in ((nx, ny), (ny, nx)))
+        raise InputError(f"a {cols}x{rows} board of {square_mm:g} mm squares ({nx * square_mm:g} x {ny * square_mm:g} mm) "
+                         f"does not fit on {paper}; use smaller squares (--square-mm {np.floor(largest):g} fits) "
+                         f"or --paper a3")
+    gx, gy = fits[0]
+    out = Path(out)
+    tmp = out.with_name(out.name + ".partial")
+    fig = plt.figure(figsize=(w / 25.4, h / 25.4))
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_xlim(0, w)
+    ax.set_ylim(0, h)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    x0 = (w - gx * square_mm) / 2
+    y0 = BOARD_PAGE_MARGIN_MM + BOARD_FOOTER_MM + (room_h - gy * square_mm) / 2
+    for i in range(gx):
+        for j in range(gy):
+            if (i + j) % 2 == 0:
+                ax.add_patch(Rectangle((x0 + i * square_mm, y0 + j * square_mm), square_mm, square_mm,
+                                       facecolor="black", edgecolor="none", antialiased=False))
+    bx, by = (w - BOARD_SCALE_BAR_MM) / 2, BOARD_PAGE_MARGIN_MM + 14.0
+    ax.plot([bx, bx + BOARD_SCALE_BAR_MM], [by, by], color="black", lw=1.2, solid_capstyle="butt")
+    for t in range(0, int(BOARD_SCALE_BAR_MM) + 1, 10):
+        ax.plot([bx + t, bx + t], [by, by + (4.0 if t % 50 == 0 else 2.0)], color="black", lw=0.6)
+    ax.text(w / 2, by - 2.5, f"this bar must measure {BOARD_SCALE_BAR_MM:.0f} mm and each square {square_mm:g} mm: "
+            "print at 100 %, no 'fit to page'", ha="center", va="top", fontsize=7)
+    ax.text(w / 2, BOARD_PAGE_MARGIN_MM + 3.0,
+            f"colorglove calibrate-camera --pattern {cols}x{rows} --square-mm {square_mm:g}   "
+            "(tape it flat to a board; show it tilted, in every part of the image)",
+            ha="center", va="top", fontsize=6.5)
+    try:
+        fig.savefig(tmp, format="pdf")
+    finally:
+        plt.close(fig)
+    tmp.replace(out)
+    log.info("wrote a %dx%d-corner board of %g mm squares on %s: %s", cols, rows, square_mm, paper, out)
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -513,12 +686,14 @@ def run(
     step: int = DEFAULT_FRAME_STEP,
     max_frames: int = DEFAULT_MAX_FRAMES,
     overwrite: bool = False,
+    size: tuple[int, int] | None = None,
 ) -> Path:
     """Calibrate from ``source`` (folder of images, video file, camera index) and write camera.h5.
 
     ``source=None`` writes the documented default webcam (``Camera.default()``).
     A folder or video is hashed, so a rerun on the same frames with the same
-    settings is skipped; a live camera is always recalibrated.
+    settings is skipped; a live camera is always recalibrated, at ``size`` (width, height) px
+    when given (``open_camera``).  The RMS error's ``verdict`` is logged and stored (``verdict``).
     Raises ``InputError`` when the source is unreadable or shows too few boards.
     """
     import json
@@ -533,7 +708,7 @@ def run(
     if source is None:
         src_key: dict = {"source": "default"}
     elif live:
-        src_key = {"source": f"camera {source}"}
+        src_key = {"source": f"camera {source}", "size": None if size is None else list(size)}
     else:
         path = Path(source)
         if not path.exists():
@@ -559,7 +734,7 @@ def run(
         attrs.update(source="default", n_frames_read=0, n_views_used=0)
     else:
         name = f"camera {source}" if live else str(source)
-        frames = frames_from(source, step=step, max_frames=max_frames)
+        frames = frames_from(source, step=step, max_frames=max_frames, size=size)
         res = calibrate(frames, (cols, rows), square_mm, desk_view=desk_view, source_name=name)
         c = res.camera
         log.info(
@@ -574,8 +749,14 @@ def run(
                                       "offset_mm": np.float64(res.desk_plane.offset_mm)}
             log.info("desk plane: normal %s, %.1f mm from the camera",
                      np.array2string(res.desk_plane.normal, precision=4), res.desk_plane.offset_mm)
+        word, advice = verdict(res.rms_px)
+        worst = np.argsort(res.per_view_errors)[::-1][:3]
+        log.log(logging.WARNING if word == "redo" else logging.INFO,
+                "%dx%d frames: RMS reprojection error %.3f px: %s (%s); worst views (frame: px) %s",
+                c.width, c.height, res.rms_px, word, advice,
+                ", ".join(f"{res.used[k]}: {res.per_view_errors[k]:.2f}" for k in worst))
         attrs.update(source=name, n_frames_read=len(frames), n_views_used=res.n_used,
-                     used_views=json.dumps(list(res.used)))
+                     used_views=json.dumps(list(res.used)), verdict=word)
     art.write_artifact(p.out, "colorglove.camera", config=cfg, depends=p.depends, datasets=datasets, attrs=attrs)
     return p.out
 
@@ -603,7 +784,12 @@ __all__ = [
     "find_checkerboard",
     "frames_from",
     "load_desk_plane",
+    "open_camera",
     "parse_pattern",
+    "parse_size",
+    "print_board",
+    "summary",
+    "verdict",
     "random_board_poses",
     "render_checkerboard",
     "render_checkerboard_views",

@@ -195,3 +195,121 @@ def test_missing_source_and_bad_inputs(tmp_path, cfg):
     with pytest.raises(InputError, match=r"uint8 BGR .* got shape \(480, 640, 3\) float"):
         find_checkerboard(np.zeros((480, 640, 3), dtype=np.float32), PATTERN)
     assert find_checkerboard(np.full((480, 640), 128, dtype=np.uint8), PATTERN) is None
+
+
+# -- the printed board, the camera's size and the verdict (issue 15, item 6) -------------------
+
+
+@pytest.fixture(scope="module")
+def board_pdf(tmp_path_factory):
+    from colorglove.pipeline.stages.calibrate_camera import print_board
+
+    return print_board(tmp_path_factory.mktemp("board") / "board.pdf", paper="a4", pattern=PATTERN,
+                       square_mm=SQUARE_MM)
+
+
+def _rasterize(pdf, tmp_path, dpi):
+    import shutil
+    import subprocess
+
+    if shutil.which("pdftoppm") is None:
+        pytest.skip("needs pdftoppm (Debian poppler-utils)")
+    subprocess.run(["pdftoppm", "-r", str(dpi), "-gray", "-png", str(pdf), str(tmp_path / "p")], check=True)
+    return cv2.imread(str(next(tmp_path.glob("p*.png"))), cv2.IMREAD_GRAYSCALE)
+
+
+def test_the_board_pdf_is_one_a4_page(board_pdf):
+    import re
+
+    data = board_pdf.read_bytes()
+    assert data.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page\b", data)) == 1
+    box = re.search(rb"/MediaBox\s*\[\s*0 0 ([\d.]+) ([\d.]+)", data).groups()
+    assert tuple(round(float(x)) for x in box) == (595, 842)  # A4 in points
+
+
+def test_the_printed_board_is_to_scale(board_pdf, tmp_path):
+    from colorglove.pipeline.stages.calibrate_camera import BOARD_SCALE_BAR_MM
+
+    dpi = 300
+    img = _rasterize(board_pdf, tmp_path, dpi)
+    mm = 25.4 / dpi
+    # the scale bar: the longest dark horizontal run in the page's lowest 30 mm (below the board)
+    low = img[-int(30 / mm):]
+    assert max(np.count_nonzero(row < 100) for row in low) * mm == pytest.approx(BOARD_SCALE_BAR_MM, abs=0.5)
+    # the squares: inner corners found by the detector, 25 mm apart on the page
+    (tmp_path / "s").mkdir()
+    small = _rasterize(board_pdf, tmp_path / "s", 100)
+    corners = find_checkerboard(cv2.cvtColor(small, cv2.COLOR_GRAY2BGR), PATTERN)
+    assert corners is not None
+    grid = corners.reshape(PATTERN[1], PATTERN[0], 2)  # the detector's row-major order
+    steps = np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel() * 25.4 / 100
+    assert np.median(steps) == pytest.approx(SQUARE_MM, abs=0.3)
+
+
+def test_a_board_too_big_for_the_paper_is_refused(tmp_path):
+    from colorglove.pipeline.stages.calibrate_camera import print_board
+
+    with pytest.raises(InputError, match="does not fit on a4; use smaller squares"):
+        print_board(tmp_path / "b.pdf", paper="a4", pattern=PATTERN, square_mm=40.0)
+    with pytest.raises(InputError, match="--paper must be one of"):
+        print_board(tmp_path / "b.pdf", paper="a5")
+    assert not (tmp_path / "b.pdf").exists()
+
+
+def test_verdict_thresholds():
+    from colorglove.pipeline.stages.calibrate_camera import verdict
+
+    assert verdict(0.3)[0] == "good"
+    assert verdict(0.7)[0] == "usable"
+    word, advice = verdict(1.4)
+    assert word == "redo" and "printed at 100 %" in advice
+    assert verdict(float("nan"))[0] == "none"
+
+
+def test_a_1280x720_video_is_calibrated_at_its_own_size_with_a_verdict(tmp_path, cfg, caplog):
+    from colorglove.pipeline.stages.calibrate_camera import summary
+
+    true = Camera(1280, 720, 1000.0, 1000.0, 640.0, 360.0, np.zeros(5))
+    rng = np.random.default_rng(21)
+    path = tmp_path / "board720.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (1280, 720))
+    for r, t in random_board_poses(true, PATTERN, SQUARE_MM, 8, rng):
+        writer.write(render_checkerboard(true, PATTERN, SQUARE_MM, r, t, rng))
+    writer.release()
+    with caplog.at_level("INFO", logger="colorglove"):
+        out = run(cfg, tmp_path / "art", path, step=1)
+    cam = Camera.load(out)
+    assert (cam.width, cam.height) == (1280, 720)
+    assert abs(cam.fx / true.fx - 1) < 0.02
+    line = summary(out)
+    assert "1280x720" in line and ": good (" in line
+    assert "RMS reprojection error" in caplog.text and "good" in caplog.text
+    with art.open_artifact(out, "colorglove.camera") as a:
+        assert a.attrs["verdict"] == "good"
+
+
+def test_size_is_for_cameras_only(tmp_path):
+    from colorglove.pipeline.stages.calibrate_camera import parse_size
+
+    assert parse_size("1280x720") == (1280, 720) and parse_size(None) is None
+    with pytest.raises(InputError, match="WIDTHxHEIGHT"):
+        parse_size("1280*720")
+    with pytest.raises(InputError, match="--size is for a camera index"):
+        frames_from(tmp_path, size=(1280, 720))
+
+
+def test_cli_prints_the_board_and_the_verdict(tmp_path):
+    from typer.testing import CliRunner
+
+    from colorglove.cli import app
+
+    r = CliRunner().invoke(app, ["calibrate-camera", "--print-board", str(tmp_path / "b.pdf"), "--paper", "letter",
+                                  "--square-mm", "23"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "b.pdf").read_bytes().startswith(b"%PDF")
+    r = CliRunner().invoke(app, ["calibrate-camera", "--print-board", str(tmp_path / "c.pdf"), "--paper", "letter"])
+    assert r.exit_code == 2 and "--square-mm 23 fits" in r.output
+    r = CliRunner().invoke(app, ["calibrate-camera", "-a", str(tmp_path / "art")])
+    assert r.exit_code == 0 and "no reprojection error: none" in r.output
+    r = CliRunner().invoke(app, ["calibrate-camera", str(tmp_path), "--size", "12x"])
+    assert r.exit_code == 2 and "WIDTHxHEIGHT" in r.output
