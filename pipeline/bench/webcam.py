@@ -224,7 +224,7 @@ def measure(cfg, artifacts: Path | str, work: Path | str, *, conditions: list[st
 
 def markdown(result: dict) -> str:
     """The table as Markdown: one row per condition, MPJPE / found rate per colour table."""
-    head = "| condition | " + " | ".join(f"({k}) {t} MPJPE mm (found, glove px acc.)" for k, t in zip("abc", TABLES))
+    head = "| condition | " + " | ".join(f"({k}) {t} MPJPE mm (found, glove px acc.)" for k, t in zip("abc", TABLES, strict=True))
     lines = [head + " | (c) - (b) mm |", "|---" * (len(TABLES) + 2) + "|"]
 
     def cell(m: dict) -> str:
