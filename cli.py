@@ -404,6 +404,7 @@ def track_cmd(
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
     hand_length: Annotated[float | None, typer.Option("--hand-length", help="your hand, wrist crease to middle fingertip, mm (default: the database's 190 mm)")] = None,
+    hand: Annotated[str, typer.Option("--hand", help="right, or left: a left glove (the mirror image) is tracked by mirroring the frame; results are in the frame as captured and the JSONL header says Left")] = "right",
     show: Annotated[bool, typer.Option("--show", help="live window: skeleton, crop, fps, latency, side view (q or Esc quits; needs the gui extra)")] = False,
     rerun: Annotated[Path | None, typer.Option("--rerun", help="also write a Rerun recording (.rrd): frame, labelled keypoints, 3-D skeleton, timings (needs the rerun extra)")] = None,
 ) -> None:
@@ -421,7 +422,7 @@ def track_cmd(
     try:
         folder = find_artifacts(artifacts)
         summary = track_source(source, folder, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                               pipelined=pipelined, on_frame=on_frame, hand_length_mm=hand_length)
+                               pipelined=pipelined, on_frame=on_frame, hand_length_mm=hand_length, hand=hand)
     finally:
         close()
     typer.echo(summary + (f"; database {folder}" if artifacts is None else ""))

@@ -35,6 +35,7 @@ def track_source(
     pipelined: bool | None = None,
     on_frame: Callable[..., bool] | None = None,
     hand_length_mm: float | None = None,
+    hand: str = "right",
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
@@ -54,10 +55,18 @@ def track_source(
     ``on_frame(index, t, frame, result, tracker)`` is called after each frame is written
     (the live window); returning False stops the run there, as the end of the source would.
     ``hand_length_mm``: the user's hand, wrist crease to middle fingertip (``Tracker.set_hand_length``).
+    ``hand``: "right" or "left"; a left hand is tracked mirrored (``colorglove.runtime.handedness``:
+    its results are in the captured frame, and the header says ``"handedness": "Left"``).  It runs in
+    one process: the pipelined capture process does not flip frames.
     """
+    from colorglove.runtime import handedness
+
+    left = handedness.check_hand(hand) == "left"
     live = isinstance(source, int) or str(source).isdigit()
-    if pipelined is None:
-        pipelined = live
+    if left and pipelined:
+        log.info("--hand left tracks in one process (the pipelined capture does not mirror frames)")
+    if pipelined is None or left:
+        pipelined = live and not left
     artifact_files = {f"artifact {p.name}": p for p in Path(artifacts).glob("*.h5")}
     safe_io.check_distinct({"--out": out, "--overlay": overlay}, {**safe_io.source_paths(source), **artifact_files})
     overlay_tmp = safe_io.temp_path(overlay) if overlay is not None else None
@@ -75,7 +84,8 @@ def track_source(
     def emit(index, t, frame, result, tracker):
         nonlocal video, n, found
         if n == 0:  # the schema's header (colorglove.runtime.output), once the camera is known
-            writer.write_line(dumps(header_record(tracker.camera, source=source)))
+            extra = {"handedness": "Left", "mirrored": True} if left else {}
+            writer.write_line(dumps(header_record(tracker.camera, source=source, **extra)))
         writer.write_line(dumps(frame_record(index, t, result)))
         n += 1
         found += int(result.found)
@@ -90,7 +100,8 @@ def track_source(
                                               f"unknown extension; use .avi or .mp4)")
             matched = tracker.database.tiny[result.neighbours[0]] if result.found else None
             camera = tracker.camera_for(frame.shape[1], frame.shape[0])
-            video.write(draw_result(frame, result, tracker.glove, matched, camera))
+            # the model outline is the right-hand mesh's: drawn for a right hand only
+            video.write(draw_result(frame, result, None if left else tracker.glove, matched, camera))
         return on_frame is None or frame is None or on_frame(index, t, frame, result, tracker) is not False
 
     options = {name: value for name, value in (("ik", ik), ("smooth", smooth)) if value is not None}
@@ -114,9 +125,10 @@ def track_source(
         else:
             tracker = Tracker.from_artifacts(artifacts, **options)
             tracker.set_hand_length(hand_length_mm)
-            summary_extra = f"; colour table: {tracker.colors_source} calibration"
+            summary_extra = f"; colour table: {tracker.colors_source} calibration" + ("; left hand" if left else "")
+            hand_tracker = handedness.for_hand(tracker, hand)
             for index, t, frame in open_source(source):  # any frame size: never resized (Tracker.camera_for)
-                if not emit(index, t, frame, tracker.process(frame), tracker):
+                if not emit(index, t, frame, hand_tracker.process(frame), tracker):
                     break
                 if max_frames is not None and n >= max_frames:
                     break
