@@ -1,0 +1,59 @@
+"""The webcam bench's pieces that need no database (colorglove.pipeline.bench.webcam)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from colorglove.pipeline.bench.webcam import derive_clip, linked_artifacts, markdown
+from colorglove.pipeline.rendering.camera_effects import encode_video
+from colorglove.runtime.video import read_video
+
+
+def _clip(folder, n=5):
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    encode_video([rng.integers(60, 200, (48, 64, 3), dtype=np.uint8) for _ in range(n)], folder / "video.avi", fps=30.0)
+    (folder / "truth.jsonl").write_text("".join(json.dumps({"type": "frame", "index": i}) + "\n" for i in range(-1, n)))
+    (folder / "labels").mkdir()
+    for i in range(n):
+        (folder / "labels" / f"{i:06d}.png").write_bytes(b"png")
+    (folder / "meta.json").write_text(json.dumps({"fps": 30.0, "frames": n}))
+    return folder
+
+
+def test_a_derived_clip_is_the_source_through_the_webcam_with_its_truth(tmp_path):
+    src = _clip(tmp_path / "src")
+    out = derive_clip(src, tmp_path / "warm", "warm", seed=3)
+    a, b = read_video(src / "video.avi"), read_video(out / "video.avi")
+    assert len(b) == 5 and b[0].shape == a[0].shape
+    assert b[0][..., 2].mean() > a[0][..., 2].mean() + 10  # the warm cast
+    assert (out / "truth.jsonl").read_text() == (src / "truth.jsonl").read_text()
+    assert json.loads((out / "meta.json").read_text())["webcam"] == "warm"
+    stamp = (out / "video.avi").stat().st_mtime_ns
+    derive_clip(src, tmp_path / "warm", "warm", seed=3)  # current: kept
+    assert (out / "video.avi").stat().st_mtime_ns == stamp
+    short = derive_clip(src, tmp_path / "short", None, seed=3, max_frames=2)
+    assert len(read_video(short / "video.avi")) == 2 and len((short / "truth.jsonl").read_text().splitlines()) == 3
+    assert sorted(p.name for p in (short / "labels").iterdir()) == ["000000.png", "000001.png"]
+
+
+def test_linked_artifacts_leave_out_a_user_table(tmp_path):
+    art = tmp_path / "art"
+    art.mkdir()
+    for name in ("glove.h5", "colors.h5", "colors_user.h5"):
+        (art / name).write_bytes(b"x")
+    folder = linked_artifacts(art, tmp_path / "linked")
+    assert sorted(p.name for p in folder.iterdir()) == ["colors.h5", "glove.h5"]
+    assert all(p.is_symlink() for p in folder.iterdir())
+
+
+def test_the_markdown_table_says_when_a_calibration_refused():
+    row = {"synthetic": {"mpjpe_mm": 30.0, "found_rate": 0.5, "glove_pixel_accuracy": 0.7},
+           "masks": {"mpjpe_mm": 12.0, "found_rate": 1.0, "glove_pixel_accuracy": 0.9},
+           "video": {"error": "no pixels of blue", "mpjpe_mm": None, "found_rate": 0.0, "glove_pixel_accuracy": None}}
+    ok = {**row, "video": {"mpjpe_mm": 12.5, "found_rate": 1.0, "glove_pixel_accuracy": 0.9}}
+    text = markdown({"conditions": {"warm": row, "cool": ok}})
+    assert "| warm | 30.0 (0.50, 0.700) | 12.0 (1.00, 0.900) | refused | n/a |" in text
+    assert "| cool |" in text and "+0.5 |" in text
