@@ -60,6 +60,8 @@ MAX_CLUSTER_PIXELS = 60_000
 MATCH_MAX = 10.0
 #: Largest Chong distance of a one-to-one (colour, cluster) match (see ``match_clusters``).
 ONE_TO_ONE_MAX = 15.0
+#: Fewest colours that must agree on a second translation (``match_clusters``).
+SECOND_GROUP_MIN = 3
 #: Frames whose pixels train the table (spread evenly over the hand frames).
 N_TRAIN_FRAMES = 12
 #: A tracked frame is good enough to refine on with this many correspondences ...
@@ -140,6 +142,30 @@ def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray
     rows, cols = linear_sum_assignment(cost)
     close = cost[rows, cols] <= ONE_TO_ONE_MAX
     labels[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    # A second group: colours still without a cluster may share a translation of their own.  A camera
+    # that clips a channel moves a whole hue group together (measured under a 2,800 K cast: red,
+    # orange, yellow and lime all 16-18 from their places under the blue group's translation, but
+    # within 2 of one another's); at least SECOND_GROUP_MIN colours must agree, so a lone skin or
+    # shadow cluster never becomes a colour.  One-to-one only (Hungarian), within MATCH_MAX.
+    missing = np.setdiff1d(np.arange(len(palette)), labels[labels > 0].astype(int) - 1)
+    free = np.flatnonzero(labels == 0)
+    if len(missing) >= SECOND_GROUP_MIN and len(free) >= SECOND_GROUP_MIN:
+        best2 = (-1, 0.0, None)
+        for k in free:
+            for j in missing:
+                t2 = centres[k] - palette[j]
+                c2 = np.linalg.norm(centres[free][:, None, :] - (palette[missing][None, :, :] + t2), axis=2)
+                r2, k2 = linear_sum_assignment(c2)
+                ok2 = c2[r2, k2] <= MATCH_MAX
+                score = (int(ok2.sum()), -float(c2[r2, k2][ok2].sum()))
+                if score > best2[:2]:
+                    best2 = (*score, t2)
+        if best2[0] >= SECOND_GROUP_MIN:
+            t2 = best2[2]
+            c2 = np.linalg.norm(centres[free][:, None, :] - (palette[missing][None, :, :] + t2), axis=2)
+            r2, k2 = linear_sum_assignment(c2)
+            ok2 = c2[r2, k2] <= MATCH_MAX
+            labels[free[r2[ok2]]] = (missing[k2[ok2]] + 1).astype(np.uint8)
     return labels, t
 
 

@@ -32,6 +32,30 @@ def test_clusters_match_the_glove_colours_under_an_unknown_illuminant():
     assert np.allclose(found_t, t, atol=3.0)
 
 
+def test_a_clipped_hue_group_finds_its_clusters_by_a_translation_of_its_own():
+    """Under a strong cast a camera clips one channel and a whole hue group moves together, away from
+    the others' translation (measured: red..lime 16-18 off under 2,800 K): with at least three colours
+    agreeing, the group is matched by its own translation; a lone stray cluster is not."""
+    from colorglove.pipeline.stages.calibrate_video import SECOND_GROUP_MIN
+
+    rng = np.random.default_rng(1)
+    palette = palette_chong(PALETTE_RGB[1:])
+    t = np.array([0.0, -13.0, 18.0])
+    shift = np.zeros((10, 3))
+    warm = [0, 1, 2, 3]  # red, orange, yellow, lime
+    shift[warm] = [14.0, -8.0, -10.0]  # 19 away: beyond ONE_TO_ONE_MAX
+    centres = palette + t + shift + rng.normal(0, 1.0, (10, 3))
+    skin = palette.mean(axis=0) + t + np.array([0.0, 4 * MATCH_MAX, 0.0])
+    labels, _ = match_clusters(np.concatenate([centres, skin[None]]), palette)
+    assert labels.tolist() == [*range(1, 11), 0]
+    # only two colours shifted: too few to trust a translation of their own
+    assert SECOND_GROUP_MIN == 3
+    two = palette + t + rng.normal(0, 1.0, (10, 3))
+    two[[0, 1]] += [14.0, -8.0, -10.0]
+    labels, _ = match_clusters(two, palette)
+    assert labels[2:].tolist() == list(range(3, 11)) and labels[:2].tolist() == [0, 0]
+
+
 def test_glove_pixels_differ_from_the_background_and_are_saturated():
     bg = np.full((20, 20, 3), 120, np.uint8)
     frame = bg.copy()
