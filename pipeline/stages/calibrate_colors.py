@@ -473,6 +473,12 @@ def run(cfg, artifacts: str | Path, sources: Sequence[str | Path], *, n_train: i
     from colorglove.runtime.live_setup import USER_COLORS_FILENAME
 
     log = logging.getLogger("colorglove")
+    if not user:  # webcam-condition clips (synth --webcam) are test material, never the default table's
+        for s in sources:
+            meta = Path(s) / "meta.json"
+            if meta.is_file() and json.loads(meta.read_text()).get("webcam"):
+                raise InputError(f"{s} is a `synth --webcam` test clip; the synthetic colour table never "
+                                 "trains on one (calibrate a user table from it: colorglove calibrate-colors)")
     src_key = sorted(_source_key(s) for s in sources)
     p = stages.plan(cfg, artifacts, "colorglove.colors", sections=(), overwrite=overwrite,
                     extra={"sources": src_key, "n_train": n_train, "n_test": n_test},

@@ -57,3 +57,16 @@ def test_the_markdown_table_says_when_a_calibration_refused():
     text = markdown({"conditions": {"warm": row, "cool": ok}})
     assert "| warm | 30.0 (0.50, 0.700) | 12.0 (1.00, 0.900) | refused | n/a |" in text
     assert "| cool |" in text and "+0.5 |" in text
+
+
+def test_the_synthetic_table_never_trains_on_a_webcam_clip(tmp_path):
+    import pytest
+
+    from colorglove.pipeline.stages import calibrate_colors
+    from colorglove.runtime.config import resolve
+    from colorglove.runtime.errors import InputError
+
+    clip = derive_clip(_clip(tmp_path / "src"), tmp_path / "dim", "dim", seed=1)
+    with pytest.raises(InputError, match="is a `synth --webcam` test clip; the synthetic colour table never trains"):
+        calibrate_colors.run(resolve("small", []), tmp_path / "art", [clip], user=False)
+    assert not (tmp_path / "art" / "colors.h5").exists()
