@@ -415,9 +415,11 @@ def track_cmd(
     the build was given) if present.  Frames of any size are tracked as they are; a size camera.h5 was
     not calibrated for uses the default webcam at that size."""
     from colorglove.apps.sdk.show import frame_hooks
+    from colorglove.runtime.handedness import check_hand
     from colorglove.runtime.live_setup import find_artifacts
     from colorglove.runtime.track_loop import track_source
 
+    hand = check_hand(hand)  # before opening anything
     on_frame, close = frame_hooks(show=show, rerun=rerun, title="colorglove track")  # a missing GUI first
     try:
         folder = find_artifacts(artifacts)

@@ -107,3 +107,14 @@ def test_a_mirrored_clip_tracks_as_a_left_hand_as_well_as_the_right(tiny_artifac
     err_l = np.linalg.norm(px_l - true_left_px[ok_l], axis=2).mean()
     err_wrong_side = np.linalg.norm(px_l - np.array([r["keypoints_px"] for r in truth])[ok_l], axis=2).mean()
     assert err_l < 0.25 * err_wrong_side, (err_l, err_wrong_side)
+
+
+def test_track_refuses_an_unknown_hand_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from colorglove.cli import app
+
+    r = CliRunner().invoke(app, ["track", str(tmp_path), "--hand", "both", "-a", str(tmp_path)])
+    assert r.exit_code == 2 and r.output.strip() == "colorglove: error: --hand must be right or left, got 'both'"
+    r = CliRunner().invoke(app, ["track", "--help"])
+    assert "--hand" in r.output
