@@ -23,7 +23,8 @@ scene for the last few seconds (``empty_seconds``).  Then:
    ``REFINE_MIN_CORRESPONDENCES`` patch correspondences, reprojection under
    ``REFINE_MAX_REPROJ_PX``), render the tracked pose's exact labels, keep the pixels where
    rendering and provisional classification agree (the tracked pose is a few pixels off at
-   the seams), and retrain on those frames.
+   the seams), and retrain on those frames.  Fewer than 3 such frames is an error: the
+   provisional table is not good enough to keep.
 
 Writes colors_user.h5 (``calibration`` = "user", ``method`` = "video") and a review sheet PNG:
 frames with their labels, pixel counts per colour, and which colours the refinement found
@@ -276,8 +277,15 @@ def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, backgro
         if r.found and r.n_correspondences >= REFINE_MIN_CORRESPONDENCES and r.reprojection_px < REFINE_MAX_REPROJ_PX:
             good.append((i, r))
     if len(good) < 3:
-        log.warning("video calibration: only %d well-tracked frames; keeping the provisional table", len(good))
-        return table, {"frames": len(good)}
+        # Measured under a 2,800 K cast (docs/webcam.md): the provisional table then tracked 0 frames
+        # well and, kept, tracked worse (62.9 mm, found 0.28) than the build's synthetic table
+        # (31.2 mm): a table the tracker cannot use is refused, never written.
+        raise VideoCalibrationError(
+            f"the colours found in the video track only {len(good)} of {len(frames)} frames well (found, "
+            f">= {REFINE_MIN_CORRESPONDENCES} patches, reprojection under {REFINE_MAX_REPROJ_PX:g} px): the camera's "
+            "colour is too far from the glove's for the video route (a strong white-balance cast?); set the "
+            "camera's white balance to auto or daylight and record again, or calibrate from painted masks "
+            "(colorglove calibrate-colors FOLDER)")
     pick = [good[int(k)] for k in np.unique(np.linspace(0, len(good) - 1, min(N_TRAIN_FRAMES, len(good))).round())]
     h, w = frames[0].shape[:2]
     cam = tracker.camera_for(w, h)

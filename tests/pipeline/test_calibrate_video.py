@@ -72,3 +72,19 @@ def test_a_video_without_some_colour_says_which():
     frame = np.clip(frame + np.random.default_rng(1).integers(-8, 9, frame.shape), 0, 255).astype(np.uint8)
     with pytest.raises(VideoCalibrationError, match="no pixels of .*yellow.*violet.*were found"):
         provisional_masks([frame] * 3, [np.ones((40, 40), bool)] * 3, PALETTE_RGB[1:], seed=0)
+
+
+def test_a_table_that_tracks_no_frame_well_is_refused(monkeypatch, tmp_path):
+    """The refinement's gates: when the provisional table tracks fewer than 3 frames well, the
+    calibration fails with what to do instead of writing a table the tracker cannot use."""
+    from types import SimpleNamespace
+
+    from colorglove.pipeline.stages import calibrate_video
+    from colorglove.runtime import tracker as tracker_mod
+
+    lost = SimpleNamespace(found=False, n_correspondences=0, reprojection_px=float("nan"))
+    fake = SimpleNamespace(process=lambda frame: lost, table=None, glove=None)
+    monkeypatch.setattr(tracker_mod.Tracker, "from_artifacts", classmethod(lambda cls, folder: fake))
+    frames = [np.zeros((8, 8, 3), np.uint8)] * 5
+    with pytest.raises(VideoCalibrationError, match=r"track only 0 of 5 frames well .*white balance to auto"):
+        calibrate_video._refine(tmp_path, frames, table=None, seed=0, background_frames=[])
