@@ -252,14 +252,26 @@ def calibrate_camera_cmd(
     desk_view: Annotated[int | None, typer.Option(help="index of the frame showing the board flat on the desk (gives the desk plane)")] = None,
     step: Annotated[int, typer.Option(help="video/camera: keep every k-th frame")] = 10,
     max_frames: Annotated[int, typer.Option(help="video/camera: at most this many frames")] = 60,
+    size: Annotated[str | None, typer.Option("--size", help="camera index: ask it for WxH frames, e.g. 1280x720 (default: its own default mode; a video keeps its size)")] = None,
+    print_board: Annotated[Path | None, typer.Option("--print-board", help="write the checkerboard of --pattern / --square-mm as a to-scale PDF there, and stop")] = None,
+    paper: Annotated[str, typer.Option("--paper", help="--print-board: a4, letter or a3")] = "a4",
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Calibrate intrinsics and distortion (and optionally the desk plane) from checkerboard views; writes camera.h5."""
+    """Calibrate intrinsics and distortion (and optionally the desk plane) from checkerboard views.
+
+    Reads SOURCE; writes ARTIFACTS/camera.h5 and prints its RMS reprojection error with a verdict
+    (good under 0.5 px, usable under 1 px, else redo, and what to do).  With --print-board, writes
+    only that PDF (to scale, with a 100 mm scale bar)."""
     from colorglove.pipeline.stages import calibrate_camera as cc
 
-    typer.echo(cc.run(_cfg(config, set_), artifacts, source, pattern=cc.parse_pattern(pattern), square_mm=square_mm,
-                      desk_view=desk_view, step=step, max_frames=max_frames, overwrite=overwrite))
+    if print_board is not None:
+        typer.echo(cc.print_board(print_board, paper=paper, pattern=cc.parse_pattern(pattern), square_mm=square_mm))
+        return
+    path = cc.run(_cfg(config, set_), artifacts, source, pattern=cc.parse_pattern(pattern), square_mm=square_mm,
+                  desk_view=desk_view, step=step, max_frames=max_frames, overwrite=overwrite,
+                  size=cc.parse_size(size))
+    typer.echo(cc.summary(path))
 
 
 @command("learn-priors")
@@ -369,6 +381,7 @@ def synth_cmd(
     poses: Annotated[Path | None, typer.Option("--poses", help="replay a pose sequence (.npy or fit-keypoints .h5)")] = None,
     background_image: Annotated[Path | None, typer.Option(help="image for --background image")] = None,
     seconds: Annotated[float | None, typer.Option(help="clip length (default: synth.seconds)")] = None,
+    webcam: Annotated[str | None, typer.Option("--webcam", help="test footage through a webcam's colour: warm, cool, dim, matrix, exposure or compressed (docs/webcam.md)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
     overwrite: OverwriteOpt = False,
     bare_hand: Annotated[bool, typer.Option("--bare-hand", help="skin-toned hand instead of the glove's colours "
@@ -379,7 +392,7 @@ def synth_cmd(
 
     typer.echo(synth.run(_cfg(config, set_), artifacts, out, motion=motion, background=background,
                          poses_file=poses, background_image=background_image, seconds=seconds,
-                         overwrite=overwrite, bare_hand=bare_hand))
+                         overwrite=overwrite, bare_hand=bare_hand, webcam=webcam))
 
 
 @command("track")
@@ -393,6 +406,7 @@ def track_cmd(
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     pipelined: Annotated[bool | None, typer.Option("--pipelined/--single", help="capture and image processing in a second process, dropping frames that arrive while busy (default: on for cameras)")] = None,
     hand_length: Annotated[float | None, typer.Option("--hand-length", help="your hand, wrist crease to middle fingertip, mm (default: the database's 190 mm)")] = None,
+    hand: Annotated[str, typer.Option("--hand", help="right, or left: a left glove (the mirror image) is tracked by mirroring the frame; results are in the frame as captured and the JSONL header says Left")] = "right",
     show: Annotated[bool, typer.Option("--show", help="live window: skeleton, crop, fps, latency, side view (q or Esc quits; needs the gui extra)")] = False,
     rerun: Annotated[Path | None, typer.Option("--rerun", help="also write a Rerun recording (.rrd): frame, labelled keypoints, 3-D skeleton, timings (needs the rerun extra)")] = None,
 ) -> None:
@@ -403,14 +417,16 @@ def track_cmd(
     the build was given) if present.  Frames of any size are tracked as they are; a size camera.h5 was
     not calibrated for uses the default webcam at that size."""
     from colorglove.apps.sdk.show import frame_hooks
+    from colorglove.runtime.handedness import check_hand
     from colorglove.runtime.live_setup import find_artifacts
     from colorglove.runtime.track_loop import track_source
 
+    hand = check_hand(hand)  # before opening anything
     on_frame, close = frame_hooks(show=show, rerun=rerun, title="colorglove track")  # a missing GUI first
     try:
         folder = find_artifacts(artifacts)
         summary = track_source(source, folder, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                               pipelined=pipelined, on_frame=on_frame, hand_length_mm=hand_length)
+                               pipelined=pipelined, on_frame=on_frame, hand_length_mm=hand_length, hand=hand)
     finally:
         close()
     typer.echo(summary + (f"; database {folder}" if artifacts is None else ""))

@@ -23,7 +23,8 @@ scene for the last few seconds (``empty_seconds``).  Then:
    ``REFINE_MIN_CORRESPONDENCES`` patch correspondences, reprojection under
    ``REFINE_MAX_REPROJ_PX``), render the tracked pose's exact labels, keep the pixels where
    rendering and provisional classification agree (the tracked pose is a few pixels off at
-   the seams), and retrain on those frames.
+   the seams), and retrain on those frames.  Fewer than 3 such frames is an error: the
+   provisional table is not good enough to keep.
 
 Writes colors_user.h5 (``calibration`` = "user", ``method`` = "video") and a review sheet PNG:
 frames with their labels, pixel counts per colour, and which colours the refinement found
@@ -60,6 +61,8 @@ MAX_CLUSTER_PIXELS = 60_000
 MATCH_MAX = 10.0
 #: Largest Chong distance of a one-to-one (colour, cluster) match (see ``match_clusters``).
 ONE_TO_ONE_MAX = 15.0
+#: Fewest colours that must agree on a second translation (``match_clusters``).
+SECOND_GROUP_MIN = 3
 #: Frames whose pixels train the table (spread evenly over the hand frames).
 N_TRAIN_FRAMES = 12
 #: A tracked frame is good enough to refine on with this many correspondences ...
@@ -140,6 +143,30 @@ def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray
     rows, cols = linear_sum_assignment(cost)
     close = cost[rows, cols] <= ONE_TO_ONE_MAX
     labels[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    # A second group: colours still without a cluster may share a translation of their own.  A camera
+    # that clips a channel moves a whole hue group together (measured under a 2,800 K cast: red,
+    # orange, yellow and lime all 16-18 from their places under the blue group's translation, but
+    # within 2 of one another's); at least SECOND_GROUP_MIN colours must agree, so a lone skin or
+    # shadow cluster never becomes a colour.  One-to-one only (Hungarian), within MATCH_MAX.
+    missing = np.setdiff1d(np.arange(len(palette)), labels[labels > 0].astype(int) - 1)
+    free = np.flatnonzero(labels == 0)
+    if len(missing) >= SECOND_GROUP_MIN and len(free) >= SECOND_GROUP_MIN:
+        best2 = (-1, 0.0, None)
+        for k in free:
+            for j in missing:
+                t2 = centres[k] - palette[j]
+                c2 = np.linalg.norm(centres[free][:, None, :] - (palette[missing][None, :, :] + t2), axis=2)
+                r2, k2 = linear_sum_assignment(c2)
+                ok2 = c2[r2, k2] <= MATCH_MAX
+                score = (int(ok2.sum()), -float(c2[r2, k2][ok2].sum()))
+                if score > best2[:2]:
+                    best2 = (*score, t2)
+        if best2[0] >= SECOND_GROUP_MIN:
+            t2 = best2[2]
+            c2 = np.linalg.norm(centres[free][:, None, :] - (palette[missing][None, :, :] + t2), axis=2)
+            r2, k2 = linear_sum_assignment(c2)
+            ok2 = c2[r2, k2] <= MATCH_MAX
+            labels[free[r2[ok2]]] = (missing[k2[ok2]] + 1).astype(np.uint8)
     return labels, t
 
 
@@ -250,8 +277,15 @@ def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, backgro
         if r.found and r.n_correspondences >= REFINE_MIN_CORRESPONDENCES and r.reprojection_px < REFINE_MAX_REPROJ_PX:
             good.append((i, r))
     if len(good) < 3:
-        log.warning("video calibration: only %d well-tracked frames; keeping the provisional table", len(good))
-        return table, {"frames": len(good)}
+        # Measured under a 2,800 K cast (docs/webcam.md): the provisional table then tracked 0 frames
+        # well and, kept, tracked worse (62.9 mm, found 0.28) than the build's synthetic table
+        # (31.2 mm): a table the tracker cannot use is refused, never written.
+        raise VideoCalibrationError(
+            f"the colours found in the video track only {len(good)} of {len(frames)} frames well (found, "
+            f">= {REFINE_MIN_CORRESPONDENCES} patches, reprojection under {REFINE_MAX_REPROJ_PX:g} px): the camera's "
+            "colour is too far from the glove's for the video route (a strong white-balance cast?); set the "
+            "camera's white balance to auto or daylight and record again, or calibrate from painted masks "
+            "(colorglove calibrate-colors FOLDER)")
     pick = [good[int(k)] for k in np.unique(np.linspace(0, len(good) - 1, min(N_TRAIN_FRAMES, len(good))).round())]
     h, w = frames[0].shape[:2]
     cam = tracker.camera_for(w, h)
