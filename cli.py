@@ -49,6 +49,9 @@ LiveArtifactsOpt = Annotated[
                  "else artifacts/small/ from `make demo`)"),
 ]
 OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="rebuild even when the output is current")]
+ClusterOpt = Annotated[str, typer.Option("--cluster", help="where render and features run: local, local:N (N "
+                       "spawned workers; local: render.workers), tcp://HOST:PORT (a Dask scheduler whose workers "
+                       "see ARTIFACTS at the same path; docs/cluster.md) or serial (this process)")]
 
 
 def _version(value: bool) -> None:
@@ -178,25 +181,27 @@ def sample_poses_cmd(
 @command("render")
 def render_cmd(
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
-    overwrite: OverwriteOpt = False,
+    overwrite: OverwriteOpt = False, cluster: ClusterOpt = "local",
 ) -> None:
     """Render every database pose to a 40x40 label image (resumes a killed run).
 
-    Reads glove.h5 and database_poses.h5; writes database.h5."""
+    Reads glove.h5 and database_poses.h5; writes database.h5 (chunks in database.h5.chunks/ meanwhile)."""
     from colorglove.pipeline.stages import render
 
-    typer.echo(render.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+    typer.echo(render.run(_cfg(config, set_), artifacts, overwrite=overwrite, cluster=cluster))
 
 
 @command("features")
 def features_cmd(
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
-    overwrite: OverwriteOpt = False,
+    overwrite: OverwriteOpt = False, cluster: ClusterOpt = "local",
 ) -> None:
-    """Distance-transform features of every database entry. Reads database.h5; writes features.h5."""
+    """Distance-transform features of every database entry (resumes a killed run).
+
+    Reads database.h5; writes features.h5 (chunks in features.h5.chunks/ meanwhile)."""
     from colorglove.pipeline.stages import features
 
-    typer.echo(features.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+    typer.echo(features.run(_cfg(config, set_), artifacts, overwrite=overwrite, cluster=cluster))
 
 
 @command("train-codes")
@@ -318,16 +323,16 @@ def fingerspell_cmd(
 def build_database_cmd(
     stb: Annotated[Path | None, typer.Option(help="an STB .mat to fit and add as real motion")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
-    overwrite: OverwriteOpt = False,
+    overwrite: OverwriteOpt = False, cluster: ClusterOpt = "local",
 ) -> None:
     """Run every offline stage in order (each skips work that is current) and print their cost.
 
     Writes into ARTIFACTS every artifact, the training clips (training/), camera.h5 (the [synth]
     camera; one from calibrate-camera is kept) and tracker.h5 (the [search] / [track] settings
-    `track` uses unless overridden)."""
+    `track` uses unless overridden).  Render and features run on --cluster (docs/cluster.md)."""
     from colorglove.apps.build import build_all
 
-    stats = build_all(_cfg(config, set_), artifacts, stb=stb, overwrite=overwrite)
+    stats = build_all(_cfg(config, set_), artifacts, stb=stb, overwrite=overwrite, cluster=cluster)
     for name, st in stats.items():
         typer.echo(f"{name:18s} {st.seconds:8.1f} s  peak {st.peak_mb:7.0f} MB")
 

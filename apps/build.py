@@ -17,14 +17,16 @@ from colorglove.runtime.config import Config
 
 
 def build_all(
-    cfg: Config, artifacts: Path | str, *, stb: Path | str | None = None, overwrite: bool = False
+    cfg: Config, artifacts: Path | str, *, stb: Path | str | None = None, overwrite: bool = False,
+    cluster: str | None = None,
 ) -> dict[str, stages.StageStats]:
     """The database and the applications' artifacts, each stage skipped when current; returns
-    {stage: StageStats} in build order."""
+    {stage: StageStats} in build order.  ``cluster``: where the chunked stages run
+    (``colorglove.pipeline.cluster.parse_cluster``; None: ``local``)."""
     from colorglove.apps.fingerspell.build import write_letter_library
     from colorglove.apps.fingerspell.real_signers import write_letter_model
 
-    stats = build_database(cfg, artifacts, stb=stb, overwrite=overwrite)
+    stats = build_database(cfg, artifacts, stb=stb, overwrite=overwrite, cluster=cluster)
     with stages.measured("letter-library", stats):
         write_letter_library(cfg, artifacts, overwrite=overwrite)
     with stages.measured("letter-model", stats):

@@ -31,9 +31,15 @@ TRAINING_CLIPS = (("medley", "plain"), ("medley", "cluttered"))
 
 
 def build_database(
-    cfg: Config, artifacts: Path | str, *, stb: Path | str | None = None, overwrite: bool = False
+    cfg: Config, artifacts: Path | str, *, stb: Path | str | None = None, overwrite: bool = False,
+    cluster: str | None = None,
 ) -> dict[str, stages.StageStats]:
-    """Every stage in order; returns {stage: StageStats}."""
+    """Every stage in order; returns {stage: StageStats}.
+
+    ``cluster`` (``colorglove.pipeline.cluster.parse_cluster``; None: ``local``) runs the chunked
+    stages (render, features); one cluster serves both and is started only if one has work.
+    """
+    from colorglove.pipeline.cluster import Session
     from colorglove.pipeline.stages import (
         calibrate_colors,
         collect_poses,
@@ -48,6 +54,8 @@ def build_database(
     )
 
     folder = Path(artifacts)
+    session = Session(cluster, default_workers=cfg["render"]["workers"], platform=cfg["render"]["platform"],
+                      code_modules=(render.__name__, features.__name__))
     if stb is not None and not Path(stb).is_file():
         # Checked before design-glove, not minutes later when fit-keypoints reads it.
         raise InputError(f"keypoint file {stb} does not exist")
@@ -63,10 +71,11 @@ def build_database(
         collect_poses.run(cfg, folder, overwrite=overwrite)
     with stages.measured("sample-poses", stats):
         sample_poses.run(cfg, folder, overwrite=overwrite)
-    with stages.measured("render", stats):
-        render.run(cfg, folder, overwrite=overwrite)
-    with stages.measured("features", stats):
-        features.run(cfg, folder, overwrite=overwrite)
+    with session:
+        with stages.measured("render", stats):
+            render.run(cfg, folder, overwrite=overwrite, cluster=session)
+        with stages.measured("features", stats):
+            features.run(cfg, folder, overwrite=overwrite, cluster=session)
     with stages.measured("train-codes", stats):
         train_codes.run(cfg, folder, overwrite=overwrite)
     with stages.measured("tracker-setup", stats):

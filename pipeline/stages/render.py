@@ -9,13 +9,16 @@ pose, the crop, and for each of the 20 patches its centroid in tiny-image
 coordinates, its pixel count at render resolution, whether it is visible,
 and the mesh vertex on the visible surface closest to the centroid.
 
-Work is split into chunks of ``render.chunk`` entries rendered by
-``render.workers`` spawned processes, each with one renderer.  Every finished
-chunk is saved atomically beside the output (``database.h5.chunks/``, with a
-``stamp.json``: ``chunk_stamp``); a killed run starts again from the chunks it finds
-while that stamp is unchanged, and the final file is
-assembled from all chunks in order, so a resumed build is byte-identical to
-an uninterrupted one.
+Work is split into chunks of ``render.chunk`` entries, one Dask task each, on the
+cluster ``--cluster`` names (``colorglove.pipeline.cluster``: by default a local cluster of
+``render.workers`` spawned processes; or an existing scheduler; or ``serial``, this
+process).  Each worker process keeps one glove and one renderer (its own offscreen GL
+context, on one thread) for every chunk it renders, and saves each finished chunk
+atomically beside the output itself (``database.h5.chunks/``, with a ``stamp.json``:
+``chunk_stamp``); a chunk whose worker died is rendered again by another.  A killed run
+starts again from the chunks it finds while that stamp is unchanged, and the final file
+is assembled from all chunks in order, so a resumed or distributed build is
+byte-identical to an uninterrupted serial one (rendering has no randomness).
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import socket
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +37,7 @@ from colorglove.pipeline import stages
 from colorglove.runtime import artifacts as art
 from colorglove.runtime import safe_io
 from colorglove.runtime.config import Config
+from colorglove.runtime.errors import InputError
 from colorglove.runtime.glove import Glove
 from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, normalize_labels
 from colorglove.runtime.stamps import Stamp, code_hash, write_stamp
@@ -141,6 +147,39 @@ def _render_chunk(poses: np.ndarray) -> EntryArrays:
     return EntryArrays(*(np.stack(c) for c in cols))
 
 
+def _render_with(init: tuple, poses: np.ndarray) -> EntryArrays:
+    """``_render_chunk`` after (re)initializing this process's renderer for ``init`` if it changed
+    (a worker serves every chunk of a stage, and may serve later builds with other inputs)."""
+    if _W.get("init") != init:
+        old = _W.pop("renderer", None)
+        if old is not None:
+            old.close()
+        _init_worker(*init)
+        _W["init"] = init
+    return _render_chunk(poses)
+
+
+def render_chunk_task(chunk_dir: str, i: int, poses: np.ndarray, init: tuple, gl_thread: bool = True) -> int:
+    """One Dask task: render chunk ``i`` (``poses`` (n, D)) and save it into ``chunk_dir``; returns ``i``.
+
+    ``init`` is ``_init_worker``'s arguments (the glove path must be the same on every worker: a
+    shared folder).  ``gl_thread``: run the GL work on the process's one GL thread (workers);
+    a serial build renders in the calling thread like any in-process renderer.
+    """
+    folder = Path(chunk_dir)
+    if not folder.is_dir():
+        raise InputError(f"worker {socket.gethostname()} cannot see {folder}: on a cluster the artifacts "
+                         "folder must be on a filesystem every worker mounts at the same path")
+    if gl_thread:
+        from colorglove.pipeline.cluster import in_gl_thread
+
+        arrays = in_gl_thread(_render_with, init, poses)
+    else:
+        arrays = _render_with(init, poses)
+    _save_chunk(_chunk_path(folder, i), arrays)
+    return i
+
+
 # -- stage -------------------------------------------------------------------
 
 FIELDS = ("tiny", "crop", "found", "centroid", "pixels", "visible", "vertex")
@@ -161,7 +200,9 @@ def _chunk_ok(path: Path, n: int) -> bool:
 
 
 def _save_chunk(path: Path, arrays: EntryArrays) -> None:
-    tmp = path.with_suffix(f".tmp-{os.getpid()}.npz")  # per process: two writers never share a name
+    # Unique per writer (host, process, call): two workers, or a worker of a killed run and this
+    # one, never share a temporary name; tmp_names() finds leftovers by the ".tmp-" infix.
+    tmp = path.with_suffix(f".tmp-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}-part.npz")
     np.savez(tmp, **{k: getattr(arrays, k) for k in FIELDS})
     os.replace(tmp, path)
 
@@ -175,13 +216,20 @@ def chunk_stamp(p: stages.Plan) -> Stamp:
 
 
 def run(
-    cfg: Config, artifacts: Path | str, *, overwrite: bool = False, stop_after_chunks: int | None = None
+    cfg: Config, artifacts: Path | str, *, overwrite: bool = False, stop_after_chunks: int | None = None,
+    cluster=None,
 ) -> Path:
     """Render every database pose; write database.h5.
 
-    ``stop_after_chunks`` (for tests of resumption) returns after that many
+    ``cluster``: a ``--cluster`` value (``colorglove.pipeline.cluster.parse_cluster``; None:
+    ``local`` with ``render.workers`` workers) or an open ``cluster.Session`` shared by the
+    build's stages.  ``stop_after_chunks`` (for tests of resumption) returns after that many
     new chunks without writing the final file.
     """
+    from colorglove.pipeline.cluster import parse_cluster
+
+    if not hasattr(cluster, "client"):
+        parse_cluster(cluster)  # a bad --cluster fails before anything is read or written
     p = stages.plan(
         cfg, artifacts, "colorglove.database",
         inputs={"glove": "colorglove.glove", "poses": "colorglove.database_poses"},
@@ -201,15 +249,23 @@ def run(
         shutil.rmtree(chunk_dir, ignore_errors=True)
     chunk_dir.mkdir(parents=True, exist_ok=True)
     with safe_io.locked(chunk_dir):  # a second render into this folder is refused, not interleaved
-        return _render_into(cfg, p, poses, camera, chunk_dir, stamp, stop_after_chunks)
+        return _render_into(cfg, p, poses, camera, chunk_dir, stamp, stop_after_chunks, cluster)
 
 
-def _render_into(cfg, p, poses, camera, chunk_dir: Path, stamp, stop_after_chunks: int | None) -> Path:
-    from colorglove.pipeline.rendering.gl import spawn_render_pool
+def remove_partial_chunks(chunk_dir: Path) -> None:
+    """Delete the temporary files of chunks whose writer died before renaming them (ours: the
+    stage holds the folder's lock)."""
+    for t in chunk_dir.glob("*.tmp-*"):
+        t.unlink(missing_ok=True)
+
+
+def _render_into(cfg, p, poses, camera, chunk_dir: Path, stamp, stop_after_chunks: int | None, cluster) -> Path:
+    from colorglove.pipeline import cluster as clu
     from colorglove.runtime.progress import progress
 
     rc = cfg["render"]
     write_stamp(chunk_dir, stamp)
+    remove_partial_chunks(chunk_dir)
     n_chunks = (len(poses) + rc["chunk"] - 1) // rc["chunk"]
     for i in range(n_chunks):
         c = _chunk_path(chunk_dir, i)
@@ -220,18 +276,24 @@ def _render_into(cfg, p, poses, camera, chunk_dir: Path, stamp, stop_after_chunk
     if len(todo) < n_chunks:
         log.info("resuming: %d of %d chunks already rendered", n_chunks - len(todo), n_chunks)
     if todo:
-        init = (str(p.inputs["glove"]), camera.size, camera.focal_px, cfg["tiny"]["size"], rc["platform"])
-        batches = [poses[i * rc["chunk"] : (i + 1) * rc["chunk"]] for i in todo]
+        # Absolute paths: a worker's working folder is not this process's.
+        init = (str(p.inputs["glove"].resolve()), camera.size, camera.focal_px, cfg["tiny"]["size"], rc["platform"])
+        session, owned = clu.session_for(cluster, cfg, code_modules=(__name__,))
+        args = [(str(chunk_dir.resolve()), i, poses[i * rc["chunk"] : (i + 1) * rc["chunk"]], init,
+                 not session.serial) for i in todo]
         done = 0
-        with spawn_render_pool(rc["workers"], _init_worker, init, platform=rc["platform"]) as pool, \
-                progress(total=sum(len(b) for b in batches), desc="render", unit="entry") as bar:
-            for i, arrays in zip(todo, pool.imap(_render_chunk, batches), strict=True):
-                _save_chunk(_chunk_path(chunk_dir, i), arrays)
-                bar.update(len(arrays.tiny))
-                done += 1
-                if stop_after_chunks is not None and done >= stop_after_chunks:
-                    pool.terminate()
-                    return p.out
+        try:
+            with progress(total=sum(len(a[2]) for a in args), desc="render", unit="entry") as bar:
+                results = clu.map_chunks(session, render_chunk_task, args, name="render")
+                for i in results:
+                    bar.update(len(args[todo.index(i)][2]))
+                    done += 1
+                    if stop_after_chunks is not None and done >= stop_after_chunks:
+                        results.close()  # cancels the chunks not started
+                        return p.out
+        finally:
+            if owned:
+                session.close()
     parts = [np.load(_chunk_path(chunk_dir, i)) for i in range(n_chunks)]
     data = {k: np.concatenate([c[k] for c in parts]) for k in FIELDS}
     n_lost = int((~data["found"]).sum())
