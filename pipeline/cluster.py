@@ -182,9 +182,14 @@ class Session:
             # processes: one GL context and one GIL per worker.  memory_limit=0: no pausing or
             # killing of workers at a fraction of this machine's memory (today's behaviour).
             # env: set in every worker process the nanny (re)starts, before our code runs.
-            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                         dashboard_address=None, memory_limit=0, env=env,
-                                         silence_logs=logging.ERROR)
+            try:
+                self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                             dashboard_address=None, memory_limit=0, env=env,
+                                             silence_logs=logging.ERROR)
+            except (RuntimeError, OSError, TimeoutError) as exc:  # a worker that cannot start or connect
+                raise ClusterError(f"cannot start a local Dask cluster of {n} workers: {exc} (run from a "
+                                   "script? spawned workers re-import it: guard it with "
+                                   "`if __name__ == '__main__':`)") from exc
             self._client = Client(self._cluster)
         else:
             log.info("connecting to the Dask scheduler at %s", self.spec.address)

@@ -224,7 +224,8 @@ def run(
     ``cluster``: a ``--cluster`` value (``colorglove.pipeline.cluster.parse_cluster``; None:
     ``local`` with ``render.workers`` workers) or an open ``cluster.Session`` shared by the
     build's stages.  ``stop_after_chunks`` (for tests of resumption) returns after that many
-    new chunks without writing the final file.
+    new chunks without writing the final file (chunks other workers were in the middle of may
+    still land, as when a build is killed).
     """
     from colorglove.pipeline.cluster import parse_cluster
 

@@ -8,6 +8,7 @@ build writes into ``tmp_path``.
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import signal
@@ -26,8 +27,8 @@ from typer.testing import CliRunner
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.config import resolve
 
-#: Entries (the first of the tiny database) and chunk size of the lost-worker test: 6 chunks of
-#: 16 renders, long enough (~0.1-0.5 s each) that the worker is killed inside one.
+#: Entries (the first of the tiny database) and chunk size of the cluster runs: 6 chunks of 16
+#: renders, long enough (~0.1-0.5 s each) that the lost-worker test kills a worker inside one.
 N_KILL_POSES = 96
 KILL_CHUNK = 16
 
@@ -89,9 +90,13 @@ def test_cluster_values_parse_and_garbage_is_a_config_error():
 
 
 @pytest.mark.parametrize("command", ["build-database", "render", "features"])
-def test_cluster_garbage_is_one_line_and_exit_2_before_any_work(command, tmp_path):
+def test_cluster_garbage_is_one_line_and_exit_2_before_any_work(command, tmp_path, monkeypatch):
     from colorglove.cli import app
 
+    # The CLI points the root logger at CliRunner's stream, closed after the call: keep that
+    # handler out of the later tests' logging.
+    monkeypatch.setattr(logging.root, "handlers", [])
+    monkeypatch.setattr(logging.root, "level", logging.root.level)
     out = tmp_path / "art"
     r = CliRunner().invoke(app, [command, "--cluster", "tcp:/nowhere", "-c", "small", "-a", str(out)])
     assert r.exit_code == 2
@@ -125,30 +130,38 @@ def _has_renderer() -> bool:
 # ---------------------------------------------------------------------------
 
 
-def test_two_local_workers_build_the_serial_database_array_by_array(tmp_path, tiny_artifacts, tiny_config,
-                                                                    monkeypatch):
-    from colorglove.pipeline import cluster
+def test_the_fixture_built_on_two_local_workers_is_the_serial_database(tmp_path, tiny_artifacts, tiny_config):
+    """``tiny_artifacts`` was built by ``build_all`` with the default cluster: a LocalCluster of
+    ``render.workers`` = 2 workers.  A serial build of the same inputs matches it array by array."""
+    from colorglove.pipeline.cluster import parse_cluster
     from colorglove.pipeline.stages import features, render
 
-    # Several feature chunks (the split happens in this process), so both workers compute some.
-    monkeypatch.setattr(features, "CHUNK", 100)
+    assert parse_cluster(None).kind == "local" and tiny_config["render"]["workers"] == 2
     serial = _inputs_folder(tmp_path, tiny_artifacts, "serial")
     render.run(tiny_config, serial, cluster="serial")
     features.run(tiny_config, serial, cluster="serial")
-    local = _inputs_folder(tmp_path, tiny_artifacts, "local")
-    with cluster.Session("local:2", default_workers=1, platform=tiny_config["render"]["platform"]) as session:
-        render.run(tiny_config, local, cluster=session)
-        features.run(tiny_config, local, cluster=session)
+    for name in ("database.h5", "features.h5"):
+        _assert_same_arrays(serial / name, tiny_artifacts / name)
+
+
+def test_both_workers_of_local_2_share_the_work_and_build_the_same_arrays(tmp_path, tiny_artifacts, tiny_overrides,
+                                                                          monkeypatch):
+    from colorglove.pipeline import cluster
+    from colorglove.pipeline.stages import features, render
+
+    cfg = resolve("small", [*tiny_overrides, f"render.chunk={KILL_CHUNK}"])
+    monkeypatch.setattr(features, "CHUNK", 24)  # 4 feature chunks (the split happens in this process)
+    local = _inputs_folder(tmp_path, tiny_artifacts, "local", n=N_KILL_POSES)
+    with cluster.Session("local:2", default_workers=1, platform=cfg["render"]["platform"]) as session:
+        render.run(cfg, local, cluster=session)
+        features.run(cfg, local, cluster=session)
         client = session.client()
         assert len(client.scheduler_info()["workers"]) == 2
-        # both workers rendered: each holds a renderer in its per-process state
         cloudpickle.register_pickle_by_value(sys.modules[__name__])  # _has_renderer runs on the workers
-        has_renderer = client.run(_has_renderer)
-        assert sorted(has_renderer.values()) == [True, True]
+        # both workers rendered: each holds a renderer in its per-process state
+        assert sorted(client.run(_has_renderer).values()) == [True, True]
     for name in ("database.h5", "features.h5"):
-        _assert_same_arrays(local / name, serial / name)
-        # and the fixture's build (the default: a local cluster of render.workers = 2)
-        _assert_same_arrays(local / name, tiny_artifacts / name)
+        _assert_same_arrays(local / name, tiny_artifacts / name, n=N_KILL_POSES)
     assert not (local / "database.h5.chunks").exists() and not (local / "features.h5.chunks").exists()
 
 

@@ -159,10 +159,13 @@ def test_render_chunks_are_reused_only_under_the_same_stamp(resume_setup, caplog
     assert stamp is not None and stamp.code == code_hash("colorglove.pipeline.stages.render")
     assert set(stamp.inputs) == {"glove", "poses"} and "render" in stamp.depends
     write_stamp(chunks, Stamp(stamp.depends, stamp.inputs, "other code"))
+    left_by_other_code = chunks / "left-by-other-code.npz"
+    left_by_other_code.write_bytes(b"")
     with caplog.at_level("INFO", logger="colorglove"):
         render.run(cfg, folder, stop_after_chunks=1)
-    assert "resuming" not in caplog.text
-    assert read_stamp(chunks) == stamp and len(_chunk_files(folder)) == 1
+    assert "resuming" not in caplog.text and not left_by_other_code.exists()
+    # the chunk it waited for, and the ones its other workers were in the middle of
+    assert read_stamp(chunks) == stamp and 1 <= len(_chunk_files(folder)) < _n_chunks()
     with caplog.at_level("INFO", logger="colorglove"):
         render.run(cfg, folder)
     assert "resuming" in caplog.text and (folder / "database.h5").exists()

@@ -1,0 +1,106 @@
+"""Render + features on local Dask clusters of different sizes: time per stage and peak memory per worker.
+
+Not a bench section yet (docs/cluster.md has its figures); run it as
+
+    python -m colorglove.pipeline.bench.cluster_scaling SOURCE WORK [-c small] [--workers 1,2] [--repeats 2]
+
+SOURCE is a built artifacts folder (only its glove.h5 and database_poses.h5 are read, plus its
+database.h5 and features.h5 to check every run against); WORK a scratch folder this writes
+fresh copies into (one per run, deleted after it).  Worker counts alternate within each repeat,
+so a machine whose load drifts slows all of them alike.  Prints one JSON object: per worker
+count the runs' seconds (cluster start, render, features), their medians, and the peak
+resident memory of each worker process (``ru_maxrss``, MB) after each stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import shutil
+import statistics
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+
+def _peak_rss_mb() -> float:
+    """On a worker: this process's peak resident memory so far, MB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _same_arrays(a: Path, b: Path) -> bool:
+    def arrays(path):
+        out = {}
+        with h5py.File(path, "r") as f:
+            f.visititems(lambda k, v: out.__setitem__(k, v[()]) if isinstance(v, h5py.Dataset) else None)
+        return out
+
+    x, y = arrays(a), arrays(b)
+    return sorted(x) == sorted(y) and all(np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind == "f") for k in x)
+
+
+def one_run(cfg, source: Path, folder: Path, n_workers: int) -> dict:
+    """Render and features of ``source``'s poses into ``folder`` on a fresh ``local:n_workers``."""
+    from colorglove.pipeline.cluster import Session
+    from colorglove.pipeline.stages import features, render
+
+    folder.mkdir(parents=True)
+    for name in ("glove.h5", "database_poses.h5"):
+        shutil.copy(source / name, folder / name)
+    out: dict = {"workers": n_workers}
+    with Session(f"local:{n_workers}", default_workers=n_workers, platform=cfg["render"]["platform"]) as s:
+        t0 = time.perf_counter()
+        client = s.client()
+        client.wait_for_workers(n_workers)
+        out["start_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        render.run(cfg, folder, cluster=s)
+        out["render_s"] = time.perf_counter() - t0
+        out["peak_mb_after_render"] = sorted(client.run(_peak_rss_mb).values())
+        t0 = time.perf_counter()
+        features.run(cfg, folder, cluster=s)
+        out["features_s"] = time.perf_counter() - t0
+        out["peak_mb_after_features"] = sorted(client.run(_peak_rss_mb).values())
+    out["identical_to_source"] = all(_same_arrays(folder / n, source / n) for n in ("database.h5", "features.h5"))
+    shutil.rmtree(folder)
+    return out
+
+
+def measure(cfg, source: Path, work: Path, workers=(1, 2), repeats: int = 2) -> dict:
+    runs = []
+    for r in range(repeats):
+        for n in workers:
+            runs.append(one_run(cfg, source, work / f"run-{r}-{n}", n))
+            print(json.dumps(runs[-1]), flush=True)
+    summary = {}
+    for n in workers:
+        mine = [x for x in runs if x["workers"] == n]
+        summary[str(n)] = {
+            k: statistics.median(x[k] for x in mine) for k in ("start_s", "render_s", "features_s")
+        } | {"render_plus_features_s": statistics.median(x["render_s"] + x["features_s"] for x in mine),
+             "peak_mb_per_worker": max(max(x["peak_mb_after_features"]) for x in mine),
+             "identical_to_source": all(x["identical_to_source"] for x in mine)}
+    with h5py.File(source / "database_poses.h5", "r") as f:
+        entries = int(f["poses"].shape[0])
+    return {"runs": runs, "median": summary, "entries": entries}
+
+
+def main() -> None:
+    from colorglove.runtime.config import resolve
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("source", type=Path)
+    ap.add_argument("work", type=Path)
+    ap.add_argument("-c", "--config", default="small")
+    ap.add_argument("--workers", default="1,2")
+    ap.add_argument("--repeats", type=int, default=2)
+    a = ap.parse_args()
+    res = measure(resolve(a.config, []), a.source, a.work, tuple(int(w) for w in a.workers.split(",")), a.repeats)
+    print(json.dumps(res["median"] | {"entries": res["entries"]}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
