@@ -3,32 +3,58 @@
 Not a bench section yet (docs/cluster.md has its figures); run it as
 
     python -m colorglove.pipeline.bench.cluster_scaling SOURCE WORK [-c small] [--workers 1,2] [--repeats 2]
+        [--features-only]
 
 SOURCE is a built artifacts folder (only its glove.h5 and database_poses.h5 are read, plus its
 database.h5 and features.h5 to check every run against); WORK a scratch folder this writes
 fresh copies into (one per run, deleted after it).  Worker counts alternate within each repeat,
 so a machine whose load drifts slows all of them alike.  Prints one JSON object: per worker
 count the runs' seconds (cluster start, render, features), their medians, and the peak
-resident memory of each worker process (``ru_maxrss``, MB) after each stage.
+resident memory of each worker process during each stage (sampled every 20 ms, MB).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import resource
 import shutil
 import statistics
+import threading
 import time
 from pathlib import Path
 
 import h5py
 import numpy as np
+import psutil
+
+#: Seconds between two resident-memory samples of a worker.
+RSS_INTERVAL_S = 0.02
+
+
+_PEAK = {"bytes": 0, "thread": None}
+
+
+def _sample_rss() -> None:
+    proc = psutil.Process()
+    while True:
+        _PEAK["bytes"] = max(_PEAK["bytes"], proc.memory_info().rss)
+        time.sleep(RSS_INTERVAL_S)
+
+
+def _reset_peak_rss() -> None:
+    """On a worker: start (once) sampling this process's resident memory; forget the peak so far."""
+    _PEAK["bytes"] = psutil.Process().memory_info().rss
+    if _PEAK["thread"] is None:
+        _PEAK["thread"] = threading.Thread(target=_sample_rss, daemon=True, name="rss-sampler")
+        _PEAK["thread"].start()
 
 
 def _peak_rss_mb() -> float:
-    """On a worker: this process's peak resident memory so far, MB."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    """On a worker: the highest resident memory sampled since ``_reset_peak_rss``, MB.
+
+    Sampled, not ``ru_maxrss``: a spawned process's ``ru_maxrss`` starts at its parent's
+    resident size (Linux keeps the high-water mark across exec), which is not the worker's."""
+    return _PEAK["bytes"] / 2**20
 
 
 def _same_arrays(a: Path, b: Path) -> bool:
@@ -42,13 +68,14 @@ def _same_arrays(a: Path, b: Path) -> bool:
     return sorted(x) == sorted(y) and all(np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind == "f") for k in x)
 
 
-def one_run(cfg, source: Path, folder: Path, n_workers: int) -> dict:
-    """Render and features of ``source``'s poses into ``folder`` on a fresh ``local:n_workers``."""
+def one_run(cfg, source: Path, folder: Path, n_workers: int, features_only: bool = False) -> dict:
+    """Render and features of ``source``'s poses into ``folder`` on a fresh ``local:n_workers``
+    (``features_only``: ``source``'s database.h5 is copied, so render is current and skipped)."""
     from colorglove.pipeline.cluster import Session
     from colorglove.pipeline.stages import features, render
 
     folder.mkdir(parents=True)
-    for name in ("glove.h5", "database_poses.h5"):
+    for name in ("glove.h5", "database_poses.h5", *(("database.h5",) if features_only else ())):
         shutil.copy(source / name, folder / name)
     out: dict = {"workers": n_workers}
     with Session(f"local:{n_workers}", default_workers=n_workers, platform=cfg["render"]["platform"]) as s:
@@ -56,24 +83,27 @@ def one_run(cfg, source: Path, folder: Path, n_workers: int) -> dict:
         client = s.client()
         client.wait_for_workers(n_workers)
         out["start_s"] = time.perf_counter() - t0
+        client.run(_reset_peak_rss)
+        out["idle_mb"] = sorted(client.run(_peak_rss_mb).values())
         t0 = time.perf_counter()
         render.run(cfg, folder, cluster=s)
         out["render_s"] = time.perf_counter() - t0
-        out["peak_mb_after_render"] = sorted(client.run(_peak_rss_mb).values())
+        out["render_peak_mb"] = sorted(client.run(_peak_rss_mb).values())
+        client.run(_reset_peak_rss)
         t0 = time.perf_counter()
         features.run(cfg, folder, cluster=s)
         out["features_s"] = time.perf_counter() - t0
-        out["peak_mb_after_features"] = sorted(client.run(_peak_rss_mb).values())
+        out["features_peak_mb"] = sorted(client.run(_peak_rss_mb).values())
     out["identical_to_source"] = all(_same_arrays(folder / n, source / n) for n in ("database.h5", "features.h5"))
     shutil.rmtree(folder)
     return out
 
 
-def measure(cfg, source: Path, work: Path, workers=(1, 2), repeats: int = 2) -> dict:
+def measure(cfg, source: Path, work: Path, workers=(1, 2), repeats: int = 2, features_only: bool = False) -> dict:
     runs = []
     for r in range(repeats):
         for n in workers:
-            runs.append(one_run(cfg, source, work / f"run-{r}-{n}", n))
+            runs.append(one_run(cfg, source, work / f"run-{r}-{n}", n, features_only))
             print(json.dumps(runs[-1]), flush=True)
     summary = {}
     for n in workers:
@@ -81,7 +111,8 @@ def measure(cfg, source: Path, work: Path, workers=(1, 2), repeats: int = 2) -> 
         summary[str(n)] = {
             k: statistics.median(x[k] for x in mine) for k in ("start_s", "render_s", "features_s")
         } | {"render_plus_features_s": statistics.median(x["render_s"] + x["features_s"] for x in mine),
-             "peak_mb_per_worker": max(max(x["peak_mb_after_features"]) for x in mine),
+             "render_peak_mb_per_worker": max(max(x["render_peak_mb"]) for x in mine),
+             "features_peak_mb_per_worker": max(max(x["features_peak_mb"]) for x in mine),
              "identical_to_source": all(x["identical_to_source"] for x in mine)}
     with h5py.File(source / "database_poses.h5", "r") as f:
         entries = int(f["poses"].shape[0])
@@ -97,8 +128,10 @@ def main() -> None:
     ap.add_argument("-c", "--config", default="small")
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--features-only", action="store_true", help="copy SOURCE's database.h5: time features alone")
     a = ap.parse_args()
-    res = measure(resolve(a.config, []), a.source, a.work, tuple(int(w) for w in a.workers.split(",")), a.repeats)
+    res = measure(resolve(a.config, []), a.source, a.work, tuple(int(w) for w in a.workers.split(",")), a.repeats,
+                  a.features_only)
     print(json.dumps(res["median"] | {"entries": res["entries"]}, indent=1))
 
 

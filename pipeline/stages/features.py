@@ -39,7 +39,9 @@ from colorglove.runtime.stamps import is_current as stamp_is_current
 
 log = logging.getLogger("colorglove")
 
-CHUNK = 2000  # entries per task (bounds its uint16 temporary at 64 MB; its chunk file is 32 MB)
+#: Entries per task.  A task's memory grows with it (measured: 110 MB above the worker's baseline
+#: at 500 entries, 430 MB at 2,000); its chunk file is 8 MB; 200 tasks at 100,000 entries.
+CHUNK = 500
 
 #: The per-entry shape of the stored transforms: (colour channel, row, column).
 DT_SHAPE = (10, 40, 40)

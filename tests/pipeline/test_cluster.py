@@ -125,6 +125,19 @@ def _has_renderer() -> bool:
     return "renderer" in render._W
 
 
+def test_a_worker_that_cannot_see_the_artifacts_folder_says_so(tmp_path):
+    """What a task raises on a worker without the shared folder (the client re-raises it as is)."""
+    from colorglove.pipeline.stages import features, render
+    from colorglove.runtime.errors import InputError
+
+    missing = str(tmp_path / "not-mounted" / "database.h5.chunks")
+    with pytest.raises(InputError, match="mounts at the same path"):
+        render.render_chunk_task(missing, 0, np.zeros((1, 26)), ("glove.h5", 64, 100.0, 40, "osmesa"), False)
+    with pytest.raises(InputError, match="mounts at the same path"):
+        features.features_chunk_task(missing, 0, np.zeros((1, 40, 40), np.uint8))
+    assert not (tmp_path / "not-mounted").exists()
+
+
 # ---------------------------------------------------------------------------
 # Two local workers build exactly the serial database
 # ---------------------------------------------------------------------------
