@@ -49,6 +49,12 @@ def _reset_peak_rss() -> None:
         _PEAK["thread"].start()
 
 
+def _cpu_s() -> float:
+    """On a worker: CPU seconds (user + system) this process has used so far."""
+    t = psutil.Process().cpu_times()
+    return t.user + t.system
+
+
 def _peak_rss_mb() -> float:
     """On a worker: the highest resident memory sampled since ``_reset_peak_rss``, MB.
 
@@ -85,15 +91,22 @@ def one_run(cfg, source: Path, folder: Path, n_workers: int, features_only: bool
         out["start_s"] = time.perf_counter() - t0
         client.run(_reset_peak_rss)
         out["idle_mb"] = sorted(client.run(_peak_rss_mb).values())
+        cpu0 = client.run(_cpu_s)
         t0 = time.perf_counter()
         render.run(cfg, folder, cluster=s)
         out["render_s"] = time.perf_counter() - t0
         out["render_peak_mb"] = sorted(client.run(_peak_rss_mb).values())
+        cpu1 = client.run(_cpu_s)
+        # CPU seconds each worker spent: on a machine others load, wall time hides the split.
+        out["render_worker_cpu_s"] = sorted(cpu1[w] - cpu0[w] for w in cpu1)
         client.run(_reset_peak_rss)
         t0 = time.perf_counter()
         features.run(cfg, folder, cluster=s)
         out["features_s"] = time.perf_counter() - t0
         out["features_peak_mb"] = sorted(client.run(_peak_rss_mb).values())
+        cpu2 = client.run(_cpu_s)
+        out["features_worker_cpu_s"] = sorted(cpu2[w] - cpu1[w] for w in cpu2)
+        out["load_average_1min"] = psutil.getloadavg()[0]
     out["identical_to_source"] = all(_same_arrays(folder / n, source / n) for n in ("database.h5", "features.h5"))
     shutil.rmtree(folder)
     return out
@@ -130,7 +143,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--features-only", action="store_true", help="copy SOURCE's database.h5: time features alone")
     a = ap.parse_args()
-    res = measure(resolve(a.config, []), a.source, a.work, tuple(int(w) for w in a.workers.split(",")), a.repeats,
+    # By its module name, not __main__'s copy: the functions sent to the workers must be pickled
+    # by reference, so that the RSS sampler's state lives in the workers' imported module.
+    from colorglove.pipeline.bench import cluster_scaling
+
+    res = cluster_scaling.measure(resolve(a.config, []), a.source, a.work, tuple(int(w) for w in a.workers.split(",")), a.repeats,
                   a.features_only)
     print(json.dumps(res["median"] | {"entries": res["entries"]}, indent=1))
 
