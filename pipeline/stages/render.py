@@ -201,7 +201,7 @@ def _chunk_ok(path: Path, n: int) -> bool:
 
 def _save_chunk(path: Path, arrays: EntryArrays) -> None:
     # Unique per writer (host, process, call): two workers, or a worker of a killed run and this
-    # one, never share a temporary name; tmp_names() finds leftovers by the ".tmp-" infix.
+    # one, never share a temporary name; remove_partial_chunks() finds leftovers by the ".tmp-" infix.
     tmp = path.with_suffix(f".tmp-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}-part.npz")
     np.savez(tmp, **{k: getattr(arrays, k) for k in FIELDS})
     os.replace(tmp, path)
