@@ -54,6 +54,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from colorglove.pipeline.stages.glove_guide import PAPERS  # the glove guide's paper sizes, mm
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.errors import InputError
 
@@ -113,8 +114,6 @@ RENDER_NOISE_SIGMA = 2.0
 RENDER_MAX_TRIES = 200
 
 # The printed board (print_board)
-#: Paper sizes (portrait width, height), mm; the same as the glove guide's.
-PAPERS = {"a4": (210.0, 297.0), "letter": (215.9, 279.4), "a3": (297.0, 420.0)}
 #: Unprinted page margin most printers need, mm.
 BOARD_PAGE_MARGIN_MM = 10.0
 #: Room below the board for the scale bar and instructions, mm.
