@@ -44,7 +44,8 @@ import numpy as np
 CLEAR, CORRECT, TRACEBACK, WRONG, LOST = "clear error", "correct result", "traceback", "silent wrong", "data lost"
 OUTCOMES = (CLEAR, CORRECT, TRACEBACK, WRONG, LOST)
 MAX_FRAMES = 6
-RUNTIME = ("glove", "database", "features", "codes", "colors", "priors")
+#: What ``track`` loads (features.h5 is the build's: the tracker re-ranks against rerank.h5).
+RUNTIME = ("glove", "database", "rerank", "codes", "colors", "priors")
 
 
 @dataclass
@@ -234,7 +235,7 @@ def _artifact_case(kind: str, how: str) -> Callable[[Ctx], str]:
 for _kind in RUNTIME:
     for _how in ("truncated", "zeroed", "bitflip", "wrong-shape", "wrong-dtype", "nan-filled", "missing-dataset",
                  "deleted"):
-        if _how == "nan-filled" and _kind in ("features", "colors"):
+        if _how == "nan-filled" and _kind in ("rerank", "colors"):
             continue  # no floating-point data to fill
         CASES[f"{_kind}.h5 {_how}"] = ("damaged artifacts", _artifact_case(_kind, _how))
 
@@ -502,7 +503,8 @@ def _killed(ctx: Ctx) -> str:
     partial: list[Path] = []
     while time.time() < deadline and p.poll() is None:
         partial = list(ctx.tmp.glob("track.partial-*.jsonl"))
-        if partial and partial[0].read_text().count("\n") >= 3:
+        # header + 3 records: with the last possibly cut by the kill, 2 complete frames remain to compare
+        if partial and partial[0].read_text().count("\n") >= 4:
             break
         time.sleep(0.05)
     with contextlib.suppress(ProcessLookupError):
@@ -514,7 +516,10 @@ def _killed(ctx: Ctx) -> str:
         return WRONG
     lines = partial[0].read_text().splitlines()
     complete = _frames([json.loads(line) for line in lines[:-1]])  # the last may be cut by the kill
-    return CORRECT if len(complete) >= 2 and same_results(complete, ctx.baseline[: len(complete)]) else WRONG
+    # The tracker may get further than the baseline's MAX_FRAMES between two polls (it is fast now):
+    # compare what both have.
+    n = min(len(complete), len(ctx.baseline))
+    return CORRECT if n >= 2 and same_results(complete[:n], ctx.baseline[:n]) else WRONG
 
 
 # --- synth, render, config, inputs --------------------------------------------------------------------
