@@ -231,6 +231,7 @@ def test_real_sources_load_as_documented():
     assert set(m.labels) == {"J", "Z"} and len(np.unique(m.sequence)) == 82 + 46
 
 
+@pytest.mark.slow  # seconds of computation: left out of make test-fast
 @needs_data
 def test_real_handedness_and_aspect(skeleton):
     """The realtime signer and csci218's J / Z motions are right hands as recorded (their fits

@@ -126,6 +126,7 @@ def test_a_recorded_track_replays_with_its_lost_frames(tmp_path, walk_keypoints)
         read_track(tmp_path / "junk.jsonl")
 
 
+@pytest.mark.slow  # seconds of computation: left out of make test-fast
 def test_cli_walks_a_track_and_reports_errors_in_one_line(tmp_path, walk_keypoints):
     from typer.testing import CliRunner
 

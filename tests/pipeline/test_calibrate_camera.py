@@ -266,6 +266,7 @@ def test_verdict_thresholds():
     assert verdict(float("nan"))[0] == "none"
 
 
+@pytest.mark.slow  # seconds of computation: left out of make test-fast
 def test_a_1280x720_video_is_calibrated_at_its_own_size_with_a_verdict(tmp_path, cfg, caplog):
     from colorglove.pipeline.stages.calibrate_camera import summary
 

@@ -177,6 +177,7 @@ def test_self_intersects_flags_crossing_and_palm(skeleton):
     assert pl.self_intersects(np.stack([flat, crossed]), big).tolist() == [False, True]
 
 
+@pytest.mark.slow  # seconds of computation: left out of make test-fast
 def test_self_intersects_is_fast_enough_in_bulk(skeleton):
     j = pl.jiggle_trajectories(20000, np.random.default_rng(7))
     flags = pl.self_intersects(j, skeleton)
@@ -217,6 +218,7 @@ def test_collect_rejects_bad_extra_shape(skeleton):
         pl.collect(np.random.default_rng(0), n_total=10, extra_sequences={"x": np.zeros((4, 19))}, skeleton=skeleton)
 
 
+@pytest.mark.slow  # seconds of computation: left out of make test-fast
 def test_sheets_written(tmp_path, skeleton):
     p = pl.letter_sheet(tmp_path / "letters.png", skeleton, mesh=False)
     g = pl.gesture_sheet(tmp_path / "gestures.png", skeleton, mesh=False)

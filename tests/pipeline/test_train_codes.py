@@ -45,6 +45,7 @@ def test_difference_array_scoring_equals_naive_loop():
     assert naive.min() < 1.0 - 1e-3  # some split beats the constant learner
 
 
+@pytest.mark.slow  # seconds of computation: left out of make test-fast
 def test_first_round_picks_the_best_split(pairs):
     fa, fb, z = pairs.features_a, pairs.features_b, pairs.z
     model = T.BoostSSC(n_bits=8).fit(fa, fb, z)
