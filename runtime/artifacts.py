@@ -379,6 +379,7 @@ def open_artifact(path: Path | str, schema: str, *, check_inputs: bool = True) -
                     continue  # an input not shipped with the folder cannot be checked; the file itself is
                 current = read_content_hash(src)
                 if current != rec["content_hash"]:
+                    _raise_if_invalid(src)  # a damaged input names itself, not the file built from it
                     raise StaleArtifactError(
                         path,
                         f"was built from {name} {src} with content hash {rec['content_hash'][:12]}, "
@@ -389,6 +390,19 @@ def open_artifact(path: Path | str, schema: str, *, check_inputs: bool = True) -
     except BaseException:
         f.close()
         raise
+
+
+def _raise_if_invalid(path: Path) -> None:
+    """Open the artifact at ``path`` with every check but its own inputs' and raise its typed error
+    if it is damaged or invalid.  Called only when a file built from it finds its content hash
+    changed: "rebuild the derived file" is the wrong advice when the input itself is broken."""
+    try:
+        with h5py.File(path, "r") as f:
+            schema = str(f.attrs.get("schema", ""))
+    except OSError:
+        return  # read_content_hash has just read it; a race with a writer is reported as stale
+    if schema in SCHEMAS:
+        open_artifact(path, schema, check_inputs=False).close()
 
 
 def recorded_stamp(art: Artifact) -> Stamp:

@@ -81,6 +81,20 @@ def test_stale_input_hash(tmp_path):
     assert not art.is_current(out, SCHEMA, depends=depends, inputs={"source": src})
 
 
+def test_damaged_input_names_itself_not_the_file_built_from_it(tmp_path):
+    # A rewritten input with a new content hash makes out.h5 stale, but when the input itself is
+    # invalid (here: its configuration is not JSON), rebuilding out.h5 would not help: the error
+    # must name src.h5.
+    src = _write(tmp_path / "src.h5", {"x": np.arange(3)})
+    out = _write(tmp_path / "out.h5", {"y": np.arange(2)}, inputs={"source": src})
+    _write(src, {"x": np.arange(4)})
+    with h5py.File(src, "r+") as f:
+        f.attrs["config"] = "{not json"
+    with pytest.raises(art.ArtifactError, match=r"src\.h5: its config attribute is not valid JSON") as info:
+        art.open_artifact(out, SCHEMA)
+    assert "out.h5" not in str(info.value)
+
+
 def test_is_current_tracks_depends_and_inputs(tmp_path):
     src = _write(tmp_path / "src.h5", {"x": np.arange(3)})
     out = _write(tmp_path / "out.h5", inputs={"source": src}, depends={"poses": {"n": 1}})
