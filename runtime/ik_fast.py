@@ -111,6 +111,51 @@ def _palm_transform(q: np.ndarray, T: np.ndarray, Rg: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _finger_rotations(f: int, q: np.ndarray, axes: np.ndarray, scratch: np.ndarray) -> None:
+    """Finger f's joint rotations at pose q (26,): F1, AB, F2, F3 in scratch[0..3] and its base rotation D in scratch[5].
+
+    axes: (5, 4, 3) unit joint axes.  D is the first segment's rotation in the hand frame; the
+    later segments' are D @ F2 and D @ F2 @ F3 (``_bend_segment``).  Shared by the skinning
+    transforms and the keypoints, so both chain the same floats.
+    """
+    F1 = scratch[0]
+    AB = scratch[1]
+    D = scratch[5]
+    base = 6 + 4 * f
+    _rot_about(axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2], q[base], F1)
+    _rot_about(axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2], q[base + 1], AB)
+    _rot_about(axes[f, 2, 0], axes[f, 2, 1], axes[f, 2, 2], q[base + 2], scratch[2])
+    _rot_about(axes[f, 3, 0], axes[f, 3, 1], axes[f, 3, 2], q[base + 3], scratch[3])
+    if f == 0:
+        _matmul3(F1, AB, D)  # thumb: azimuth, then elevation
+    else:
+        _matmul3(AB, F1, D)  # fingers: abduction, then flexion about the abducted axis
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _bend_segment(s: int, scratch: np.ndarray) -> None:
+    """D (scratch[5]) <- D @ F2 (s == 1) or D @ F3 (s == 2): the rotation of segment s of the chain."""
+    D = scratch[5]
+    Dn = scratch[6]
+    _matmul3(D, scratch[2] if s == 1 else scratch[3], Dn)
+    for i in range(3):
+        for j in range(3):
+            D[i, j] = Dn[i, j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _advance_joint(D: np.ndarray, rest: np.ndarray, k: int, joint: np.ndarray) -> None:
+    """joint (3,) <- joint + D @ (rest[k + 1] - rest[k]): the next joint of a chain, hand frame, mm."""
+    o0 = rest[k + 1, 0] - rest[k, 0]
+    o1 = rest[k + 1, 1] - rest[k, 1]
+    o2 = rest[k + 1, 2] - rest[k, 2]
+    n0 = joint[0] + (D[0, 0] * o0 + D[0, 1] * o1 + D[0, 2] * o2)
+    n1 = joint[1] + (D[1, 0] * o0 + D[1, 1] * o1 + D[1, 2] * o2)
+    n2 = joint[2] + (D[2, 0] * o0 + D[2, 1] * o1 + D[2, 2] * o2)
+    joint[0], joint[1], joint[2] = n0, n1, n2
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _finger_transforms(
     f: int,
     q: np.ndarray,
@@ -125,32 +170,16 @@ def _finger_transforms(
     rest: (21, 3) float64 mm rest keypoints, hand frame; axes: (5, 4, 3) unit
     joint axes.  scratch: (8, 3, 3) float64 work space (slots 0-3, 5-7).
     """
-    F1 = scratch[0]
-    AB = scratch[1]
-    F2 = scratch[2]
-    F3 = scratch[3]
     D = scratch[5]
-    Dn = scratch[6]
     tl = scratch[7, 0]
     joint = scratch[7, 1]
-    base = 6 + 4 * f
-    _rot_about(axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2], q[base], F1)
-    _rot_about(axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2], q[base + 1], AB)
-    _rot_about(axes[f, 2, 0], axes[f, 2, 1], axes[f, 2, 2], q[base + 2], F2)
-    _rot_about(axes[f, 3, 0], axes[f, 3, 1], axes[f, 3, 2], q[base + 3], F3)
-    if f == 0:
-        _matmul3(F1, AB, D)  # thumb: azimuth, then elevation
-    else:
-        _matmul3(AB, F1, D)  # fingers: abduction, then flexion about the abducted axis
+    _finger_rotations(f, q, axes, scratch)
     k0 = 1 + 4 * f  # base keypoint of the chain (MCP, thumb CMC)
     for a in range(3):
         joint[a] = rest[k0, a]
     for s in range(3):
         if s > 0:
-            _matmul3(D, F2 if s == 1 else F3, Dn)
-            for i in range(3):
-                for j in range(3):
-                    D[i, j] = Dn[i, j]
+            _bend_segment(s, scratch)
         k = k0 + s
         # local part transform [D | j_s - D @ j_s^rest]: the segment pivots about its proximal joint
         for a in range(3):
@@ -160,14 +189,7 @@ def _finger_transforms(
             for j in range(3):
                 T[p, i, j] = Rg[i, 0] * D[0, j] + Rg[i, 1] * D[1, j] + Rg[i, 2] * D[2, j]
             T[p, i, 3] = Rg[i, 0] * tl[0] + Rg[i, 1] * tl[1] + Rg[i, 2] * tl[2] + q[i]
-        # next joint: j_{s+1} = j_s + D_s @ (rest_{s+1} - rest_s)
-        o0 = rest[k + 1, 0] - rest[k, 0]
-        o1 = rest[k + 1, 1] - rest[k, 1]
-        o2 = rest[k + 1, 2] - rest[k, 2]
-        n0 = joint[0] + (D[0, 0] * o0 + D[0, 1] * o1 + D[0, 2] * o2)
-        n1 = joint[1] + (D[1, 0] * o0 + D[1, 1] * o1 + D[1, 2] * o2)
-        n2 = joint[2] + (D[2, 0] * o0 + D[2, 1] * o1 + D[2, 2] * o2)
-        joint[0], joint[1], joint[2] = n0, n1, n2
+        _advance_joint(D, rest, k, joint)  # j_{s+1} = j_s + D_s @ (rest_{s+1} - rest_s)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -463,13 +485,8 @@ def _keypoints_batch(q: np.ndarray, rest: np.ndarray, axes: np.ndarray, out: np.
     """
     scratch = np.empty((8, 3, 3))
     T = np.empty((N_PARTS, _N_ROWS, 4))
-    F2 = scratch[2]
-    F3 = scratch[3]
     Rg = scratch[4]
     D = scratch[5]
-    Dn = scratch[6]
-    F1 = scratch[0]
-    AB = scratch[1]
     joint = np.empty(3)
     for n in range(q.shape[0]):
         qn = q[n]
@@ -478,15 +495,7 @@ def _keypoints_batch(q: np.ndarray, rest: np.ndarray, axes: np.ndarray, out: np.
         for i in range(3):  # the wrist: the hand frame's origin at rest
             out[n, 0, i] = Rg[i, 0] * rest[0, 0] + Rg[i, 1] * rest[0, 1] + Rg[i, 2] * rest[0, 2] + qn[i]
         for f in range(5):
-            base = 6 + 4 * f
-            _rot_about(axes[f, 0, 0], axes[f, 0, 1], axes[f, 0, 2], qn[base], F1)
-            _rot_about(axes[f, 1, 0], axes[f, 1, 1], axes[f, 1, 2], qn[base + 1], AB)
-            _rot_about(axes[f, 2, 0], axes[f, 2, 1], axes[f, 2, 2], qn[base + 2], F2)
-            _rot_about(axes[f, 3, 0], axes[f, 3, 1], axes[f, 3, 2], qn[base + 3], F3)
-            if f == 0:
-                _matmul3(F1, AB, D)  # thumb: azimuth, then elevation
-            else:
-                _matmul3(AB, F1, D)  # fingers: abduction, then flexion about the abducted axis
+            _finger_rotations(f, qn, axes, scratch)
             k0 = 1 + 4 * f
             for a in range(3):
                 joint[a] = rest[k0, a]
@@ -498,17 +507,8 @@ def _keypoints_batch(q: np.ndarray, rest: np.ndarray, axes: np.ndarray, out: np.
                 if s == 3:
                     break
                 if s > 0:
-                    _matmul3(D, F2 if s == 1 else F3, Dn)
-                    for i in range(3):
-                        for j in range(3):
-                            D[i, j] = Dn[i, j]
-                o0 = rest[k + 1, 0] - rest[k, 0]
-                o1 = rest[k + 1, 1] - rest[k, 1]
-                o2 = rest[k + 1, 2] - rest[k, 2]
-                n0 = joint[0] + (D[0, 0] * o0 + D[0, 1] * o1 + D[0, 2] * o2)
-                n1 = joint[1] + (D[1, 0] * o0 + D[1, 1] * o1 + D[1, 2] * o2)
-                n2 = joint[2] + (D[2, 0] * o0 + D[2, 1] * o1 + D[2, 2] * o2)
-                joint[0], joint[1], joint[2] = n0, n1, n2
+                    _bend_segment(s, scratch)
+                _advance_joint(D, rest, k, joint)
 
 
 # --------------------------------------------------------------------------- Python surface
