@@ -319,14 +319,18 @@ def fingerspell_cmd(
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
     from colorglove.runtime.live_setup import find_artifacts
 
-    on_frame = None
+    on_frame = window = None
     if show:
         from colorglove.apps.sdk.show import LiveWindow
 
         window = LiveWindow(title="colorglove fingerspell")
         on_frame = lambda i, t, frame, result, spelled: window.show(frame, result, spelled=spelled)  # noqa: E731
-    text = fingerspell_source(source, find_artifacts(artifacts), out=out, max_frames=max_frames, on_frame=on_frame,
-                              use_model=model, lexicon=load_lexicon() if lexicon else None)
+    try:
+        text = fingerspell_source(source, find_artifacts(artifacts), out=out, max_frames=max_frames,
+                                  on_frame=on_frame, use_model=model, lexicon=load_lexicon() if lexicon else None)
+    finally:
+        if window is not None:
+            window.close()  # the window thread ends (and the window closes) before the text prints
     typer.echo("")
     typer.echo(text)
 

@@ -82,22 +82,28 @@ def model_outline(vertices_px: np.ndarray) -> np.ndarray:
     return cv2.convexHull(pts).reshape(-1, 2)
 
 
-def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 4, scale: float = 1.0) -> np.ndarray:
+def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 4, scale: float = 1.0,
+                  ringed: bool = True) -> np.ndarray:
     """Draw the 21 keypoints (21, 2) (OpenCV pixels of ``image``) in place as MediaPipe Hands draws them:
-    grey palm, one colour per finger (``FINGER_BGR``), dots of ``radius`` px ringed in white.
-    ``scale`` multiplies the line widths (small insets use < 1).  Keypoints that are not finite are
-    skipped with their connections.  Returns ``image``."""
+    grey palm, one colour per finger (``FINGER_BGR``), dots of ``radius`` px ringed in white (unless
+    not ``ringed``).  ``scale`` multiplies the line widths (small insets use < 1).  Keypoints that
+    are not finite are skipped with their connections.  Returns ``image``."""
     kp = np.asarray(keypoints_px, dtype=np.float64)
     ok = np.all(np.isfinite(kp), axis=1)
-    # Integer pixels with 4 bits of sub-pixel precision: smoother lines at the same cost.
-    fixed = np.round(np.where(ok[:, None], kp, 0.0) * 16).astype(np.int64)
+    # Integer pixels with 4 bits of sub-pixel precision: smoother lines at the same cost.  As Python
+    # ints (tolist): OpenCV parses those several times faster than NumPy scalars, and the 63 calls
+    # here are most of the live window's drawing time.
+    fixed = [tuple(p) for p in np.round(np.where(ok[:, None], kp, 0.0) * 16).astype(np.int64).tolist()]
+    ok = ok.tolist()
     for a, b, color, width in STYLED_CONNECTIONS:
         if ok[a] and ok[b]:
-            cv2.line(image, tuple(fixed[a]), tuple(fixed[b]), color, max(1, round(width * scale)), cv2.LINE_AA, 4)
-    for k in range(len(kp)):
+            cv2.line(image, fixed[a], fixed[b], color, max(1, round(width * scale)), cv2.LINE_AA, 4)
+    ring, dot = (radius + 1) * 16, radius * 16
+    for k, p in enumerate(fixed):
         if ok[k]:
-            cv2.circle(image, tuple(fixed[k]), (radius + 1) * 16, MP_WHITE, -1, cv2.LINE_AA, 4)
-            cv2.circle(image, tuple(fixed[k]), radius * 16, KEYPOINT_BGR[k], -1, cv2.LINE_AA, 4)
+            if ringed:
+                cv2.circle(image, p, ring, MP_WHITE, -1, cv2.LINE_AA, 4)
+            cv2.circle(image, p, dot, KEYPOINT_BGR[k], -1, cv2.LINE_AA, 4)
     return image
 
 
@@ -115,7 +121,8 @@ def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
     px per mm about the keypoints' centre, so the hand's depth relief is what the inset shows.
     """
     kp = np.asarray(keypoints_mm, dtype=np.float64)
-    centre = np.nanmean(kp, axis=0)
+    finite = np.all(np.isfinite(kp), axis=1)
+    centre = kp[finite].mean(axis=0) if finite.any() else np.zeros(3)
     s = size_px / span_mm
     return np.stack([(kp[:, 2] - centre[2]) * s + size_px / 2, (kp[:, 1] - centre[1]) * s + size_px / 2], axis=1)
 
@@ -130,24 +137,30 @@ def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray, origin: tuple[in
     if x0 < 0 or y0 < 0 or x1 <= x0 or y1 <= y0:
         return
     roi = image[y0:y1, x0:x1]
-    roi[:] = (roi.astype(np.uint16) * 3 // 10).astype(np.uint8)  # darken, the frame stays faintly visible
+    roi //= 3  # darken in place (no temporary), the frame stays faintly visible
     cv2.rectangle(image, (x0, y0), (x1 - 1, y1 - 1), (160, 160, 160), 1)
     cv2.putText(image, "side (depth ->)", (x0 + 4, y0 + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (220, 220, 220), 1,
                 cv2.LINE_AA)
-    pts = side_view_points(keypoints_mm, size_px) + np.array([x0, y0])
-    draw_skeleton(roi, pts - np.array([x0, y0]), radius=2, scale=0.7)
+    # Dots without the white rings: at this size they would hide the bones (and cost 21 more calls).
+    draw_skeleton(roi, side_view_points(keypoints_mm, size_px), radius=2, scale=0.7, ringed=False)
 
 
 def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms: float | None = None,
-              confidence: float | None = None, letter: str | None = None, text: str | None = None) -> np.ndarray:
+              confidence: float | None = None, letter: str | None = None, text: str | None = None,
+              out: np.ndarray | None = None) -> np.ndarray:
     """The live window's picture: a copy of ``frame`` (H, W, 3) uint8 BGR with the skeleton in
     MediaPipe's colours, the crop, a status line (fps, latency ms, found / confidence), the
     finger-spelling letter and text when given, and the side-view inset (bottom right).
 
     The frame's pixels keep their place (keypoints_px land where they were tracked), so the window
-    can be compared with the tracked keypoints pixel for pixel.
+    can be compared with the tracked keypoints pixel for pixel.  ``out``: an array of the frame's
+    shape and dtype to draw into (reused by the live window: a fresh 0.9 MB picture per frame costs
+    page faults), not ``frame`` itself.
     """
-    out = frame.copy()
+    if out is not None and out.shape == frame.shape and out.dtype == frame.dtype and not np.shares_memory(out, frame):
+        np.copyto(out, frame)
+    else:
+        out = frame.copy()
     h, w = out.shape[:2]
     found = bool(result.found)
     if found and result.keypoints_px is not None:

@@ -6,6 +6,13 @@
             break
     window.close()
 
+The window lives in its own thread (``colorglove-window``), off the tracking loop's critical path:
+``show`` only hands the newest frame over (microseconds) and never waits; the window thread draws
+the newest frame it has not shown yet, shows it, and reads the keys, at most ``max_fps`` times a
+second.  A tracker faster than that (a video at 100+ fps) has its in-between frames skipped, not
+drawn; a 30 fps camera shows every frame.  OpenCV's GUI calls (Qt on Linux) all happen in that one
+thread, which owns the window from ``namedWindow`` to ``destroyWindow``.
+
 The picture is ``colorglove.runtime.draw.draw_live``: the frame with the skeleton in MediaPipe's
 colours, the crop, fps, latency, found / confidence, the finger-spelling letter and text, and a
 side view of the 3-D hand.  Showing it needs an OpenCV build with a GUI (``highgui``):
@@ -16,8 +23,11 @@ says which one is there and what to do.
 
 from __future__ import annotations
 
+import atexit
+import logging
 import os
 import sys
+import threading
 import time
 from collections import deque
 
@@ -25,10 +35,19 @@ import numpy as np
 
 from colorglove.runtime.errors import ConfigError
 
+log = logging.getLogger("colorglove")
+
 #: Keys that close the window (waitKey codes): q, Q, Esc.
 QUIT_KEYS = {ord("q"), ord("Q"), 27}
 #: Frames the fps figure averages over.
 FPS_WINDOW = 30
+#: Most pictures the window thread draws and shows per second (a monitor's refresh; a faster
+#: tracker's in-between frames are skipped, not drawn).
+MAX_DISPLAY_FPS = 60.0
+#: Longest the window thread goes without reading the keys, ms (q stays prompt when no frame comes).
+KEY_POLL_MS = 20
+#: Longest ``close`` waits for the window thread to finish, s.
+CLOSE_TIMEOUT_S = 10.0
 
 GUI_HINT = ("--show needs OpenCV with a GUI; the headless build is installed: "
             "pip uninstall -y opencv-python-headless && pip install 'colorglove[gui]'")
@@ -52,60 +71,181 @@ def gui_problem() -> str | None:
     return None
 
 
-class LiveWindow:
-    """One OpenCV window showing ``draw_live`` pictures; measures fps over the last frames shown.
+class OpenCvGui:
+    """The window operations ``LiveWindow`` uses, done with OpenCV's highgui (every call from the
+    window thread).  A stand-in with the same four methods lets tests run the window without a
+    display."""
 
-    title: the window's name.  Raises ConfigError (one line, what to install) when ``gui_problem``.
-    """
-
-    def __init__(self, title: str = "colorglove"):
-        problem = gui_problem()
-        if problem is not None:
-            raise ConfigError(problem)
+    def open(self, title: str) -> None:
         import cv2
 
-        self.title = title
         # GUI_NORMAL: no Qt toolbar or status bar, so the frame is the whole window, 1:1.
         cv2.namedWindow(title, cv2.WINDOW_AUTOSIZE | cv2.WINDOW_GUI_NORMAL)
-        self._times: deque[float] = deque(maxlen=FPS_WINDOW)
-        self.shown = 0
+
+    def show(self, title: str, picture: np.ndarray) -> None:
+        """Show ``picture`` (H, W, 3) uint8 BGR; it is drawn into again for the next frame, so a
+        stand-in that keeps it must copy it (``imshow`` copies at once)."""
+        import cv2
+
+        cv2.imshow(title, picture)
+
+    def wait_key(self, title: str, ms: int) -> tuple[int, bool]:
+        """Process window events for ``ms`` (>= 1) ms, or until a key: (key code & 0xFF or -1, whether
+        the window is still open)."""
+        import cv2
+
+        key = cv2.waitKey(ms)
+        return (key & 0xFF if key >= 0 else -1), cv2.getWindowProperty(title, cv2.WND_PROP_VISIBLE) >= 1
+
+    def close(self, title: str) -> None:
+        import cv2
+
+        try:
+            cv2.destroyWindow(title)
+            cv2.waitKey(1)
+        except cv2.error:
+            pass
+
+
+class LiveWindow:
+    """One window showing ``draw_live`` pictures of the newest frame, from its own thread.
+
+    title: the window's name.  max_fps: most pictures drawn and shown per second.  gui: the window
+    operations (default ``OpenCvGui``; tests pass a stand-in).  Raises ConfigError (one line, what to
+    install) when ``gui_problem``, or when the window does not open.
+
+    Counters (read them after ``close``): ``submitted`` frames handed over by ``show``, ``shown``
+    pictures drawn and shown, ``skipped`` frames replaced by a newer one before they were drawn,
+    ``thread_cpu_s`` the window thread's CPU time.
+    """
+
+    def __init__(self, title: str = "colorglove", *, max_fps: float = MAX_DISPLAY_FPS, gui=None):
+        if gui is None:
+            problem = gui_problem()
+            if problem is not None:
+                raise ConfigError(problem)
+            gui = OpenCvGui()
+        if not max_fps > 0:
+            raise ConfigError(f"max_fps must be > 0, got {max_fps}")
+        self.title = title
+        self.max_fps = float(max_fps)
+        self._gui = gui
+        self._times: deque[float] = deque(maxlen=FPS_WINDOW)  # when show() was called: the tracked rate
+        self._cond = threading.Condition()
+        self._pending: tuple | None = None  # the newest frame not drawn yet: (frame, result, spelled, fps)
+        self._stopping = False
+        self._quit = threading.Event()  # q, Esc or the window closed
+        self._opened = threading.Event()
+        self._error: BaseException | None = None
+        self.submitted = self.shown = self.skipped = 0
+        self.thread_cpu_s = 0.0
+        self._picture: np.ndarray | None = None  # drawn into again for each frame (see draw_live's out)
+        self._thread = threading.Thread(target=self._run, name="colorglove-window", daemon=True)
+        self._thread.start()
+        self._opened.wait()
+        if self._error is not None:
+            self._thread.join(CLOSE_TIMEOUT_S)
+            raise ConfigError(f"the live window did not open: {self._error}")
+        # A caller that never closes it (an exception, sys.exit) still has the window thread end before
+        # the interpreter does: a daemon thread killed inside Qt can crash the exit.
+        atexit.register(self.close)
 
     def fps(self) -> float | None:
-        """Frames per second over the last ``FPS_WINDOW`` frames shown (None before two)."""
+        """Frames per second handed to the window (the tracked rate) over the last ``FPS_WINDOW``
+        (None before two)."""
         if len(self._times) < 2 or self._times[-1] <= self._times[0]:
             return None
         return (len(self._times) - 1) / (self._times[-1] - self._times[0])
 
     def show(self, frame: np.ndarray, result, *, spelled: dict | None = None) -> bool:
-        """Draw and show one frame (H, W, 3) uint8 BGR with its ``TrackResult``; ``spelled``:
-        ``{"letter", "text"}`` of finger spelling.  Returns False when the user asked to quit."""
-        import cv2
-
-        from colorglove.runtime.draw import draw_live
-
+        """Hand one frame (H, W, 3) uint8 BGR with its ``TrackResult`` to the window thread (it is
+        drawn later, or skipped if a newer one comes first: do not modify ``frame`` afterwards);
+        ``spelled``: ``{"letter", "text"}`` of finger spelling.  Never waits for the window.
+        Returns False once the user asked to quit (q, Esc, or closing the window)."""
         self._times.append(time.monotonic())
-        t = result.timings_ms
-        latency = t.get("latency", t.get("total"))
-        picture = draw_live(frame, result, fps=self.fps(), latency_ms=latency,
-                            confidence=getattr(result, "confidence", None),
-                            letter=(spelled or {}).get("letter"), text=(spelled or {}).get("text"))
-        cv2.imshow(self.title, picture)
-        self.shown += 1
-        key = cv2.waitKey(1) & 0xFF
-        if key in QUIT_KEYS:
-            return False
-        # The window's close button: it is no longer visible after the first frame was shown.
-        return cv2.getWindowProperty(self.title, cv2.WND_PROP_VISIBLE) >= 1
+        item = (frame, result, spelled, self.fps())
+        with self._cond:
+            if self._pending is not None:
+                self.skipped += 1
+            self._pending = item
+            self.submitted += 1
+            self._cond.notify()
+        return not self._quit.is_set()
+
+    @property
+    def quit_requested(self) -> bool:
+        """Whether the user pressed q or Esc or closed the window."""
+        return self._quit.is_set()
 
     def close(self) -> None:
-        """Close the window (idempotent)."""
-        import cv2
+        """Stop the window thread and close the window (idempotent; the frame not yet shown is dropped)."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(CLOSE_TIMEOUT_S)
+        atexit.unregister(self.close)
 
+    # -- the window thread -------------------------------------------------------------------------
+
+    def _draw(self, item: tuple) -> np.ndarray:
+        from colorglove.runtime.draw import draw_live
+
+        frame, result, spelled, fps = item
+        t = result.timings_ms
+        self._picture = draw_live(frame, result, fps=fps, latency_ms=t.get("latency", t.get("total")),
+                                  confidence=getattr(result, "confidence", None),
+                                  letter=(spelled or {}).get("letter"), text=(spelled or {}).get("text"),
+                                  out=self._picture)
+        return self._picture
+
+    def _run(self) -> None:
+        cpu0 = time.thread_time()
+        gui, title = self._gui, self.title
         try:
-            cv2.destroyWindow(self.title)
-            cv2.waitKey(1)
-        except cv2.error:
-            pass
+            gui.open(title)
+        except Exception as exc:  # noqa: BLE001 - reported by __init__ in the caller's thread
+            self._error = exc
+            self._opened.set()
+            return
+        self._opened.set()
+        period = 1.0 / self.max_fps
+        next_show = 0.0  # monotonic time before which no new picture is shown (the pace)
+        next_poll = 0.0  # when the keys are read next if no picture is shown before
+        try:
+            while True:
+                with self._cond:
+                    # Sleep on the condition, not in waitKey: OpenCV's Qt waitKey(ms) polls the event
+                    # queue every millisecond it waits, which costs CPU for nothing.
+                    while not self._stopping:
+                        now = time.monotonic()
+                        if self._pending is not None and now >= next_show or now >= next_poll:
+                            break
+                        until = min(next_poll, next_show) if self._pending is not None else next_poll
+                        self._cond.wait(until - now)
+                    if self._stopping:
+                        break
+                    item = None
+                    if self._pending is not None and time.monotonic() >= next_show:
+                        item, self._pending = self._pending, None
+                if item is not None:
+                    started = time.monotonic()
+                    gui.show(title, self._draw(item))
+                    self.shown += 1
+                    next_show = started + period
+                # Qt paints the picture and delivers the keys while waitKey processes window events.
+                key, visible = gui.wait_key(title, 1)
+                next_poll = time.monotonic() + KEY_POLL_MS / 1e3
+                # The window's close button: it is no longer visible once a first frame was shown.
+                if key in QUIT_KEYS or (self.shown and not visible):
+                    self._quit.set()
+                    break
+        except Exception as exc:  # noqa: BLE001 - the tracking must not die with the window
+            log.warning("the live window failed and closed: %s", exc)
+            self._quit.set()
+        finally:
+            gui.close(title)
+            self.thread_cpu_s = time.thread_time() - cpu0
 
 
 def frame_hooks(*, show: bool = False, rerun=None, title: str = "colorglove"):
@@ -116,21 +256,21 @@ def frame_hooks(*, show: bool = False, rerun=None, title: str = "colorglove"):
     The window opens first, so a missing GUI is reported before anything is written.
     """
     window = LiveWindow(title=title) if show else None
-    log = None
+    log_ = None
     if rerun is not None:
         from colorglove.apps.sdk.rerun_log import RerunLog
 
-        log = RerunLog(rerun)
+        log_ = RerunLog(rerun)
 
     def on_frame(index, t, frame, result, tracker) -> bool:
-        if log is not None:
-            log.log(index, t, frame, result)
+        if log_ is not None:
+            log_.log(index, t, frame, result)
         return window.show(frame, result) if window is not None else True
 
     def close() -> None:
-        if log is not None:
-            log.close()
+        if log_ is not None:
+            log_.close()
         if window is not None:
             window.close()
 
-    return (on_frame if window is not None or log is not None else None), close
+    return (on_frame if window is not None or log_ is not None else None), close
