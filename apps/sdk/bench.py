@@ -4,8 +4,9 @@ from __future__ import annotations
 
 
 def section(ctx) -> None:
-    """Per-frame cost of ``--show``'s drawing, VMC and WebSocket (the window itself is not opened:
-    the bench runs without a display)."""
+    """Per-frame cost of ``--show`` (drawing; the window, in a child process on an Xvfb of its own with
+    the GUI OpenCV beside the environment, or an entry saying why it could not run), VMC and
+    WebSocket."""
     from colorglove.apps.sdk.live_bench import measure_live_costs
 
-    ctx.report["sdk"] = {"live_costs": measure_live_costs(60 if ctx.quick else 300, display=False)}
+    ctx.report["sdk"] = {"live_costs": measure_live_costs(60 if ctx.quick else 300, display=True)}

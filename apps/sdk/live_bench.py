@@ -11,19 +11,44 @@ hand poses drawn on a 640x480 frame; the WebSocket entry also gives ``cpu_ms``, 
 per frame of every thread (the server's event loop sending to one connected client, and that client
 reading, included), which on a single core is the cost that counts.  One thread's timings: run it
 with the thread-count variables at 1, as the bench does.
+
+The window (``display=True``) is measured in a child process, because the environment's OpenCV is
+the headless build and the bench has no display: the child runs with the GUI build that
+``make setup`` puts beside the environment ($VENV/gui-cv2, or $COLORGLOVE_GUI_CV2) first on its
+``PYTHONPATH``, on an ``Xvfb`` this module starts (Debian's ``xvfb``; skipped, saying why, without
+them).  ``show_display`` is ``imshow`` + ``waitKey(1)`` of a drawn picture, back to back in one
+thread; ``show_inline_30fps`` what ``--show`` cost before the window had its thread: drawing and
+showing each frame in the tracking thread, a frame every 1/30 s (caches go cold between frames, as
+they do when tracking); ``show_window_<N>fps`` is ``LiveWindow`` (its own thread) fed by a loop handing it a frame N times a
+second: ``median_ms`` / ``thread_cpu_ms`` what the tracking thread spends in ``show()``,
+``window_cpu_ms`` the window thread (drawing, ``imshow``, Qt painting, keys), ``cpu_ms`` the two
+together: all that ``--show`` adds to the process per tracked frame; ``xvfb_cpu_ms`` the X server's
+share (another process, on the same cores); ``shown`` the pictures it drew and showed.
+
+    python -m colorglove.apps.sdk.live_bench            # every entry, the window under its own Xvfb
 """
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 import socket
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
 #: Frames measured per output (after ``WARM_UP`` unmeasured ones).
 N_FRAMES = 300
 WARM_UP = 20
+#: Rates (frames per second) at which the window is fed: a camera's, and a tracker on a video.
+WINDOW_PACES = (30.0, 100.0)
+#: Longest the window's child process may take, s.
+DISPLAY_TIMEOUT_S = 300
 
 
 def _results(n: int, seed: int = 0) -> list:
@@ -73,10 +98,9 @@ def _timed(fn, items) -> tuple[list[float], float]:
 
 def measure_live_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = None, display: bool = True) -> dict:
     """Per-frame cost of each live output (see the module notes); ``frame``: the (480, 640, 3) uint8
-    BGR picture drawn on (default: mid grey).  ``display``: also time ``imshow`` + ``waitKey(1)``
-    when a window can open here (else that entry says why not)."""
+    BGR picture drawn on (default: mid grey).  ``display``: also measure the window
+    (``display_costs``: under Xvfb with the GUI OpenCV; entries that say why not when it cannot)."""
     from colorglove.apps.sdk import stream as st
-    from colorglove.apps.sdk.show import gui_problem
     from colorglove.apps.sdk.vmc import VmcSender
     from colorglove.runtime.draw import draw_live
     from colorglove.runtime.hand import default_skeleton
@@ -87,21 +111,7 @@ def measure_live_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = N
 
     report["show_draw"] = _stats(_timed(lambda r: draw_live(frame, r, fps=30.0, latency_ms=40.0, confidence=0.7),
                                         results))
-    problem = gui_problem() if display else "not asked"
-    if problem is None:
-        import cv2
-
-        cv2.namedWindow("colorglove bench", cv2.WINDOW_AUTOSIZE | cv2.WINDOW_GUI_NORMAL)
-        pictures = [draw_live(frame, r) for r in results]
-
-        def show(p):
-            cv2.imshow("colorglove bench", p)
-            cv2.waitKey(1)
-
-        report["show_display"] = _stats(_timed(show, pictures))
-        cv2.destroyAllWindows()
-    else:
-        report["show_display"] = {"skipped": problem}
+    report.update(display_costs(n_frames, frame=frame) if display else {"show_display": {"skipped": "not asked"}})
 
     # VMC: to a local UDP socket that never reads (the kernel drops what overflows, as for a receiver
     # that is not keeping up).
@@ -138,7 +148,196 @@ def measure_live_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = N
     return report
 
 
-if __name__ == "__main__":
-    import json
+def gui_cv2_folder() -> Path | None:
+    """The folder holding a GUI build of cv2 beside the environment (``make setup``:
+    ``pip install --target $VENV/gui-cv2``; or $COLORGLOVE_GUI_CV2), or None."""
+    folder = Path(os.environ.get("COLORGLOVE_GUI_CV2") or Path(sys.prefix) / "gui-cv2")
+    return folder if (folder / "cv2").is_dir() else None
 
-    print(json.dumps(measure_live_costs(), indent=2))
+
+def _process_cpu_s(pid: int | None) -> float | None:
+    """CPU seconds (user + system) another process has used so far (Linux /proc), or None."""
+    if pid is None:
+        return None
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _per_frame_ms(before: float | None, after: float | None, n: int) -> float | None:
+    return None if before is None or after is None else round((after - before) * 1e3 / n, 4)
+
+
+def _window_run(results: list, frame: np.ndarray, fps: float, xvfb_pid: int | None) -> dict:
+    """``LiveWindow`` fed ``results`` at ``fps`` by this thread (sleeping between frames, where a tracker
+    would work): see the module notes for the entry's fields."""
+    from colorglove.apps.sdk.show import LiveWindow
+
+    window = LiveWindow("colorglove bench")
+    clock = time.pthread_getcpuclockid(window._thread.ident)
+    period, ms, in_show = 1.0 / fps, [], 0.0
+    start = time.perf_counter()
+    try:
+        for i, r in enumerate(results):
+            delay = start + i * period - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            if i == WARM_UP:
+                shown0, window0 = window.shown, time.clock_gettime(clock)
+                process0, xvfb0 = time.process_time(), _process_cpu_s(xvfb_pid)
+            c0, t0 = time.thread_time(), time.perf_counter()
+            window.show(frame, r)
+            if i >= WARM_UP:
+                ms.append((time.perf_counter() - t0) * 1e3)
+                in_show += time.thread_time() - c0
+        # the last frame's picture is drawn and shown before the counters are read
+        time.sleep(2 * period)
+        window_cpu, process_cpu, xvfb1 = time.clock_gettime(clock) - window0, time.process_time() - process0, \
+            _process_cpu_s(xvfb_pid)
+        shown = window.shown - shown0
+    finally:
+        window.close()
+    n = len(ms)
+    entry = _stats((ms, in_show * 1e3 / max(n, 1)), fps=fps)
+    entry.update(window_cpu_ms=round(window_cpu * 1e3 / n, 4), cpu_ms=round((window_cpu + in_show) * 1e3 / n, 4),
+                 process_cpu_ms=round(process_cpu * 1e3 / n, 4), xvfb_cpu_ms=_per_frame_ms(xvfb0, xvfb1, n),
+                 shown=shown)
+    return entry
+
+
+def measure_display_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = None,
+                          xvfb_pid: int | None = None, part: str = "window") -> dict:
+    """The window's entries (module notes), in this process: it needs OpenCV with a GUI and a display.
+    ``part``: "sync" (``show_display``, the window in the calling thread) or a rate in frames per
+    second as text ("30": ``show_window_30fps``).  One part per process: OpenCV's Qt backend
+    belongs to the thread that first opened a window (``LiveWindow``: one per process).
+    ``xvfb_pid``: the X server, whose CPU time is then reported too."""
+    results = _results(n_frames + WARM_UP)
+    frame = np.full((480, 640, 3), 110, np.uint8) if frame is None else frame
+    if part != "sync":
+        fps = float(part)
+        return {f"show_window_{fps:g}fps": _window_run(results, frame, fps, xvfb_pid)}
+    import cv2
+
+    from colorglove.apps.sdk.show import OpenCvGui
+    from colorglove.runtime.draw import draw_live
+
+    gui = OpenCvGui()
+    gui.open("colorglove bench")
+    pictures = [draw_live(frame, r) for r in results]
+
+    def show(p):
+        cv2.imshow("colorglove bench", p)
+        cv2.waitKey(1)
+
+    xvfb0 = _process_cpu_s(xvfb_pid)
+    timed = _timed(show, pictures)
+    report = {"show_display": _stats(timed, xvfb_cpu_ms=_per_frame_ms(xvfb0, _process_cpu_s(xvfb_pid), len(pictures)))}
+
+    # What --show cost before it had its own thread, at a camera's pace: the tracking thread drew each
+    # frame and showed it (imshow + waitKey(1)) before tracking the next.
+    def inline(r):
+        show(draw_live(frame, r, fps=30.0, latency_ms=40.0, confidence=0.7))
+
+    fps = WINDOW_PACES[0]
+    start, ms, cpu = time.perf_counter(), [], 0.0
+    for i, r in enumerate(results):
+        delay = start + i / fps - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        if i == WARM_UP:
+            xvfb0 = _process_cpu_s(xvfb_pid)
+        c0, t0 = time.thread_time(), time.perf_counter()
+        inline(r)
+        if i >= WARM_UP:
+            ms.append((time.perf_counter() - t0) * 1e3)
+            cpu += time.thread_time() - c0
+    n = len(ms)
+    report[f"show_inline_{fps:g}fps"] = _stats((ms, cpu * 1e3 / n), fps=fps, cpu_ms=round(cpu * 1e3 / n, 4),
+                                               xvfb_cpu_ms=_per_frame_ms(xvfb0, _process_cpu_s(xvfb_pid), n))
+    gui.close("colorglove bench")
+    return report
+
+
+def _start_xvfb() -> tuple[subprocess.Popen, str]:
+    """Xvfb on a free display number (``-displayfd``), TCP off: (process, ":N")."""
+    r, w = os.pipe()
+    proc = subprocess.Popen(["Xvfb", "-displayfd", str(w), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+                            pass_fds=(w,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.close(w)
+    with os.fdopen(r) as f:
+        number = f.readline().strip()
+    if not number:
+        proc.kill()
+        proc.wait(10)
+        raise RuntimeError("Xvfb did not report a display")
+    return proc, f":{number}"
+
+
+def display_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = None) -> dict:
+    """The window's entries, measured in a child process with the GUI OpenCV on an Xvfb of its own
+    (module notes); ``{"show_display": {"skipped": why}}`` when that cannot run here."""
+    folder = gui_cv2_folder()
+    if folder is None:
+        return {"show_display": {"skipped": "no GUI OpenCV beside the environment ($VENV/gui-cv2: make setup)"}}
+    if shutil.which("Xvfb") is None:
+        return {"show_display": {"skipped": "no Xvfb (Debian's xvfb: make system-deps)"}}
+    report: dict = {}
+    for part in ("sync", *(f"{fps:g}" for fps in WINDOW_PACES)):
+        report.update(_display_child(part, n_frames, folder, frame))
+    return report
+
+
+def _entry_name(part: str) -> str:
+    return "show_display" if part == "sync" else f"show_window_{float(part):g}fps"
+
+
+def _display_child(part: str, n_frames: int, folder: Path, frame: np.ndarray | None) -> dict:
+    """``measure_display_costs(part=part)`` in a child process with ``folder``'s cv2 first on its
+    path, on an Xvfb started for it."""
+    args = [sys.executable, "-m", "colorglove.apps.sdk.live_bench", "--display-only", part, "--frames", str(n_frames)]
+    tmp = None
+    xvfb, display = _start_xvfb()
+    try:
+        if frame is not None:
+            import tempfile
+
+            with tempfile.NamedTemporaryFile(suffix=".npy", delete=False) as f:
+                np.save(f, frame)
+            tmp = f.name
+            args += ["--frame", tmp]
+        env = {**os.environ, "DISPLAY": display, "COLORGLOVE_XVFB_PID": str(xvfb.pid),
+               "PYTHONPATH": os.pathsep.join([str(folder), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+        env.pop("WAYLAND_DISPLAY", None)
+        run = subprocess.run(args, env=env, capture_output=True, text=True, timeout=DISPLAY_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        return {_entry_name(part): {"skipped": f"the window's measurement took over {DISPLAY_TIMEOUT_S} s"}}
+    finally:
+        xvfb.terminate()
+        xvfb.wait(10)
+        if tmp is not None:
+            os.unlink(tmp)
+    if run.returncode != 0:
+        last = (run.stderr.strip().splitlines() or ["no message"])[-1]
+        return {_entry_name(part): {"skipped": f"the window's measurement failed (exit {run.returncode}): {last}"}}
+    return json.loads(run.stdout)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Per-frame cost of each live output (JSON on stdout).")
+    parser.add_argument("--frames", type=int, default=N_FRAMES)
+    parser.add_argument("--display-only", metavar="sync|FPS",
+                        help="only this window entry, in this process (needs a GUI OpenCV and a display)")
+    parser.add_argument("--frame", help="a .npy (480, 640, 3) uint8 BGR picture to draw on")
+    a = parser.parse_args()
+    picture = np.load(a.frame) if a.frame else None
+    if a.display_only:
+        pid = os.environ.get("COLORGLOVE_XVFB_PID")
+        out = measure_display_costs(a.frames, frame=picture, xvfb_pid=int(pid) if pid else None, part=a.display_only)
+    else:
+        out = measure_live_costs(a.frames, frame=picture)
+    print(json.dumps(out, indent=2))

@@ -41,11 +41,11 @@ log = logging.getLogger("colorglove")
 QUIT_KEYS = {ord("q"), ord("Q"), 27}
 #: Frames the fps figure averages over.
 FPS_WINDOW = 30
-#: Most pictures the window thread draws and shows per second (a monitor's refresh; a faster
-#: tracker's in-between frames are skipped, not drawn).
-MAX_DISPLAY_FPS = 60.0
+#: Most pictures the window thread draws and shows per second: a 30 fps camera shows every frame; a faster
+#: tracker's in-between frames are skipped, not drawn (each picture costs ~2-3 ms of CPU, docs/live.md).
+MAX_DISPLAY_FPS = 30.0
 #: Longest the window thread goes without reading the keys, ms (q stays prompt when no frame comes).
-KEY_POLL_MS = 20
+KEY_POLL_MS = 50
 #: Longest ``close`` waits for the window thread to finish, s.
 CLOSE_TIMEOUT_S = 10.0
 
@@ -107,12 +107,20 @@ class OpenCvGui:
             pass
 
 
+#: Whether this process has opened a ``LiveWindow`` on OpenCV (see the class notes).
+_opencv_window_opened = False
+
+
 class LiveWindow:
     """One window showing ``draw_live`` pictures of the newest frame, from its own thread.
 
     title: the window's name.  max_fps: most pictures drawn and shown per second.  gui: the window
     operations (default ``OpenCvGui``; tests pass a stand-in).  Raises ConfigError (one line, what to
     install) when ``gui_problem``, or when the window does not open.
+
+    One per process: OpenCV's Qt backend stays with the thread that opened the first window, and a
+    second window thread would wait on that (finished) one for ever, so a second ``LiveWindow`` on
+    OpenCV is refused (ConfigError); nothing else in the process may open OpenCV windows.
 
     Counters (read them after ``close``): ``submitted`` frames handed over by ``show``, ``shown``
     pictures drawn and shown, ``skipped`` frames replaced by a newer one before they were drawn,
@@ -124,6 +132,10 @@ class LiveWindow:
             problem = gui_problem()
             if problem is not None:
                 raise ConfigError(problem)
+            global _opencv_window_opened
+            if _opencv_window_opened:
+                raise ConfigError("one live window per process: OpenCV's GUI stays with the thread of the first")
+            _opencv_window_opened = True
             gui = OpenCvGui()
         if not max_fps > 0:
             raise ConfigError(f"max_fps must be > 0, got {max_fps}")

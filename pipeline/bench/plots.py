@@ -356,7 +356,17 @@ def _app_sections(r: dict) -> list[str]:
             L += [f"## {title}", "", "```", json.dumps(sec, indent=1, default=str)[:4000], "```", ""]
     sdk = (r.get("sdk") or {}).get("live_costs") or {}
     if sdk:
-        L += ["## Live outputs: cost per frame", "", "| output | median ms |", "|---|---|"]
-        L += [f"| {k} | {_f(v.get('median_ms') if isinstance(v, dict) else None, '.2f')} |" for k, v in sdk.items()]
+        L += ["## Live outputs: cost per frame", "",
+              "Tracking thread: median wall and CPU ms per frame; process: CPU ms per frame of every thread "
+              "the output adds (the window's thread, the WebSocket server); X server: Xvfb's CPU ms per frame.", "",
+              "| output | median ms | thread CPU ms | process CPU ms | X server CPU ms | note |", "|---|---|---|---|---|---|"]
+        def cell(v: dict, key: str) -> str:  # blank where an entry has no such figure
+            return "" if v.get(key) is None else format(v[key], ".2f")
+
+        for k, v in sdk.items():
+            v = v if isinstance(v, dict) else {}
+            note = v.get("skipped") or (f"{v['shown']} of {v['frames']} frames shown" if "shown" in v else "")
+            L.append(f"| {k} | {cell(v, 'median_ms')} | {cell(v, 'thread_cpu_ms')} | {cell(v, 'cpu_ms')} | "
+                     f"{cell(v, 'xvfb_cpu_ms')} | {note} |")
         L.append("")
     return L

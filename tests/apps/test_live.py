@@ -360,3 +360,27 @@ def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, t
     inset = window[-164:-4, -164:-4].astype(np.int16).reshape(-1, 3)
     for rgb in FINGER_RGB:
         assert np.any(np.abs(inset - np.array(rgb)).max(axis=1) <= COLOUR_TOLERANCE), rgb
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("Xvfb") is None, reason="needs Debian's xvfb (make system-deps)")
+@pytest.mark.skipif(gui_cv2_folder() is None, reason="needs a GUI OpenCV in $VENV/gui-cv2 (make setup)")
+def test_live_bench_measures_the_window_under_its_own_xvfb():
+    from colorglove.apps.sdk.live_bench import display_costs
+
+    r = display_costs(n_frames=5)
+    assert set(r) == {"show_display", "show_inline_30fps", "show_window_30fps", "show_window_100fps"}, r
+    for key, entry in r.items():
+        assert entry["frames"] == 5 and entry["median_ms"] > 0 and entry["thread_cpu_ms"] > 0, (key, entry)
+        assert entry["xvfb_cpu_ms"] is not None, key  # the X server it started, measured too
+    for key in ("show_window_30fps", "show_window_100fps"):
+        # the window thread drew and showed pictures; the process figure includes it
+        assert r[key]["shown"] >= 1 and r[key]["cpu_ms"] >= r[key]["window_cpu_ms"] > 0, r[key]
+
+
+def test_live_bench_says_why_the_window_is_not_measured(monkeypatch, tmp_path):
+    from colorglove.apps.sdk import live_bench
+
+    monkeypatch.setenv("COLORGLOVE_GUI_CV2", str(tmp_path))  # no cv2 there
+    assert live_bench.display_costs(5) == {
+        "show_display": {"skipped": "no GUI OpenCV beside the environment ($VENV/gui-cv2: make setup)"}}

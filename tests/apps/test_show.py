@@ -105,3 +105,132 @@ def test_no_display_is_a_config_error(monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(sys, "platform", "linux")
     assert "DISPLAY" in show.gui_problem()
+
+
+# ---------------------------------------------------------------------------
+# The window thread, with a stand-in for OpenCV's GUI (no display needed)
+# ---------------------------------------------------------------------------
+
+
+class FakeGui:
+    """``OpenCvGui``'s four methods, recording what the window thread asks for.  ``block``: an Event
+    ``show`` waits on (a display that hangs); ``quit_after``: pictures shown before ``wait_key``
+    answers ``key``; ``visible``: what it says about the window."""
+
+    def __init__(self, *, block=None, quit_after: int | None = None, key: int = ord("q"), visible: bool = True,
+                 fail_open: bool = False):
+        import threading
+
+        self.block, self.quit_after, self.key, self.visible, self.fail_open = block, quit_after, key, visible, fail_open
+        self.pictures: list[np.ndarray] = []
+        self.threads: set[int] = set()
+        self.in_show = threading.Event()
+        self.opened = self.closed = False
+
+    def _called(self) -> None:
+        import threading
+
+        self.threads.add(threading.get_ident())
+
+    def open(self, title):
+        self._called()
+        if self.fail_open:
+            raise RuntimeError("cannot connect to display")
+        self.opened = True
+
+    def show(self, title, picture):
+        self._called()
+        self.pictures.append(picture.copy())
+        self.in_show.set()
+        if self.block is not None:
+            self.block.wait(60)
+
+    def wait_key(self, title, ms):
+        self._called()
+        if self.quit_after is not None and len(self.pictures) >= self.quit_after:
+            return self.key, self.visible
+        return -1, True
+
+    def close(self, title):
+        self._called()
+        self.closed = True
+
+
+def _frame() -> np.ndarray:
+    return np.full((480, 640, 3), 90, np.uint8)
+
+
+def test_a_hanging_display_does_not_hold_up_the_tracking_loop():
+    import threading
+
+    from colorglove.apps.sdk.show import LiveWindow
+
+    release = threading.Event()
+    gui = FakeGui(block=release)
+    window = LiveWindow("test", gui=gui)
+    r, frame = open_hand(), _frame()
+    try:
+        assert window.show(frame, r)
+        assert gui.in_show.wait(30)  # the window thread is now stuck showing the first picture
+        # ... and the loop keeps going: 500 frames handed over while the display is stuck (were show()
+        # waiting for the window, the first of them would never return).
+        assert all(window.show(frame, r) for _ in range(500))
+        assert window.submitted == 501 and len(gui.pictures) == 1
+    finally:
+        release.set()
+        window.close()
+    # Only the newest frame was drawn after the display came back: the ones in between were skipped,
+    # never drawn (at most the one pending when it came back is shown).
+    assert window.shown == len(gui.pictures) <= 2
+    assert window.skipped >= 499
+    assert gui.closed and not window._thread.is_alive()
+
+
+def test_every_gui_call_is_made_from_one_window_thread_and_the_picture_is_draw_live():
+    import threading
+
+    from colorglove.apps.sdk.show import LiveWindow
+
+    gui = FakeGui()
+    window = LiveWindow("test", gui=gui)
+    r, frame = open_hand(), _frame()
+    window.show(frame, r, spelled={"letter": "B", "text": "AB"})
+    deadline = 600  # wait for the picture without timing anything: the window thread shows it
+    while not gui.pictures and deadline:
+        threading.Event().wait(0.05)
+        deadline -= 1
+    window.close()
+    assert gui.opened and gui.closed and len(gui.pictures) == 1
+    assert gui.threads and threading.get_ident() not in gui.threads and len(gui.threads) == 1
+    expected = draw.draw_live(frame, r, fps=None, latency_ms=35.0, confidence=r.confidence, letter="B", text="AB")
+    np.testing.assert_array_equal(gui.pictures[0], expected)
+
+
+@pytest.mark.parametrize("key, visible", [(ord("q"), True), (27, True), (-1, False)], ids=["q", "Esc", "closed"])
+def test_q_esc_or_closing_the_window_stops_the_loop_and_closes_it(key, visible):
+    from colorglove.apps.sdk.show import LiveWindow
+
+    gui = FakeGui(quit_after=3, key=key, visible=visible)
+    window = LiveWindow("test", gui=gui)
+    r, frame = open_hand(), _frame()
+    import time
+
+    stopped_at = None
+    for i in range(100_000):  # a tracking loop that stops when show() says so
+        if not window.show(frame, r):
+            stopped_at = i
+            break
+        time.sleep(0.001)  # a tracked frame's work
+    window._thread.join(30)
+    assert window.quit_requested and stopped_at is not None
+    assert len(gui.pictures) == 3  # it quit right after the third picture
+    assert gui.closed and not window._thread.is_alive()  # the window thread closed the window itself
+    assert not window.show(frame, r)  # and it stays quit
+    window.close()
+
+
+def test_a_window_that_does_not_open_is_a_config_error():
+    from colorglove.apps.sdk.show import LiveWindow
+
+    with pytest.raises(ConfigError, match="did not open: cannot connect to display"):
+        LiveWindow("test", gui=FakeGui(fail_open=True))
