@@ -46,6 +46,8 @@ FPS_WINDOW = 30
 MAX_DISPLAY_FPS = 30.0
 #: Longest the window thread goes without reading the keys, ms (q stays prompt when no frame comes).
 KEY_POLL_MS = 50
+#: Longest the window may take to open, s (a display that does not answer).
+OPEN_TIMEOUT_S = 60.0
 #: Longest ``close`` waits for the window thread to finish, s.
 CLOSE_TIMEOUT_S = 10.0
 
@@ -128,6 +130,8 @@ class LiveWindow:
     """
 
     def __init__(self, title: str = "colorglove", *, max_fps: float = MAX_DISPLAY_FPS, gui=None):
+        if not max_fps > 0:
+            raise ConfigError(f"max_fps must be > 0, got {max_fps}")
         if gui is None:
             problem = gui_problem()
             if problem is not None:
@@ -137,8 +141,6 @@ class LiveWindow:
                 raise ConfigError("one live window per process: OpenCV's GUI stays with the thread of the first")
             _opencv_window_opened = True
             gui = OpenCvGui()
-        if not max_fps > 0:
-            raise ConfigError(f"max_fps must be > 0, got {max_fps}")
         self.title = title
         self.max_fps = float(max_fps)
         self._gui = gui
@@ -154,7 +156,8 @@ class LiveWindow:
         self._picture: np.ndarray | None = None  # drawn into again for each frame (see draw_live's out)
         self._thread = threading.Thread(target=self._run, name="colorglove-window", daemon=True)
         self._thread.start()
-        self._opened.wait()
+        if not self._opened.wait(OPEN_TIMEOUT_S):
+            raise ConfigError(f"the live window did not open within {OPEN_TIMEOUT_S:g} s")
         if self._error is not None:
             self._thread.join(CLOSE_TIMEOUT_S)
             raise ConfigError(f"the live window did not open: {self._error}")

@@ -234,3 +234,12 @@ def test_a_window_that_does_not_open_is_a_config_error():
 
     with pytest.raises(ConfigError, match="did not open: cannot connect to display"):
         LiveWindow("test", gui=FakeGui(fail_open=True))
+
+
+def test_a_second_opencv_window_in_one_process_is_refused(monkeypatch):
+    from colorglove.apps.sdk import show
+
+    monkeypatch.setattr(show, "gui_problem", lambda: None)
+    monkeypatch.setattr(show, "_opencv_window_opened", True)  # as after a first LiveWindow
+    with pytest.raises(ConfigError, match="one live window per process"):
+        show.LiveWindow("second")
