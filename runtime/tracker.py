@@ -29,6 +29,7 @@ import numpy as np
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime import confidence as conf_model
+from colorglove.runtime import frontal
 from colorglove.runtime import normalize_kernels
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import SCHEMA
@@ -80,7 +81,9 @@ class TrackerSettings:
     k: neighbours blended (``search.k``).  shortlist: Hamming neighbours re-ranked by the
     exact image distance (``search.shortlist``).  ik: refine by inverse kinematics
     (``track.ik``).  smooth: the temporal term of the IK (``track.smooth``).  ik_iterations:
-    Gauss-Newton iterations per frame (``track.ik_iterations``).  bilateral: the bilateral
+    Gauss-Newton iterations per frame (``track.ik_iterations``).  frontal_cone_deg,
+    frontal_rotation_factor: the IK's tighter rotation prior at a palm facing the camera
+    (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
     min_confidence: a glove seen with a lower confidence is reported as not found
     (``colorglove.runtime.confidence``; no configuration key).
@@ -91,6 +94,8 @@ class TrackerSettings:
     ik: bool = SCHEMA["track"]["ik"].default
     smooth: bool = SCHEMA["track"]["smooth"].default
     ik_iterations: int = SCHEMA["track"]["ik_iterations"].default
+    frontal_cone_deg: float = SCHEMA["track"]["frontal_cone_deg"].default
+    frontal_rotation_factor: float = SCHEMA["track"]["frontal_rotation_factor"].default
     bilateral: bool = True
     min_confidence: float = conf_model.FOUND_MIN_CONFIDENCE
 
@@ -112,6 +117,9 @@ class TrackerSettings:
         if "track" in sections and "track" in config:
             track = config["track"]
             out.update(ik=track["ik"], smooth=track["smooth"], ik_iterations=track["ik_iterations"])
+            for key in ("frontal_cone_deg", "frontal_rotation_factor"):  # absent from artifacts built before them
+                if key in track:
+                    out[key] = float(track[key])
         return cls(**out)
 
     def replace(self, **changes: Any) -> TrackerSettings:
@@ -128,6 +136,10 @@ class TrackerSettings:
             if want is int and value < (0 if name == "ik_iterations" else 1):
                 raise ConfigError(f"tracker option {name} must be >= {0 if name == 'ik_iterations' else 1}, "
                                   f"got {value}")
+            if name in ("frontal_cone_deg", "frontal_rotation_factor"):
+                opt = SCHEMA["track"][name]
+                if not (opt.low <= value <= opt.high):
+                    raise ConfigError(f"tracker option {name} must be {opt.low:g}..{opt.high:g}, got {value!r}")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -358,6 +370,7 @@ class Tracker:
         self._settings = (settings or TrackerSettings()).replace(**options)
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
+        self._frontal_cache: tuple[tuple[int, float], Priors] | None = None  # see _ik_priors
         self._verified = False
         self._artifact_paths: list[Path] = []  # set by from_artifacts: what _wait_verified waits for
         #: which colour table is in use: "user" (colors_user.h5), "synthetic" (colors.h5) or "given"
@@ -542,7 +555,7 @@ class Tracker:
             previous = self._previous if self.smooth else None
             res = solve_fast(
                 pose_nn, vids, targets, rest_vertices=self.glove.rest_vertices, weights=self.glove.weights,
-                skeleton=self._skeleton, camera=camera, priors=self.priors, q_prior=pose_nn,
+                skeleton=self._skeleton, camera=camera, priors=self._ik_priors(pose_nn), q_prior=pose_nn,
                 q_previous=previous, iterations=self.ik_iterations,
             )
             pose, reproj = res.pose, res.residual_px
@@ -575,6 +588,16 @@ class Tracker:
             confidence_features=features, neighbours=idx, neighbour_distances=dist,
             tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
         )
+
+    def _ik_priors(self, pose_nn: np.ndarray) -> Priors:
+        """The IK's priors for a frame whose blend is ``pose_nn`` (26,): ``self.priors``, with the rotation
+        held near the blend's when the palm faces the camera (``colorglove.runtime.frontal``)."""
+        if not frontal.is_frontal(pose_nn, self.database.palm_centre, self.settings.frontal_cone_deg):
+            return self.priors
+        key = (id(self.priors), self.settings.frontal_rotation_factor)
+        if self._frontal_cache is None or self._frontal_cache[0] != key:  # with_options may change either
+            self._frontal_cache = (key, frontal.frontal_priors(self.priors, self.settings.frontal_rotation_factor))
+        return self._frontal_cache[1]
 
     def correspondences(
         self, blobs: list[tuple[int, np.ndarray]], crop: Crop, neighbour: int
