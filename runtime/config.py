@@ -114,7 +114,7 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "smooth": Option(True, "add the temporal term to the inverse kinematics (`track --no-smooth` overrides it)"),
         "ik_iterations": Option(10, "Gauss-Newton iterations per frame", 0, 1000),
         "frontal_cone_deg": Option(
-            15.0, "when the blended palm normal is within this many degrees of the line of sight, the IK keeps "
+            0.0, "when the blended palm normal is within this many degrees of the line of sight, the IK keeps "
             "the rotation near the blend's (colorglove.runtime.frontal; 0: off)", 0.0, 90.0,
         ),
         "frontal_rotation_factor": Option(

@@ -29,8 +29,7 @@ import numpy as np
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime import confidence as conf_model
-from colorglove.runtime import frontal
-from colorglove.runtime import normalize_kernels
+from colorglove.runtime import frontal, normalize_kernels
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.database import Database

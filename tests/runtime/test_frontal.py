@@ -11,7 +11,14 @@ from colorglove.runtime import frontal
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import SCHEMA, resolve
 from colorglove.runtime.errors import ConfigError
-from colorglove.runtime.hand import N_DOF, N_PARTS, default_skeleton, finger_keypoints, matrix_to_rotvec, rotvec_to_matrix
+from colorglove.runtime.hand import (
+    N_DOF,
+    N_PARTS,
+    default_skeleton,
+    finger_keypoints,
+    matrix_to_rotvec,
+    rotvec_to_matrix,
+)
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import project_vertices_fast, solve_fast
 from colorglove.runtime.tracker import Tracker, TrackerSettings
@@ -101,7 +108,8 @@ def test_tracker_tightens_the_rotation_prior_only_at_a_frontal_blend():
         return types.SimpleNamespace(database=types.SimpleNamespace(palm_centre=PALM), priors=Priors.default(),
                                      settings=TrackerSettings().replace(**options), _frontal_cache=None)
 
-    t = stub()
+    assert Tracker._ik_priors(stub(), _pose(0)) is not None  # the default (off) runs
+    t = stub(frontal_cone_deg=15.0)
     assert Tracker._ik_priors(t, _pose(40)) is t.priors
     tight = Tracker._ik_priors(t, _pose(5))
     np.testing.assert_allclose(tight.q_var[3:6], t.priors.q_var[3:6] * SCHEMA["track"]["frontal_rotation_factor"].default)
