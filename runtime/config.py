@@ -120,6 +120,17 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "frontal_rotation_factor": Option(
             0.05, "the IK's rotation prior variances are multiplied by this at such a frontal palm", 1e-4, 1.0,
         ),
+        "tilt_search_deg": Option(
+            0.0, "start the IK from the blend tilted by -d, 0, +d degrees about the hand's x and y axes (nine "
+            "starts) and keep the best fit (colorglove.runtime.tilt_search; 0: one start, the blend)", 0.0, 45.0,
+        ),
+        "tilt_temporal_weight": Option(
+            2.0, "in that choice, px of reprojection error worth 10 degrees of rotation from the previous frame", 0.0, 100.0,
+        ),
+        "tilt_start_iterations": Option(
+            10, "Gauss-Newton iterations each tilted start runs before the choice (the chosen one goes on to "
+            "ik_iterations)", 1, 1000,
+        ),
     },
     "fingerspell": {
         "training_repeats": Option(

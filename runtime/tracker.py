@@ -29,7 +29,7 @@ import numpy as np
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime import confidence as conf_model
-from colorglove.runtime import frontal, normalize_kernels
+from colorglove.runtime import frontal, normalize_kernels, tilt_search
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.database import Database
@@ -71,6 +71,10 @@ MAX_REPROJECTION_PX = 60.0
 #: only lowers the clean distances.  Real webcam labels are noisier than synthetic ones: if real
 #: hands come out as "no hand", this is the constant to raise (``rejected`` says which check fired).
 MAX_NEAREST_DISTANCE = 20.0
+#: The [track] keys of issue 19's levers: checked against the schema's range, read only when
+#: present (an artifact built before them keeps the defaults).
+TUNING_KEYS = ("frontal_cone_deg", "frontal_rotation_factor", "tilt_search_deg", "tilt_temporal_weight",
+               "tilt_start_iterations")
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,9 @@ class TrackerSettings:
     (``track.ik``).  smooth: the temporal term of the IK (``track.smooth``).  ik_iterations:
     Gauss-Newton iterations per frame (``track.ik_iterations``).  frontal_cone_deg,
     frontal_rotation_factor: the IK's tighter rotation prior at a palm facing the camera
-    (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  bilateral: the bilateral
+    (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  tilt_search_deg,
+    tilt_temporal_weight, tilt_start_iterations: IK from nine tilts of the blend (``track.tilt_*``,
+    ``colorglove.runtime.tilt_search``; 0: off).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
     min_confidence: a glove seen with a lower confidence is reported as not found
     (``colorglove.runtime.confidence``; no configuration key).
@@ -95,6 +101,9 @@ class TrackerSettings:
     ik_iterations: int = SCHEMA["track"]["ik_iterations"].default
     frontal_cone_deg: float = SCHEMA["track"]["frontal_cone_deg"].default
     frontal_rotation_factor: float = SCHEMA["track"]["frontal_rotation_factor"].default
+    tilt_search_deg: float = SCHEMA["track"]["tilt_search_deg"].default
+    tilt_temporal_weight: float = SCHEMA["track"]["tilt_temporal_weight"].default
+    tilt_start_iterations: int = SCHEMA["track"]["tilt_start_iterations"].default
     bilateral: bool = True
     min_confidence: float = conf_model.FOUND_MIN_CONFIDENCE
 
@@ -116,9 +125,9 @@ class TrackerSettings:
         if "track" in sections and "track" in config:
             track = config["track"]
             out.update(ik=track["ik"], smooth=track["smooth"], ik_iterations=track["ik_iterations"])
-            for key in ("frontal_cone_deg", "frontal_rotation_factor"):  # absent from artifacts built before them
+            for key in TUNING_KEYS:  # absent from artifacts built before them
                 if key in track:
-                    out[key] = float(track[key])
+                    out[key] = type(SCHEMA["track"][key].default)(track[key])
         return cls(**out)
 
     def replace(self, **changes: Any) -> TrackerSettings:
@@ -135,7 +144,7 @@ class TrackerSettings:
             if want is int and value < (0 if name == "ik_iterations" else 1):
                 raise ConfigError(f"tracker option {name} must be >= {0 if name == 'ik_iterations' else 1}, "
                                   f"got {value}")
-            if name in ("frontal_cone_deg", "frontal_rotation_factor"):
+            if name in TUNING_KEYS:
                 opt = SCHEMA["track"][name]
                 if not (opt.low <= value <= opt.high):
                     raise ConfigError(f"tracker option {name} must be {opt.low:g}..{opt.high:g}, got {value!r}")
@@ -552,11 +561,16 @@ class Tracker:
             vids, targets = self.correspondences(prep.blobs, prep.crop, int(idx[0]))
             n_corr = len(vids)
             previous = self._previous if self.smooth else None
-            res = solve_fast(
-                pose_nn, vids, targets, rest_vertices=self.glove.rest_vertices, weights=self.glove.weights,
-                skeleton=self._skeleton, camera=camera, priors=self._ik_priors(pose_nn), q_prior=pose_nn,
-                q_previous=previous, iterations=self.ik_iterations,
-            )
+            mesh = dict(rest_vertices=self.glove.rest_vertices, weights=self.glove.weights, skeleton=self._skeleton,
+                        camera=camera, priors=self._ik_priors(pose_nn), iterations=self.ik_iterations)
+            if self.settings.tilt_search_deg > 0.0 and n_corr:
+                res = tilt_search.solve_tilts(
+                    solve_fast, pose_nn, self.database.palm_centre, tilt_deg=self.settings.tilt_search_deg,
+                    temporal_weight=self.settings.tilt_temporal_weight, q_previous=previous,
+                    start_iterations=self.settings.tilt_start_iterations,
+                    vertex_ids=vids, targets_px=targets, **mesh)
+            else:
+                res = solve_fast(pose_nn, vids, targets, q_prior=pose_nn, q_previous=previous, **mesh)
             pose, reproj = res.pose, res.residual_px
         t4 = time.perf_counter()
         timings["ik"] = (t4 - t3) * 1e3

@@ -1,0 +1,123 @@
+"""IK from nine tilts of the blend (colorglove.runtime.tilt_search, issue 19)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from colorglove.runtime import tilt_search
+from colorglove.runtime.camera import Camera
+from colorglove.runtime.hand import (
+    LOWER_LIMITS,
+    N_DOF,
+    N_PARTS,
+    UPPER_LIMITS,
+    default_skeleton,
+    finger_keypoints,
+    rotvec_to_matrix,
+)
+from colorglove.runtime.ik import Priors
+from colorglove.runtime.ik_fast import project_vertices_fast, solve_fast
+from colorglove.runtime.tracker import TrackerSettings
+
+PALM = np.array([0.0, 50.0, 0.0])
+
+
+def _pose(rotvec=(0.5, 0.2, -0.1)) -> np.ndarray:
+    q = np.zeros(N_DOF)
+    q[:3] = [10.0, -20.0, 550.0]
+    q[3:6] = rotvec
+    q[6:] = 0.3
+    return q
+
+
+def test_tilted_turns_about_the_palm_centre_in_the_hand_frame():
+    q = _pose()
+    t = tilt_search.tilted(q, PALM, 10.0, -5.0)
+    centre = lambda p: p[:3] + rotvec_to_matrix(p[3:6]) @ PALM  # noqa: E731
+    np.testing.assert_allclose(centre(t), centre(q), atol=1e-9)
+    np.testing.assert_array_equal(t[6:], q[6:])
+    assert tilt_search.rotation_angle_deg(q[3:6], t[3:6]) == pytest.approx(np.hypot(10.0, 5.0), abs=1e-6)
+    R = rotvec_to_matrix(q[3:6]).T @ rotvec_to_matrix(t[3:6])  # hand frame: no turn about the palm normal
+    assert R[0, 1] - R[1, 0] == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(tilt_search.tilted(q, PALM, 0.0, 0.0), q, atol=1e-12)
+
+
+def _problem(rotvec=(0.5, 0.2, -0.1)):
+    """A mesh stand-in (points on the bones), the true pose and its clean projected centroids."""
+    rng = np.random.default_rng(11)
+    kp = default_skeleton().rest_keypoints
+    n = 30
+    v, w = np.empty((n, 3)), np.zeros((n, N_PARTS))
+    for i in range(n):
+        part = i % N_PARTS
+        if part == 0:
+            v[i] = kp[[0, 5, 9, 13, 17]].mean(0) + rng.normal(0, 15, 3) * [1, 1, 0]
+        else:
+            f, s = divmod(part - 1, 3)
+            a, b = finger_keypoints(f)[s], finger_keypoints(f)[s + 1]
+            v[i] = kp[a] + rng.uniform(0.3, 0.7) * (kp[b] - kp[a])
+        w[i, part] = 1.0
+    rv, w = v.astype(np.float32), w.astype(np.float32)
+    truth = _pose(rotvec)
+    targets = project_vertices_fast(truth, rv, w, default_skeleton(), Camera.default())[0]
+    kw = dict(vertex_ids=np.arange(n), targets_px=targets, rest_vertices=rv, weights=w, skeleton=default_skeleton(),
+              camera=Camera.default(), priors=Priors.default(), iterations=10)
+    return truth, kw
+
+
+def _nine(blend, kw, previous=None):
+    """Every start's result, computed one by one: what solve_tilts must choose from."""
+    out = []
+    for tx in (0.0, -10.0, 10.0):
+        for ty in (0.0, -10.0, 10.0):
+            q0 = tilt_search.tilted(blend, PALM, tx, ty)
+            out.append(solve_fast(q0, q_prior=q0, q_previous=previous, **kw))
+    return out
+
+
+def test_the_fit_kept_is_the_smallest_residual_of_the_nine_starts():
+    truth, kw = _problem(rotvec=(0.0, 0.0, 0.3))  # a palm facing the camera
+    kw["targets_px"] = kw["targets_px"] + np.random.default_rng(2).normal(0.0, 2.0, kw["targets_px"].shape)
+    blend = tilt_search.tilted(truth, PALM, 10.0, 0.0)  # the blend's steady tilt, as on stb-real
+    best = tilt_search.solve_tilts(solve_fast, blend, PALM, tilt_deg=10.0, temporal_weight=0.0, q_previous=None,
+                                   **dict(kw))
+    results = _nine(blend, kw)
+    want = min(results, key=lambda r: r.residual_px)
+    np.testing.assert_allclose(best.pose, want.pose, atol=1e-6)
+    assert best.residual_px <= results[0].residual_px  # never a worse fit than the single start
+
+
+def test_the_previous_rotation_breaks_ties_and_no_correspondence_keeps_the_blend():
+    truth, kw = _problem(rotvec=(0.0, 0.0, 0.3))
+    blend = tilt_search.tilted(truth, PALM, 10.0, 0.0)
+    previous = tilt_search.tilted(truth, PALM, 20.0, 10.0)
+    held = tilt_search.solve_tilts(solve_fast, blend, PALM, tilt_deg=10.0, temporal_weight=1e4, q_previous=previous,
+                                   **dict(kw))
+    results = _nine(blend, kw, previous)
+    nearest = min(results, key=lambda r: tilt_search.rotation_angle_deg(r.pose[3:6], previous[3:6]))
+    np.testing.assert_allclose(held.pose, nearest.pose, atol=1e-6)
+    empty = dict(kw, vertex_ids=np.zeros(0, np.int64), targets_px=np.zeros((0, 2)))
+    r = tilt_search.solve_tilts(solve_fast, blend, PALM, tilt_deg=10.0, temporal_weight=1.0, q_previous=None, **empty)
+    np.testing.assert_allclose(r.pose, np.clip(blend, LOWER_LIMITS, UPPER_LIMITS))  # solve_fast clips its start
+    assert np.isnan(r.residual_px)
+
+
+def test_start_iterations_then_the_rest_equal_one_full_run():
+    truth, kw = _problem()
+    blend = tilt_search.tilted(truth, PALM, 4.0, 3.0)
+    full = tilt_search.solve_tilts(solve_fast, blend, PALM, tilt_deg=0.001, temporal_weight=0.0, q_previous=None,
+                                   start_iterations=10, **dict(kw))
+    split = tilt_search.solve_tilts(solve_fast, blend, PALM, tilt_deg=0.001, temporal_weight=0.0, q_previous=None,
+                                    start_iterations=3, **dict(kw))
+    np.testing.assert_allclose(split.pose, full.pose, atol=1e-6)
+
+
+def test_tilt_settings_are_off_by_default_and_checked():
+    s = TrackerSettings()
+    assert s.tilt_search_deg == 0.0
+    assert TrackerSettings().replace(tilt_search_deg=10, tilt_start_iterations=3).tilt_start_iterations == 3
+    from colorglove.runtime.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="tilt_search_deg must be"):
+        TrackerSettings().replace(tilt_search_deg=90.0)
