@@ -3,7 +3,8 @@
 python docs/accuracy/levers.py ARTIFACTS CLIP [CLIP ...] [--opt NAME=a:k=v,k=v ...]
 (PYTHONPATH so that colorglove imports).  CLIP: a synth clip folder (video.avi, truth.jsonl),
 read only.  Each --opt names a variant and its ``TrackerSettings`` overrides (default variants:
-``before`` = frontal_cone_deg=0, ``after`` = frontal_cone_deg=15).  Prints one line per clip and
+``before`` = frontal_cone_deg=0, ``after`` = frontal_cone_deg=15; the tilt search's table:
+``--opt before=a: --opt after=a:tilt_search_deg=10``).  Prints one line per clip and
 variant: root-relative MPJPE, fingertip, joint-angle and depth errors (the bench's definitions)
 and the median ``estimate`` time per frame; writes nothing.
 """
