@@ -124,6 +124,10 @@ SCHEMA: dict[str, dict[str, Option]] = {
             0.0, "start the IK from the blend tilted by -d, 0, +d degrees about the hand's x and y axes (nine "
             "starts) and keep the best fit (colorglove.runtime.tilt_search; 0: one start, the blend)", 0.0, 45.0,
         ),
+        "tilt_cone_deg": Option(
+            30.0, "the tilt search runs only when the blended palm normal is within this many degrees of the line "
+            "of sight, where centroids see the tilt least (90: always)", 0.0, 90.0,
+        ),
         "tilt_temporal_weight": Option(
             2.0, "in that choice, px of reprojection error worth 10 degrees of rotation from the previous frame", 0.0, 100.0,
         ),

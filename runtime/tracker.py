@@ -73,8 +73,8 @@ MAX_REPROJECTION_PX = 60.0
 MAX_NEAREST_DISTANCE = 20.0
 #: The [track] keys of issue 19's levers: checked against the schema's range, read only when
 #: present (an artifact built before them keeps the defaults).
-TUNING_KEYS = ("frontal_cone_deg", "frontal_rotation_factor", "tilt_search_deg", "tilt_temporal_weight",
-               "tilt_start_iterations")
+TUNING_KEYS = ("frontal_cone_deg", "frontal_rotation_factor", "tilt_search_deg", "tilt_cone_deg",
+               "tilt_temporal_weight", "tilt_start_iterations")
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ class TrackerSettings:
     Gauss-Newton iterations per frame (``track.ik_iterations``).  frontal_cone_deg,
     frontal_rotation_factor: the IK's tighter rotation prior at a palm facing the camera
     (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  tilt_search_deg,
-    tilt_temporal_weight, tilt_start_iterations: IK from nine tilts of the blend (``track.tilt_*``,
+    tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations: IK from nine tilts of the blend (``track.tilt_*``,
     ``colorglove.runtime.tilt_search``; 0: off).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
     min_confidence: a glove seen with a lower confidence is reported as not found
@@ -102,6 +102,7 @@ class TrackerSettings:
     frontal_cone_deg: float = SCHEMA["track"]["frontal_cone_deg"].default
     frontal_rotation_factor: float = SCHEMA["track"]["frontal_rotation_factor"].default
     tilt_search_deg: float = SCHEMA["track"]["tilt_search_deg"].default
+    tilt_cone_deg: float = SCHEMA["track"]["tilt_cone_deg"].default
     tilt_temporal_weight: float = SCHEMA["track"]["tilt_temporal_weight"].default
     tilt_start_iterations: int = SCHEMA["track"]["tilt_start_iterations"].default
     bilateral: bool = True
@@ -563,7 +564,7 @@ class Tracker:
             previous = self._previous if self.smooth else None
             mesh = dict(rest_vertices=self.glove.rest_vertices, weights=self.glove.weights, skeleton=self._skeleton,
                         camera=camera, priors=self._ik_priors(pose_nn), iterations=self.ik_iterations)
-            if self.settings.tilt_search_deg > 0.0 and n_corr:
+            if self._tilt_search(pose_nn, n_corr):
                 res = tilt_search.solve_tilts(
                     solve_fast, pose_nn, self.database.palm_centre, tilt_deg=self.settings.tilt_search_deg,
                     temporal_weight=self.settings.tilt_temporal_weight, q_previous=previous,
@@ -601,6 +602,14 @@ class Tracker:
             confidence_features=features, neighbours=idx, neighbour_distances=dist,
             tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
         )
+
+    def _tilt_search(self, pose_nn: np.ndarray, n_corr: int) -> bool:
+        """Whether this frame's IK starts from nine tilts of the blend (``colorglove.runtime.tilt_search``):
+        the search is on, there are correspondences, and the blend's palm is within ``tilt_cone_deg``."""
+        s = self.settings
+        if s.tilt_search_deg <= 0.0 or n_corr == 0:
+            return False
+        return s.tilt_cone_deg >= 90.0 or frontal.is_frontal(pose_nn, self.database.palm_centre, s.tilt_cone_deg)
 
     def _ik_priors(self, pose_nn: np.ndarray) -> Priors:
         """The IK's priors for a frame whose blend is ``pose_nn`` (26,): ``self.priors``, with the rotation
