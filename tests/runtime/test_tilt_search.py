@@ -121,3 +121,22 @@ def test_tilt_settings_are_off_by_default_and_checked():
 
     with pytest.raises(ConfigError, match="tilt_search_deg must be"):
         TrackerSettings().replace(tilt_search_deg=90.0)
+
+
+def test_the_tracker_searches_only_when_on_with_correspondences_and_a_frontal_palm():
+    import types
+
+    from colorglove.runtime.tracker import Tracker
+
+    def stub(**options):
+        return types.SimpleNamespace(database=types.SimpleNamespace(palm_centre=PALM),
+                                     settings=TrackerSettings().replace(**options))
+
+    frontal_blend = _pose(rotvec=(0.0, 0.0, 0.3))  # hand z along the optical axis
+    oblique_blend = _pose(rotvec=(0.9, 0.0, 0.0))  # tilted 52 degrees
+    assert not Tracker._tilt_search(stub(), frontal_blend, 12)  # off by default
+    on = stub(tilt_search_deg=10.0)
+    assert Tracker._tilt_search(on, frontal_blend, 12)
+    assert not Tracker._tilt_search(on, oblique_blend, 12)  # outside the 30-degree cone
+    assert not Tracker._tilt_search(on, frontal_blend, 0)  # nothing to fit
+    assert Tracker._tilt_search(stub(tilt_search_deg=10.0, tilt_cone_deg=90.0), oblique_blend, 12)
