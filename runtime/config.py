@@ -113,6 +113,28 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "ik": Option(True, "refine the blended pose by inverse kinematics (`track --no-ik` overrides it)"),
         "smooth": Option(True, "add the temporal term to the inverse kinematics (`track --no-smooth` overrides it)"),
         "ik_iterations": Option(10, "Gauss-Newton iterations per frame", 0, 1000),
+        "frontal_cone_deg": Option(
+            0.0, "when the blended palm normal is within this many degrees of the line of sight, the IK keeps "
+            "the rotation near the blend's (colorglove.runtime.frontal; 0: off)", 0.0, 90.0,
+        ),
+        "frontal_rotation_factor": Option(
+            0.05, "the IK's rotation prior variances are multiplied by this at such a frontal palm", 1e-4, 1.0,
+        ),
+        "tilt_search_deg": Option(
+            0.0, "start the IK from the blend tilted by -d, 0, +d degrees about the hand's x and y axes (nine "
+            "starts) and keep the best fit (colorglove.runtime.tilt_search; 0: one start, the blend)", 0.0, 45.0,
+        ),
+        "tilt_cone_deg": Option(
+            30.0, "the tilt search runs only when the blended palm normal is within this many degrees of the line "
+            "of sight, where centroids see the tilt least (90: always)", 0.0, 90.0,
+        ),
+        "tilt_temporal_weight": Option(
+            2.0, "in that choice, px of reprojection error worth 10 degrees of rotation from the previous frame", 0.0, 100.0,
+        ),
+        "tilt_start_iterations": Option(
+            10, "Gauss-Newton iterations each tilted start runs before the choice (the chosen one goes on to "
+            "ik_iterations)", 1, 1000,
+        ),
     },
     "fingerspell": {
         "training_repeats": Option(
