@@ -44,6 +44,8 @@ log = logging.getLogger("colorglove")
 WORD_LETTER_FRAMES = 12
 WORD_GAP_FRAMES = 6
 DIRECTIONS = (("csci218", "realtime"), ("realtime", "csci218"))
+#: The 23 letters both sources hold still (not P, which csci218 lacks, nor J and Z, motions).
+SHARED_LETTERS = tuple(x for x in rs.LETTERS if x not in "PJZ")
 
 
 def _per_letter(truth: np.ndarray, pred: np.ndarray) -> dict[str, float]:
@@ -131,8 +133,10 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
         fin = np.flatnonzero(fs.final)
         pred = _predict(model, true_kp[test][fin])
         truth = fs.labels[fin]
+        shared = np.isin(truth, SHARED_LETTERS)
         d: dict[str, Any] = {"calibration": stats, "train_frames": int(len(labels)),
                              "true_keypoints": {"frame_accuracy": round(float((pred == truth).mean()), 4),
+                                                "frame_accuracy_shared": round(float((pred[shared] == truth[shared]).mean()), 4),
                                                 "per_letter": _per_letter(truth, pred), "frames": int(len(fin))}}
         conf = np.zeros((27, 27), dtype=np.int64)
         # Tracked video of the same letters.
@@ -188,6 +192,7 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
                  sr["letter_accuracy"], sl["letter_accuracy"])
     # J and Z motions (csci218's final-split sequences), with the deployed-style model trained on csci218.
     report["motion"] = _motion_check(cfg, artifacts, library, src, true_kp, authored, fps)
+    report["signer_groups"] = signer_groups(cfg, src, true_kp, authored, root)
     pt, pp = np.array(pooled_truth), np.array(pooled_pred)
     per_letter = {x: (round(float((pp[pt == x] == x).mean()), 4) if (pt == x).any() else None) for x in rs.LETTERS}
     for c in ("J", "Z"):  # motion letters: read from the recorded motions, not from holds
@@ -201,6 +206,45 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
                          "per_letter: fraction of csci218 final-split J/Z motions transcribed as that letter")
     (out_dir / "real_signers.json").write_text(json.dumps({"real_signers": report}, indent=1))
     return report
+
+
+def signer_groups(cfg: Config, src: dict, true_kp: dict, authored: tuple, root: Path | str = rd.DATA_DIR) -> dict[str, Any]:
+    """Leave one recording group out, on true keypoints: how accuracy grows with the number of
+    people in training.
+
+    Groups: csci218's two recording sessions (``real_data.recording_sessions``: each letter's
+    recording has one jump, after which the hand's proportions differ: another contributor)
+    and the realtime signer.  Each group in turn is the test, all its frames (final split or
+    not) of the ``SHARED_LETTERS``; the model (``train_model``, the authored letters
+    included, as in the directions) is trained on every non-empty set of the other groups.
+    Returns {"<test group>": {"<train groups joined by +>": frame accuracy}, "mean_by_count":
+    {"1": mean over one-group trainings, "2": ...}, "frames": {group: frames}}."""
+    csci = rd.load_source("csci218", root)
+    sess = rd.session_of(csci, src["csci218"].labels, src["csci218"].order)
+    every_c, every_r = np.ones(len(sess), bool), np.ones(len(src["realtime"].labels), bool)
+    groups = {"csci218-session1": ("csci218", every_c & (sess == 0)),
+              "csci218-session2": ("csci218", every_c & (sess == 1)), "realtime": ("realtime", every_r)}
+    out: dict[str, Any] = {"frames": {}}
+    by_count: dict[int, list[float]] = {}
+    for test, (tname, tmask) in groups.items():
+        fs = src[tname]
+        te = np.flatnonzero(tmask & np.isin(fs.labels, SHARED_LETTERS))
+        out["frames"][test] = int(len(te))
+        others = [g for g in groups if g != test and groups[g][1].any()]
+        res: dict[str, float] = {}
+        for train in ([[g] for g in others] + ([others] if len(others) > 1 else [])) if len(te) else []:
+            parts = [authored] + [rs.real_part(g, src[groups[g][0]], true_kp[groups[g][0]], np.flatnonzero(groups[g][1]))
+                                  for g in train]
+            X, labels, grp, blocks = rs.assemble(parts)
+            model, _ = rs.train_model(X, labels, grp, blocks, seed=seed_for(cfg, f"real-bench:groups:{'+'.join(train)}"),
+                                      hidden=int(cfg["fingerspell_real"]["hidden"]))
+            acc = float((_predict(model, true_kp[tname][te]) == fs.labels[te]).mean())
+            res["+".join(train)] = round(acc, 4)
+            by_count.setdefault(len(train), []).append(acc)
+        out[test] = res
+        log.info("real signers, leave %s out: %s", test, res)
+    out["mean_by_count"] = {str(k): round(float(np.mean(v)), 4) for k, v in sorted(by_count.items())}
+    return out
 
 
 def _motion_check(cfg, artifacts, library, src, true_kp, authored, fps) -> dict[str, Any]:

@@ -65,6 +65,8 @@ RIGID = ((0, 1), (1, 2), (2, 3), (3, 4), (0, 5), (5, 6), (6, 7), (7, 8), (0, 9),
          (5, 17))
 #: Fraction of each letter's recording (its last rows) of csci218 kept as the final split.
 FINAL_FRACTION = 0.2
+#: A recording session of a letter (``recording_sessions``) is at least this fraction of its rows.
+MIN_SESSION_FRACTION = 0.2
 
 
 def available(root: Path | str = DATA_DIR) -> bool:
@@ -79,7 +81,8 @@ class RealSamples:
     (csci218's h5 key number; row number otherwise); ``final`` (N,) bool: the split never
     tuned on (csci218: the last ``FINAL_FRACTION`` of each letter; realtime: its own test
     split); ``sequence`` (N,) int, the motion sequence a frame belongs to (-1: a still
-    sample)."""
+    sample); ``session`` (N,) int, the recording session within the letter
+    (``recording_sessions``: 0 or 1 for csci218, 0 elsewhere)."""
 
     source: str
     landmarks: np.ndarray
@@ -87,6 +90,11 @@ class RealSamples:
     order: np.ndarray
     final: np.ndarray
     sequence: np.ndarray
+    session: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.session is None:
+            self.session = np.zeros(len(self.labels), np.int64)
 
 
 def _read_csv(path: Path, n_meta: int) -> tuple[list[list[str]], np.ndarray]:
@@ -120,7 +128,44 @@ def load_source(name: str, root: Path | str = DATA_DIR) -> RealSamples:
             m = np.flatnonzero(labels == x)
             order[m] = np.arange(len(m))
         final = np.array(meta[1]) == "test"
-    return RealSamples(name, lm, labels, order, final, np.full(len(labels), -1))
+    out = RealSamples(name, lm, labels, order, final, np.full(len(labels), -1))
+    if name == "csci218":
+        out.session = recording_sessions(lm, labels, order)
+    return out
+
+
+def recording_sessions(landmarks: np.ndarray, labels: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """(N,) int: 0 before, 1 after the largest jump of each letter's recording.
+
+    csci218's rows of a letter are consecutive webcam frames, and every letter's recording
+    has one jump where the wrist moves across the image and the hand's size changes at once
+    (0.19-0.60 in wrist displacement plus palm-size change, normalised image units, against
+    about 0.01 between neighbouring frames): a new session, by the hand proportions
+    measured there probably another contributor.  The jump is looked for in the middle of
+    the recording (each side at least ``MIN_SESSION_FRACTION`` of its rows), so a glitch at
+    either end is not taken for one.  landmarks (N, 21, 3) as recorded; labels, order (N,)."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    out = np.zeros(len(labels), np.int64)
+    for x in np.unique(labels):
+        m = np.flatnonzero(labels == x)
+        m = m[np.argsort(order[m], kind="stable")]
+        n = len(m)
+        lo, hi = int(MIN_SESSION_FRACTION * n), int((1.0 - MIN_SESSION_FRACTION) * n)
+        if hi <= lo:
+            continue
+        step = np.linalg.norm(np.diff(lm[m, 0, :2], axis=0), axis=1) + np.abs(np.diff(palm_size(lm[m][..., :2])))
+        j = lo + int(np.argmax(step[lo:hi]))
+        out[m[j + 1:]] = 1
+    return out
+
+
+def session_of(samples: RealSamples, labels: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Sessions (N,) of frames given by (label, order) (a ``FittedSource``'s) in ``samples``."""
+    lookup = {(str(a), int(b)): int(c) for a, b, c in zip(samples.labels, samples.order, samples.session, strict=True)}
+    try:
+        return np.array([lookup[(str(a), int(b))] for a, b in zip(labels, order, strict=True)], dtype=np.int64)
+    except KeyError as e:
+        raise InputError(f"frame {e.args[0]} is not in the {samples.source} samples") from None
 
 
 def load_motion(root: Path | str = DATA_DIR) -> RealSamples:

@@ -279,14 +279,26 @@ def assemble(parts: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]]) ->
     return X, labels, groups, blocks
 
 
+#: Letters signed by a motion: a still frame of them (the realtime source has J and Z as single
+#: frames) is the motion's first or last hand, an I or a D-like hand, and teaching the static
+#: model that hand as J / Z made it read real I as J (0.00 of csci218's I frames right,
+#: realtime -> csci218) and D as Z.  The J and Z classes come from recorded and authored motions.
+MOTION_LETTERS = ("J", "Z")
+
+
 def real_part(name: str, fs: rd.FittedSource, kp: np.ndarray, idx: np.ndarray | None = None):
-    """A training part of a fitted source (frames ``idx``, default: all not in its final split);
-    blocks: the letter and a tenth of its recording."""
+    """A training part of a fitted source (frames ``idx``, default: all not in its final split,
+    without still frames of ``MOTION_LETTERS``); blocks: the letter and a tenth of its recording."""
     if idx is None:
         idx = np.flatnonzero(~fs.final)
+    idx = np.asarray(idx, dtype=np.int64)
+    keep = ~(np.isin(fs.labels[idx], MOTION_LETTERS) & (fs.sequence[idx] < 0))
+    # kp: keypoints of every frame of fs (true keypoints), or of the frames idx (tracked ones).
+    kp = kp[idx[keep]] if len(kp) == len(fs.labels) else kp[keep]
+    idx = idx[keep]
     order = fs.order[idx]
     block = np.char.add(fs.labels[idx].astype(str), (order // max(1, int(np.ptp(order) // 10 + 1))).astype(str))
-    return (name, kp[idx] if len(kp) == len(fs.labels) else kp, fs.labels[idx], block)
+    return (name, kp, fs.labels[idx], block)
 
 
 def learn_motion(fs: rd.FittedSource, kp: np.ndarray, *, final: bool = False) -> dict[str, dict]:

@@ -311,4 +311,45 @@ def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_override
     assert "P" in d["true_keypoints"]["per_letter"] and d["tracked"]["plain"]["holds"] > 0
     assert set(d["words"]) >= {"raw", "lexicon"}
     assert res["fit"]["csci218"]["mirrored"] is True and res["fit"]["realtime"]["mirrored"] is False
+    g = res["signer_groups"]
+    assert set(g["frames"]) == {"csci218-session1", "csci218-session2", "realtime"}
+    assert all(0.0 <= a <= 1.0 for t in g["frames"] for a in g[t].values())
     assert (tmp_path / "bench" / "real_signers.json").exists()
+
+
+def _fitted(labels, sequence):
+    n = len(labels)
+    return rd.FittedSource("test", np.zeros((n, 26)), np.array(labels), np.zeros(n, bool), np.array(sequence),
+                           np.arange(n), np.zeros(n), {})
+
+
+def test_still_frames_of_motion_letters_are_not_trained_on():
+    """A still J or Z frame is the I / D-like hand a motion starts from: training the static
+    model on it made it read real I as J.  Frames of recorded J / Z motions stay."""
+    fs = _fitted(["I", "J", "Z", "A", "J", "Z"], [-1, -1, -1, -1, 3, 4])
+    kp = np.arange(6.0)[:, None, None] * np.ones((6, 21, 3))
+    name, k, lab, _ = rs.real_part("x", fs, kp)
+    assert lab.tolist() == ["I", "A", "J", "Z"] and k[:, 0, 0].tolist() == [0.0, 3.0, 4.0, 5.0]
+    # Tracked keypoints come one per frame of idx, and are filtered alike.
+    name, k, lab, _ = rs.real_part("x", fs, kp[[1, 3]] + 10.0, np.array([1, 3]))
+    assert lab.tolist() == ["A"] and k[:, 0, 0].tolist() == [13.0]
+
+
+def test_recording_sessions_split_at_the_jump():
+    """A letter recorded in two sessions: the wrist moves across the image at the jump; a larger
+    one-frame glitch near the start (inside the first fifth) is not taken for it."""
+    rng = np.random.default_rng(4)
+    n = 50
+    lm = np.tile(rng.uniform(0.3, 0.5, (1, 21, 3)), (2 * n, 1, 1))
+    lm[:, :, :2] += 0.001 * rng.standard_normal((2 * n, 21, 2))  # webcam jitter
+    lm[30:n, :, :2] += 0.15  # letter A's second session, from its 31st frame
+    lm[2, 0, :2] += 0.5  # and a one-frame glitch near its start: larger, but not a session
+    labels = np.array(["A"] * n + ["B"] * n)
+    order = np.r_[np.arange(n)[::-1], np.arange(n)]  # rows out of order: the h5 key orders them
+    lm[:n] = lm[:n][::-1]
+    sess = rd.recording_sessions(lm, labels, order)
+    assert sess[:n][::-1].tolist() == [0] * 30 + [1] * 20
+    s = rd.RealSamples("t", lm, labels, order, np.zeros(2 * n, bool), np.full(2 * n, -1), sess)
+    assert rd.session_of(s, np.array(["A", "A"]), np.array([29, 30])).tolist() == [0, 1]
+    with pytest.raises(InputError, match="not in"):
+        rd.session_of(s, np.array(["C"]), np.array([0]))
