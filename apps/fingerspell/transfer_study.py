@@ -12,6 +12,8 @@ the realtime signer.  Scoring is on the 23 letters both sources hold still (not 
 * ``learning_curve``: leave one group out, trained on one or both other groups: accuracy
   against the number of people in training (raw landmarks, all frames; and the fitted
   frames when given).
+* ``learning_curve_raw_per_signer_standardised``: the same with each group's features
+  standardised by its own statistics (``per_group_standardised``).
 * ``features``: cross-source accuracy with feature blocks removed: the palm orientation in
   camera coordinates (camera-dependent), the hand-frame keypoints, the bend angles.
 * ``fit_effect``: the same frames' features from the raw landmarks and from the fitted hand
@@ -71,6 +73,13 @@ def _groups(feats: dict[str, np.ndarray], labels: dict[str, np.ndarray], session
     return {"csci218-session1": (feats["csci218"][session == 0], c[session == 0]),
             "csci218-session2": (feats["csci218"][session == 1], c[session == 1]),
             "realtime": (feats["realtime"][keep], r[keep])}
+
+
+def per_group_standardised(groups: dict) -> dict:
+    """Each group's features standardised by its own mean and spread over all its frames (no
+    labels used): a per-signer normalisation, which at run time would need a running estimate
+    over the user's own hands."""
+    return {g: ((X - X.mean(0)) / (X.std(0) + 1e-6), y) for g, (X, y) in groups.items()}
 
 
 def learning_curve(groups: dict) -> dict[str, Any]:
@@ -211,6 +220,7 @@ def run(out_dir: Path, fitted: Path | None, glove_path: Path | None, root: Path 
         "sessions": {"csci218 frames per session": [int((sess == 0).sum()), int((sess == 1).sum())],
                      "csci218 final split in session 2": round(float(sess[final["csci218"]].mean()), 4)},
         "learning_curve_raw": learning_curve(_groups(F, L, sess)),
+        "learning_curve_raw_per_signer_standardised": learning_curve(per_group_standardised(_groups(F, L, sess))),
         "features_raw": feature_ablation(F, L, final)}
     groups_kp = _groups(kp, L, sess)
     if fitted is not None:
