@@ -16,13 +16,15 @@ How the unknowns are resolved (``to_camera_mm``):
   orientation.  ``estimate_scales`` picks (A, zs) on a grid minimising the mean
   coefficient of variation of those ratios over a source's frames (csci218: A = 1.5,
   zs = 1.6; realtime: A = 1.85, zs = 1.6; 4:3 and 16:9 webcams bracket them).
-* **Handedness**: the hand model is a right hand.  ``detect_mirror`` fits a sample of the
-  source both as given and mirrored (camera x negated) with a skeleton calibrated to it,
-  and keeps the side with the smaller median fit residual: a left hand fitted by a right
-  hand model needs fingers bent backwards, which the joint limits forbid.  csci218's
-  static letters come out mirrored (its README: the image was mirrored before detection,
-  a right hand), narrowly (median residual 9.3 against 10.9 mm); its J / Z motions
-  (7.1 against 20.8 mm) and the realtime source (9.7 against 11.6 mm) not.
+* **Handedness**: the hand model is a right hand.  ``detect_mirror`` fits a sample of each
+  recording session (``recording_sessions``) both as given and mirrored (camera x
+  negated) with a skeleton calibrated to it, and keeps the side with the smaller median
+  fit residual: a left hand fitted by a right hand model needs fingers bent backwards,
+  which the joint limits forbid.  csci218's two sessions differ: the first is a right hand
+  as recorded (6.9 against 19.6 mm mirrored), the second mirrored (6.8 against 17.1 mm;
+  its README: the image was mirrored before detection), which is why one choice for the
+  whole source was narrow (9.4 against 14.5 mm).  Its J / Z motions (7.5 against 20.9 mm)
+  and the realtime source (8.3 against 17.1 mm) are right hands as recorded.
 * **Metric scale and distance**: each frame is scaled so that its palm (mean wrist-to-MCP
   distance) is the glove skeleton's, and placed at ``DEPTH_MM`` in front of the camera
   with its image position kept (a motion sequence gets one scale for all its frames, so
@@ -280,27 +282,42 @@ def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.
     from colorglove.runtime.hand import calibrate_bone_lengths
 
     aspect, zscale = estimate_scales(samples.landmarks[samples.sequence < 0] if not motion else samples.landmarks)
-    mirror, evidence = detect_mirror(samples.landmarks, aspect, zscale, skeleton, rng)
     idx = np.asarray(idx, dtype=np.int64)
+    # Handedness per recording session: csci218's first session is a right hand as recorded
+    # (6.9 mm median residual against 19.6 mirrored), its second mirrored (6.8 against 17.1);
+    # one choice for the whole source fitted half of it as a left hand bent into a right one.
+    session = samples.session
+    mirrors, evidence = {}, {}
+    for k in np.unique(session):
+        mirrors[int(k)], evidence[int(k)] = detect_mirror(samples.landmarks[session == k], aspect, zscale, skeleton, rng)
+    mirror_of = np.array([mirrors[int(k)] for k in session[idx]], dtype=bool)
+    kp = np.zeros((len(idx), 21, 3))
     if motion:
-        kp = np.zeros((len(idx), 21, 3))
         for s in np.unique(samples.sequence[idx]):
             m = samples.sequence[idx] == s
-            kp[m] = to_camera_mm(samples.landmarks[idx[m]], aspect, zscale, mirror, skeleton, per_sequence=True)
+            kp[m] = to_camera_mm(samples.landmarks[idx[m]], aspect, zscale, bool(mirror_of[m][0]), skeleton,
+                                 per_sequence=True)
     else:
-        kp = to_camera_mm(samples.landmarks[idx], aspect, zscale, mirror, skeleton)
+        for mirror in (False, True):
+            m = mirror_of == mirror
+            if m.any():
+                kp[m] = to_camera_mm(samples.landmarks[idx[m]], aspect, zscale, mirror, skeleton)
+    mirror = bool(mirror_of.mean() > 0.5) if len(idx) else bool(mirrors[min(mirrors)])
     sk = calibrate_bone_lengths(kp)
     poses = np.zeros((len(idx), 26))
     resid = np.zeros(len(idx))
     # Fit letter by letter (motion: sequence by sequence, with the temporal term) so that a
     # warm start comes from the same letter.
-    keys = samples.sequence[idx] if motion else samples.labels[idx]
+    keys = samples.sequence[idx] if motion else np.char.add(samples.labels[idx].astype(str), session[idx].astype(str))
     for key in dict.fromkeys(keys.tolist()):
         m = np.flatnonzero(keys == key)
         fit = _fit(kp[m], sk, temporal_weight=5.0 if motion else 0.0)
         poses[m] = fit.poses
         resid[m] = np.nanmedian(fit.residuals_mm, axis=1)
-    info = {"aspect": aspect, "depth_scale": zscale, "mirrored": bool(mirror), "handedness_residuals_mm": evidence,
+    info = {"aspect": aspect, "depth_scale": zscale, "mirrored": bool(mirror),
+            "mirrored_by_session": [bool(mirrors[k]) for k in sorted(mirrors)],
+            "handedness_residuals_mm": evidence[min(evidence)] if len(evidence) == 1 else
+            {f"session{k + 1}": evidence[k] for k in sorted(evidence)},
             "fit_residual_median_mm": round(float(np.median(resid)), 3),
             "fit_residual_p95_mm": round(float(np.percentile(resid, 95)), 3), "frames": int(len(idx))}
     log.info("real signers %s: aspect %.2f, depth scale %.1f, mirrored %s, fit residual median %.1f mm",
