@@ -192,7 +192,7 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
                  sr["letter_accuracy"], sl["letter_accuracy"])
     # J and Z motions (csci218's final-split sequences), with the deployed-style model trained on csci218.
     report["motion"] = _motion_check(cfg, artifacts, library, src, true_kp, authored, fps)
-    report["signer_groups"] = signer_groups(cfg, src, true_kp, authored, root)
+    report["signer_groups"] = signer_groups(cfg, src, true_kp, authored, root, quick=quick)
     pt, pp = np.array(pooled_truth), np.array(pooled_pred)
     per_letter = {x: (round(float((pp[pt == x] == x).mean()), 4) if (pt == x).any() else None) for x in rs.LETTERS}
     for c in ("J", "Z"):  # motion letters: read from the recorded motions, not from holds
@@ -208,7 +208,8 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
     return report
 
 
-def signer_groups(cfg: Config, src: dict, true_kp: dict, authored: tuple, root: Path | str = rd.DATA_DIR) -> dict[str, Any]:
+def signer_groups(cfg: Config, src: dict, true_kp: dict, authored: tuple, root: Path | str = rd.DATA_DIR, *,
+                  quick: bool = False) -> dict[str, Any]:
     """Leave one recording group out, on true keypoints: how accuracy grows with the number of
     people in training.
 
@@ -218,7 +219,8 @@ def signer_groups(cfg: Config, src: dict, true_kp: dict, authored: tuple, root: 
     not) of the ``SHARED_LETTERS``; the model (``train_model``, the authored letters
     included, as in the directions) is trained on every non-empty set of the other groups.
     Returns {"<test group>": {"<train groups joined by +>": frame accuracy}, "mean_by_count":
-    {"1": mean over one-group trainings, "2": ...}, "frames": {group: frames}}."""
+    {"1": mean over one-group trainings, "2": ...}, "frames": {group: frames}}.  quick: the
+    two-group trainings only (three models instead of nine)."""
     csci = rd.load_source("csci218", root)
     sess = rd.session_of(csci, src["csci218"].labels, src["csci218"].order)
     every_c, every_r = np.ones(len(sess), bool), np.ones(len(src["realtime"].labels), bool)
@@ -232,7 +234,8 @@ def signer_groups(cfg: Config, src: dict, true_kp: dict, authored: tuple, root: 
         out["frames"][test] = int(len(te))
         others = [g for g in groups if g != test and groups[g][1].any()]
         res: dict[str, float] = {}
-        for train in ([[g] for g in others] + ([others] if len(others) > 1 else [])) if len(te) else []:
+        singles = [] if quick and len(others) > 1 else [[g] for g in others]
+        for train in (singles + ([others] if len(others) > 1 else [])) if len(te) else []:
             parts = [authored] + [rs.real_part(g, src[groups[g][0]], true_kp[groups[g][0]], np.flatnonzero(groups[g][1]))
                                   for g in train]
             X, labels, grp, blocks = rs.assemble(parts)

@@ -288,8 +288,10 @@ def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.
     # one choice for the whole source fitted half of it as a left hand bent into a right one.
     session = samples.session
     mirrors, evidence = {}, {}
+    n_per = max(20, 60 // len(np.unique(session)))  # the fits a single choice took, shared out
     for k in np.unique(session):
-        mirrors[int(k)], evidence[int(k)] = detect_mirror(samples.landmarks[session == k], aspect, zscale, skeleton, rng)
+        mirrors[int(k)], evidence[int(k)] = detect_mirror(samples.landmarks[session == k], aspect, zscale, skeleton, rng,
+                                                          n=n_per)
     mirror_of = np.array([mirrors[int(k)] for k in session[idx]], dtype=bool)
     kp = np.zeros((len(idx), 21, 3))
     if motion:
