@@ -17,8 +17,8 @@ How the unknowns are resolved (``to_camera_mm``):
   coefficient of variation of those ratios over a source's frames (csci218: A = 1.5,
   zs = 1.6; realtime: A = 1.85, zs = 1.6; 4:3 and 16:9 webcams bracket them).
 * **Handedness**: the hand model is a right hand.  ``detect_mirror`` fits a sample of each
-  recording session (``recording_sessions``) both as given and mirrored (camera x
-  negated) with a skeleton calibrated to it, and keeps the side with the smaller median
+  source (``fit_real(per_session_mirror=True)``: of each recording session,
+  ``recording_sessions``) both as given and mirrored (camera x negated) with a skeleton calibrated to it, and keeps the side with the smaller median
   fit residual: a left hand fitted by a right hand model needs fingers bent backwards,
   which the joint limits forbid.  csci218's two sessions differ: the first is a right hand
   as recorded (6.9 against 19.6 mm mirrored), the second mirrored (6.8 against 17.1 mm;
@@ -277,8 +277,16 @@ def subsample(samples: RealSamples, per_letter: int, rng: np.random.Generator) -
 
 
 def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.random.Generator,
-             *, motion: bool = False) -> FittedSource:
-    """Fit the frames ``idx`` of ``samples`` (see the module notes for the conversion)."""
+             *, motion: bool = False, per_session_mirror: bool = False) -> FittedSource:
+    """Fit the frames ``idx`` of ``samples`` (see the module notes for the conversion).
+
+    per_session_mirror: choose the handedness per recording session (``samples.session``)
+    instead of once for the source.  Physically right for csci218 (median fit residual 9.4
+    -> 6.9 mm), but off by default: on the small preset it lowered both cross-source
+    directions (true keypoints 0.546 -> 0.438 and 0.670 -> 0.604) while raising the
+    leave-one-group-out mean (0.60 -> 0.69), because the realtime signer's handedness
+    varies by letter too (docs/fingerspelling-real-signers.md); a per-frame choice is the
+    fix that would serve both."""
     from colorglove.runtime.hand import calibrate_bone_lengths
 
     aspect, zscale = estimate_scales(samples.landmarks[samples.sequence < 0] if not motion else samples.landmarks)
@@ -286,7 +294,7 @@ def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.
     # Handedness per recording session: csci218's first session is a right hand as recorded
     # (6.9 mm median residual against 19.6 mirrored), its second mirrored (6.8 against 17.1);
     # one choice for the whole source fitted half of it as a left hand bent into a right one.
-    session = samples.session
+    session = samples.session if per_session_mirror else np.zeros(len(samples.labels), np.int64)
     mirrors, evidence = {}, {}
     n_per = max(20, 60 // len(np.unique(session)))  # the fits a single choice took, shared out
     for k in np.unique(session):

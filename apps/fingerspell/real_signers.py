@@ -70,7 +70,7 @@ def fitted_sources(cfg: Config, cache_dir: Path | str, skeleton, *, root: Path |
     hand model, cached in ``cache_dir/fitted.pkl`` (keyed by the per-letter count and seed)."""
     per_letter = int(cfg["fingerspell_real"]["fit_per_letter"])
     cache = Path(cache_dir) / "fitted.pkl"
-    key = {"per_letter": per_letter, "seed": seed_for(cfg, "real-signers"), "version": 2}
+    key = {"per_letter": per_letter, "seed": seed_for(cfg, "real-signers"), "version": 1}
     if cache.exists():
         with cache.open("rb") as f:
             stored = pickle.load(f)

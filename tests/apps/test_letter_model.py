@@ -310,8 +310,7 @@ def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_override
     d = res["directions"]["csci218->realtime"]
     assert "P" in d["true_keypoints"]["per_letter"] and d["tracked"]["plain"]["holds"] > 0
     assert set(d["words"]) >= {"raw", "lexicon"}
-    # csci218: its first recording session is a right hand as recorded, its second mirrored.
-    assert res["fit"]["csci218"]["mirrored_by_session"] == [False, True] and res["fit"]["realtime"]["mirrored"] is False
+    assert res["fit"]["csci218"]["mirrored"] is True and res["fit"]["realtime"]["mirrored"] is False
     g = res["signer_groups"]
     assert set(g["frames"]) == {"csci218-session1", "csci218-session2", "realtime"}
     assert all(0.0 <= a <= 1.0 for t in g["frames"] for a in g[t].values())
