@@ -16,13 +16,15 @@ How the unknowns are resolved (``to_camera_mm``):
   orientation.  ``estimate_scales`` picks (A, zs) on a grid minimising the mean
   coefficient of variation of those ratios over a source's frames (csci218: A = 1.5,
   zs = 1.6; realtime: A = 1.85, zs = 1.6; 4:3 and 16:9 webcams bracket them).
-* **Handedness**: the hand model is a right hand.  ``detect_mirror`` fits a sample of the
-  source both as given and mirrored (camera x negated) with a skeleton calibrated to it,
-  and keeps the side with the smaller median fit residual: a left hand fitted by a right
-  hand model needs fingers bent backwards, which the joint limits forbid.  csci218's
-  static letters come out mirrored (its README: the image was mirrored before detection,
-  a right hand), narrowly (median residual 9.3 against 10.9 mm); its J / Z motions
-  (7.1 against 20.8 mm) and the realtime source (9.7 against 11.6 mm) not.
+* **Handedness**: the hand model is a right hand.  ``detect_mirror`` fits a sample of each
+  source (``fit_real(per_session_mirror=True)``: of each recording session,
+  ``recording_sessions``) both as given and mirrored (camera x negated) with a skeleton calibrated to it, and keeps the side with the smaller median
+  fit residual: a left hand fitted by a right hand model needs fingers bent backwards,
+  which the joint limits forbid.  csci218's two sessions differ: the first is a right hand
+  as recorded (6.9 against 19.6 mm mirrored), the second mirrored (6.8 against 17.1 mm;
+  its README: the image was mirrored before detection), which is why one choice for the
+  whole source was narrow (9.4 against 14.5 mm).  Its J / Z motions (7.5 against 20.9 mm)
+  and the realtime source (8.3 against 17.1 mm) are right hands as recorded.
 * **Metric scale and distance**: each frame is scaled so that its palm (mean wrist-to-MCP
   distance) is the glove skeleton's, and placed at ``DEPTH_MM`` in front of the camera
   with its image position kept (a motion sequence gets one scale for all its frames, so
@@ -65,6 +67,8 @@ RIGID = ((0, 1), (1, 2), (2, 3), (3, 4), (0, 5), (5, 6), (6, 7), (7, 8), (0, 9),
          (5, 17))
 #: Fraction of each letter's recording (its last rows) of csci218 kept as the final split.
 FINAL_FRACTION = 0.2
+#: A recording session of a letter (``recording_sessions``) is at least this fraction of its rows.
+MIN_SESSION_FRACTION = 0.2
 
 
 def available(root: Path | str = DATA_DIR) -> bool:
@@ -79,7 +83,8 @@ class RealSamples:
     (csci218's h5 key number; row number otherwise); ``final`` (N,) bool: the split never
     tuned on (csci218: the last ``FINAL_FRACTION`` of each letter; realtime: its own test
     split); ``sequence`` (N,) int, the motion sequence a frame belongs to (-1: a still
-    sample)."""
+    sample); ``session`` (N,) int, the recording session within the letter
+    (``recording_sessions``: 0 or 1 for csci218, 0 elsewhere)."""
 
     source: str
     landmarks: np.ndarray
@@ -87,6 +92,11 @@ class RealSamples:
     order: np.ndarray
     final: np.ndarray
     sequence: np.ndarray
+    session: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.session is None:
+            self.session = np.zeros(len(self.labels), np.int64)
 
 
 def _read_csv(path: Path, n_meta: int) -> tuple[list[list[str]], np.ndarray]:
@@ -120,7 +130,44 @@ def load_source(name: str, root: Path | str = DATA_DIR) -> RealSamples:
             m = np.flatnonzero(labels == x)
             order[m] = np.arange(len(m))
         final = np.array(meta[1]) == "test"
-    return RealSamples(name, lm, labels, order, final, np.full(len(labels), -1))
+    out = RealSamples(name, lm, labels, order, final, np.full(len(labels), -1))
+    if name == "csci218":
+        out.session = recording_sessions(lm, labels, order)
+    return out
+
+
+def recording_sessions(landmarks: np.ndarray, labels: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """(N,) int: 0 before, 1 after the largest jump of each letter's recording.
+
+    csci218's rows of a letter are consecutive webcam frames, and every letter's recording
+    has one jump where the wrist moves across the image and the hand's size changes at once
+    (0.19-0.60 in wrist displacement plus palm-size change, normalised image units, against
+    about 0.01 between neighbouring frames): a new session, by the hand proportions
+    measured there probably another contributor.  The jump is looked for in the middle of
+    the recording (each side at least ``MIN_SESSION_FRACTION`` of its rows), so a glitch at
+    either end is not taken for one.  landmarks (N, 21, 3) as recorded; labels, order (N,)."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    out = np.zeros(len(labels), np.int64)
+    for x in np.unique(labels):
+        m = np.flatnonzero(labels == x)
+        m = m[np.argsort(order[m], kind="stable")]
+        n = len(m)
+        lo, hi = int(MIN_SESSION_FRACTION * n), int((1.0 - MIN_SESSION_FRACTION) * n)
+        if hi <= lo:
+            continue
+        step = np.linalg.norm(np.diff(lm[m, 0, :2], axis=0), axis=1) + np.abs(np.diff(palm_size(lm[m][..., :2])))
+        j = lo + int(np.argmax(step[lo:hi]))
+        out[m[j + 1:]] = 1
+    return out
+
+
+def session_of(samples: RealSamples, labels: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Sessions (N,) of frames given by (label, order) (a ``FittedSource``'s) in ``samples``."""
+    lookup = {(str(a), int(b)): int(c) for a, b, c in zip(samples.labels, samples.order, samples.session, strict=True)}
+    try:
+        return np.array([lookup[(str(a), int(b))] for a, b in zip(labels, order, strict=True)], dtype=np.int64)
+    except KeyError as e:
+        raise InputError(f"frame {e.args[0]} is not in the {samples.source} samples") from None
 
 
 def load_motion(root: Path | str = DATA_DIR) -> RealSamples:
@@ -230,32 +277,57 @@ def subsample(samples: RealSamples, per_letter: int, rng: np.random.Generator) -
 
 
 def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.random.Generator,
-             *, motion: bool = False) -> FittedSource:
-    """Fit the frames ``idx`` of ``samples`` (see the module notes for the conversion)."""
+             *, motion: bool = False, per_session_mirror: bool = False) -> FittedSource:
+    """Fit the frames ``idx`` of ``samples`` (see the module notes for the conversion).
+
+    per_session_mirror: choose the handedness per recording session (``samples.session``)
+    instead of once for the source.  Physically right for csci218 (median fit residual 9.4
+    -> 6.9 mm), but off by default: on the small preset it lowered both cross-source
+    directions (true keypoints 0.546 -> 0.438 and 0.670 -> 0.604) while raising the
+    leave-one-group-out mean (0.60 -> 0.69), because the realtime signer's handedness
+    varies by letter too (docs/fingerspelling-real-signers.md); a per-frame choice is the
+    fix that would serve both."""
     from colorglove.runtime.hand import calibrate_bone_lengths
 
     aspect, zscale = estimate_scales(samples.landmarks[samples.sequence < 0] if not motion else samples.landmarks)
-    mirror, evidence = detect_mirror(samples.landmarks, aspect, zscale, skeleton, rng)
     idx = np.asarray(idx, dtype=np.int64)
+    # Handedness per recording session: csci218's first session is a right hand as recorded
+    # (6.9 mm median residual against 19.6 mirrored), its second mirrored (6.8 against 17.1);
+    # one choice for the whole source fitted half of it as a left hand bent into a right one.
+    session = samples.session if per_session_mirror else np.zeros(len(samples.labels), np.int64)
+    mirrors, evidence = {}, {}
+    n_per = max(20, 60 // len(np.unique(session)))  # the fits a single choice took, shared out
+    for k in np.unique(session):
+        mirrors[int(k)], evidence[int(k)] = detect_mirror(samples.landmarks[session == k], aspect, zscale, skeleton, rng,
+                                                          n=n_per)
+    mirror_of = np.array([mirrors[int(k)] for k in session[idx]], dtype=bool)
+    kp = np.zeros((len(idx), 21, 3))
     if motion:
-        kp = np.zeros((len(idx), 21, 3))
         for s in np.unique(samples.sequence[idx]):
             m = samples.sequence[idx] == s
-            kp[m] = to_camera_mm(samples.landmarks[idx[m]], aspect, zscale, mirror, skeleton, per_sequence=True)
+            kp[m] = to_camera_mm(samples.landmarks[idx[m]], aspect, zscale, bool(mirror_of[m][0]), skeleton,
+                                 per_sequence=True)
     else:
-        kp = to_camera_mm(samples.landmarks[idx], aspect, zscale, mirror, skeleton)
+        for mirror in (False, True):
+            m = mirror_of == mirror
+            if m.any():
+                kp[m] = to_camera_mm(samples.landmarks[idx[m]], aspect, zscale, mirror, skeleton)
+    mirror = bool(mirror_of.mean() > 0.5) if len(idx) else bool(mirrors[min(mirrors)])
     sk = calibrate_bone_lengths(kp)
     poses = np.zeros((len(idx), 26))
     resid = np.zeros(len(idx))
     # Fit letter by letter (motion: sequence by sequence, with the temporal term) so that a
     # warm start comes from the same letter.
-    keys = samples.sequence[idx] if motion else samples.labels[idx]
+    keys = samples.sequence[idx] if motion else np.char.add(samples.labels[idx].astype(str), session[idx].astype(str))
     for key in dict.fromkeys(keys.tolist()):
         m = np.flatnonzero(keys == key)
         fit = _fit(kp[m], sk, temporal_weight=5.0 if motion else 0.0)
         poses[m] = fit.poses
         resid[m] = np.nanmedian(fit.residuals_mm, axis=1)
-    info = {"aspect": aspect, "depth_scale": zscale, "mirrored": bool(mirror), "handedness_residuals_mm": evidence,
+    info = {"aspect": aspect, "depth_scale": zscale, "mirrored": bool(mirror),
+            "mirrored_by_session": [bool(mirrors[k]) for k in sorted(mirrors)],
+            "handedness_residuals_mm": evidence[min(evidence)] if len(evidence) == 1 else
+            {f"session{k + 1}": evidence[k] for k in sorted(evidence)},
             "fit_residual_median_mm": round(float(np.median(resid)), 3),
             "fit_residual_p95_mm": round(float(np.percentile(resid, 95)), 3), "frames": int(len(idx))}
     log.info("real signers %s: aspect %.2f, depth scale %.1f, mirrored %s, fit residual median %.1f mm",
