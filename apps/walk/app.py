@@ -21,10 +21,12 @@ from colorglove.apps.walk.character import (
     FOOT_LENGTH_M,
     LEFT,
     RIGHT,
+    ROBUST,
     SHIN_M,
     THIGH_M,
     TORSO_M,
     Pose,
+    StepRules,
     Walker,
 )
 
@@ -175,17 +177,18 @@ def _overlay(img: np.ndarray, frame: HandFrame, walker: Walker) -> np.ndarray:
 
 
 def run_walk(frames, *, video: Path | str | None = None, show: bool = False, last_frame: Path | str | None = None,
-             fps: float = 30.0) -> WalkRun:
+             fps: float = 30.0, rules: StepRules = ROBUST) -> WalkRun:
     """Walk the character through ``frames`` (an iterable of ``HandFrame``); render into
-    ``video`` and/or a window when asked, the last rendered frame into ``last_frame`` (PNG)."""
+    ``video`` and/or a window when asked, the last rendered frame into ``last_frame`` (PNG).
+    ``rules``: how fingertips become steps (``colorglove.apps.walk.character.StepRules``)."""
     from colorglove.apps.mjview import SceneOutputs
 
-    walker, run = Walker(), WalkRun()
+    walker, run = Walker(rules=rules, fps=fps), WalkRun()
     with SceneOutputs(video=video, show=show, last_frame=last_frame, fps=fps) as outputs:
         view = CharacterView() if outputs.wanted else None
         try:
             for fr in frames:
-                pose = walker.update(fr.keypoints_mm if fr.found else None)
+                pose = walker.update(fr.keypoints_mm if fr.found else None, fr.time_s)
                 run.poses.append(pose)
                 run.frames += 1
                 run.found += int(fr.found)

@@ -95,12 +95,49 @@ def two_bone_ik(hip: np.ndarray, target: np.ndarray, pole: np.ndarray, a: float 
     return knee, hip + u * reach
 
 
+@dataclass(frozen=True)
+class StepRules:
+    """How the walker turns noisy fingertips into steps (leg lengths, Hz).
+
+    filter_hz, filter_beta: the one-euro filter (``colorglove.apps.filters``) on the feet's
+    targets and the heading: cutoff at rest (Hz; None: no filter) and its rise per leg
+    length per second of target speed.  switch_margin: the swing foot takes over when
+    lower than the planted one by this (hysteresis).  lift_min: ... and only after it has
+    risen at least this above the planted foot since the last step (a swing, not a wobble
+    about the ground).  step_min: ... and lands at least this far, forwards or backwards,
+    from the planted foot (a stride, not a shuffle).  baseline_s: each foot's stance
+    level is how low it went (80th percentile of its depth) over the last ``baseline_s``
+    seconds of walking (None: no baseline), and the feet's depths are compared relative
+    to their own stance levels: a tracker that holds one finger a little more curled than the other (a bias,
+    not jitter) then does not keep that foot planted.
+    """
+
+    filter_hz: float | None = None
+    filter_beta: float = 0.0
+    switch_margin: float = SWITCH_MARGIN
+    lift_min: float = 0.0
+    step_min: float = 0.0
+    baseline_s: float | None = None
+
+
+#: The first version's rules: every crossing of the two feet by the margin is a step.
+#: Exact on the ground truth; the tracker's fingertip jitter (about 12 mm in the hand
+#: frame against a 19 mm lift) makes it step on every wobble.
+LITERAL = StepRules()
+#: Tuned on the bench's ``finger-walk`` clip (seed name ``synth:finger-walk:plain``), tracked
+#: with the 100k database; checked on two other seeds (docs/apps.md).  A true swing lifts a
+#: foot about 0.2 leg lengths and lands it about 0.5 ahead of the planted one.
+ROBUST = StepRules(filter_hz=2.0, filter_beta=2.0, switch_margin=0.03, lift_min=0.03, step_min=0.15, baseline_s=3.0)
+
+
 @dataclass
 class Pose:
     """The character in one frame, world frame, metres.
 
     pelvis: (3,).  heading: radians about +z.  hips, knees, ankles, targets: (2, 3)
-    (left, right).  planted: the planted foot (LEFT or RIGHT).
+    (left, right); ``targets`` are the filtered ones the legs reach for, ``raw_targets``
+    where the fingertips put them this frame (the same without a filter).
+    planted: the planted foot (LEFT or RIGHT).
     """
 
     pelvis: np.ndarray
@@ -110,10 +147,13 @@ class Pose:
     ankles: np.ndarray
     targets: np.ndarray
     planted: int
+    raw_targets: np.ndarray | None = None
 
     def feet_error(self) -> np.ndarray:
-        """(2,) distance of each ankle to its target, leg lengths."""
-        return np.linalg.norm(self.ankles - self.targets, axis=1) / LEG_M
+        """(2,) distance of each ankle to where its fingertip puts it this frame (the raw
+        target: filter lag and reach both count), leg lengths."""
+        t = self.targets if self.raw_targets is None else self.raw_targets
+        return np.linalg.norm(self.ankles - t, axis=1) / LEG_M
 
 
 def _rot_z(a: float) -> np.ndarray:
@@ -121,61 +161,120 @@ def _rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+_HIPS_LOCAL = np.array([[0.0, HIP_HALF_WIDTH_M, 0.0], [0.0, -HIP_HALF_WIDTH_M, 0.0]])
+
+
 @dataclass
 class Walker:
-    """The stepping state machine (see the module notes); ``update`` once per frame."""
+    """The stepping state machine (see the module notes); ``update`` once per frame.
 
+    rules: ``StepRules`` (default ``ROBUST``; ``LITERAL`` for the unfiltered first version).
+    fps: frame rate assumed when ``update`` is given no time stamp, Hz.
+    """
+
+    rules: StepRules = ROBUST
+    fps: float = 30.0
     pelvis_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
     heading: float = 0.0
     planted: int | None = None
     anchor: np.ndarray = field(default_factory=lambda: np.zeros(2))
     steps: int = 0
     step_frames: list[int] = field(default_factory=list)
+    step_times: list[float] = field(default_factory=list)
     distance_m: float = 0.0
     frames: int = 0
     _heading0: float | None = None
     _last: Pose | None = None
+    _lifted: bool = False
+    _filters: tuple | None = None
+    _depths: list = field(default_factory=list)
 
     @property
     def last(self) -> Pose | None:
         """The character's latest pose (None before any hand)."""
         return self._last
 
-    def update(self, kp: np.ndarray | None) -> Pose | None:
+    def _filtered(self, local: np.ndarray, heading: float, t_s: float) -> tuple[np.ndarray, float]:
+        if self.rules.filter_hz is None:
+            return local, heading
+        if self._filters is None:
+            from colorglove.apps.filters import OneEuro
+
+            self._filters = (OneEuro(self.rules.filter_hz, self.rules.filter_beta),
+                             OneEuro(self.rules.filter_hz, self.rules.filter_beta))
+        # the heading is filtered as a unit vector: no jump at +-pi
+        c = self._filters[1](np.array([np.cos(heading), np.sin(heading)]), t_s)
+        return self._filters[0](local, t_s), float(np.arctan2(c[1], c[0]))
+
+    def update(self, kp: np.ndarray | None, t_s: float | None = None) -> Pose | None:
         """Advance one frame with keypoints (21, 3) mm camera frame, or None (no hand:
-        the character stands as it was).  Returns the character's pose (None before any hand)."""
+        the character stands as it was), taken at ``t_s`` seconds (default: frame count / fps).
+        Returns the character's pose (None before any hand)."""
         self.frames += 1
         if kp is None:
             return self._last
-        local, hand_heading = foot_targets_local(np.asarray(kp, dtype=np.float64))
+        t_s = (self.frames - 1) / self.fps if t_s is None else float(t_s)
+        raw_local, raw_heading = foot_targets_local(np.asarray(kp, dtype=np.float64))
+        local, hand_heading = self._filtered(raw_local, raw_heading, t_s)
         if self._heading0 is None:
             self._heading0 = hand_heading
         # the character starts facing +x; it turns as the hand turns
         heading = float(np.angle(np.exp(1j * (hand_heading - self._heading0))))
         rot = _rot_z(heading)
-        hips_local = np.array([[0.0, HIP_HALF_WIDTH_M, 0.0], [0.0, -HIP_HALF_WIDTH_M, 0.0]])
-        rel = hips_local + local * LEG_M  # ankles' targets relative to the pelvis, character axes
+        rel = _HIPS_LOCAL + local * LEG_M  # ankles' targets relative to the pelvis, character axes
         depth = -rel[:, 2]
+        rules = self.rules
+        if rules.baseline_s is not None:
+            # each foot's stance level: the 80th percentile of its depth (how low it goes)
+            # over the last baseline_s seconds of walking; samples are taken only within
+            # baseline_s of a step, so standing still, on one foot or two, levels nothing
+            if self.step_times and t_s - self.step_times[-1] <= rules.baseline_s:
+                self._depths.append((t_s, depth.copy()))
+            while self._depths and self._depths[0][0] < t_s - rules.baseline_s:
+                del self._depths[0]
+            if self._depths:
+                level = np.percentile(np.array([d for _, d in self._depths]), 80.0, axis=0)
+                # trusted in proportion to the history behind it: over the first frames each
+                # foot's percentile is just its own depth, which would erase the difference
+                # between the feet that says which one stands
+                trust = min(1.0, (t_s - self._depths[0][0]) / rules.baseline_s)
+                depth = depth - trust * (level - level.mean())
+                rel = rel.copy()
+                rel[:, 2] = -depth
         lower = int(np.argmax(depth))
         if self.planted is None:
             self.planted = lower
             self.anchor = self.pelvis_xy + (rot @ rel[lower])[:2]
-        elif lower != self.planted and depth[lower] > depth[self.planted] + SWITCH_MARGIN * LEG_M:
-            # touchdown of the other foot: it becomes the anchor where its target is now
-            self.planted = lower
-            self.anchor = self.pelvis_xy + (rot @ rel[lower])[:2]
-            self.steps += 1
-            self.step_frames.append(self.frames - 1)
+        else:
+            swing = 1 - self.planted
+            # a swing must first leave the ground: risen lift_min above the planted foot
+            if rules.lift_min <= 0 or depth[self.planted] - depth[swing] >= rules.lift_min * LEG_M:
+                self._lifted = True
+            stride = abs(rel[swing, 0] - rel[self.planted, 0])
+            if (lower == swing and depth[swing] > depth[self.planted] + rules.switch_margin * LEG_M
+                    and self._lifted and stride >= rules.step_min * LEG_M):
+                # touchdown of the other foot: it becomes the anchor where its target is now
+                self.planted = swing
+                self.anchor = self.pelvis_xy + (rot @ rel[swing])[:2]
+                self.steps += 1
+                self.step_frames.append(self.frames - 1)
+                self.step_times.append(t_s)
+                self._lifted = False
         new_xy = self.anchor - (rot @ rel[self.planted])[:2]
         self.distance_m += float(np.linalg.norm(new_xy - self.pelvis_xy))
         self.pelvis_xy = new_xy
         self.heading = heading
         pelvis = np.array([new_xy[0], new_xy[1], float(depth.max()) + ANKLE_HEIGHT_M])
         targets = pelvis + rel @ rot.T
-        hips = pelvis + hips_local @ rot.T
+        raw_targets = targets
+        if rules.filter_hz is not None:
+            # where this frame's fingertips put the feet, with the raw heading, about the same pelvis
+            raw_rot = _rot_z(float(np.angle(np.exp(1j * (raw_heading - self._heading0)))))
+            raw_targets = pelvis + (_HIPS_LOCAL + raw_local * LEG_M) @ raw_rot.T
+        hips = pelvis + _HIPS_LOCAL @ rot.T
         pole = rot @ np.array([1.0, 0.0, 0.0])
         knees, ankles = np.zeros((2, 3)), np.zeros((2, 3))
         for f in (LEFT, RIGHT):
             knees[f], ankles[f] = two_bone_ik(hips[f], targets[f], pole)
-        self._last = Pose(pelvis, heading, hips, knees, ankles, targets, self.planted)
+        self._last = Pose(pelvis, heading, hips, knees, ankles, targets, self.planted, raw_targets)
         return self._last

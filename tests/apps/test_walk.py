@@ -11,9 +11,11 @@ from colorglove.apps.hand_input import HandFrame, read_track
 from colorglove.apps.walk.character import (
     ANKLE_HEIGHT_M,
     LEG_M,
+    LITERAL,
+    ROBUST,
     SHIN_M,
-    SWITCH_MARGIN,
     THIGH_M,
+    StepRules,
     Walker,
     two_bone_ik,
 )
@@ -32,8 +34,8 @@ def walk_keypoints():
     return q, forward_kinematics(q, sk)
 
 
-def _walk(kps):
-    w = Walker()
+def _walk(kps, rules=ROBUST):
+    w = Walker(rules=rules)
     poses = [w.update(k) for k in kps]
     return w, poses
 
@@ -43,9 +45,10 @@ def test_finger_walk_stays_within_the_joint_limits(walk_keypoints):
     assert ((q >= LOWER_LIMITS - 1e-9) & (q <= UPPER_LIMITS + 1e-9)).all()
 
 
-def test_the_character_advances_when_the_fingers_step(walk_keypoints):
+@pytest.mark.parametrize("rules", [LITERAL, ROBUST], ids=["literal", "robust"])
+def test_the_character_advances_when_the_fingers_step(walk_keypoints, rules):
     _, kps = walk_keypoints
-    w, poses = _walk(kps)
+    w, poses = _walk(kps, rules)
     # about 0.75 gait cycles a second, two steps a cycle, strides of about 0.6 leg lengths
     assert 4 <= w.steps <= 9
     assert w.distance_m > 2.0 * LEG_M
@@ -53,14 +56,55 @@ def test_the_character_advances_when_the_fingers_step(walk_keypoints):
     along = sum(float(np.dot(b.pelvis[:2] - a.pelvis[:2], [np.cos(a.heading), np.sin(a.heading)]))
                 for a, b in zip(poses, poses[1:], strict=False))
     assert along > 0.95 * w.distance_m
-    # the legs reach their targets (the motion stays within reach)
-    assert max(float(p.feet_error().max()) for p in poses) < 1e-6
-    # a planted foot stays put on the ground (its height within the switching margin)
+    # the legs reach the targets they aim at (the motion stays within reach) ...
+    assert max(float(np.linalg.norm(p.ankles - p.targets, axis=1).max()) for p in poses) < 1e-6
+    # ... which are where the fingertips put them, up to the filter's lag (none without one)
+    lag = float(np.mean([p.feet_error().mean() for p in poses]))
+    assert lag < (1e-9 if rules.filter_hz is None else 0.05)
+    # a planted foot stays put on the ground (its height within the hysteresis band)
+    band = rules.switch_margin + rules.lift_min
     for a, b in zip(poses, poses[1:], strict=False):
         if a.planted == b.planted:
             assert np.linalg.norm(a.ankles[a.planted, :2] - b.ankles[b.planted, :2]) < 1e-6
-        assert b.ankles[b.planted, 2] - ANKLE_HEIGHT_M <= SWITCH_MARGIN * LEG_M + 1e-9
+        assert b.ankles[b.planted, 2] - ANKLE_HEIGHT_M <= band * LEG_M + 1e-9
         assert b.ankles[:, 2].min() == pytest.approx(ANKLE_HEIGHT_M, abs=1e-6)  # never below the ground
+
+
+def test_jitter_does_not_make_steps_with_the_robust_rules(walk_keypoints):
+    """Fingertip jitter of the tracker's size (SPEC 7; 12 mm in the hand frame on the bench's
+    clip) on still fingers: the literal rules step on the wobbles, the robust ones do not."""
+    _, kps = walk_keypoints
+    rng = np.random.default_rng(11)
+    still = np.repeat(kps[10:11], 150, axis=0) + rng.normal(0.0, 4.0, (150, 21, 3))
+    literal, _ = _walk(still, LITERAL)
+    robust, _ = _walk(still, ROBUST)
+    assert literal.steps >= 5
+    assert robust.steps == 0
+    # and on the walking fingers the same jitter leaves the steps of the clean walk
+    clean, _ = _walk(kps, ROBUST)
+    noisy, _ = _walk(kps + rng.normal(0.0, 4.0, kps.shape), ROBUST)
+    assert abs(noisy.steps - clean.steps) <= 1
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_foot_drifting_low_still_steps_with_the_stance_baseline(sign):
+    """One finger drifting more (or less) curled than the other, by as much as the lift
+    (a tracker's slow bias, not jitter; the bench's tracked clip shows one), must not keep
+    one foot planted: each foot's own stance level takes the drift out."""
+    from colorglove.runtime.hand import Keypoint, hand_frames
+
+    sk = default_skeleton()
+    n = int(8 * FPS)
+    kps = forward_kinematics(finger_walk(n, FPS, np.random.default_rng(3), sk.rest_keypoints), sk)
+    T = hand_frames(kps)
+    drift = np.clip((np.arange(n) - 40) / 100, 0, 1) * 20.0  # mm, after a few steps
+    biased = kps.copy()
+    biased[:, Keypoint.MIDDLE_TIP] += sign * drift[:, None] * T[:, :3, 2]
+    clean, _ = _walk(kps, ROBUST)
+    no_baseline, _ = _walk(biased, StepRules(**{**ROBUST.__dict__, "baseline_s": None}))
+    with_baseline, _ = _walk(biased, ROBUST)
+    assert abs(with_baseline.steps - clean.steps) <= 1
+    assert no_baseline.steps < clean.steps - 3
 
 
 def test_the_character_stands_still_when_the_fingers_do(walk_keypoints):
