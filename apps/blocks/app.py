@@ -94,7 +94,8 @@ class BlocksRun:
 class BlocksSim:
     """The scene's physics, hand proxy and grasp state; ``step(frame)`` once per camera frame."""
 
-    def __init__(self, *, fps: float = 30.0, depth_gain: float = 1.0):
+    def __init__(self, *, fps: float = 30.0, depth_gain: float = 1.0, rules: gr.GraspRules | None = gr.ROBUST):
+        from colorglove.apps.filters import OneEuro
         from colorglove.apps.mjview import load_mujoco
 
         mj = load_mujoco()
@@ -117,6 +118,14 @@ class BlocksSim:
         self.frame = 0
         self.events: list[Event] = []
         self._grip_prev: np.ndarray | None = None
+        #: None: the first version's rules (exact contact, closing by 2 mm, release 10 mm past
+        #: the tightest), else ``grasp.GraspRules`` for tracked hands.
+        self.rules = rules
+        self._smooth = (OneEuro(rules.smooth_hz, rules.smooth_beta)
+                        if rules is not None and rules.smooth_hz is not None else None)
+        self.closer = gr.HandCloser(rules) if rules is not None else None
+        self.eye = sc.camera_to_world(np.zeros(3), depth_gain)
+        self._settle: tuple[int, int] | None = None  # (block, frames left) after a release
         self.hide_hand()
 
     # -- state -------------------------------------------------------------
@@ -145,44 +154,85 @@ class BlocksSim:
     # -- one camera frame --------------------------------------------------
     def step(self, kp_mm: np.ndarray | None) -> None:
         """Advance one frame period with the hand's keypoints (21, 3) mm camera frame, or None."""
-        mj, d = self._mj, self.data
         grip = grip_rot = None
         if kp_mm is None:
             self.lost += 1
             self.hide_hand()
             for f in gr.OPPOSING_TIPS:
                 self.apertures[f].clear()
+            if self._smooth is not None:
+                self._smooth.reset()  # the hand comes back where it is, not swept from where it was
+            if self.closer is not None:
+                self.closer.lost()
             if self.grasp is not None and self.lost > gr.LOST_FRAMES:
                 self._end()
         else:
             self.lost = 0
+            kp_mm = np.asarray(kp_mm, dtype=np.float64)
+            if self._smooth is not None:
+                kp_mm = self._smooth(kp_mm / 1000.0, self.frame / self.fps) * 1000.0  # filtered in m
             kp_w = sc.camera_to_world(kp_mm, self.depth_gain)
-            rot_w = sc.CAM_TO_WORLD @ palm_frames(np.asarray(kp_mm)[None])[0][:3, :3]
+            rot_w = sc.CAM_TO_WORLD @ palm_frames(kp_mm[None])[0][:3, :3]
             self._set_hand(kp_w, rot_w)
-            for f in gr.OPPOSING_TIPS:
-                h = self.apertures[f]
-                h.append(float(np.linalg.norm(kp_w[f] - kp_w[Keypoint.THUMB_TIP])))
-                del h[:-(gr.CLOSING_FRAMES + 1)]
-            if self.grasp is None:
-                pos, rot = self.blocks()
-                hit = gr.find_grasp(kp_w, self.apertures, pos, rot, self.half)
-                if hit is not None:
-                    b, finger = hit
-                    o = 0.5 * (kp_w[Keypoint.THUMB_TIP] + kp_w[finger])
-                    self.grasp = gr.Grasp(b, finger, rot_w.T @ (pos[b] - o), rot_w.T @ rot[b],
-                                          self.apertures[finger][-1], self.frame)
-                    self.events.append(Event("start", b, self.frame))
-                    self._grip_prev = None
+            if self.rules is None:
+                self._grasp_literal(kp_w, rot_w)
             else:
-                g = self.grasp
-                ap = self.apertures[g.finger][-1]
-                g.min_aperture = min(g.min_aperture, ap)
-                if ap > g.min_aperture + gr.RELEASE_M:
-                    self._end()
+                self._grasp_robust(kp_w, rot_w)
             if self.grasp is not None:
                 g = self.grasp
                 grip = 0.5 * (kp_w[Keypoint.THUMB_TIP] + kp_w[g.finger])
                 grip_rot = rot_w
+        self._physics(grip, grip_rot)
+
+    def _start(self, b: int, finger: int, kp_w: np.ndarray, rot_w: np.ndarray, aperture: float) -> None:
+        pos, rot = self.blocks()
+        o = 0.5 * (kp_w[Keypoint.THUMB_TIP] + kp_w[finger])
+        self.grasp = gr.Grasp(b, finger, rot_w.T @ (pos[b] - o), rot_w.T @ rot[b], aperture, self.frame)
+        self.events.append(Event("start", b, self.frame))
+        self._grip_prev = None
+        self._settle = None
+
+    def _grasp_literal(self, kp_w: np.ndarray, rot_w: np.ndarray) -> None:
+        """The first version's rules (``grasp`` module notes): exact on the truth."""
+        for f in gr.OPPOSING_TIPS:
+            h = self.apertures[f]
+            h.append(float(np.linalg.norm(kp_w[f] - kp_w[Keypoint.THUMB_TIP])))
+            del h[:-(gr.CLOSING_FRAMES + 1)]
+        if self.grasp is None:
+            pos, rot = self.blocks()
+            hit = gr.find_grasp(kp_w, self.apertures, pos, rot, self.half)
+            if hit is not None:
+                self._start(hit[0], hit[1], kp_w, rot_w, self.apertures[hit[1]][-1])
+        else:
+            g = self.grasp
+            ap = self.apertures[g.finger][-1]
+            g.min_aperture = min(g.min_aperture, ap)
+            if ap > g.min_aperture + gr.RELEASE_M:
+                self._end()
+
+    def _grasp_robust(self, kp_w: np.ndarray, rot_w: np.ndarray) -> None:
+        """``grasp.GraspRules``: relative closing with hysteresis, a capture region (see there)."""
+        r = self.rules
+        thumb = kp_w[Keypoint.THUMB_TIP]
+        aps = {f: float(np.linalg.norm(kp_w[f] - thumb)) for f in gr.OPPOSING_TIPS}
+        finger = min(aps, key=aps.get) if self.grasp is None else self.grasp.finger
+        # the pinch's aperture: the nearer of the opposing fingers (one signal whichever pinches)
+        closed = self.closer.update(min(aps.values()), self.frame / self.fps, self.grasp is not None)
+        if self.grasp is None:
+            recent = self.events and self.events[-1].kind == "end" and self.frame - self.events[-1].frame < r.regrasp_frames
+            if closed and self.closer.closed_for <= r.capture_frames and not recent:
+                grip = 0.5 * (thumb + kp_w[finger])
+                pos, _ = self.blocks()
+                d = [gr.capture_distance(grip, c, self.eye, r) for c in pos]
+                b = int(np.argmin(d))
+                if d[b] <= 1.0:
+                    self._start(b, int(finger), kp_w, rot_w, aps[finger])
+        elif not closed:
+            self._end()
+
+    def _physics(self, grip: np.ndarray | None, grip_rot: np.ndarray | None) -> None:
+        """One frame period of physics, the held block on its springs, a released one settling."""
+        mj, d = self._mj, self.data
         target_vel = np.zeros(3)
         if grip is not None:
             target_pos = grip + grip_rot @ self.grasp.rel_pos
@@ -190,6 +240,7 @@ class BlocksSim:
                 target_vel = (target_pos - self._grip_prev) * self.fps
             self._grip_prev = target_pos
             target_rot = grip_rot @ self.grasp.rel_rot
+        settle = self._settle
         for _ in range(self.n_sub):
             d.xfrc_applied[:] = 0.0
             if grip is not None:
@@ -198,8 +249,18 @@ class BlocksSim:
                                         self._angvel(b), target_pos, target_rot, target_vel, self.mass, self.inertia)
                 d.xfrc_applied[b, :3] = f
                 d.xfrc_applied[b, 3:] = t
+            elif settle is not None:
+                # let go, not thrown: the springs' damping alone (no pull) on the sideways and
+                # spinning motion, so the block drops where it was let go
+                b = self.block_body[settle[0]]
+                w = 2 * np.pi * gr.SPRING_HZ
+                v = self._linvel(b)
+                d.xfrc_applied[b, :2] = -2 * self.mass * w * v[:2]
+                d.xfrc_applied[b, 3:] = -2 * self.inertia * w * self._angvel(b)
             mj.mj_step(self.model, d)
         d.xfrc_applied[:] = 0.0
+        if settle is not None:
+            self._settle = (settle[0], settle[1] - 1) if settle[1] > 1 else None
         self.frame += 1
 
     def _linvel(self, body: int) -> np.ndarray:
@@ -214,6 +275,8 @@ class BlocksSim:
 
     def _end(self) -> None:
         self.events.append(Event("end", self.grasp.block, self.frame))
+        if self.rules is not None and self.rules.settle_frames > 0:
+            self._settle = (self.grasp.block, self.rules.settle_frames)
         self.grasp = None
         self._grip_prev = None
 
@@ -227,13 +290,14 @@ def _overlay(img: np.ndarray, frame: HandFrame, sim: BlocksSim) -> np.ndarray:
 
 def run_blocks(frames, *, video: Path | str | None = None, show: bool = False,
                last_frame: Path | str | None = None, fps: float = 30.0, depth_gain: float = 1.0,
-               on_frame=None) -> BlocksRun:
+               on_frame=None, rules: gr.GraspRules | None = gr.ROBUST) -> BlocksRun:
     """Run the scene through ``frames`` (``HandFrame``s); render into ``video`` and/or a
     window when asked, the last frame into ``last_frame`` (PNG).  ``on_frame(sim)`` is
-    called after each frame (tests use it to watch a held block)."""
+    called after each frame (tests use it to watch a held block).  ``rules``: the grasp
+    rules (``grasp.GraspRules``; None: the first version's, exact contact)."""
     from colorglove.apps.mjview import FRAME_SIZE, Renderer, SceneOutputs
 
-    sim = BlocksSim(fps=fps, depth_gain=depth_gain)
+    sim = BlocksSim(fps=fps, depth_gain=depth_gain, rules=rules)
     run = BlocksRun()
     with SceneOutputs(video=video, show=show, last_frame=last_frame, fps=fps) as outputs:
         renderer = Renderer(sim.model, FRAME_SIZE) if outputs.wanted else None

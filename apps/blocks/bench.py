@@ -15,6 +15,9 @@ noise to the truth, to say how accurate the tracking must be.
 
 Latency is not among them: the clips are open-loop scripts, so a delay shifts every
 event alike and changes no outcome; it matters only to a user closing the loop by eye.
+Every run uses the grasp rules for tracked hands (``grasp.ROBUST``), and each clip is run
+again under the first version's rules (``literal_truth``, ``literal_tracked``) for
+before/after; ``held_out`` totals the clips the rules were not tuned on (not ``TUNED_ON``).
 ``section(ctx)`` is the bench report's ``blocks`` section.
 """
 
@@ -37,6 +40,8 @@ N_CLIPS = {"full": 10, "quick": 2}
 CLIP_SECONDS = 9.0
 EXPECTED = (("start", 0), ("end", 0), ("start", 1), ("end", 1), ("start", 2), ("end", 2))
 HYBRIDS = ("depth", "thumb", "articulation", "global", "dropouts")  # of colorglove.apps.hybrids
+#: The clips ``grasp.ROBUST`` was tuned on (tracked with the 100k database); the others are held out.
+TUNED_ON = tuple(f"stack-{i:02d}" for i in range(5))
 
 
 def seed_name(i: int) -> str:
@@ -166,23 +171,34 @@ def run_bench(clips: list[Path], *, tracker=None, artifacts: Path | None = None,
         ref = truth_run.events  # the events this clip should give (checked against EXPECTED in "truth")
         row = {"clip": clip.name, "truth": _outcome(truth_run), "tracked": _outcome(run_blocks(tracked), ref),
                "tracking_errors": tracking_errors(truth, tracked)}
+        # before: the first version's grasp rules (exact contact, absolute margins), same clip
+        lit = run_blocks(truth, rules=None)
+        row["literal_truth"] = _outcome(lit)
+        row["literal_tracked"] = _outcome(run_blocks(tracked, rules=None), lit.events)
         for kind in HYBRIDS:
             row[kind] = _outcome(run_blocks(hybrid(kind, truth, tracked)), ref)
         per_clip.append(row)
         log.info("%s: truth %s, tracked %s", clip.name, row["truth"]["stacked"], row["tracked"]["stacked"])
     truth_only = [_outcome(run_blocks(fr)) for fr in extra_truth]
     res: dict = {"clips": per_clip, "truth_only": truth_only}
-    variants = ("truth", "tracked", *HYBRIDS)
-    totals = {}
-    for v in variants:
-        rows = [r[v] for r in per_clip] + (truth_only if v == "truth" else [])
-        totals[v] = {"runs": len(rows), "stacked": sum(r["stacked"] for r in rows),
-                     "spurious_starts": sum(r["spurious_starts"] for r in rows),
-                     "spurious_ends": sum(r["spurious_ends"] for r in rows),
-                     "missed": sum(r["missed"] for r in rows)}
-    res["totals"] = totals
+    variants = ("truth", "tracked", "literal_truth", "literal_tracked", *HYBRIDS)
+
+    def total(rows):
+        return {"runs": len(rows), "stacked": sum(r["stacked"] for r in rows),
+                "levels_placed": sum(sum(r["stacked_levels"]) for r in rows),
+                "spurious_starts": sum(r["spurious_starts"] for r in rows),
+                "spurious_ends": sum(r["spurious_ends"] for r in rows),
+                "missed": sum(r["missed"] for r in rows)}
+
+    res["totals"] = {v: total([r[v] for r in per_clip] + (truth_only if v == "truth" else [])) for v in variants}
+    # the grasp rules were tuned on TUNED_ON; the clips they never saw, apart
+    held_out = [r for r in per_clip if r["clip"] not in TUNED_ON]
+    res["held_out"] = {"clips": [r["clip"] for r in held_out],
+                       **{v: total([r[v] for r in held_out]) for v in ("truth", "tracked", "literal_truth", "literal_tracked")}}
     sims = [r["truth"]["sim_ms_per_frame"] for r in per_clip] + [r["sim_ms_per_frame"] for r in truth_only]
     res["sim_ms_per_frame"] = float(np.mean(sims)) if sims else None
+    lit_sims = [r["literal_truth"]["sim_ms_per_frame"] for r in per_clip]
+    res["sim_ms_per_frame_literal"] = float(np.mean(lit_sims)) if lit_sims else None
     # for scale: what the tracker itself took per frame on the same machine (median, ms)
     track_ms = [json.loads(line).get("timings_ms", {}).get("total") for clip in clips
                 for line in (clip / "tracked.jsonl").read_text().splitlines() if line.strip()]

@@ -10,7 +10,8 @@ relative to its MCP in the hand frame (mm, what the feet follow), hand heading
 target is hand-relative).  Hybrid runs (``colorglove.apps.hybrids``: the truth with the
 tracked index and middle, or the tracked hand frame, or the tracked depth, or the
 tracker's dropouts) say which error moves the figures; a step "matches" the truth's
-when it falls within ``MATCH_FRAMES`` of one.  ``section(ctx)`` is the bench report's ``walk`` section.
+when it falls within ``MATCH_FRAMES`` of one.  Every figure is under the walker's
+``ROBUST`` step rules, and again under ``LITERAL`` (the first version's) for before/after.  ``section(ctx)`` is the bench report's ``walk`` section.
 """
 
 from __future__ import annotations
@@ -23,7 +24,15 @@ import numpy as np
 from colorglove.apps.hand_input import read_track, tracked_frames
 from colorglove.apps.hybrids import hybrid
 from colorglove.apps.walk.app import run_walk
-from colorglove.apps.walk.character import FOOT_FINGERS, LEG_M, finger_length, foot_targets_local
+from colorglove.apps.walk.character import (
+    FOOT_FINGERS,
+    LEG_M,
+    LITERAL,
+    ROBUST,
+    StepRules,
+    finger_length,
+    foot_targets_local,
+)
 from colorglove.runtime.hand import hand_frames
 
 log = logging.getLogger("colorglove")
@@ -93,8 +102,9 @@ def match_steps(steps: list[int], reference: list[int], window: int = MATCH_FRAM
     return n
 
 
-def _run_summary(frames: list, reference: list[int] | None = None) -> tuple[dict, list[int]]:
-    run = run_walk(frames)
+def _run_summary(frames: list, reference: list[int] | None = None,
+                 rules: StepRules = ROBUST) -> tuple[dict, list[int]]:
+    run = run_walk(frames, rules=rules)
     s = run.summary()
     out = {"steps": s["steps"], "distance_leg_lengths": s["distance_leg_lengths"],
            "net_leg_lengths": s["net_leg_lengths"], "feet_to_target_leg_lengths": s["feet_to_target_leg_lengths"]}
@@ -127,9 +137,12 @@ def run_bench(clip: Path, *, tracker=None, artifacts: Path | None = None) -> dic
     tracked = read_track(cache)
     kps = np.stack([f.keypoints_mm for f in truth])
     truth_run, ref = _run_summary(truth)
-    res = {"clip": str(clip), "frames": len(truth), "finger_steps": count_finger_steps(kps), "truth": truth_run,
-           "tracked": _run_summary(tracked, ref)[0], "tracking_errors": tracking_errors(truth, tracked),
+    res = {"clip": str(clip), "frames": len(truth), "finger_steps": count_finger_steps(kps), "rules": "robust",
+           "truth": truth_run, "tracked": _run_summary(tracked, ref)[0], "tracking_errors": tracking_errors(truth, tracked),
            "leg_length_m": LEG_M}
+    # before: the first version's rules (every crossing of the feet a step, no filter), same clip
+    lit_truth, lit_ref = _run_summary(truth, rules=LITERAL)
+    res["literal"] = {"truth": lit_truth, "tracked": _run_summary(tracked, lit_ref, rules=LITERAL)[0]}
     for kind in HYBRIDS:
         res[kind] = _run_summary(hybrid(kind, truth, tracked), ref)[0]
     res["keypoint_noise_mm"] = tolerance(truth, ref)

@@ -104,10 +104,10 @@ def test_a_lost_hand_releases_its_block(stack_clip):
     first = next(i for i in range(N) if np.linalg.norm(kps[i, 4] - kps[i, 8]) < 63)  # closed on block 0
     n = N // 3  # the first carry
     found = np.ones(n, bool)
-    found[first + 25:first + 45] = False  # lost for 20 frames while carrying
+    found[first + 15:first + 35] = False  # lost for 20 frames while carrying (the block lifted, far from the stack)
     run = run_blocks(_frames(kps[:n], found))
     ends = [e for e in run.events if e.kind == "end"]
-    assert ends and ends[0].block == 0 and first + 25 < ends[0].frame <= first + 25 + 5
+    assert ends and ends[0].block == 0 and first + 15 < ends[0].frame <= first + 15 + 5
     assert not run.summary()["stacked_levels"][0]
     assert [e.kind for e in run.events] == ["start", "end"]  # not grasped again when the hand comes back
 
@@ -121,3 +121,56 @@ def test_blocks_render_with_shadows_into_a_video(tmp_path, stack_clip):
     img = cv2.imread(str(tmp_path / "last.png"))
     assert img is not None and img.std() > 10
     assert run.render_ms and len(run.sim_ms) == 15
+
+
+def _degrade(kps, noise_mm, depth_mm, seed=2):
+    """The truth with a constant depth error (the hand scaled about the camera, as one camera
+    cannot see) and iid keypoint noise, mm: the two errors the tracker has most of."""
+    rng = np.random.default_rng(seed)
+    return kps * (1 + depth_mm / kps[:, :, 2:].mean(1, keepdims=True)) + rng.normal(0, noise_mm, kps.shape)
+
+
+@pytest.mark.parametrize(("noise_mm", "depth_mm"), [(3.0, 0.0), (0.0, 25.0)])
+def test_the_robust_grasp_rules_stack_through_noise_and_depth_error(stack_clip, noise_mm, depth_mm):
+    from colorglove.apps.blocks import grasp as gr
+    from colorglove.apps.blocks.bench import score_events
+
+    _, kps = stack_clip
+    frames = _frames(_degrade(kps, noise_mm, depth_mm))
+    robust = run_blocks(frames, rules=gr.ROBUST)
+    assert robust.summary()["stacked"], robust.summary()
+    assert score_events(robust.events) == {"spurious_starts": 0, "spurious_ends": 0, "missed": 0}
+    literal = run_blocks(frames, rules=None)  # the first version's exact-contact rules do not
+    assert not literal.summary()["stacked"]
+
+
+def test_the_hand_closes_relative_to_its_own_open_aperture():
+    from colorglove.apps.blocks import grasp as gr
+
+    # open 100 mm, a pinch to 55 mm with +-8 mm wobble on it, open again
+    rng = np.random.default_rng(4)
+    ap = np.r_[np.full(60, 0.100), np.linspace(0.100, 0.055, 10), 0.055 + rng.uniform(-0.008, 0.008, 60),
+               np.linspace(0.055, 0.100, 10), np.full(30, 0.100)]
+
+    def states(scale):
+        c = gr.HandCloser(gr.ROBUST)
+        return np.array([c.update(scale * a, i / FPS, holding=c.closed) for i, a in enumerate(ap)])
+
+    s = states(1.0)
+    assert not s[:62].any() and s[72:130].all() and not s[-20:].any()
+    assert np.count_nonzero(np.diff(s.astype(int))) == 2  # one close, one open: the wobble toggles nothing
+    # a hand tracked 30 % small (aperture biased low throughout) closes and opens alike
+    assert (states(0.7) == s).all()
+
+
+def test_the_capture_region_is_longer_along_the_line_of_sight():
+    from colorglove.apps.blocks import grasp as gr
+
+    eye = np.array([0.0, -0.64, 0.15])
+    centre = np.array([0.0, 0.0, 0.025])
+    ray = (centre - eye) / np.linalg.norm(centre - eye)
+    across = np.cross(ray, [1.0, 0.0, 0.0])
+    r = gr.ROBUST
+    assert gr.capture_distance(centre + 0.05 * ray, centre, eye, r) < 1.0  # 5 cm off in depth: inside
+    assert gr.capture_distance(centre + 0.05 * across, centre, eye, r) > 1.0  # 5 cm off sideways: outside
+    assert gr.capture_distance(centre, centre, eye, r) == 0.0
