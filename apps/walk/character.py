@@ -20,6 +20,16 @@ the other foot takes over, as the pelvis follows the lowest foot), so as its fin
 moves forwards: alternating finger steps make the character walk, still fingers
 leave it standing.  Each change of planted foot is a step.
 
+Tracked fingertips.  The tracker's fingertips jitter in the hand frame by about as much as
+a finger lifts, so the rules above, taken literally (``LITERAL``), step on every wobble.
+The default rules (``ROBUST``, ``StepRules``) keep the mechanism and add what a user-facing
+app would: a one-euro filter on the targets and the heading, a swing that must first rise
+``lift_min`` above the planted foot and land ``step_min`` away from it, and each foot's
+depth taken relative to its own recent stance level (a finger the tracker holds a little
+more curled is not a foot that never lifts).  None of it reads the truth.  The feet follow
+the filtered targets; ``Pose.feet_error`` measures them against the raw ones, so the
+filter's lag shows there.
+
 Legs: two-bone IK from hip to ankle target with the knee bending forward (the
 character's heading is the knee direction); a target out of reach leaves the ankle
 as near as the leg reaches, and that distance is what ``feet_error`` reports.
