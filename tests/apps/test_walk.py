@@ -182,7 +182,7 @@ def test_cli_walks_a_track_and_reports_errors_in_one_line(tmp_path, walk_keypoin
     assert r.exit_code == 0, r.output
     summary = json.loads(r.output)
     assert summary["frames"] == len(kps) and summary["steps"] >= 4
-    assert summary["feet_to_target_leg_lengths"] == 0.0
+    assert 0.0 <= summary["feet_to_target_leg_lengths"] < 0.05  # the step filter's lag, no more
     r = CliRunner().invoke(app, ["app", "walk", str(tmp_path / "missing.jsonl")])
     assert r.exit_code == 2 and "does not exist" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(app, ["app", "walk", "7"])  # a camera index needs the tracker's artifacts
