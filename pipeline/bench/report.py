@@ -75,6 +75,30 @@ SECTIONS: tuple[tuple[str, Callable[[Context], None]], ...] = (
 )
 
 
+def _same_configuration(now: dict, recorded: dict) -> bool:
+    """Whether a report measured with the ``recorded`` configuration compares with one measured
+    with ``now``: every key equal, except that a key added since the report may be present at its
+    default (a new option's default keeps the behaviour the code had before it, the project's rule
+    for new options, so the report measured that default)."""
+    from colorglove.runtime.config import defaults
+
+    base = json.loads(json.dumps(clean(defaults())))
+    missing = object()
+    for section in set(now) | set(recorded):
+        a, b = now.get(section, missing), recorded.get(section, missing)
+        if not (isinstance(a, dict) and isinstance(b, dict)):
+            if a != b:
+                return False
+            continue
+        for key in set(a) | set(b):
+            if key in b:
+                if a.get(key, missing) != b[key]:
+                    return False
+            elif a[key] != base.get(section, {}).get(key, missing):
+                return False
+    return True
+
+
 def _previous_report(out: Path, cfg: Config, quick: bool) -> dict:
     """The report in ``out`` that ``--only`` updates; refused unless it is this bench's (schema, preset, quick)."""
     path = out / "report.json"
@@ -87,7 +111,7 @@ def _previous_report(out: Path, cfg: Config, quick: bool) -> dict:
     if r.get("preset") != cfg.preset or bool(r.get("quick")) != quick:
         raise InputError(f"{path} was measured for preset {r.get('preset')!r}{' (quick)' if r.get('quick') else ''}, "
                          f"not {cfg.preset!r}{' (quick)' if quick else ''}: use another --out or drop --only")
-    if json.loads(json.dumps(clean(cfg.to_dict()))) != r.get("config"):
+    if not _same_configuration(json.loads(json.dumps(clean(cfg.to_dict()))), r.get("config") or {}):
         raise InputError(f"{path} was measured with another configuration: its figures and new ones would not "
                          "compare; run the whole bench again without --only")
     return empty_report(cfg) | r  # keys a newer bench adds start empty; the report's commit stays its own

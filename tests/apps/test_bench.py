@@ -161,3 +161,22 @@ def test_only_reruns_one_section_and_keeps_the_rest(quick_report, tmp_path, tiny
         full_bench.run(tiny_config, tmp_path / "empty", artifacts=tiny_artifacts, quick=True, only=["timing"])
     with pytest.raises(InputError, match="measured for preset"):
         full_bench.run(tiny_config, again, artifacts=tiny_artifacts, quick=False, only=["timing"])
+
+
+def test_only_accepts_a_report_that_predates_a_new_option_at_its_default():
+    from colorglove.pipeline.bench.report import _same_configuration
+    from colorglove.runtime.config import defaults
+
+    now = {s: dict(v) for s, v in defaults().items()}
+    section, key = next((s, k) for s, v in now.items() for k in v)
+    old = {s: {k: x for k, x in v.items() if (s, k) != (section, key)} for s, v in now.items()}
+    assert _same_configuration(now, old)  # the key is newer than the report, and at its default
+    changed = {s: dict(v) for s, v in now.items()}
+    changed[section][key] = "not the default"
+    assert not _same_configuration(changed, old)  # a new key set otherwise: another configuration
+    assert not _same_configuration(old, now)  # a key the code no longer has
+    other = {s: dict(v) for s, v in old.items()}
+    k2 = next(k for k in other[section]) if other[section] else None
+    if k2 is not None:
+        other[section][k2] = "something else"
+        assert not _same_configuration(now, other)  # a recorded key that differs
