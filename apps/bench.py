@@ -18,13 +18,15 @@ def sections() -> tuple[tuple[str, object], ...]:
     from colorglove.apps.blocks import bench as blocks
     from colorglove.apps.fingerspell import bench as fingerspelling
     from colorglove.apps.fingerspell import real_bench
+    from colorglove.apps.fingerspell import webcam_bench as webcam_letters
     from colorglove.apps.sdk import bench as sdk
     from colorglove.apps.walk import bench as walk
     from colorglove.pipeline.bench import confidence, faults
 
     return (*report.SECTIONS, ("confidence", confidence.section), ("faults", faults.section),
             ("fingerspelling", fingerspelling.section),
-            ("fingerspelling.real_signers", real_bench.section), ("walk", walk.section), ("blocks", blocks.section),
+            ("fingerspelling.real_signers", real_bench.section), ("webcam_letters", webcam_letters.section),
+            ("walk", walk.section), ("blocks", blocks.section),
             ("sdk", sdk.section))
 
 

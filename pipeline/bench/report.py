@@ -27,7 +27,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from colorglove.pipeline.bench import build, coverage, peer, rendering, retrieval, timing, tracking
+from colorglove.pipeline.bench import build, coverage, peer, rendering, retrieval, timing, tracking, webcam
 from colorglove.pipeline.bench.context import (
     DEFAULT_BUILD,
     SCHEMA,
@@ -72,6 +72,7 @@ SECTIONS: tuple[tuple[str, Callable[[Context], None]], ...] = (
     ("timing", timing.section_timing),
     ("memory", peer.section_memory),  # resident memory after 1,000 tracked frames, in a process of its own
     ("peer", peer.section_peer),  # MediaPipe Hands beside colorglove, one core (issue 18)
+    ("webcam", webcam.section),  # issue 15: simulated webcams x colour tables; only with COLORGLOVE_BENCH_WEBCAM=1
 )
 
 

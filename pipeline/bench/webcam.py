@@ -158,13 +158,13 @@ def _glove_accuracy(table, clip: Path, seed: int) -> float:
     return float(evaluate(table, images, masks)["glove_pixel_accuracy"])
 
 
-def measure_condition(cfg, artifacts: Path, test: Path, calib: Path, calib_hand: Path, work: Path) -> dict:
-    """{table: {mpjpe_mm, found_rate, glove_pixel_accuracy, ...}} for one condition's clips."""
-    from colorglove.pipeline.bench.evaluate import clip_metrics, read_truth_keypoints, track_clip
+def calibrate_condition(cfg, artifacts: Path, calib: Path, calib_hand: Path, work: Path) -> dict:
+    """{table: {"folder": str} or {"error": str}}: each ``TABLES`` entry's artifacts folder under
+    ``work`` (links to ``artifacts`` and, for masks / video, its own colors_user.h5), or why its
+    calibration refused.  Also written to ``work/tables.json`` so the apps' letter twin
+    (``colorglove.apps.fingerspell.webcam_bench``) tracks with the same tables."""
     from colorglove.pipeline.stages import calibrate_colors, calibrate_video
-    from colorglove.runtime.tracker import Tracker
 
-    truth = read_truth_keypoints(test)
     out = {}
     for name in TABLES:
         folder = linked_artifacts(artifacts, work / f"art-{name}")
@@ -177,9 +177,27 @@ def measure_condition(cfg, artifacts: Path, test: Path, calib: Path, calib_hand:
                                     review=work / "video_review.png", overwrite=True)
         except calibrate_video.VideoCalibrationError as exc:  # a refusal is a result of the table
             log.warning("webcam bench: %s / %s: calibration refused: %s", work.name, name, exc)
-            out[name] = {"error": str(exc), "found_rate": 0.0, "mpjpe_mm": None, "glove_pixel_accuracy": None}
+            out[name] = {"error": str(exc)}
             continue
-        tracker = Tracker.from_artifacts(folder)
+        out[name] = {"folder": str(folder)}
+    tmp = work / "tables.partial.json"
+    tmp.write_text(json.dumps(out, indent=1))
+    os.replace(tmp, work / "tables.json")
+    return out
+
+
+def measure_condition(cfg, artifacts: Path, test: Path, calib: Path, calib_hand: Path, work: Path) -> dict:
+    """{table: {mpjpe_mm, found_rate, glove_pixel_accuracy, ...}} for one condition's clips."""
+    from colorglove.pipeline.bench.evaluate import clip_metrics, read_truth_keypoints, track_clip
+    from colorglove.runtime.tracker import Tracker
+
+    truth = read_truth_keypoints(test)
+    out = {}
+    for name, entry in calibrate_condition(cfg, artifacts, calib, calib_hand, work).items():
+        if "error" in entry:
+            out[name] = {"error": entry["error"], "found_rate": 0.0, "mpjpe_mm": None, "glove_pixel_accuracy": None}
+            continue
+        tracker = Tracker.from_artifacts(entry["folder"])
         m = clip_metrics(track_clip(tracker, test), truth)
         m["glove_pixel_accuracy"] = _glove_accuracy(tracker.table, test, seed=1)
         m["colour_table"] = tracker.colors_source
@@ -187,6 +205,36 @@ def measure_condition(cfg, artifacts: Path, test: Path, calib: Path, calib_hand:
         log.info("webcam bench: %s / %s: MPJPE %.1f mm, found %.2f, glove-pixel accuracy %.3f", work.name, name,
                  m.get("mpjpe_mm", float("nan")), m["found_rate"], m["glove_pixel_accuracy"])
     return out
+
+
+def calibration_clips(cfg, artifacts: Path | str, work: Path | str,
+                      calibration_seconds: float = CALIBRATION_SECONDS) -> tuple[Path, Path, int]:
+    """(scene.png, the default calibration clip, its number of hand frames), rendered under ``work``
+    once (``synth`` keeps a current clip)."""
+    from colorglove.pipeline.stages import synth
+    from colorglove.runtime.config import seed_for
+
+    artifacts, work = Path(artifacts), Path(work)
+    scene = scene_image(work / "scene.png", seed_for(cfg, "webcam-bench:scene"))
+    fps = float(cfg["synth"]["fps"])
+    n_hand = int(round(calibration_seconds * fps))
+    base_calib = synth.run(cfg, artifacts, work / "base-calibration", background="image", background_image=scene,
+                           poses_file=calibration_poses(cfg, artifacts, work / "calibration_poses.npy", n_hand,
+                                                        int(round(EMPTY_SECONDS * fps))),
+                           seed_name="webcam-bench:calibration")
+    return scene, base_calib, n_hand
+
+
+def condition_calibration(cfg, base_calib: Path, work: Path, cond: str, n_hand: int) -> tuple[Path, Path]:
+    """(calibration clip, its hand-only part) of condition ``cond`` (``default``: no webcam) under ``work/cond``."""
+    from colorglove.runtime.config import seed_for
+
+    webcam = None if cond == "default" else cond
+    seed = seed_for(cfg, f"webcam-bench:{cond}:calibration")
+    calib = derive_clip(base_calib, work / cond / "calibration", webcam, seed)
+    # the masks' frames are drawn from the hand part only (the empty scene has no glove to label)
+    calib_hand = derive_clip(base_calib, work / cond / "calibration-hand", webcam, seed, max_frames=n_hand)
+    return calib, calib_hand
 
 
 def measure(cfg, artifacts: Path | str, work: Path | str, *, conditions: list[str] | None = None,
@@ -198,24 +246,15 @@ def measure(cfg, artifacts: Path | str, work: Path | str, *, conditions: list[st
 
     artifacts, work = Path(artifacts), Path(work)
     conditions = conditions or ["default", *WEBCAM_CONDITIONS]
-    scene = scene_image(work / "scene.png", seed_for(cfg, "webcam-bench:scene"))
+    scene, base_calib, n_hand = calibration_clips(cfg, artifacts, work, calibration_seconds)
     base_test = synth.run(cfg, artifacts, work / "base-test", motion="medley", seconds=test_seconds,
                           seed_name="webcam-bench:test", background="image", background_image=scene)
-    fps = float(cfg["synth"]["fps"])
-    n_hand = int(round(calibration_seconds * fps))
-    base_calib = synth.run(cfg, artifacts, work / "base-calibration", background="image", background_image=scene,
-                           poses_file=calibration_poses(cfg, artifacts, work / "calibration_poses.npy", n_hand,
-                                                        int(round(EMPTY_SECONDS * fps))),
-                           seed_name="webcam-bench:calibration")
     rows = {}
     for cond in conditions:
         webcam = None if cond == "default" else cond
         d = work / cond
         test = derive_clip(base_test, d / "test", webcam, seed_for(cfg, f"webcam-bench:{cond}:test"))
-        seed = seed_for(cfg, f"webcam-bench:{cond}:calibration")
-        calib = derive_clip(base_calib, d / "calibration", webcam, seed)
-        # the masks' frames are drawn from the hand part only (the empty scene has no glove to label)
-        calib_hand = derive_clip(base_calib, d / "calibration-hand", webcam, seed, max_frames=n_hand)
+        calib, calib_hand = condition_calibration(cfg, base_calib, work, cond, n_hand)
         rows[cond] = measure_condition(cfg, artifacts, test, calib, calib_hand, d)
     return {"conditions": rows, "test_seconds": test_seconds, "calibration_seconds": calibration_seconds,
             "mask_frames": MASK_TRAIN_FRAMES, "metric": "root-relative MPJPE over found frames, mm (bench.evaluate)",
@@ -241,14 +280,32 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+#: The bench runs the webcam sections only when this environment variable is 1: they take about
+#: 40 minutes on the small preset (7 conditions x 3 colour tables; more at the default preset's
+#: database), a third of `make bench`'s whole time.
+ENABLE_ENV = "COLORGLOVE_BENCH_WEBCAM"
+DISABLED_REASON = (f"not run: set {ENABLE_ENV}=1 to run it (docs/webcam.md: about 40 minutes on the small "
+                   "preset, 7 simulated webcams x 3 colour tables)")
+#: A quick bench's conditions (1 s test clips, 2 s calibration clips).
+QUICK_CONDITIONS = ("default", "warm", "matrix")
+
+
+def enabled() -> bool:
+    """Whether the bench's webcam sections run (``ENABLE_ENV`` is 1)."""
+    return os.environ.get(ENABLE_ENV, "").strip() == "1"
+
+
 def section(ctx) -> None:
-    """The bench report's ``webcam`` section: the Must-show table of issue 15 (``measure``; a quick
-    run measures ``default``, ``warm`` and ``compressed`` on 1 s clips)."""
+    """The bench report's ``webcam`` section: the Must-show table of issue 15 (``measure``), when
+    ``ENABLE_ENV`` is 1 (else ``available: False`` and why); a quick run measures
+    ``QUICK_CONDITIONS`` on 1 s clips."""
     from colorglove.pipeline.bench.context import clean
 
-    kw = {"conditions": ["default", "warm", "compressed"], "test_seconds": 1.0, "calibration_seconds": 2.0} \
-        if ctx.quick else {}
-    ctx.report["webcam"] = clean(measure(ctx.cfg, ctx.artifacts, ctx.out / "webcam", **kw))
+    if not enabled():
+        ctx.report["webcam"] = {"available": False, "reason": DISABLED_REASON}
+        return
+    kw = {"conditions": list(QUICK_CONDITIONS), "test_seconds": 1.0, "calibration_seconds": 2.0} if ctx.quick else {}
+    ctx.report["webcam"] = {"available": True, **clean(measure(ctx.cfg, ctx.artifacts, ctx.out / "webcam", **kw))}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -58,11 +58,22 @@ N_CLUSTERS = 24
 #: Chong pixels clustered (subsampled, seeded).
 MAX_CLUSTER_PIXELS = 60_000
 #: Largest Chong distance from a cluster to its colour (after the illuminant translation).
-MATCH_MAX = 10.0
+MATCH_MAX = 7.0
 #: Largest Chong distance of a one-to-one (colour, cluster) match (see ``match_clusters``).
 ONE_TO_ONE_MAX = 15.0
+#: Rounds of matching again under an affine map of the palette (``_affine_rematch``) ...
+AFFINE_ROUNDS = 2
+#: ... fitted with this ridge towards the translation (feature units squared).
+AFFINE_RIDGE = 50.0
 #: Fewest colours that must agree on a second translation (``match_clusters``).
 SECOND_GROUP_MIN = 3
+#: Weight of the brightness direction in the matching features (``match_features``): shading and
+#: exposure move a colour along it, a camera's colour response much less so.
+BRIGHTNESS_WEIGHT = 0.3
+#: Rounds of refinement by the tracker (each tracks the hand frames with the last round's table).
+REFINE_ROUNDS = 2
+#: Pixels from a rendered patch's edge beyond which the refinement trusts the tracked label.
+REFINE_INTERIOR_PX = 2
 #: Frames whose pixels train the table (spread evenly over the hand frames).
 N_TRAIN_FRAMES = 12
 #: A tracked frame is good enough to refine on with this many correspondences ...
@@ -88,12 +99,64 @@ def _read(source: str, max_frames: int) -> tuple[list[np.ndarray], float]:
     return frames, fps
 
 
+def exposure_matched(frame: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """``background`` (H, W, 3) uint8 scaled per channel to ``frame``'s exposure: by the median
+    ratio frame / background over the whole frame (the hand covers a small part of it).
+
+    Why: a webcam's auto exposure hunts (+-0.7 EV under ``exposure``), so a hand frame differs
+    from the empty scene's median everywhere; measured on that condition, 34 % of the unmatched
+    foreground was background before this, 5 % after."""
+    f = frame.reshape(-1, 3).astype(np.float32)
+    b = background.reshape(-1, 3).astype(np.float32)
+    ok = (b > 8).all(axis=1) & (b < 247).all(axis=1) & (f < 250).all(axis=1)  # neither dark nor clipped
+    if ok.sum() < 100:
+        return background
+    ratio = np.median(f[ok] / b[ok], axis=0)
+    return np.clip(background.astype(np.float32) * ratio, 0, 255).astype(np.uint8)
+
+
+def grey_world_gains(background: np.ndarray) -> np.ndarray:
+    """(3,) linear-RGB gains (R, G, B; mean 1) of the empty scene's colour cast, grey-world estimate.
+
+    The scene's mean colour in linear light is taken to be grey: dividing a frame's linear RGB by
+    these gains undoes most of a white-balance error and the room light's colour together, before
+    the glove pixels are matched to the palette (which is sRGB under neutral light).  Under a
+    2,800 K cast the gains are about (2.1, 0.7, 0.2)."""
+    from colorglove.runtime.colorspace import srgb_to_linear
+
+    lin = srgb_to_linear(np.ascontiguousarray(background[..., ::-1]).reshape(-1, 3)).astype(np.float64)
+    g = np.maximum(lin.mean(axis=0), 1e-4)
+    return g / g.mean()
+
+
+def match_features(bgr: np.ndarray, gains: np.ndarray | None = None) -> np.ndarray:
+    """(..., 3) features in which glove pixels are clustered and matched to the palette.
+
+    bgr: (..., 3) uint8 BGR pixels; gains: ``grey_world_gains`` (None: none).  Chong coordinates of
+    the white-balanced linear RGB, with the component along the brightness direction (``CHONG_A @
+    (1, 1, 1)``: a change of exposure or shading moves a colour along it) scaled by
+    ``BRIGHTNESS_WEIGHT``: matching is then by chroma mostly (measured, provisional glove-pixel
+    accuracy of the matched clusters: default 0.78 -> 0.93, warm 0.68 -> 0.89, matrix 0.19 -> 0.73)."""
+    from colorglove.runtime.colorspace import CHONG_A, linear_rgb_to_xyz, srgb_to_linear, xyz_to_chong
+
+    lin = srgb_to_linear(np.ascontiguousarray(np.asarray(bgr)[..., ::-1])).astype(np.float32)
+    if gains is not None:
+        lin = lin / np.asarray(gains, np.float32)
+    c = xyz_to_chong(linear_rgb_to_xyz(lin)).astype(np.float64)
+    d = CHONG_A @ np.ones(3)
+    d /= np.linalg.norm(d)
+    return c - (1.0 - BRIGHTNESS_WEIGHT) * (c @ d)[..., None] * d
+
+
 def glove_pixels(frames: list[np.ndarray], background: np.ndarray) -> list[np.ndarray]:
-    """(H, W) bool foreground-and-saturated mask of each (bilateral-filtered) frame."""
+    """(H, W) bool foreground-and-saturated mask of each (bilateral-filtered) frame.
+
+    The background is matched to each frame's exposure first (``exposure_matched``)."""
     kernel = np.ones((3, 3), np.uint8)
     out = []
     for f in frames:
-        diff = np.abs(f.astype(np.int16) - background.astype(np.int16)).max(axis=2)
+        bg = exposure_matched(f, background)
+        diff = np.abs(f.astype(np.int16) - bg.astype(np.int16)).max(axis=2)
         sat = cv2.cvtColor(f, cv2.COLOR_BGR2HSV)[..., 1]
         m = ((diff > FG_THRESHOLD) & (sat >= MIN_SATURATION)).astype(np.uint8)
         out.append(cv2.morphologyEx(m, cv2.MORPH_OPEN, kernel).astype(bool))
@@ -167,23 +230,70 @@ def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray
             r2, k2 = linear_sum_assignment(c2)
             ok2 = c2[r2, k2] <= MATCH_MAX
             labels[free[r2[ok2]]] = (missing[k2[ok2]] + 1).astype(np.uint8)
+    for _ in range(AFFINE_ROUNDS):
+        labels = _affine_rematch(centres, palette, labels, t)
     return labels, t
 
 
-def provisional_masks(filtered: list[np.ndarray], fg: list[np.ndarray], palette_rgb: np.ndarray, seed: int) -> tuple[
-        list[np.ndarray], dict]:
-    """Cluster the foreground in Chong space, match to the colours: (label masks, info)."""
+def _affine_rematch(centres: np.ndarray, palette: np.ndarray, labels: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Labels again under an affine map of the palette fitted to the current matches.
+
+    A camera's colour matrix and gamma are not a translation of the features: under ``matrix``,
+    green lands 8 from where the translation puts it, nearer lime's cluster, and lime took both.
+    Each matched colour's nearest labelled cluster gives a (palette, centre) pair; ``centre ~ A
+    palette + b`` is fitted by least squares with a ridge towards (identity, ``t``) (10 colours,
+    12 unknowns: the ridge keeps a few pairs from bending it), the worst pair is dropped when it
+    is off by more than ``MATCH_MAX``, and the clusters are matched again as in ``match_clusters``
+    (nearest within ``MATCH_MAX``, then one cluster per colour within ``ONE_TO_ONE_MAX``).  The
+    new labels are kept only when at least as many colours have a cluster."""
+    from scipy.optimize import linear_sum_assignment
+
+    js, ks = [], []
+    for j in range(len(palette)):
+        own = np.flatnonzero(labels == j + 1)
+        if len(own):
+            js.append(j)
+            ks.append(own[np.argmin(np.linalg.norm(centres[own] - (palette[j] + t), axis=1))])
+    if len(js) < 6:
+        return labels
+    js, ks = np.asarray(js), np.asarray(ks)
+    prior = np.vstack([np.eye(3), t[None]])  # (4, 3): centre = [p, 1] @ prior
+    ridge = AFFINE_RIDGE * np.diag([1.0, 1.0, 1.0, 0.0])
+    for _ in range(2):
+        x = np.hstack([palette[js], np.ones((len(js), 1))])
+        m = np.linalg.solve(x.T @ x + ridge, x.T @ centres[ks] + ridge @ prior)
+        res = np.linalg.norm(x @ m - centres[ks], axis=1)
+        if res.max() <= MATCH_MAX or len(js) <= 6:
+            break
+        keep = np.arange(len(js)) != np.argmax(res)
+        js, ks = js[keep], ks[keep]
+    pred = np.hstack([palette, np.ones((len(palette), 1))]) @ m
+    cost = np.linalg.norm(centres[:, None, :] - pred[None, :, :], axis=2)
+    new = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
+    new[cost.min(axis=1) > MATCH_MAX] = 0
+    rows, cols = linear_sum_assignment(cost)
+    close = cost[rows, cols] <= ONE_TO_ONE_MAX
+    new[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    n_old, n_new = len(np.unique(labels[labels > 0])), len(np.unique(new[new > 0]))
+    return new if n_new >= n_old else labels
+
+
+def provisional_masks(filtered: list[np.ndarray], fg: list[np.ndarray], palette_rgb: np.ndarray, seed: int,
+                      gains: np.ndarray | None = None) -> tuple[list[np.ndarray], dict]:
+    """Cluster the foreground in ``match_features`` (white-balanced by ``gains``), match to the
+    colours: (label masks, info)."""
     from sklearn.cluster import KMeans
 
     rng = np.random.default_rng(seed)
-    chong = [bgr_to_chong(f) for f in filtered]
+    chong = [match_features(f, gains) for f in filtered]
     pool = np.concatenate([c[m] for c, m in zip(chong, fg, strict=True)])
     if len(pool) < 50 * N_COLORS:
         raise VideoCalibrationError(f"only {len(pool)} glove-like pixels in the video: is the gloved hand in view, "
                                     "and does the empty part of the video (if any) come last?")
     sample = pool[rng.choice(len(pool), min(MAX_CLUSTER_PIXELS, len(pool)), replace=False)]
     km = KMeans(n_clusters=N_CLUSTERS, n_init=3, random_state=seed).fit(sample.astype(np.float64))
-    labels, t = match_clusters(km.cluster_centers_, palette_chong(palette_rgb))
+    palette = match_features(np.asarray(palette_rgb, dtype=np.uint8)[:, ::-1])
+    labels, t = match_clusters(km.cluster_centers_, palette)
     masks = []
     counts = np.zeros(N_LABELS, np.int64)
     for c, m in zip(chong, fg, strict=True):
@@ -236,7 +346,9 @@ def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, 
     pick = np.unique(np.linspace(0, len(hand) - 1, min(N_TRAIN_FRAMES, len(hand))).round().astype(int))
     train = [hand[i] for i in pick]
     fg = glove_pixels(train, background)
-    masks, info = provisional_masks(train, fg, PALETTE_RGB[1:], seed)
+    gains = grey_world_gains(background)
+    masks, info = provisional_masks(train, fg, PALETTE_RGB[1:], seed, gains)
+    info["white_balance_gains"] = gains.tolist()
     if n_empty:  # the empty scene is all background
         for i in np.unique(np.linspace(0, n_empty - 1, min(3, n_empty)).round().astype(int)):
             train.append(empty[i])
@@ -251,7 +363,8 @@ def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, 
                                  if n_empty else [])
     gid = glove_of_path(art.default_path(artifacts, "colorglove.glove")) or design_id()
     metrics = {"provisional_pixels": info["pixels"], "illuminant_translation": info["translation"],
-               "refined_frames": refined["frames"]}
+               "white_balance_gains": info["white_balance_gains"], "refined_frames": refined["frames"],
+               "well_tracked_per_round": refined.get("well_tracked", [])}
     p_out = art.write_artifact(
         out, "colorglove.colors", config=cfg, depends=cfg.section("project"),
         datasets={"table": table.table, "confusion": np.asarray(refined.get("confusion", np.zeros((11, 11))),
@@ -263,29 +376,55 @@ def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, 
     return p_out
 
 
-def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, background_frames: list) -> tuple:
-    """Track with the provisional table, render the good frames' tracked labels, retrain (see module doc)."""
-    from colorglove.pipeline.rendering.gl import Lighting, ShadedRenderer
+def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, background_frames: list,
+            rounds: int = REFINE_ROUNDS) -> tuple:
+    """Track with the provisional table, render the good frames' tracked labels, retrain; ``rounds``
+    times, each round tracking with the last round's table (see module doc).  A round that tracks
+    fewer frames well than the one before ends the refinement and its table is not kept."""
     from colorglove.runtime.tracker import Tracker
 
     tracker = Tracker.from_artifacts(artifacts)
-    tracker.table = table
+    result: dict = {"frames": 0, "well_tracked": []}
+    previous = table
+    for k in range(max(1, int(rounds))):
+        tracker.table = table
+        tracker.reset()
+        good = []
+        for i, f in enumerate(frames):
+            r = tracker.process(f)
+            if r.found and r.n_correspondences >= REFINE_MIN_CORRESPONDENCES and r.reprojection_px < REFINE_MAX_REPROJ_PX:
+                good.append((i, r))
+        result["well_tracked"].append(len(good))
+        if k == 0 and len(good) < 3:
+            # Measured under a 2,800 K cast (docs/webcam.md, before white balancing): the provisional
+            # table then tracked 0 frames well and, kept, tracked worse (62.9 mm, found 0.28) than the
+            # build's synthetic table (31.2 mm): a table the tracker cannot use is refused, never written.
+            raise VideoCalibrationError(
+                f"the colours found in the video track only {len(good)} of {len(frames)} frames well (found, "
+                f">= {REFINE_MIN_CORRESPONDENCES} patches, reprojection under {REFINE_MAX_REPROJ_PX:g} px): the "
+                "camera's colour is too far from the glove's for the video route (a strong white-balance cast?); "
+                "set the camera's white balance to auto or daylight and record again, or calibrate from painted "
+                "masks (colorglove calibrate-colors FOLDER)")
+        if k > 0 and len(good) < result["well_tracked"][-2]:
+            # the last round's table tracks worse than the one it was trained from: keep that one
+            log.info("video calibration: round %d's table tracked %d frames well, fewer than before: not kept",
+                     k, len(good))
+            return previous, result
+        previous = table
+        new_table, info = _refine_round(tracker, frames, good, seed, background_frames)
+        log.info("video calibration: round %d refined on %d of %d well-tracked frames", k + 1, info["frames"],
+                 len(good))
+        table = new_table
+        result.update(info)
+    return table, result
+
+
+def _refine_round(tracker, frames: list[np.ndarray], good: list, seed: int, background_frames: list) -> tuple:
+    """One refinement: render the tracked labels of up to ``N_TRAIN_FRAMES`` of the ``good``
+    (index, TrackResult) frames, keep the pixels where they agree with the table's, retrain."""
+    from colorglove.pipeline.rendering.gl import Lighting, ShadedRenderer
+
     glove = tracker.glove
-    good = []
-    for i, f in enumerate(frames):
-        r = tracker.process(f)
-        if r.found and r.n_correspondences >= REFINE_MIN_CORRESPONDENCES and r.reprojection_px < REFINE_MAX_REPROJ_PX:
-            good.append((i, r))
-    if len(good) < 3:
-        # Measured under a 2,800 K cast (docs/webcam.md): the provisional table then tracked 0 frames
-        # well and, kept, tracked worse (62.9 mm, found 0.28) than the build's synthetic table
-        # (31.2 mm): a table the tracker cannot use is refused, never written.
-        raise VideoCalibrationError(
-            f"the colours found in the video track only {len(good)} of {len(frames)} frames well (found, "
-            f">= {REFINE_MIN_CORRESPONDENCES} patches, reprojection under {REFINE_MAX_REPROJ_PX:g} px): the camera's "
-            "colour is too far from the glove's for the video route (a strong white-balance cast?); set the "
-            "camera's white balance to auto or daylight and record again, or calibrate from painted masks "
-            "(colorglove calibrate-colors FOLDER)")
     pick = [good[int(k)] for k in np.unique(np.linspace(0, len(good) - 1, min(N_TRAIN_FRAMES, len(good))).round())]
     h, w = frames[0].shape[:2]
     cam = tracker.camera_for(w, h)
@@ -304,9 +443,17 @@ def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, backgro
             mask = np.full(rendered.shape, IGNORE_LABEL, np.uint8)
             agree = (rendered == seen) & (rendered > 0)
             mask[agree] = rendered[agree]
-            # background: far from the rendered hand (the tracked pose is off by a few pixels)
+            # Inside a rendered patch (REFINE_INTERIOR_PX from its edge) the tracked pose's label is
+            # trusted even where the table disagrees: only agreeing pixels would never correct a
+            # confusion the provisional table has; at the seams the pose is a few pixels off.
+            for c in range(1, N_COLORS + 1):
+                inner = cv2.erode((rendered == c).astype(np.uint8), np.ones((3, 3), np.uint8),
+                                  iterations=REFINE_INTERIOR_PX).astype(bool)
+                mask[inner] = c
+            # Far from the rendered hand is background whatever the table says: one glove is in view,
+            # so skin or clutter the table took for a colour is trained out.
             far = cv2.dilate((rendered > 0).astype(np.uint8), kernel, iterations=3) == 0
-            mask[far & (seen == 0)] = 0
+            mask[far] = 0
             images.append(bilateral(frames[i]))
             masks.append(mask)
     finally:
@@ -315,7 +462,6 @@ def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, backgro
         images.append(b)
         masks.append(np.zeros(b.shape[:2], np.uint8))
     new_table, _ = _fit(images, masks, seed)
-    log.info("video calibration: refined on %d of %d well-tracked frames", len(pick), len(good))
     return new_table, {"frames": len(pick), "confusion": confusion}
 
 

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from colorglove.pipeline.stages.calibrate_video import (
-    MATCH_MAX,
     VideoCalibrationError,
     glove_pixels,
     match_clusters,
@@ -25,7 +24,7 @@ def test_clusters_match_the_glove_colours_under_an_unknown_illuminant():
     t = np.array([25.0, -15.0, 10.0])
     order = rng.permutation(10)
     centres = palette[order] + t + rng.normal(0, 2.0, (10, 3))
-    far = palette.mean(axis=0) + t + np.array([[0, 0, 4 * MATCH_MAX], [0, 4 * MATCH_MAX, 0]])
+    far = palette.mean(axis=0) + t + np.array([[0, 0, 40.0], [0, 40.0, 0]])
     labels, found_t = match_clusters(np.concatenate([centres, far]), palette)
     assert labels[:10].tolist() == (order + 1).tolist()
     assert labels[10:].tolist() == [0, 0]
@@ -45,7 +44,7 @@ def test_a_clipped_hue_group_finds_its_clusters_by_a_translation_of_its_own():
     warm = [0, 1, 2, 3]  # red, orange, yellow, lime
     shift[warm] = [14.0, -8.0, -10.0]  # 19 away: beyond ONE_TO_ONE_MAX
     centres = palette + t + shift + rng.normal(0, 1.0, (10, 3))
-    skin = palette.mean(axis=0) + t + np.array([0.0, 4 * MATCH_MAX, 0.0])
+    skin = palette.mean(axis=0) + t + np.array([0.0, 40.0, 0.0])
     labels, _ = match_clusters(np.concatenate([centres, skin[None]]), palette)
     assert labels.tolist() == [*range(1, 11), 0]
     # only two colours shifted: too few to trust a translation of their own
@@ -83,8 +82,49 @@ def test_a_table_that_tracks_no_frame_well_is_refused(monkeypatch, tmp_path):
     from colorglove.runtime import tracker as tracker_mod
 
     lost = SimpleNamespace(found=False, n_correspondences=0, reprojection_px=float("nan"))
-    fake = SimpleNamespace(process=lambda frame: lost, table=None, glove=None)
+    fake = SimpleNamespace(process=lambda frame: lost, table=None, glove=None, reset=lambda: None)
     monkeypatch.setattr(tracker_mod.Tracker, "from_artifacts", classmethod(lambda cls, folder: fake))
     frames = [np.zeros((8, 8, 3), np.uint8)] * 5
     with pytest.raises(VideoCalibrationError, match=r"track only 0 of 5 frames well .*white balance to auto"):
         calibrate_video._refine(tmp_path, frames, table=None, seed=0, background_frames=[])
+
+
+def test_a_brighter_frame_does_not_make_the_whole_background_foreground():
+    """Auto exposure hunting: a hand frame 0.5 EV brighter than the empty scene is foreground only
+    where the glove is (the background is matched to the frame's exposure first)."""
+    rng = np.random.default_rng(2)
+    bg = rng.integers(60, 160, (30, 30, 3)).astype(np.uint8)
+    frame = np.clip(bg.astype(np.float32) * 1.41, 0, 255).astype(np.uint8)
+    frame[10:20, 10:20] = (30, 40, 220)  # a saturated red patch (BGR)
+    fg = glove_pixels([frame], bg)[0]
+    assert fg[11:19, 11:19].all()
+    assert fg.sum() <= 100
+
+
+def test_grey_world_gains_measure_the_cast_of_the_empty_scene():
+    from colorglove.pipeline.rendering.camera_effects import linear_to_srgb, srgb_to_linear
+    from colorglove.pipeline.stages.calibrate_video import grey_world_gains
+
+    rng = np.random.default_rng(3)
+    grey = rng.integers(40, 200, (20, 20, 1)).repeat(3, axis=2).astype(np.uint8)
+    cast = np.array([1.4, 0.95, 0.5])  # R, G, B: a warm cast in linear light
+    lin = srgb_to_linear(grey[..., ::-1].astype(np.float32) / 255.0) * cast
+    warm = (linear_to_srgb(np.clip(lin, 0, 1)) * 255).round().astype(np.uint8)[..., ::-1]
+    g = grey_world_gains(warm)
+    assert np.allclose(g, cast / cast.mean(), rtol=0.03)
+    assert np.allclose(grey_world_gains(grey), 1.0, atol=0.01)
+
+
+def test_match_features_are_mostly_blind_to_brightness():
+    """Exposure and shading move a colour along the brightness direction, which the matching
+    features weigh by BRIGHTNESS_WEIGHT: the same paint at two exposures is closer in them than
+    in plain Chong coordinates, by about that factor, and two hues stay apart."""
+    from colorglove.pipeline.stages.calibrate_video import BRIGHTNESS_WEIGHT, match_features
+    from colorglove.runtime.colorspace import bgr_to_chong
+
+    dark, bright, other = np.array([[40, 60, 150], [80, 120, 255], [150, 60, 40]], np.uint8)
+    px = np.stack([dark, bright, other])
+    f, c = match_features(px), bgr_to_chong(px).astype(np.float64)
+    assert np.linalg.norm(f[0] - f[1]) < 0.6 * np.linalg.norm(c[0] - c[1])
+    assert np.linalg.norm(f[0] - f[2]) > 3 * np.linalg.norm(f[0] - f[1])
+    assert 0.0 < BRIGHTNESS_WEIGHT < 1.0
