@@ -4,27 +4,35 @@ The user shows the gloved hand for about ten seconds, moving it, and (optionally
 scene for the last few seconds (``empty_seconds``).  Then:
 
 1. **Glove pixels.**  The background is the per-pixel median of the empty frames (or, with
-   none, of every frame: a moving hand leaves each pixel most of the time).  A pixel of a hand
-   frame is foreground when it differs from the background by more than ``FG_THRESHOLD`` code
+   none, of every frame: a moving hand leaves each pixel most of the time), scaled per channel
+   to each hand frame's exposure (``exposure_matched``: auto exposure hunts).  A pixel of a hand
+   frame is foreground when it differs from that background by more than ``FG_THRESHOLD`` code
    values in some channel after the tracker's bilateral filter, and saturated (glove paint is;
    skin and shadows mostly are not: ``MIN_SATURATION``).
-2. **Clusters.**  The foreground pixels are clustered in the Chong colour space (k-means,
-   ``N_CLUSTERS``), where a change of illuminant brightness or colour is close to a translation.
-3. **Matching.**  The clusters are matched to the glove's ten colours: one translation ``t``
-   (the scene's illuminant relative to the palette's sRGB) is the one under which the most
-   colours find a cluster (``match_clusters``); each colour then takes a cluster of its own
-   (Hungarian assignment, up to ``ONE_TO_ONE_MAX``), every other cluster joins the colour it is
-   nearest to, or the background when it is farther than ``MATCH_MAX`` from every colour.  A colour no cluster matches is an error
-   naming it.
+2. **Clusters.**  The foreground pixels are clustered (k-means, ``N_CLUSTERS``) in
+   ``match_features``: Chong coordinates of the pixels white-balanced by the empty scene
+   (``grey_world_gains``: the scene's mean is taken to be grey, which undoes most of a webcam's
+   white-balance error and the room light's colour), with the brightness direction weighted by
+   ``BRIGHTNESS_WEIGHT`` (shading and exposure move a colour along it, the camera much less).
+3. **Matching.**  The clusters are matched to the glove's ten colours (the palette's sRGB in the
+   same features): one translation ``t`` is the one under which the most colours find a
+   cluster (``match_clusters``); each colour then takes a cluster of its own (Hungarian
+   assignment, up to ``ONE_TO_ONE_MAX``), every other cluster joins the colour it is nearest to,
+   or the background when it is farther than ``MATCH_MAX`` from every colour; a hue group a
+   clipped channel moved together gets a translation of its own; then ``AFFINE_ROUNDS`` times
+   the clusters are matched again under an affine map fitted to the matches (a colour matrix
+   or gamma stretches the palette).  A colour no cluster matches is an error naming it.
 4. **Provisional table.**  The matched pixels are label masks; ``fit_color_models`` and
    ``bake_table`` (the same as for painted masks) make the table.
-5. **Refinement by the tracker** (with an artifacts folder holding a database): track the
-   hand frames with the provisional table; on frames where the fit is good (found, at least
-   ``REFINE_MIN_CORRESPONDENCES`` patch correspondences, reprojection under
-   ``REFINE_MAX_REPROJ_PX``), render the tracked pose's exact labels, keep the pixels where
-   rendering and provisional classification agree (the tracked pose is a few pixels off at
-   the seams), and retrain on those frames.  Fewer than 3 such frames is an error: the
-   provisional table is not good enough to keep.
+5. **Refinement by the tracker** (with an artifacts folder holding a database), ``REFINE_ROUNDS``
+   times: track the hand frames with the last table; on frames where the fit is good (found,
+   at least ``REFINE_MIN_CORRESPONDENCES`` patch correspondences, reprojection under
+   ``REFINE_MAX_REPROJ_PX``), render the tracked pose's exact labels and retrain on them: inside
+   each rendered patch (``REFINE_INTERIOR_PX`` from its edge) the rendered label even where the
+   table disagreed, at the seams only where they agree (the tracked pose is a few pixels off),
+   and everything far from the rendered hand as background.  Fewer than 3 such frames in the
+   first round is an error: the provisional table is not good enough to keep; a round whose
+   table tracks fewer frames well than its predecessor's is not kept.
 
 Writes colors_user.h5 (``calibration`` = "user", ``method`` = "video") and a review sheet PNG:
 frames with their labels, pixel counts per colour, and which colours the refinement found

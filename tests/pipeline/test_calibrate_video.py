@@ -128,3 +128,67 @@ def test_match_features_are_mostly_blind_to_brightness():
     assert np.linalg.norm(f[0] - f[1]) < 0.6 * np.linalg.norm(c[0] - c[1])
     assert np.linalg.norm(f[0] - f[2]) > 3 * np.linalg.norm(f[0] - f[1])
     assert 0.0 < BRIGHTNESS_WEIGHT < 1.0
+
+
+def test_an_affine_camera_response_is_matched_again_under_a_fitted_map():
+    """A colour matrix and gamma are not a translation of the features: with the palette's
+    saturation stretched 1.4 times (about its mean, plus a translation) blue and violet land too
+    far from where the translation puts them and are lost without the affine rematch; with it
+    every colour finds its cluster and a grey clutter cluster stays background.  (At 1.5 times
+    the translation's first guess is too wrong for the rematch to recover.)"""
+    from colorglove.pipeline.stages import calibrate_video
+    from colorglove.pipeline.stages.calibrate_video import match_features
+
+    rng = np.random.default_rng(4)
+    palette = match_features(np.asarray(PALETTE_RGB[1:], np.uint8)[:, ::-1])
+    centre = palette.mean(axis=0)
+    seen = centre + 1.4 * (palette - centre) + np.array([2.0, -3.0, 1.0]) + rng.normal(0, 0.5, (10, 3))
+    clusters = np.concatenate([seen, centre[None] + [0.0, 0.0, 3.0]])
+    labels, _ = match_clusters(clusters, palette)
+    assert labels.tolist() == [*range(1, 11), 0]
+    assert calibrate_video.AFFINE_ROUNDS > 0
+
+
+def test_the_refinement_keeps_the_table_that_tracked_best(monkeypatch, tmp_path):
+    """Round 2 tracks with round 1's table; when that tracks fewer frames well than the
+    provisional table did, the provisional table is kept (never a table that got worse)."""
+    from types import SimpleNamespace
+
+    from colorglove.pipeline.stages import calibrate_video
+    from colorglove.runtime import tracker as tracker_mod
+
+    good = SimpleNamespace(found=True, n_correspondences=20, reprojection_px=1.0)
+    lost = SimpleNamespace(found=False, n_correspondences=0, reprojection_px=float("nan"))
+    fake = SimpleNamespace(table=None, glove=None, reset=lambda: None)
+    fake.process = lambda frame: good if fake.table == "provisional" else lost
+    monkeypatch.setattr(tracker_mod.Tracker, "from_artifacts", classmethod(lambda cls, folder: fake))
+    monkeypatch.setattr(calibrate_video, "_refine_round",
+                        lambda tracker, frames, good, seed, bg: ("refined", {"frames": len(good)}))
+    frames = [np.zeros((8, 8, 3), np.uint8)] * 5
+    table, info = calibrate_video._refine(tmp_path, frames, table="provisional", seed=0, background_frames=[],
+                                          rounds=3)
+    assert table == "provisional" and info["well_tracked"] == [5, 0]
+
+
+def test_a_warm_webcam_clip_calibrates_from_video_about_as_well_as_from_masks(tiny_artifacts, tiny_config, tmp_path):
+    """Under a 2,800 K cast the video route used to refuse (its provisional table tracked no frame;
+    glove-pixel accuracy 0.44 where masks reached 0.81, docs/webcam.md).  Now its table, without
+    the tracker's refinement (the tiny database tracks too poorly to refine on), labels the
+    clip's glove pixels within 0.1 of the table calibrated from 8 painted masks of the same clip."""
+    from colorglove.pipeline.bench import webcam
+    from colorglove.pipeline.stages import calibrate_colors, calibrate_video
+    from colorglove.pipeline.stages.calibrate_colors import evaluate, labelled_frames
+    from colorglove.runtime.tracker import Tracker
+
+    _scene, base, n_hand = webcam.calibration_clips(tiny_config, tiny_artifacts, tmp_path, calibration_seconds=1.5)
+    calib, calib_hand = webcam.condition_calibration(tiny_config, base, tmp_path, "warm", n_hand)
+    masks_art = webcam.linked_artifacts(tiny_artifacts, tmp_path / "art-masks")
+    video_art = webcam.linked_artifacts(tiny_artifacts, tmp_path / "art-video")
+    calibrate_colors.run(tiny_config, masks_art, [calib_hand], n_train=8, n_test=4, user=True, overwrite=True)
+    calibrate_video.run(tiny_config, video_art, str(calib / "video.avi"), empty_seconds=webcam.EMPTY_SECONDS,
+                        refine=False, review=tmp_path / "review.png", overwrite=True)
+    images, masks = labelled_frames([calib_hand], 6, np.random.default_rng(5))
+    acc = {name: evaluate(Tracker.from_artifacts(folder).table, images, masks)["glove_pixel_accuracy"]
+           for name, folder in (("masks", masks_art), ("video", video_art))}
+    assert acc["video"] >= acc["masks"] - 0.1, acc
+    assert (tmp_path / "review.png").is_file()

@@ -70,3 +70,25 @@ def test_the_synthetic_table_never_trains_on_a_webcam_clip(tmp_path):
     with pytest.raises(InputError, match="is a `synth --webcam` test clip; the synthetic colour table never trains"):
         calibrate_colors.run(resolve("small", []), tmp_path / "art", [clip], user=False)
     assert not (tmp_path / "art" / "colors.h5").exists()
+
+
+def test_the_webcam_sections_run_only_when_switched_on(monkeypatch, tmp_path):
+    """About 40 minutes on the small preset: `make bench` (and its quick mode, and the tests' tiny
+    preset) gets `available: False` and the switch to set, unless COLORGLOVE_BENCH_WEBCAM=1."""
+    from types import SimpleNamespace
+
+    from colorglove.apps.fingerspell import webcam_bench
+    from colorglove.pipeline.bench import webcam
+    from colorglove.pipeline.bench.report import SECTIONS
+
+    assert ("webcam", webcam.section) in SECTIONS
+    monkeypatch.delenv(webcam.ENABLE_ENV, raising=False)
+    ctx = SimpleNamespace(report={}, quick=True, cfg=None, artifacts=tmp_path, out=tmp_path)
+    webcam.section(ctx)
+    webcam_bench.section(ctx)
+    for key in ("webcam", "webcam_letters"):
+        assert ctx.report[key]["available"] is False and webcam.ENABLE_ENV in ctx.report[key]["reason"]
+    assert not (tmp_path / "webcam").exists()
+    monkeypatch.setenv(webcam.ENABLE_ENV, "1")
+    assert webcam.enabled()
+
