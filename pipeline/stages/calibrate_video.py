@@ -410,9 +410,10 @@ def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, backgro
             raise VideoCalibrationError(
                 f"the colours found in the video track only {len(good)} of {len(frames)} frames well (found, "
                 f">= {REFINE_MIN_CORRESPONDENCES} patches, reprojection under {REFINE_MAX_REPROJ_PX:g} px): the "
-                "camera's colour is too far from the glove's for the video route (a strong white-balance cast?); "
-                "set the camera's white balance to auto or daylight and record again, or calibrate from painted "
-                "masks (colorglove calibrate-colors FOLDER)")
+                "camera's colour is too far from the glove's for the video route (a strong white-balance cast, or "
+                "a colour matrix that makes two of the glove's colours look alike?); set the camera's white balance "
+                "to auto or daylight, its saturation / colour enhancement to neutral, and record again, or "
+                "calibrate from painted masks (colorglove calibrate-colors FOLDER)")
         if k > 0 and len(good) < result["well_tracked"][-2]:
             # the last round's table tracks worse than the one it was trained from: keep that one
             log.info("video calibration: round %d's table tracked %d frames well, fewer than before: not kept",
@@ -505,9 +506,9 @@ def review_sheet(path: Path | str, frames: list[np.ndarray], table, info: dict, 
         ax.imshow(rows, cmap="viridis", vmin=0, vmax=1)
         ax.set_xticks(range(N_LABELS), names, rotation=60, fontsize=7)
         ax.set_yticks(range(N_LABELS), names, fontsize=7)
-        ax.set_xlabel("seen (provisional table)")
+        ax.set_xlabel("seen (the table the last round tracked with)")
         ax.set_ylabel("rendered from the tracked pose")
-        ax.set_title(f"confusion on {refined['frames']} refined frames")
+        ax.set_title(f"confusion on {refined['frames']} refined frames (last round)")
         worst = sorted(((rows[i, j], i, j) for i in range(1, N_LABELS) for j in range(1, N_LABELS) if i != j),
                        reverse=True)[:4]
         axes[1, 2].axis("off")
