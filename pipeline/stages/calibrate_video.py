@@ -112,8 +112,8 @@ def exposure_matched(frame: np.ndarray, background: np.ndarray) -> np.ndarray:
     ratio frame / background over the whole frame (the hand covers a small part of it).
 
     Why: a webcam's auto exposure hunts (+-0.7 EV under ``exposure``), so a hand frame differs
-    from the empty scene's median everywhere; measured on that condition, 34 % of the unmatched
-    foreground was background before this, 5 % after."""
+    from the empty scene's median everywhere; measured on that condition, 34 % of the foreground
+    pixels that are not glove were matched to a glove colour before this, 5 % after."""
     f = frame.reshape(-1, 3).astype(np.float32)
     b = background.reshape(-1, 3).astype(np.float32)
     ok = (b > 8).all(axis=1) & (b < 247).all(axis=1) & (f < 250).all(axis=1)  # neither dark nor clipped
@@ -143,8 +143,9 @@ def match_features(bgr: np.ndarray, gains: np.ndarray | None = None) -> np.ndarr
     bgr: (..., 3) uint8 BGR pixels; gains: ``grey_world_gains`` (None: none).  Chong coordinates of
     the white-balanced linear RGB, with the component along the brightness direction (``CHONG_A @
     (1, 1, 1)``: a change of exposure or shading moves a colour along it) scaled by
-    ``BRIGHTNESS_WEIGHT``: matching is then by chroma mostly (measured, provisional glove-pixel
-    accuracy of the matched clusters: default 0.78 -> 0.93, warm 0.68 -> 0.89, matrix 0.19 -> 0.73)."""
+    ``BRIGHTNESS_WEIGHT``: matching is then by chroma mostly (measured on the webcam bench's
+    calibration clips, the matched clusters' labels right on glove pixels, plain Chong -> these
+    features with the grey-world gains: default 0.78 -> 0.93, warm 0.68 -> 0.89, matrix 0.19 -> 0.73)."""
     from colorglove.runtime.colorspace import CHONG_A, linear_rgb_to_xyz, srgb_to_linear, xyz_to_chong
 
     lin = srgb_to_linear(np.ascontiguousarray(np.asarray(bgr)[..., ::-1])).astype(np.float32)
