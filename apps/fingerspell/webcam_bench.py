@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -64,7 +65,9 @@ def word_clips(cfg, artifacts: Path, work: Path, words) -> dict[str, Path]:
         npy = work / "words" / f"{word.lower()}.npy"
         npy.parent.mkdir(parents=True, exist_ok=True)
         if not (npy.is_file() and np.array_equal(np.load(npy), poses)):
-            np.save(npy, poses)
+            tmp = npy.with_name(npy.stem + ".partial.npy")
+            np.save(tmp, poses)
+            os.replace(tmp, npy)
         out[word] = synth.run(cfg, artifacts, work / "words" / word.lower(), background="image",
                               background_image=scene, poses_file=npy, seed_name=f"webcam-letters:{word}")
     return out

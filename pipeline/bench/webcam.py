@@ -18,8 +18,10 @@ another wall's colour; the synthetic table was trained over many).  Each conditi
 ``colorglove synth --webcam`` does before encoding; here after one near-lossless MJPG round
 trip, so the scene is identical across conditions and rendered once).
 
-``measure(cfg, artifacts, work)`` returns the table as a dict; ``section(ctx)`` is the bench
-section (report key ``webcam``); ``python -m colorglove.pipeline.bench.webcam ARTIFACTS WORK
+``measure(cfg, artifacts, work)`` returns the table as a dict (and leaves each condition's
+colour tables in ``WORK/COND/tables.json`` for the letter twin,
+``colorglove.apps.fingerspell.webcam_bench``); ``section(ctx)`` is the bench section (report key
+``webcam``; it runs only when ``COLORGLOVE_BENCH_WEBCAM=1``, see ``ENABLE_ENV``); ``python -m colorglove.pipeline.bench.webcam ARTIFACTS WORK
 [--config small] [--seconds 3]`` prints it as JSON and a Markdown table.  Nothing is written
 into ARTIFACTS: each table gets a folder under WORK of links to the artifacts plus its own
 colors_user.h5.
