@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from colorglove.pipeline.stages.calibrate_video import (
-    MATCH_MAX,
     VideoCalibrationError,
     glove_pixels,
     match_clusters,
@@ -25,7 +24,7 @@ def test_clusters_match_the_glove_colours_under_an_unknown_illuminant():
     t = np.array([25.0, -15.0, 10.0])
     order = rng.permutation(10)
     centres = palette[order] + t + rng.normal(0, 2.0, (10, 3))
-    far = palette.mean(axis=0) + t + np.array([[0, 0, 4 * MATCH_MAX], [0, 4 * MATCH_MAX, 0]])
+    far = palette.mean(axis=0) + t + np.array([[0, 0, 40.0], [0, 40.0, 0]])
     labels, found_t = match_clusters(np.concatenate([centres, far]), palette)
     assert labels[:10].tolist() == (order + 1).tolist()
     assert labels[10:].tolist() == [0, 0]
@@ -45,7 +44,7 @@ def test_a_clipped_hue_group_finds_its_clusters_by_a_translation_of_its_own():
     warm = [0, 1, 2, 3]  # red, orange, yellow, lime
     shift[warm] = [14.0, -8.0, -10.0]  # 19 away: beyond ONE_TO_ONE_MAX
     centres = palette + t + shift + rng.normal(0, 1.0, (10, 3))
-    skin = palette.mean(axis=0) + t + np.array([0.0, 4 * MATCH_MAX, 0.0])
+    skin = palette.mean(axis=0) + t + np.array([0.0, 40.0, 0.0])
     labels, _ = match_clusters(np.concatenate([centres, skin[None]]), palette)
     assert labels.tolist() == [*range(1, 11), 0]
     # only two colours shifted: too few to trust a translation of their own
@@ -83,8 +82,113 @@ def test_a_table_that_tracks_no_frame_well_is_refused(monkeypatch, tmp_path):
     from colorglove.runtime import tracker as tracker_mod
 
     lost = SimpleNamespace(found=False, n_correspondences=0, reprojection_px=float("nan"))
-    fake = SimpleNamespace(process=lambda frame: lost, table=None, glove=None)
+    fake = SimpleNamespace(process=lambda frame: lost, table=None, glove=None, reset=lambda: None)
     monkeypatch.setattr(tracker_mod.Tracker, "from_artifacts", classmethod(lambda cls, folder: fake))
     frames = [np.zeros((8, 8, 3), np.uint8)] * 5
     with pytest.raises(VideoCalibrationError, match=r"track only 0 of 5 frames well .*white balance to auto"):
         calibrate_video._refine(tmp_path, frames, table=None, seed=0, background_frames=[])
+
+
+def test_a_brighter_frame_does_not_make_the_whole_background_foreground():
+    """Auto exposure hunting: a hand frame 0.5 EV brighter than the empty scene is foreground only
+    where the glove is (the background is matched to the frame's exposure first)."""
+    rng = np.random.default_rng(2)
+    bg = rng.integers(60, 160, (30, 30, 3)).astype(np.uint8)
+    frame = np.clip(bg.astype(np.float32) * 1.41, 0, 255).astype(np.uint8)
+    frame[10:20, 10:20] = (30, 40, 220)  # a saturated red patch (BGR)
+    fg = glove_pixels([frame], bg)[0]
+    assert fg[11:19, 11:19].all()
+    assert fg.sum() <= 100
+
+
+def test_grey_world_gains_measure_the_cast_of_the_empty_scene():
+    from colorglove.pipeline.rendering.camera_effects import linear_to_srgb, srgb_to_linear
+    from colorglove.pipeline.stages.calibrate_video import grey_world_gains
+
+    rng = np.random.default_rng(3)
+    grey = rng.integers(40, 200, (20, 20, 1)).repeat(3, axis=2).astype(np.uint8)
+    cast = np.array([1.4, 0.95, 0.5])  # R, G, B: a warm cast in linear light
+    lin = srgb_to_linear(grey[..., ::-1].astype(np.float32) / 255.0) * cast
+    warm = (linear_to_srgb(np.clip(lin, 0, 1)) * 255).round().astype(np.uint8)[..., ::-1]
+    g = grey_world_gains(warm)
+    assert np.allclose(g, cast / cast.mean(), rtol=0.03)
+    assert np.allclose(grey_world_gains(grey), 1.0, atol=0.01)
+
+
+def test_match_features_are_mostly_blind_to_brightness():
+    """Exposure and shading move a colour along the brightness direction, which the matching
+    features weigh by BRIGHTNESS_WEIGHT: the same paint at two exposures is closer in them than
+    in plain Chong coordinates, by about that factor, and two hues stay apart."""
+    from colorglove.pipeline.stages.calibrate_video import BRIGHTNESS_WEIGHT, match_features
+    from colorglove.runtime.colorspace import bgr_to_chong
+
+    dark, bright, other = np.array([[40, 60, 150], [80, 120, 255], [150, 60, 40]], np.uint8)
+    px = np.stack([dark, bright, other])
+    f, c = match_features(px), bgr_to_chong(px).astype(np.float64)
+    assert np.linalg.norm(f[0] - f[1]) < 0.6 * np.linalg.norm(c[0] - c[1])
+    assert np.linalg.norm(f[0] - f[2]) > 3 * np.linalg.norm(f[0] - f[1])
+    assert 0.0 < BRIGHTNESS_WEIGHT < 1.0
+
+
+def test_an_affine_camera_response_is_matched_again_under_a_fitted_map():
+    """A colour matrix and gamma are not a translation of the features: with the palette's
+    saturation stretched 1.4 times (about its mean, plus a translation) blue and violet land too
+    far from where the translation puts them and are lost without the affine rematch; with it
+    every colour finds its cluster and a grey clutter cluster stays background.  (At 1.5 times
+    the translation's first guess is too wrong for the rematch to recover.)"""
+    from colorglove.pipeline.stages import calibrate_video
+    from colorglove.pipeline.stages.calibrate_video import match_features
+
+    rng = np.random.default_rng(4)
+    palette = match_features(np.asarray(PALETTE_RGB[1:], np.uint8)[:, ::-1])
+    centre = palette.mean(axis=0)
+    seen = centre + 1.4 * (palette - centre) + np.array([2.0, -3.0, 1.0]) + rng.normal(0, 0.5, (10, 3))
+    clusters = np.concatenate([seen, centre[None] + [0.0, 0.0, 3.0]])
+    labels, _ = match_clusters(clusters, palette)
+    assert labels.tolist() == [*range(1, 11), 0]
+    assert calibrate_video.AFFINE_ROUNDS > 0
+
+
+def test_the_refinement_keeps_the_table_that_tracked_best(monkeypatch, tmp_path):
+    """Round 2 tracks with round 1's table; when that tracks fewer frames well than the
+    provisional table did, the provisional table is kept (never a table that got worse)."""
+    from types import SimpleNamespace
+
+    from colorglove.pipeline.stages import calibrate_video
+    from colorglove.runtime import tracker as tracker_mod
+
+    good = SimpleNamespace(found=True, n_correspondences=20, reprojection_px=1.0)
+    lost = SimpleNamespace(found=False, n_correspondences=0, reprojection_px=float("nan"))
+    fake = SimpleNamespace(table=None, glove=None, reset=lambda: None)
+    fake.process = lambda frame: good if fake.table == "provisional" else lost
+    monkeypatch.setattr(tracker_mod.Tracker, "from_artifacts", classmethod(lambda cls, folder: fake))
+    monkeypatch.setattr(calibrate_video, "_refine_round",
+                        lambda tracker, frames, good, seed, bg: ("refined", {"frames": len(good)}))
+    frames = [np.zeros((8, 8, 3), np.uint8)] * 5
+    table, info = calibrate_video._refine(tmp_path, frames, table="provisional", seed=0, background_frames=[],
+                                          rounds=3)
+    assert table == "provisional" and info["well_tracked"] == [5, 0]
+
+
+def test_a_warm_webcam_clip_calibrates_from_video_about_as_well_as_from_masks(tiny_artifacts, tiny_config, tmp_path):
+    """Under a 2,800 K cast the video route used to refuse (its provisional table tracked no frame;
+    glove-pixel accuracy 0.44 where masks reached 0.81, docs/webcam.md).  Now its table, without
+    the tracker's refinement (the tiny database tracks too poorly to refine on), labels the
+    clip's glove pixels within 0.1 of the table calibrated from 8 painted masks of the same clip."""
+    from colorglove.pipeline.bench import webcam
+    from colorglove.pipeline.stages import calibrate_colors, calibrate_video
+    from colorglove.pipeline.stages.calibrate_colors import evaluate, labelled_frames
+    from colorglove.runtime.tracker import Tracker
+
+    _scene, base, n_hand = webcam.calibration_clips(tiny_config, tiny_artifacts, tmp_path, calibration_seconds=1.5)
+    calib, calib_hand = webcam.condition_calibration(tiny_config, base, tmp_path, "warm", n_hand)
+    masks_art = webcam.linked_artifacts(tiny_artifacts, tmp_path / "art-masks")
+    video_art = webcam.linked_artifacts(tiny_artifacts, tmp_path / "art-video")
+    calibrate_colors.run(tiny_config, masks_art, [calib_hand], n_train=8, n_test=4, user=True, overwrite=True)
+    calibrate_video.run(tiny_config, video_art, str(calib / "video.avi"), empty_seconds=webcam.EMPTY_SECONDS,
+                        refine=False, review=tmp_path / "review.png", overwrite=True)
+    images, masks = labelled_frames([calib_hand], 6, np.random.default_rng(5))
+    acc = {name: evaluate(Tracker.from_artifacts(folder).table, images, masks)["glove_pixel_accuracy"]
+           for name, folder in (("masks", masks_art), ("video", video_art))}
+    assert acc["video"] >= acc["masks"] - 0.1, acc
+    assert (tmp_path / "review.png").is_file()
