@@ -13,15 +13,14 @@ from colorglove.runtime.config import SCHEMA, resolve
 from colorglove.runtime.errors import ConfigError
 from colorglove.runtime.hand import (
     N_DOF,
-    N_PARTS,
     default_skeleton,
-    finger_keypoints,
     matrix_to_rotvec,
     rotvec_to_matrix,
 )
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import project_vertices_fast, solve_fast
 from colorglove.runtime.tracker import Tracker, TrackerSettings
+from tests.runtime.bone_points import bone_points
 
 PALM = np.array([0.0, 50.0, 0.0])  # hand frame, mm: about where the database's palm centre is
 
@@ -58,28 +57,10 @@ def test_frontal_priors_scale_only_the_rotation():
     assert f.r_px2 == p.r_px2 and f.p_var is p.p_var
 
 
-def _bone_points(n: int = 24, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 3) float32 rest points along the default skeleton's bones and palm, (n, 16) weights: a glove's
-    patch vertices stand-in (one point per patch, each on one part)."""
-    rng = np.random.default_rng(seed)
-    kp = default_skeleton().rest_keypoints
-    v, w = np.empty((n, 3)), np.zeros((n, N_PARTS))
-    for i in range(n):
-        part = i % N_PARTS
-        if part == 0:
-            v[i] = kp[[0, 5, 9, 13, 17]].mean(0) + rng.normal(0, 15, 3) * [1, 1, 0]
-        else:
-            f, s = divmod(part - 1, 3)
-            a, b = finger_keypoints(f)[s], finger_keypoints(f)[s + 1]
-            v[i] = kp[a] + rng.uniform(0.3, 0.7) * (kp[b] - kp[a])
-        w[i, part] = 1.0
-    return v.astype(np.float32), w.astype(np.float32)
-
-
 def _tilt_drift(tilt_deg: float, priors: Priors, seeds: range) -> float:
     """Mean |palm tilt error|, degrees, of IK from the true pose on centroids with 2 px of seeded noise."""
     sk, cam = default_skeleton(), Camera.default()
-    rv, w = _bone_points()
+    rv, w = bone_points(24, seed=3)
     q = _pose(tilt_deg)
     clean = project_vertices_fast(q, rv, w, sk, cam)[0]
     out = []

@@ -10,15 +10,14 @@ from colorglove.runtime.camera import Camera
 from colorglove.runtime.hand import (
     LOWER_LIMITS,
     N_DOF,
-    N_PARTS,
     UPPER_LIMITS,
     default_skeleton,
-    finger_keypoints,
     rotvec_to_matrix,
 )
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import project_vertices_fast, solve_fast
 from colorglove.runtime.tracker import TrackerSettings
+from tests.runtime.bone_points import bone_points
 
 PALM = np.array([0.0, 50.0, 0.0])
 
@@ -45,20 +44,8 @@ def test_tilted_turns_about_the_palm_centre_in_the_hand_frame():
 
 def _problem(rotvec=(0.5, 0.2, -0.1)):
     """A mesh stand-in (points on the bones), the true pose and its clean projected centroids."""
-    rng = np.random.default_rng(11)
-    kp = default_skeleton().rest_keypoints
     n = 30
-    v, w = np.empty((n, 3)), np.zeros((n, N_PARTS))
-    for i in range(n):
-        part = i % N_PARTS
-        if part == 0:
-            v[i] = kp[[0, 5, 9, 13, 17]].mean(0) + rng.normal(0, 15, 3) * [1, 1, 0]
-        else:
-            f, s = divmod(part - 1, 3)
-            a, b = finger_keypoints(f)[s], finger_keypoints(f)[s + 1]
-            v[i] = kp[a] + rng.uniform(0.3, 0.7) * (kp[b] - kp[a])
-        w[i, part] = 1.0
-    rv, w = v.astype(np.float32), w.astype(np.float32)
+    rv, w = bone_points(n, seed=11)
     truth = _pose(rotvec)
     targets = project_vertices_fast(truth, rv, w, default_skeleton(), Camera.default())[0]
     kw = dict(vertex_ids=np.arange(n), targets_px=targets, rest_vertices=rv, weights=w, skeleton=default_skeleton(),
