@@ -112,6 +112,28 @@ def live_frames(camera: int, artifacts: Path | str | None, *, max_frames: int | 
             yield HandFrame(index, t, bool(res.found), kp, frame)
 
 
+def tracked_cache(clip: Path) -> Path:
+    """Where an application's bench keeps ``clip``'s tracked results (JSONL): beside the clip's
+    folder, not in it (``synth`` owns the folder and refuses to replace one holding files it did
+    not write), named by the clip's stamp and the tracker's code, so a re-rendered clip or a
+    changed tracker is tracked again.  (A rebuilt database with the same code is not noticed:
+    give the bench a new out folder.)"""
+    import hashlib
+
+    from colorglove.runtime.stamps import code_hash
+
+    stamp = clip / "stamp.json"
+    h = hashlib.sha256(stamp.read_bytes() if stamp.exists() else b"no stamp")
+    h.update(code_hash("colorglove.runtime.tracker").encode())
+    return clip.parent / f"{clip.name}.tracked-{h.hexdigest()[:12]}.jsonl"
+
+
+def drop_legacy_cache(clip: Path) -> None:
+    """Remove the ``tracked.jsonl`` the applications' benches used to write inside a synth clip's
+    folder (theirs, not synth's), so that synth may re-render the clip."""
+    (Path(clip) / "tracked.jsonl").unlink(missing_ok=True)
+
+
 def tracked_frames(source: str, artifacts: Path | str | None, *, max_frames: int | None = None,
                    tracker=None, record: Path | str | None = None) -> Iterator[HandFrame]:
     """Track a camera index, video or image folder with ``Tracker`` and yield its hands.

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from colorglove.apps.blocks.app import run_blocks
-from colorglove.apps.hand_input import HandFrame, read_track, tracked_frames
+from colorglove.apps.hand_input import HandFrame, drop_legacy_cache, read_track, tracked_cache, tracked_frames
 from colorglove.apps.hybrids import hybrid, to_frame
 from colorglove.runtime.hand import Keypoint, hand_frames
 
@@ -157,11 +157,11 @@ def truth_frames(cfg, artifacts: Path, i: int, seconds: float = CLIP_SECONDS) ->
 def run_bench(clips: list[Path], *, tracker=None, artifacts: Path | None = None,
               extra_truth: list[list[HandFrame]] = ()) -> dict:
     """Every clip (synth ``stack`` folders) from its truth, tracked (tracked once, cached as
-    ``clip/tracked.jsonl``) and each hybrid; ``extra_truth``: more truth-only runs."""
+    beside the clip: ``hand_input.tracked_cache``) and each hybrid; ``extra_truth``: more truth-only runs."""
     per_clip = []
     for clip in clips:
         truth = read_track(clip / "truth.jsonl")
-        cache = clip / "tracked.jsonl"
+        cache = tracked_cache(clip)
         if not cache.exists():
             log.info("tracking %s", clip)
             for _ in tracked_frames(str(clip / "video.avi"), artifacts, tracker=tracker, record=cache):
@@ -201,7 +201,7 @@ def run_bench(clips: list[Path], *, tracker=None, artifacts: Path | None = None,
     res["sim_ms_per_frame_literal"] = float(np.mean(lit_sims)) if lit_sims else None
     # for scale: what the tracker itself took per frame on the same machine (median, ms)
     track_ms = [json.loads(line).get("timings_ms", {}).get("total") for clip in clips
-                for line in (clip / "tracked.jsonl").read_text().splitlines() if line.strip()]
+                for line in tracked_cache(clip).read_text().splitlines() if line.strip()]
     track_ms = [t for t in track_ms if t is not None]
     res["tracker_ms_per_frame"] = float(np.median(track_ms)) if track_ms else None
     errs = [r["tracking_errors"] for r in per_clip]
@@ -222,6 +222,8 @@ def section(ctx) -> None:
     from colorglove.pipeline.stages import synth
 
     n = N_CLIPS["quick" if ctx.quick else "full"]
+    for i in range(n):
+        drop_legacy_cache(ctx.out / "blocks" / "clips" / f"stack-{i:02d}")
     clips = [synth.run(ctx.cfg, ctx.artifacts, ctx.out / "blocks" / "clips" / f"stack-{i:02d}", motion="stack",
                        background="plain", seconds=CLIP_SECONDS, seed_name=seed_name(i)) for i in range(n)]
     res = run_bench(clips, tracker=shared_tracker(ctx))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from colorglove.apps.hand_input import read_track, tracked_frames
+from colorglove.apps.hand_input import drop_legacy_cache, read_track, tracked_cache, tracked_frames
 from colorglove.apps.hybrids import hybrid
 from colorglove.apps.walk.app import run_walk
 from colorglove.apps.walk.character import (
@@ -128,9 +128,9 @@ def tolerance(truth: list, reference: list[int], seed: int = 0) -> dict:
 
 def run_bench(clip: Path, *, tracker=None, artifacts: Path | None = None) -> dict:
     """Walk ``clip`` (a synth ``finger-walk`` folder) from its truth and tracked (tracked once,
-    cached as ``clip/tracked.jsonl``)."""
+    cached beside the clip: ``hand_input.tracked_cache``)."""
     truth = read_track(clip / "truth.jsonl")
-    cache = clip / "tracked.jsonl"
+    cache = tracked_cache(clip)
     if not cache.exists():
         for _ in tracked_frames(str(clip / "video.avi"), artifacts, tracker=tracker, record=cache):
             pass
@@ -155,6 +155,7 @@ def section(ctx) -> None:
     from colorglove.pipeline.stages import synth
 
     seconds = CLIP_SECONDS["quick" if ctx.quick else "full"]
+    drop_legacy_cache(ctx.out / "walk" / "clips" / "finger-walk")
     clip = synth.run(ctx.cfg, ctx.artifacts, ctx.out / "walk" / "clips" / "finger-walk", motion="finger-walk",
                      background="plain", seconds=seconds)
     ctx.report.setdefault("walk", {}).update(run_bench(clip, tracker=shared_tracker(ctx)))

@@ -99,3 +99,21 @@ def test_score_events_against_a_reference_run_counts_early_releases():
     early = [Event("start", 0, 31), Event("end", 0, 40)]  # dropped half way
     assert score_events(early, ref) == {"spurious_starts": 0, "spurious_ends": 1, "missed": 1}
     assert score_events([Event("start", 4, 30)], ref) == {"spurious_starts": 1, "spurious_ends": 0, "missed": 2}
+
+
+def test_the_tracked_cache_lives_beside_the_clip_and_follows_its_stamp(tmp_path):
+    # Inside the clip's folder it stopped synth from re-rendering a stale clip ("holds files synth
+    # did not write"), and it was never invalidated when the clip changed.
+    from colorglove.apps.hand_input import drop_legacy_cache, tracked_cache
+
+    clip = tmp_path / "clips" / "finger-walk"
+    clip.mkdir(parents=True)
+    (clip / "stamp.json").write_text('{"code": "a"}')
+    first = tracked_cache(clip)
+    assert first.parent == clip.parent and first.name.startswith("finger-walk.tracked-")
+    assert tracked_cache(clip) == first
+    (clip / "stamp.json").write_text('{"code": "b"}')
+    assert tracked_cache(clip) != first
+    (clip / "tracked.jsonl").write_text("{}\n")
+    drop_legacy_cache(clip)
+    assert sorted(p.name for p in clip.iterdir()) == ["stamp.json"]
