@@ -47,6 +47,7 @@ log = logging.getLogger("colorglove")
 def _run_section(name: str, fn: Callable[[Context], None], ctx: Context) -> None:
     t0 = time.perf_counter()
     log.info("bench: %s ...", name)
+    ctx.report["sections"].pop(name, None)  # an earlier run's record (and traceback) is replaced whole
     try:
         fn(ctx)
         ok = True

@@ -180,3 +180,21 @@ def test_only_accepts_a_report_that_predates_a_new_option_at_its_default():
     if k2 is not None:
         other[section][k2] = "something else"
         assert not _same_configuration(now, other)  # a recorded key that differs
+
+
+def test_a_section_that_passes_again_loses_its_old_traceback(tmp_path, tiny_config):
+    from colorglove.pipeline.bench.report import run_bench
+
+    def fails(ctx):
+        raise RuntimeError("first try")
+
+    def passes(ctx):
+        ctx.report["notes"] = ctx.report.get("notes") or {}
+
+    run_bench(tiny_config, tmp_path, artifacts=tmp_path / "none", quick=True, sections=(("x", fails),))
+    first = json.loads((tmp_path / "report.json").read_text())
+    assert not first["sections"]["x"]["ok"] and "first try" in first["sections"]["x"]["traceback"]
+    run_bench(tiny_config, tmp_path, artifacts=tmp_path / "none", quick=True, only=["x"], sections=(("x", passes),))
+    again = json.loads((tmp_path / "report.json").read_text())
+    assert again["sections"]["x"]["ok"] and "traceback" not in again["sections"]["x"]
+    assert "x" not in again["errors"]
