@@ -20,7 +20,8 @@ build, so a refactor must not rebuild them; a bump of the version (or of the sch
 version) does.  ``code`` of a cache or a folder output is ``code_hash(modules)``: the
 modules that produce it and everything of ``colorglove`` they import, each parsed and
 dumped by ``ast`` with docstrings dropped, so an edit of a comment, a docstring or the
-layout of a line leaves it current and any edit of what runs makes it stale.  That is
+layout of a line leaves it current and any edit of what runs makes it stale (but in the few
+``OUTPUT_NEUTRAL`` modules, which cannot change what a stage computes).  That is
 automatic (a per-module version constant is only as good as the discipline of bumping it,
 and a forgotten bump silently reuses wrong results); its cost is that a pure rename also
 re-renders or re-tracks.
@@ -213,11 +214,29 @@ def module_closure(modules: Iterable[str]) -> list[str]:
     return sorted(seen)
 
 
+#: Modules whose code cannot change what a stage computes, left out of ``code_hash``: how
+#: errors are worded and progress is shown, how files are written, locked, stamped and
+#: verified.  What a stage reads through them is covered by its inputs' content hashes.  Without
+#: this, an edit of the fault handling re-rendered every synthetic clip and re-tracked the
+#: letter library (an hour at the full preset).
+OUTPUT_NEUTRAL = frozenset({
+    f"{PACKAGE}.runtime.errors",
+    f"{PACKAGE}.runtime.progress",
+    f"{PACKAGE}.runtime.safe_io",
+    f"{PACKAGE}.runtime.stamps",
+    f"{PACKAGE}.runtime.verify",
+    f"{PACKAGE}.runtime.artifacts",
+})
+
+
 def code_hash(*modules: str) -> str:
     """A version of the code of ``modules``: sha256 over the docstring-free ASTs of them and of
-    every ``colorglove`` module they import (see the module docstring for why)."""
+    every ``colorglove`` module they import, but the ``OUTPUT_NEUTRAL`` ones (see the module
+    docstring for why)."""
     h = hashlib.sha256()
     for name in module_closure(modules):
+        if name in OUTPUT_NEUTRAL:
+            continue
         path = module_file(name)
         h.update(name.encode() + b"\0" + _module_digest(path)[0].encode() + b"\n")
     return h.hexdigest()

@@ -68,6 +68,23 @@ def test_docstring_and_comment_edits_keep_the_code_hash_code_edits_change_it(fak
     assert stamps.code_hash("colorglove.runtime.tracker") not in (before, after)
 
 
+def test_an_edit_of_an_output_neutral_module_keeps_the_code_hash(fake_package):
+    # errors.py is imported by the tracker but words messages only: editing it must not make every
+    # clip stale; an edit of normalize.py, which computes, must.
+    assert "colorglove.runtime.errors" in stamps.OUTPUT_NEUTRAL
+    assert "colorglove.runtime.errors" in stamps.module_closure(["colorglove.runtime.tracker"])
+    before = stamps.code_hash("colorglove.runtime.tracker")
+    (fake_package / "runtime" / "errors.py").write_text("class ColorgloveError(Exception):\n    code = 2\n")
+    assert stamps.code_hash("colorglove.runtime.tracker") == before
+    (fake_package / "runtime" / "normalize.py").write_text("def crop(frame):\n    return frame[3:]\n")
+    assert stamps.code_hash("colorglove.runtime.tracker") != before
+
+
+def test_output_neutral_modules_exist():
+    for name in stamps.OUTPUT_NEUTRAL:
+        assert stamps.module_file(name) is not None, name
+
+
 def test_a_function_with_only_a_docstring_still_hashes(fake_package):
     (fake_package / "runtime" / "draw.py").write_text('def draw(frame):\n    """Nothing yet."""\n')
     first = stamps.code_hash("colorglove.runtime.draw")
