@@ -67,8 +67,13 @@ def config_reads(source: str, schema: dict = SCHEMA) -> set[tuple[str, str]]:
 
 
 def package_sources() -> list[Path]:
-    skip_dirs = {ROOT / "tests", ROOT / "build", ROOT / ".venv"}
-    return sorted(p for p in ROOT.rglob("*.py") if not any(d in p.parents for d in skip_dirs))
+    # The packages pyproject.toml ships, and only those: the checkout also holds virtual
+    # environments (.venv-peer with mediapipe took 45 s to parse), build outputs and the tests.
+    import tomllib
+
+    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    folders = [ROOT.joinpath(*name.split(".")[1:]) for name in packages]
+    return sorted(p for folder in folders for p in folder.glob("*.py"))
 
 
 def test_the_analysis_finds_reads_and_misses_unread_keys():
