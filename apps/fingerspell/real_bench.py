@@ -17,7 +17,11 @@ plus the authored training strings and tests it on the final split of the other 
   and transcribed by ``FingerSpeller`` with the model, scored like the authored words
   (``bench.score``) raw and lexicon-corrected (``letter_model.correct_word``);
 * **J and Z motions**: csci218's final-split J and Z sequences transcribed alone (the
-  motions exist in one source only, so this is within-source, across recordings).
+  motions exist in one source only, so this is within-source, across recordings);
+* **pooled** (``pooled``): one model trained on both sources' tuning parts (the deployed
+  model's recipe) read on both final splits, from true keypoints and the same tracked
+  holds: the same people as in training, recordings it never saw; not a cross-signer
+  figure, and not the headline.
 
 P exists in the realtime source only: trained on csci218 the model knows P from the
 authored shapes alone, and the csci218 test has no P; ``per_letter`` says which
@@ -55,6 +59,12 @@ def _per_letter(truth: np.ndarray, pred: np.ndarray) -> dict[str, float]:
 def _predict(model: LetterModel, kp: np.ndarray) -> np.ndarray:
     p = model.probabilities(kp) if len(kp) else np.zeros((0, len(model.classes)))
     return np.array([model.classes[i] for i in p.argmax(axis=1)]) if len(kp) else np.zeros(0, dtype=str)
+
+
+def _majority(votes) -> str | None:
+    """The most frequent letter among a hold's frame votes (``rest`` votes left out), or None."""
+    letters_only = [str(v) for v in votes if len(str(v)) == 1]
+    return max(sorted(set(letters_only)), key=letters_only.count) if letters_only else None
 
 
 def _word_frames(word: str, fs: rd.FittedSource, kp: np.ndarray, motion: dict[str, list[np.ndarray]],
@@ -114,16 +124,26 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
                     for c in ("J", "Z")}
     report: dict[str, Any] = {"available": True, "directions": {}, "fit": {k: v.info for k, v in src.items()}}
     pooled_truth, pooled_pred, pooled_from = [], [], {}
+    # Each source's training parts (its tuning frames' true keypoints and some of them tracked).
+    source_parts: dict[str, list] = {}
+    for sname in ("csci218", "realtime"):
+        source_parts[sname] = [rs.real_part(sname, src[sname], true_kp[sname])]
+        if n_train_tracked:
+            idx = rs.tracked_subset(src[sname], n_train_tracked, final=False)
+            tkp, of = rs.track_poses(cfg, artifacts, folder, f"train-{sname}", src[sname].poses[idx])
+            if len(of):
+                source_parts[sname].append(rs.real_part(f"{sname}-tracked", src[sname], tkp, idx[of]))
+    motion_part = rs.real_part("motion", mot, true_kp["motion"])
+    # Pooled: both sources' tuning parts (the deployed model's recipe), read on both final
+    # splits: the same people as in training, recordings never seen; not cross-signer.
+    X, labels, groups, blocks = rs.assemble([authored, *source_parts["csci218"], *source_parts["realtime"], motion_part])
+    pooled_model, pooled_stats = rs.train_model(X, labels, groups, blocks, seed=seed_for(cfg, "real-bench:pooled"),
+                                                hidden=int(cfg["fingerspell_real"]["hidden"]))
+    pooled: dict[str, Any] = {"calibration": pooled_stats, "true_keypoints": {}, "tracked": {}}
+    pooled_holds_truth, pooled_holds_pred = [], []
     for train, test in DIRECTIONS:
         name = f"{train}->{test}"
-        parts = [authored, rs.real_part(train, src[train], true_kp[train])]
-        if n_train_tracked:
-            idx = rs.tracked_subset(src[train], n_train_tracked, final=False)
-            tkp, of = rs.track_poses(cfg, artifacts, folder, f"train-{train}", src[train].poses[idx])
-            if len(of):
-                parts.append(rs.real_part(f"{train}-tracked", src[train], tkp, idx[of]))
-        if train == "csci218":
-            parts.append(rs.real_part("motion", mot, true_kp["motion"]))
+        parts = [authored, *source_parts[train]] + ([motion_part] if train == "csci218" else [])
         X, labels, groups, blocks = rs.assemble(parts)
         model, stats = rs.train_model(X, labels, groups, blocks, seed=seed_for(cfg, f"real-bench:{name}"),
                                       hidden=int(cfg["fingerspell_real"]["hidden"]))
@@ -138,6 +158,9 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
                              "true_keypoints": {"frame_accuracy": round(float((pred == truth).mean()), 4),
                                                 "frame_accuracy_shared": round(float((pred[shared] == truth[shared]).mean()), 4),
                                                 "per_letter": _per_letter(truth, pred), "frames": int(len(fin))}}
+        ppred = _predict(pooled_model, true_kp[test][fin])
+        pooled["true_keypoints"][test] = {"frame_accuracy": round(float((ppred == truth).mean()), 4),
+                                          "per_letter": _per_letter(truth, ppred), "frames": int(len(fin))}
         conf = np.zeros((27, 27), dtype=np.int64)
         # Tracked video of the same letters.
         idx = rs.tracked_subset(fs, n_test_tracked, final=True)
@@ -153,11 +176,12 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
             ok = np.array([i >= 0 and obs[f] is not None for f, i in enumerate(of)])
             fr = np.flatnonzero(ok)
             fpred = _predict(model, np.stack([obs[f] for f in fr])) if len(fr) else np.zeros(0, str)
+            ppred = _predict(pooled_model, np.stack([obs[f] for f in fr])) if len(fr) else np.zeros(0, str)
             hold_truth, hold_pred = [], []
             for h in range(len(idx)):
-                votes = fpred[of[fr] == h] if len(fr) else np.zeros(0, str)
-                letters_only = [v for v in votes if len(v) == 1]
-                best = max(set(letters_only), key=letters_only.count) if letters_only else None
+                best = _majority(fpred[of[fr] == h] if len(fr) else [])
+                pooled_holds_truth.append(fs.labels[idx[h]])
+                pooled_holds_pred.append(_majority(ppred[of[fr] == h] if len(fr) else []) or "-")
                 hold_truth.append(fs.labels[idx[h]])
                 hold_pred.append(best if best is not None else "-")
                 ti = rs.LETTERS.index(fs.labels[idx[h]])
@@ -199,6 +223,10 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
         if report["motion"].get(c) is not None:
             per_letter[c] = report["motion"][c]
     report["letter_accuracy"] = round(float((pt == pp).mean()), 4) if len(pt) else None
+    ht, hp = np.array(pooled_holds_truth), np.array(pooled_holds_pred)
+    pooled["tracked"] = {"letter_accuracy": round(float((ht == hp).mean()), 4) if len(ht) else None,
+                         "per_letter": _per_letter(ht, hp), "holds": int(len(ht))}
+    report["pooled"] = pooled
     report["per_letter"] = per_letter
     report["per_letter_from"] = {x: sorted(v) for x, v in pooled_from.items()}
     report["scoring"] = ("letter_accuracy: fraction of tracked holds of the other source's final split read right by "

@@ -276,31 +276,83 @@ def subsample(samples: RealSamples, per_letter: int, rng: np.random.Generator) -
     return np.concatenate(out) if out else np.zeros(0, np.int64)
 
 
+#: Keypoints whose offset from the palm plane ``chirality`` averages: the PIP, DIP and tip of
+#: the four fingers (a bent finger leaves the palm plane on the palm's side).
+_CHIRALITY_KEYPOINTS = (6, 7, 8, 10, 11, 12, 14, 15, 16, 18, 19, 20)
+#: The ways ``fit_real`` chooses the handedness (see there).
+HANDEDNESS = ("frame", "session", "source")
+
+
+def chirality(keypoints: np.ndarray) -> np.ndarray:
+    """(N,) signed handedness score of keypoints (N, 21, 3) (any unit, any camera frame):
+    the mean offset of the four fingers' PIP, DIP and tip keypoints from the palm plane along
+    ``hand_frames``' +z (x towards the index side, y towards the middle MCP, z = x cross y),
+    over the palm size (dimensionless).
+
+    Fingers bend towards the palm, and for a right hand the palm side is +z: a bent right
+    hand scores about +0.3 to +0.5 (the hand model's fitted frames: median +0.3), a mirrored
+    one (a left hand) as much negative; a flat hand scores near 0, and there the choice
+    hardly matters (mirroring a flat hand moves it little).  A mirror (camera x negated)
+    flips the sign exactly.  It agrees with the fit residual: realtime frames scoring below
+    -0.15 fit at 25.3 mm median as given and 6.3 mm mirrored, those above +0.15 at 8.0
+    against 23.4 mm (``detect_mirror``, 20 frames each)."""
+    from colorglove.runtime.hand import hand_frames
+
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.ndim != 3 or kp.shape[1:] != (21, 3):
+        raise InputError(f"keypoints must be (N, 21, 3), got shape {kp.shape}")
+    T = hand_frames(kp)
+    local = np.einsum("tji,tkj->tki", T[:, :3, :3], kp - T[:, None, :3, 3])
+    size = np.maximum(np.linalg.norm(local[:, [5, 9, 13, 17]], axis=-1).mean(axis=1), 1e-9)
+    return local[:, list(_CHIRALITY_KEYPOINTS), 2].mean(axis=1) / size
+
+
 def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.random.Generator,
-             *, motion: bool = False, per_session_mirror: bool = False) -> FittedSource:
+             *, motion: bool = False, handedness: str = "frame", per_session_mirror: bool = False) -> FittedSource:
     """Fit the frames ``idx`` of ``samples`` (see the module notes for the conversion).
 
-    per_session_mirror: choose the handedness per recording session (``samples.session``)
-    instead of once for the source.  Physically right for csci218 (median fit residual 9.4
-    -> 6.9 mm), but off by default: on the small preset it lowered both cross-source
-    directions (true keypoints 0.546 -> 0.438 and 0.670 -> 0.604) while raising the
-    leave-one-group-out mean (0.60 -> 0.69), because the realtime signer's handedness
-    varies by letter too (docs/fingerspelling-real-signers.md); a per-frame choice is the
-    fix that would serve both."""
+    handedness: how each frame is made a right hand (the hand model is one):
+
+    * ``"frame"`` (default): a frame (a motion: each sequence, by its median) is mirrored
+      when its ``chirality`` is negative.  Both sources mix the hands within a letter: 2,000
+      of the realtime source's 5,080 frames score below -0.15 (30-50 % of every letter; the
+      wrist on the other side of the image), and csci218's H, M and N recordings hold their
+      two sessions the other way round from its other letters (session 1 fits at 30.6 mm as
+      given, 7.6 mm mirrored);
+    * ``"session"`` (or ``per_session_mirror``): one choice per recording session
+      (``samples.session``) by the fit residual (``detect_mirror``);
+    * ``"source"``: one choice for the source by the fit residual (the build's choice before
+      2026-12-15: it fitted the realtime source's left hands, and half of csci218, as right
+      hands bent out of shape)."""
     from colorglove.runtime.hand import calibrate_bone_lengths
 
+    if per_session_mirror:
+        handedness = "session"
+    if handedness not in HANDEDNESS:
+        raise InputError(f"handedness must be one of {HANDEDNESS}, got {handedness!r}")
     aspect, zscale = estimate_scales(samples.landmarks[samples.sequence < 0] if not motion else samples.landmarks)
     idx = np.asarray(idx, dtype=np.int64)
-    # Handedness per recording session: csci218's first session is a right hand as recorded
-    # (6.9 mm median residual against 19.6 mirrored), its second mirrored (6.8 against 17.1);
-    # one choice for the whole source fitted half of it as a left hand bent into a right one.
-    session = samples.session if per_session_mirror else np.zeros(len(samples.labels), np.int64)
     mirrors, evidence = {}, {}
-    n_per = max(20, 60 // len(np.unique(session)))  # the fits a single choice took, shared out
-    for k in np.unique(session):
-        mirrors[int(k)], evidence[int(k)] = detect_mirror(samples.landmarks[session == k], aspect, zscale, skeleton, rng,
-                                                          n=n_per)
-    mirror_of = np.array([mirrors[int(k)] for k in session[idx]], dtype=bool)
+    by_letter = None
+    if handedness == "frame":
+        score = (chirality(to_camera_mm(samples.landmarks[idx], aspect, zscale, False, skeleton)) if len(idx)
+                 else np.zeros(0))
+        if motion:  # one choice per sequence: a motion must not be mirrored half-way through
+            for s in np.unique(samples.sequence[idx]):
+                m = samples.sequence[idx] == s
+                score[m] = np.median(score[m])
+        mirror_of = score < 0.0
+        session = np.zeros(len(samples.labels), np.int64)
+        mirrors[0] = bool(mirror_of.mean() > 0.5) if len(idx) else False
+        by_letter = {str(x): round(float(mirror_of[samples.labels[idx] == x].mean()), 3)
+                     for x in np.unique(samples.labels[idx])}
+    else:
+        session = samples.session if handedness == "session" else np.zeros(len(samples.labels), np.int64)
+        n_per = max(20, 60 // len(np.unique(session)))  # the fits a single choice took, shared out
+        for k in np.unique(session):
+            mirrors[int(k)], evidence[int(k)] = detect_mirror(samples.landmarks[session == k], aspect, zscale,
+                                                              skeleton, rng, n=n_per)
+        mirror_of = np.array([mirrors[int(k)] for k in session[idx]], dtype=bool)
     kp = np.zeros((len(idx), 21, 3))
     if motion:
         for s in np.unique(samples.sequence[idx]):
@@ -317,19 +369,25 @@ def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.
     poses = np.zeros((len(idx), 26))
     resid = np.zeros(len(idx))
     # Fit letter by letter (motion: sequence by sequence, with the temporal term) so that a
-    # warm start comes from the same letter.
-    keys = samples.sequence[idx] if motion else np.char.add(samples.labels[idx].astype(str), session[idx].astype(str))
+    # warm start comes from the same letter, and from a frame of the same handedness.
+    keys = (samples.sequence[idx] if motion else
+            np.char.add(np.char.add(samples.labels[idx].astype(str), session[idx].astype(str)),
+                        mirror_of.astype(int).astype(str)))
     for key in dict.fromkeys(keys.tolist()):
         m = np.flatnonzero(keys == key)
         fit = _fit(kp[m], sk, temporal_weight=5.0 if motion else 0.0)
         poses[m] = fit.poses
         resid[m] = np.nanmedian(fit.residuals_mm, axis=1)
-    info = {"aspect": aspect, "depth_scale": zscale, "mirrored": bool(mirror),
-            "mirrored_by_session": [bool(mirrors[k]) for k in sorted(mirrors)],
-            "handedness_residuals_mm": evidence[min(evidence)] if len(evidence) == 1 else
-            {f"session{k + 1}": evidence[k] for k in sorted(evidence)},
-            "fit_residual_median_mm": round(float(np.median(resid)), 3),
-            "fit_residual_p95_mm": round(float(np.percentile(resid, 95)), 3), "frames": int(len(idx))}
+    info = {"aspect": aspect, "depth_scale": zscale, "mirrored": bool(mirror), "handedness": handedness,
+            "mirrored_fraction": round(float(mirror_of.mean()), 4) if len(idx) else 0.0}
+    if by_letter is not None:
+        info["mirrored_fraction_by_letter"] = by_letter
+    else:
+        info["mirrored_by_session"] = [bool(mirrors[k]) for k in sorted(mirrors)]
+        info["handedness_residuals_mm"] = (evidence[min(evidence)] if len(evidence) == 1 else
+                                           {f"session{k + 1}": evidence[k] for k in sorted(evidence)})
+    info.update({"fit_residual_median_mm": round(float(np.median(resid)), 3),
+                 "fit_residual_p95_mm": round(float(np.percentile(resid, 95)), 3), "frames": int(len(idx))})
     log.info("real signers %s: aspect %.2f, depth scale %.1f, mirrored %s, fit residual median %.1f mm",
              samples.source, aspect, zscale, mirror, info["fit_residual_median_mm"])
     return FittedSource(samples.source, poses, samples.labels[idx], samples.final[idx], samples.sequence[idx],

@@ -70,7 +70,8 @@ def fitted_sources(cfg: Config, cache_dir: Path | str, skeleton, *, root: Path |
     hand model, cached in ``cache_dir/fitted.pkl`` (keyed by the per-letter count and seed)."""
     per_letter = int(cfg["fingerspell_real"]["fit_per_letter"])
     cache = Path(cache_dir) / "fitted.pkl"
-    key = {"per_letter": per_letter, "seed": seed_for(cfg, "real-signers"), "version": 1}
+    # version 2: the handedness chosen per frame (real_data.fit_real), not per source.
+    key = {"per_letter": per_letter, "seed": seed_for(cfg, "real-signers"), "version": 2}
     if cache.exists():
         with cache.open("rb") as f:
             stored = pickle.load(f)
@@ -219,7 +220,7 @@ def expected_calibration_error(p: np.ndarray, y: np.ndarray, bins: int = 10) -> 
 
 
 def train_model(X: np.ndarray, labels: np.ndarray, groups: np.ndarray, blocks: np.ndarray, *,
-                seed: int, hidden: int = 64, per_group: int = 300) -> tuple[LetterModel, dict]:
+                seed: int, hidden: int = 64, per_group: int = 300, alpha: float = 1e-2) -> tuple[LetterModel, dict]:
     """Train, calibrate and export the letter classifier.
 
     X (N, N_FEATURES) features; labels (N,) classes of ``CLASSES``; groups (N,) the
@@ -243,7 +244,7 @@ def train_model(X: np.ndarray, labels: np.ndarray, groups: np.ndarray, blocks: n
     fit_idx = np.flatnonzero(~held)[fit_idx]
     mean = X[~held].mean(axis=0)
     scale = np.maximum(X[~held].std(axis=0), 1e-6)
-    clf = MLPClassifier(hidden_layer_sizes=(hidden,), alpha=1e-2, max_iter=300, random_state=seed,
+    clf = MLPClassifier(hidden_layer_sizes=(hidden,), alpha=alpha, max_iter=300, random_state=seed,
                         early_stopping=False)
     # Every class must be seen by the classifier for the exported layer to have 27 columns.
     clf.fit((X[fit_idx] - mean) / scale, y[fit_idx])

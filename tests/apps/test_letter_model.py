@@ -212,6 +212,54 @@ def test_a_mirrored_hand_is_detected_by_its_fit(skeleton):
     assert rd.detect_mirror(mirrored, 1.0, 1.0, skeleton, rng, n=6)[0]
 
 
+def _letter_landmarks(skeleton, letters=("A", "C", "L", "Y", "E", "O", "S", "X")):
+    """Authored letters (right hands) as normalised landmarks (aspect 1, depth scale 1)."""
+    qs = []
+    for letter in letters:
+        q = np.zeros(26)
+        q[6:] = lib.ASL_LETTERS[letter]
+        q[0:3] = (0, 0, 500.0)
+        q[3:6] = lib.asl_global_rotation(letter)
+        qs.append(q)
+    kp = forward_kinematics(np.stack(qs), skeleton)
+    return np.stack([kp[..., 0] / 600.0 + 0.5, kp[..., 1] / 600.0 + 0.5, (kp[..., 2] - 500) / 600.0], -1)
+
+
+def test_chirality_tells_a_right_hand_from_a_left_one(skeleton):
+    lm = _letter_landmarks(skeleton)
+    kp = rd.to_camera_mm(lm, 1.0, 1.0, False, skeleton)
+    c = rd.chirality(kp)
+    assert (c > 0.1).all()  # bent right hands: the fingers leave the palm on its +z side
+    np.testing.assert_allclose(rd.chirality(rd.to_camera_mm(lm, 1.0, 1.0, True, skeleton)), -c, atol=1e-9)
+    # Invariant to where the hand is, how it is turned and how big it is.
+    R = rotvec_to_matrix(np.array([0.3, -1.1, 0.7]))
+    np.testing.assert_allclose(rd.chirality(2.5 * kp @ R.T + 40.0), c, atol=1e-9)
+    with pytest.raises(InputError):
+        rd.chirality(kp[0])
+
+
+def test_fit_real_mirrors_each_left_hand_frame(skeleton):
+    """A source mixing right and left hands (the realtime signer's, csci218's H, M and N):
+    per frame, every left hand is mirrored and fits as well as the right ones; one choice
+    for the source leaves the left hands badly fitted."""
+    lm = _letter_landmarks(skeleton)
+    left = lm.copy()
+    left[..., 0] = 1.0 - left[..., 0]  # the image flipped left-right: left hands
+    n = len(lm)
+    samples = rd.RealSamples("mixed", np.concatenate([lm, left]), np.array(list("ACLYEOSX") * 2),
+                             np.tile(np.arange(n), 2), np.zeros(2 * n, bool), np.full(2 * n, -1))
+    samples.landmarks[:, :, 0] = (samples.landmarks[:, :, 0] - 0.5) / 1.5 + 0.5  # a 1.5 aspect ratio
+    rng = np.random.default_rng(0)
+    per_frame = rd.fit_real(samples, np.arange(2 * n), skeleton, rng)
+    assert per_frame.info["handedness"] == "frame" and per_frame.info["mirrored_fraction"] == 0.5
+    assert per_frame.info["mirrored_fraction_by_letter"]["A"] == 0.5
+    once = rd.fit_real(samples, np.arange(2 * n), skeleton, rng, handedness="source")
+    assert np.median(per_frame.residual_mm[n:]) < 0.5 * np.median(once.residual_mm[n:] if not once.info["mirrored"]
+                                                                  else once.residual_mm[:n])
+    with pytest.raises(InputError):
+        rd.fit_real(samples, np.arange(2 * n), skeleton, rng, handedness="left")
+
+
 def test_hold_clip_labels_only_settled_frames():
     poses = np.arange(3 * 26, dtype=float).reshape(3, 26)
     clip, of = rs.hold_clip(poses)
