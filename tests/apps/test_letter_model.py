@@ -358,7 +358,12 @@ def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_override
     d = res["directions"]["csci218->realtime"]
     assert "P" in d["true_keypoints"]["per_letter"] and d["tracked"]["plain"]["holds"] > 0
     assert set(d["words"]) >= {"raw", "lexicon"}
-    assert res["fit"]["csci218"]["mirrored"] is True and res["fit"]["realtime"]["mirrored"] is False
+    # The handedness is chosen per frame: both sources mix right and left hands.
+    for name in ("csci218", "realtime"):
+        assert res["fit"][name]["handedness"] == "frame" and 0.0 < res["fit"][name]["mirrored_fraction"] < 1.0
+    pooled = res["pooled"]
+    assert set(pooled["true_keypoints"]) == {"csci218", "realtime"} and pooled["tracked"]["holds"] > 0
+    assert 0.0 <= pooled["tracked"]["letter_accuracy"] <= 1.0
     g = res["signer_groups"]
     assert set(g["frames"]) == {"csci218-session1", "csci218-session2", "realtime"}
     assert all(0.0 <= a <= 1.0 for t in g["frames"] for a in g[t].values())
