@@ -347,7 +347,7 @@ def write_letter_model(cfg: Config, artifacts: Path | str, *, overwrite: bool = 
     have_real = rd.available(root) and int(cfg["fingerspell_real"]["fit_per_letter"]) > 0
     p = stages.plan(cfg, artifacts, SCHEMA, inputs={"glove": "colorglove.glove", "letters": "colorglove.letters"},
                     sections=("fingerspell", "fingerspell_real", "synth", "track"), overwrite=overwrite,
-                    extra={"real_data": have_real, "code": 2})
+                    extra={"real_data": have_real, "code": 3})  # 3: per-frame handedness
     if p.current:
         return p.out
     glove = Glove.load(p.inputs["glove"])
