@@ -16,15 +16,14 @@ How the unknowns are resolved (``to_camera_mm``):
   orientation.  ``estimate_scales`` picks (A, zs) on a grid minimising the mean
   coefficient of variation of those ratios over a source's frames (csci218: A = 1.5,
   zs = 1.6; realtime: A = 1.85, zs = 1.6; 4:3 and 16:9 webcams bracket them).
-* **Handedness**: the hand model is a right hand.  ``detect_mirror`` fits a sample of each
-  source (``fit_real(per_session_mirror=True)``: of each recording session,
-  ``recording_sessions``) both as given and mirrored (camera x negated) with a skeleton calibrated to it, and keeps the side with the smaller median
-  fit residual: a left hand fitted by a right hand model needs fingers bent backwards,
-  which the joint limits forbid.  csci218's two sessions differ: the first is a right hand
-  as recorded (6.9 against 19.6 mm mirrored), the second mirrored (6.8 against 17.1 mm;
-  its README: the image was mirrored before detection), which is why one choice for the
-  whole source was narrow (9.4 against 14.5 mm).  Its J / Z motions (7.5 against 20.9 mm)
-  and the realtime source (8.3 against 17.1 mm) are right hands as recorded.
+* **Handedness**: the hand model is a right hand, and both sources mix right and left
+  hands within a letter (the realtime source 45 % left hands; csci218 mostly right in its
+  first recording session and left in its second, the other way round for H, M and N).
+  ``fit_real`` mirrors (camera x negated) each frame whose ``chirality`` (the side of the
+  palm plane its bent fingers are on) is negative; the older choices by fit residual
+  (``detect_mirror``: a left hand fitted by a right-hand model needs fingers bent
+  backwards, which the joint limits forbid) per source or per recording session remain as
+  options (``handedness=``).
 * **Metric scale and distance**: each frame is scaled so that its palm (mean wrist-to-MCP
   distance) is the glove skeleton's, and placed at ``DEPTH_MM`` in front of the camera
   with its image position kept (a motion sequence gets one scale for all its frames, so
