@@ -314,7 +314,7 @@ def fit_real(samples: RealSamples, idx: np.ndarray, skeleton: Skeleton, rng: np.
 
     * ``"frame"`` (default): a frame (a motion: each sequence, by its median) is mirrored
       when its ``chirality`` is negative.  Both sources mix the hands within a letter: 2,000
-      of the realtime source's 5,080 frames score below -0.15 (30-50 % of every letter; the
+      of the realtime source's 5,080 frames score below -0.15 (27-60 % of every letter; the
       wrist on the other side of the image), and csci218's H, M and N recordings hold their
       two sessions the other way round from its other letters (session 1 fits at 30.6 mm as
       given, 7.6 mm mirrored);
