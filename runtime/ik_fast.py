@@ -323,6 +323,82 @@ def _pixels(
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _sparse_weights(w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each vertex's non-zero skin weights, parts ascending: counts (M,), parts (M, 16), weights (M, 16).
+
+    w: (M, 16) float64.  ``_skin_row`` sums the same non-zero terms in the same order as
+    ``_skin_vertex`` (which skips the zeros with a branch per part), so the sums are bit-identical.
+    """
+    m = w.shape[0]
+    count = np.zeros(m, np.int64)
+    parts = np.zeros((m, N_PARTS), np.int64)
+    wts = np.zeros((m, N_PARTS))
+    for v in range(m):
+        for p in range(N_PARTS):
+            if w[v, p] != 0.0:
+                parts[v, count[v]] = p
+                wts[v, count[v]] = w[v, p]
+                count[v] += 1
+    return count, parts, wts
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _skin_row(
+    T: np.ndarray, rv: np.ndarray, count: np.ndarray, parts: np.ndarray, wts: np.ndarray, v: int, i: int
+) -> float:
+    """Row i (camera-frame coordinate i, mm) of vertex v skinned by T (16, 3, 4): ``_skin_vertex``'s arithmetic."""
+    m0 = 0.0
+    m1 = 0.0
+    m2 = 0.0
+    m3 = 0.0
+    for j in range(count[v]):
+        p = parts[v, j]
+        wp = wts[v, j]
+        m0 += wp * T[p, i, 0]
+        m1 += wp * T[p, i, 1]
+        m2 += wp * T[p, i, 2]
+        m3 += wp * T[p, i, 3]
+    return m0 * rv[v, 0] + m1 * rv[v, 1] + m2 * rv[v, 2] + m3
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _local_transforms(q: np.ndarray, rest: np.ndarray, axes: np.ndarray, L: np.ndarray, scratch: np.ndarray) -> None:
+    """Every finger part's hand-frame transform ``[D | j_s - D @ j_s^rest]`` (3, 4) into L[1..15], as
+    ``_finger_transforms`` computes them before the global rotation (the same floats); L[0] unused.
+
+    They do not depend on the global DOFs q[0:6], so the Jacobian's six global steps reuse them.
+    """
+    D = scratch[5]
+    joint = scratch[7, 1]
+    for f in range(5):
+        _finger_rotations(f, q, axes, scratch)
+        k0 = 1 + 4 * f
+        for a in range(3):
+            joint[a] = rest[k0, a]
+        for s in range(3):
+            if s > 0:
+                _bend_segment(s, scratch)
+            k = k0 + s
+            p = 1 + 3 * f + s
+            for a in range(3):
+                L[p, a, 0] = D[a, 0]
+                L[p, a, 1] = D[a, 1]
+                L[p, a, 2] = D[a, 2]
+                L[p, a, 3] = joint[a] - (D[a, 0] * rest[k, 0] + D[a, 1] * rest[k, 1] + D[a, 2] * rest[k, 2])
+            _advance_joint(D, rest, k, joint)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _globalize(Rg: np.ndarray, q: np.ndarray, L: np.ndarray, T: np.ndarray) -> None:
+    """T[1..15] = [Rg @ D | Rg @ tl + q[0:3]] from the hand-frame transforms L: ``_finger_transforms``'s last step."""
+    for p in range(1, N_PARTS):
+        for i in range(3):
+            for j in range(3):
+                T[p, i, j] = Rg[i, 0] * L[p, 0, j] + Rg[i, 1] * L[p, 1, j] + Rg[i, 2] * L[p, 2, j]
+            T[p, i, 3] = Rg[i, 0] * L[p, 0, 3] + Rg[i, 1] * L[p, 1, 3] + Rg[i, 2] * L[p, 2, 3] + q[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _gauss_newton(
     q: np.ndarray,
     c: np.ndarray,
@@ -343,13 +419,26 @@ def _gauss_newton(
     iterations: int,
     huber_k: float,
 ) -> tuple[np.ndarray, int, float]:
-    """The loop of colorglove.runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px)."""
+    """The loop of colorglove.runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px).
+
+    The numeric Jacobian is the reference's (a full re-skinning per step, in effect), computed
+    with less work but the same floats (issue 19: the tilt search runs this nine times a frame):
+    a translation step changes one coordinate of every vertex, so only that row is re-skinned; a
+    rotation step changes only the global rotation, so the fingers' hand-frame transforms (their
+    20 Rodrigues rotations) are kept; skinning visits only a vertex's non-zero weights; and the
+    Gauss-Newton matrix leaves out the products with a finger column on a vertex that finger
+    does not move (exact zeros in the reference, so the sums are unchanged).
+    tests/runtime/test_ik_fast.py checks the result bit for bit against the plain loop.
+    """
     m = rv.shape[0]
     nd = q.shape[0]
     T = np.empty((N_PARTS, _N_ROWS, 4))
     T0 = np.empty((N_PARTS, _N_ROWS, 4))
+    L = np.zeros((N_PARTS, _N_ROWS, 4))
     Rg0 = np.empty((3, 3))
+    Rk = np.empty((3, 3))
     scratch = np.empty((8, 3, 3))
+    P0 = np.empty((m, 3))
     P = np.empty((m, 3))
     f0 = np.empty((m, 2))
     fk = np.empty((m, 2))
@@ -360,44 +449,80 @@ def _gauss_newton(
     g = np.empty(nd)
     qk = np.empty(nd)
     dq = np.empty(nd)
-    # moves[f, v]: vertex v has weight on a part of finger f
+    count, parts, wts = _sparse_weights(w)
+    # moves[f, v]: vertex v has weight on a part of finger f; members[f, :n_members[f]]: those v, ascending
     moves = np.zeros((5, m), np.bool_)
     for v in range(m):
         for p in range(1, N_PARTS):
             if w[v, p] != 0.0:
                 moves[(p - 1) // 3, v] = True
+    members = np.zeros((5, max(m, 1)), np.int64)
+    n_members = np.zeros(5, np.int64)
+    for f in range(5):
+        for v in range(m):
+            if moves[f, v]:
+                members[f, n_members[f]] = v
+                n_members[f] += 1
+    finger_of = np.full(nd, -1, np.int64)  # -1: a global column (every vertex)
+    for k in range(_N_GLOBAL, nd):
+        finger_of[k] = (k - _N_GLOBAL) // 4
     sigma = np.sqrt(r_px2)
     it = 0
     for _ in range(iterations):
         it += 1  # counted as colorglove.runtime.ik.solve does: an empty problem stops at iteration 1
         if m == 0:
             break
-        _pixels(q, rest, axes, rv, w, cam, distort, T0, scratch, P, f0)
-        Rg0[:, :] = scratch[4]  # the global rotation at q, left there by _pixels
-        for k in range(nd):
+        _palm_transform(q, T0, Rg0)
+        _local_transforms(q, rest, axes, L, scratch)
+        _globalize(Rg0, q, L, T0)
+        for v in range(m):
+            for i in range(3):
+                P0[v, i] = _skin_row(T0, rv, count, parts, wts, v, i)
+        _project(P0, cam, distort, f0)
+        for k in range(_N_GLOBAL):
             qk[:] = q
             qk[k] += step[k]
-            if k < _N_GLOBAL:  # a global step moves every part
-                _pixels(qk, rest, axes, rv, w, cam, distort, T, scratch, P, fk)
+            if k < 3:  # translation: only T[:, k, 3], so only coordinate k of each vertex, changes
+                T[:, :, :] = T0
+                T[0, k, 3] = qk[k]
+                for p in range(1, N_PARTS):
+                    T[p, k, 3] = Rg0[k, 0] * L[p, 0, 3] + Rg0[k, 1] * L[p, 1, 3] + Rg0[k, 2] * L[p, 2, 3] + qk[k]
+                P[:, :] = P0
                 for v in range(m):
-                    J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
-                    J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
-                continue
-            # A finger step moves only that finger's three parts: recompute those (the same
-            # arithmetic as a full _bone_transforms, so the same bits) and only the vertices
-            # they weigh on; every other vertex has exactly zero difference, as in colorglove.runtime.ik.
-            f = (k - _N_GLOBAL) // 4
-            T[:, :, :] = T0
+                    P[v, k] = _skin_row(T, rv, count, parts, wts, v, k)
+            else:  # rotation: a new Rg over the same hand-frame transforms
+                _palm_transform(qk, T, Rk)
+                _globalize(Rk, qk, L, T)
+                for v in range(m):
+                    for i in range(3):
+                        P[v, i] = _skin_row(T, rv, count, parts, wts, v, i)
+            _project(P, cam, distort, fk)
+            for v in range(m):
+                J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
+                J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
+        # A finger step moves only that finger's three parts: recompute those (the same
+        # arithmetic as a full _bone_transforms, so the same bits) and only the vertices
+        # they weigh on; every other vertex has exactly zero difference, as in colorglove.runtime.ik.
+        T[:, :, :] = T0
+        for k in range(_N_GLOBAL, nd):
+            qk[:] = q
+            qk[k] += step[k]
+            f = finger_of[k]
             _finger_transforms(f, qk, rest, axes, Rg0, T, scratch)
             for v in range(m):
                 if moves[f, v]:
-                    _skin_vertex(T, rv, w, v, P)
+                    for i in range(3):
+                        P[v, i] = _skin_row(T, rv, count, parts, wts, v, i)
                     _project_point(P, v, cam, distort, fk)
                     J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
                     J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
                 else:
                     J[2 * v, k] = 0.0
                     J[2 * v + 1, k] = 0.0
+            for p in range(1 + 3 * f, 4 + 3 * f):  # back to q's transforms for the next step
+                for i in range(3):
+                    for j in range(4):
+                        T[p, i, j] = T0[p, i, j]
         for v in range(m):
             dx = c[v, 0] - f0[v, 0]
             dy = c[v, 1] - f0[v, 1]
@@ -408,14 +533,31 @@ def _gauss_newton(
             wr[2 * v] = hub / r_px2
             wr[2 * v + 1] = hub / r_px2
         for a in range(nd):
+            fa = finger_of[a]
             ga = 0.0
-            for i in range(2 * m):
-                ga += J[i, a] * (wr[i] * r[i])
+            if fa < 0:
+                for i in range(2 * m):
+                    ga += J[i, a] * (wr[i] * r[i])
+            else:
+                for n in range(n_members[fa]):
+                    i = 2 * members[fa, n]
+                    ga += J[i, a] * (wr[i] * r[i])
+                    ga += J[i + 1, a] * (wr[i + 1] * r[i + 1])
             g[a] = ga + q_inv[a] * (q_prior[a] - q[a]) + p_inv[a] * (qh[a] - q[a])
             for b in range(a, nd):
+                fb = finger_of[b]
                 hab = 0.0
-                for i in range(2 * m):
-                    hab += J[i, a] * (J[i, b] * wr[i])
+                if fb < 0:  # then fa < 0 too (a <= b): every row
+                    for i in range(2 * m):
+                        hab += J[i, a] * (J[i, b] * wr[i])
+                else:  # only the vertices column b's finger moves (and a's, when a is a finger column)
+                    for n in range(n_members[fb]):
+                        v = members[fb, n]
+                        if fa >= 0 and fa != fb and not moves[fa, v]:
+                            continue
+                        i = 2 * v
+                        hab += J[i, a] * (J[i, b] * wr[i])
+                        hab += J[i + 1, a] * (J[i + 1, b] * wr[i + 1])
                 H[a, b] = hab
                 H[b, a] = hab
             H[a, a] += q_inv[a] + p_inv[a] + _RIDGE
