@@ -135,6 +135,13 @@ SCHEMA: dict[str, dict[str, Option]] = {
             10, "Gauss-Newton iterations each tilted start runs before the choice (the chosen one goes on to "
             "ik_iterations)", 1, 1000,
         ),
+        "tilt_keep": Option(
+            1, "how many of the tilted starts, the best after tilt_start_iterations, go on to ik_iterations "
+            "before the final choice", 1, 9,
+        ),
+        "tilt_keep_blend": Option(
+            False, "the untilted blend is always one of the tilt_keep starts that go on, whatever the screen said",
+        ),
     },
     "fingerspell": {
         "training_repeats": Option(

@@ -584,6 +584,231 @@ def _gauss_newton(
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _gauss_newton_plain(
+    q: np.ndarray,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    q_prior: np.ndarray,
+    qh: np.ndarray,
+    iterations: int,
+    huber_k: float,
+) -> tuple[np.ndarray, int, float]:
+    """``_gauss_newton`` as it was written first, a full re-skinning per Jacobian column: kept as the
+    reference the faster loop must match bit for bit (tests/runtime/test_ik_fast.py); not used to track."""
+    m = rv.shape[0]
+    nd = q.shape[0]
+    T = np.empty((N_PARTS, _N_ROWS, 4))
+    T0 = np.empty((N_PARTS, _N_ROWS, 4))
+    Rg0 = np.empty((3, 3))
+    scratch = np.empty((8, 3, 3))
+    P = np.empty((m, 3))
+    f0 = np.empty((m, 2))
+    fk = np.empty((m, 2))
+    J = np.empty((2 * m, nd))
+    r = np.empty(2 * m)
+    wr = np.empty(2 * m)
+    H = np.empty((nd, nd))
+    g = np.empty(nd)
+    qk = np.empty(nd)
+    dq = np.empty(nd)
+    # moves[f, v]: vertex v has weight on a part of finger f
+    moves = np.zeros((5, m), np.bool_)
+    for v in range(m):
+        for p in range(1, N_PARTS):
+            if w[v, p] != 0.0:
+                moves[(p - 1) // 3, v] = True
+    sigma = np.sqrt(r_px2)
+    it = 0
+    for _ in range(iterations):
+        it += 1  # counted as colorglove.runtime.ik.solve does: an empty problem stops at iteration 1
+        if m == 0:
+            break
+        _pixels(q, rest, axes, rv, w, cam, distort, T0, scratch, P, f0)
+        Rg0[:, :] = scratch[4]  # the global rotation at q, left there by _pixels
+        for k in range(nd):
+            qk[:] = q
+            qk[k] += step[k]
+            if k < _N_GLOBAL:  # a global step moves every part
+                _pixels(qk, rest, axes, rv, w, cam, distort, T, scratch, P, fk)
+                for v in range(m):
+                    J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
+                    J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
+                continue
+            # A finger step moves only that finger's three parts: recompute those (the same
+            # arithmetic as a full _bone_transforms, so the same bits) and only the vertices
+            # they weigh on; every other vertex has exactly zero difference, as in colorglove.runtime.ik.
+            f = (k - _N_GLOBAL) // 4
+            T[:, :, :] = T0
+            _finger_transforms(f, qk, rest, axes, Rg0, T, scratch)
+            for v in range(m):
+                if moves[f, v]:
+                    _skin_vertex(T, rv, w, v, P)
+                    _project_point(P, v, cam, distort, fk)
+                    J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
+                    J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
+                else:
+                    J[2 * v, k] = 0.0
+                    J[2 * v + 1, k] = 0.0
+        for v in range(m):
+            dx = c[v, 0] - f0[v, 0]
+            dy = c[v, 1] - f0[v, 1]
+            r[2 * v] = dx
+            r[2 * v + 1] = dy
+            e = np.sqrt(dx * dx + dy * dy) / sigma
+            hub = 1.0 if e <= huber_k else huber_k / max(e, _HUBER_EPS)
+            wr[2 * v] = hub / r_px2
+            wr[2 * v + 1] = hub / r_px2
+        for a in range(nd):
+            ga = 0.0
+            for i in range(2 * m):
+                ga += J[i, a] * (wr[i] * r[i])
+            g[a] = ga + q_inv[a] * (q_prior[a] - q[a]) + p_inv[a] * (qh[a] - q[a])
+            for b in range(a, nd):
+                hab = 0.0
+                for i in range(2 * m):
+                    hab += J[i, a] * (J[i, b] * wr[i])
+                H[a, b] = hab
+                H[b, a] = hab
+            H[a, a] += q_inv[a] + p_inv[a] + _RIDGE
+        _lu_solve(H, g, dq)
+        small = True
+        for a in range(nd):
+            qa = q[a] + dq[a]
+            q[a] = min(max(qa, lo[a]), hi[a])
+            tol = _CONVERGED_MM if a < 3 else _CONVERGED_RAD
+            if not abs(dq[a]) < tol:  # a NaN step does not count as converged (as in colorglove.runtime.ik)
+                small = False
+        if small:
+            break
+    residual = np.nan
+    if m > 0:
+        _pixels(q, rest, axes, rv, w, cam, distort, T, scratch, P, f0)
+        acc = 0.0
+        for v in range(m):
+            dx = c[v, 0] - f0[v, 0]
+            dy = c[v, 1] - f0[v, 1]
+            acc += dx * dx + dy * dy
+        residual = np.sqrt(acc / m)
+    return q, it, residual
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rotation_angle_deg(rv_a: np.ndarray, rv_b: np.ndarray) -> float:
+    """Angle, degrees, of the rotation between two axis-angle rotations (3,) (tilt_search.rotation_angle_deg)."""
+    Ra = np.empty((3, 3))
+    Rb = np.empty((3, 3))
+    ta = np.sqrt(rv_a[0] * rv_a[0] + rv_a[1] * rv_a[1] + rv_a[2] * rv_a[2])
+    da = ta if ta > _SMALL_ANGLE else 1.0
+    _rot_about(rv_a[0] / da, rv_a[1] / da, rv_a[2] / da, ta, Ra)
+    tb = np.sqrt(rv_b[0] * rv_b[0] + rv_b[1] * rv_b[1] + rv_b[2] * rv_b[2])
+    db = tb if tb > _SMALL_ANGLE else 1.0
+    _rot_about(rv_b[0] / db, rv_b[1] / db, rv_b[2] / db, tb, Rb)
+    tr = 0.0  # trace(Ra^T Rb)
+    for i in range(3):
+        for j in range(3):
+            tr += Ra[i, j] * Rb[i, j]
+    return np.degrees(np.arccos(min(1.0, max(-1.0, (tr - 1.0) / 2.0))))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pick(score: np.ndarray, taken: np.ndarray) -> int:
+    """The first not-taken index, replaced by any later one with a strictly smaller score (so a NaN
+    score never wins over a number, ties go to the earlier start); -1 when all are taken."""
+    pick = -1
+    for s in range(score.shape[0]):
+        if taken[s]:
+            continue
+        if pick < 0 or score[s] < score[pick]:
+            pick = s
+    return pick
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _best_of_starts(
+    starts: np.ndarray,
+    priors_q: np.ndarray,
+    qhs: np.ndarray,
+    has_previous: bool,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    first: int,
+    total: int,
+    keep: int,
+    keep_first: bool,
+    temporal_weight: float,
+    huber_k: float,
+) -> tuple[np.ndarray, int, float, int]:
+    """``_gauss_newton`` from S starts (S, 26) for ``first`` iterations each, the ``keep`` best by score
+    (RMS px + temporal_weight * degrees from qhs' rotation / 10 when ``has_previous``) on to
+    ``total``, the best of those returned: (pose (26,), iterations, RMS px, index of its start).
+    keep_first: start 0 is always one of the ``keep``, whatever its screened score.
+
+    priors_q: (S, 26) each start's Q-prior centre; qhs: (S, 26) the P term's pose (the previous
+    frame's, or anything when p_inv is zero).  With keep 1 this is
+    ``colorglove.runtime.tilt_search.solve_tilts`` in one compiled call.
+    """
+    n = starts.shape[0]
+    nd = starts.shape[1]
+    poses = np.empty((n, nd))
+    its = np.zeros(n, np.int64)
+    res = np.empty(n)
+    score = np.empty(n)
+    for s in range(n):
+        q = starts[s].copy()
+        q, it, rr = _gauss_newton(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv,
+                                  priors_q[s], qhs[s], first, huber_k)
+        poses[s] = q
+        its[s] = it
+        res[s] = rr
+        score[s] = rr
+        if has_previous and temporal_weight > 0.0:
+            score[s] += temporal_weight * _rotation_angle_deg(q[3:6], qhs[s, 3:6]) / 10.0
+    taken = np.zeros(n, np.bool_)
+    final = np.full(n, np.inf)
+    for j in range(min(max(keep, 1), n)):
+        s = 0 if keep_first and j == 0 else _pick(score, taken)
+        taken[s] = True
+        # A Gauss-Newton step depends only on the current pose, so going on from the screened pose
+        # is the same as having run that start for ``total`` iterations (unless it had converged).
+        if total > first and its[s] >= first:
+            q = poses[s].copy()
+            q, it, rr = _gauss_newton(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv,
+                                      priors_q[s], qhs[s], total - first, huber_k)
+            poses[s] = q
+            its[s] += it
+            res[s] = rr
+            if keep > 1:  # the choice among the finished ones, on their final fit
+                score[s] = rr
+                if has_previous and temporal_weight > 0.0:
+                    score[s] += temporal_weight * _rotation_angle_deg(q[3:6], qhs[s, 3:6]) / 10.0
+        final[s] = score[s]
+    best = _pick(final, ~taken)
+    return poses[best], its[best], res[best], best
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _pixels_batch(
     q: np.ndarray,
     rest: np.ndarray,
@@ -781,6 +1006,22 @@ def project_points_fast(points: np.ndarray, camera: Camera) -> np.ndarray:
     return out
 
 
+def _correspondence_arrays(
+    vertex_ids: np.ndarray, targets_px: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Checked (M, 2) float64 targets, px, and the M corresponded vertices' (M, 3) rest positions and (M, 16) weights."""
+    vids = np.asarray(vertex_ids, dtype=np.int64).ravel()
+    c = np.ascontiguousarray(targets_px, dtype=np.float64)
+    if c.size == 0 and vids.size == 0:
+        c = np.zeros((0, 2))
+    if c.shape != (vids.size, 2):
+        raise InputError(
+            f"targets_px must be ({vids.size}, 2) for {vids.size} vertex ids, got shape {np.shape(targets_px)}"
+        )
+    rv, w = _mesh_arrays(rest_vertices, weights, vids)
+    return c, rv, w
+
+
 def solve_fast(
     q_init: np.ndarray,
     vertex_ids: np.ndarray,
@@ -808,15 +1049,7 @@ def solve_fast(
     if q.shape != (N_DOF,):
         raise InputError(f"q_init must be ({N_DOF},), got shape {q.shape}")
     q = np.minimum(np.maximum(q, LOWER_LIMITS), UPPER_LIMITS)  # np.clip; a fresh array, updated in place
-    vids = np.asarray(vertex_ids, dtype=np.int64).ravel()
-    c = np.ascontiguousarray(targets_px, dtype=np.float64)
-    if c.size == 0 and vids.size == 0:
-        c = np.zeros((0, 2))
-    if c.shape != (vids.size, 2):
-        raise InputError(
-            f"targets_px must be ({vids.size}, 2) for {vids.size} vertex ids, got shape {np.shape(targets_px)}"
-        )
-    rv, w = _mesh_arrays(rest_vertices, weights, vids)
+    c, rv, w = _correspondence_arrays(vertex_ids, targets_px, rest_vertices, weights)
     qp = np.ascontiguousarray(q_prior, dtype=np.float64).ravel()
     if qp.shape != (N_DOF,):
         raise InputError(f"q_prior must be ({N_DOF},), got shape {np.shape(q_prior)}")
@@ -853,6 +1086,63 @@ def solve_fast(
     return IKResult(q, float(residual), int(it))
 
 
+
+def solve_starts_fast(
+    starts: np.ndarray,
+    vertex_ids: np.ndarray,
+    targets_px: np.ndarray,
+    *,
+    rest_vertices: np.ndarray,
+    weights: np.ndarray,
+    skeleton: Skeleton,
+    camera: Camera,
+    priors: Priors,
+    q_previous: np.ndarray | None = None,
+    iterations: int = SCHEMA["track"]["ik_iterations"].default,
+    start_iterations: int | None = None,
+    keep: int = 1,
+    keep_first: bool = False,
+    temporal_weight: float = 0.0,
+) -> tuple[IKResult, int]:
+    """The best of several IK starts in one compiled call (the tilt search's solver, issue 19).
+
+    starts: (S, 26) poses; each start is also its own Q-prior centre (``solve_fast`` with
+    ``q_init = q_prior = starts[s]``).  Every start runs ``start_iterations`` (default: all
+    ``iterations``) Gauss-Newton steps; the ``keep`` with the smallest score (RMS reprojection,
+    px, plus ``temporal_weight`` px per 10 degrees of rotation from ``q_previous``, when given)
+    go on to ``iterations`` and the best of those, by the same score, is returned with the index
+    of its start; ``keep_first``: ``starts[0]`` is one of the ``keep`` whatever its screened score
+    (the tracker's untilted blend: a screen that misjudges cannot lose it).  Other arguments as ``solve_fast``.  With ``keep`` 1 the result is, start for
+    start, what ``solve_fast`` called once per start and once more for the chosen one gives
+    (``colorglove.runtime.tilt_search.solve_tilts``): only the Python between the calls is gone.
+    """
+    q0 = np.ascontiguousarray(starts, dtype=np.float64)
+    if q0.ndim != 2 or q0.shape[1] != N_DOF or q0.shape[0] == 0:
+        raise InputError(f"starts must be (S, {N_DOF}) with S >= 1, got shape {q0.shape}")
+    if keep < 1:
+        raise InputError(f"keep must be at least 1, got {keep}")
+    c, rv, w = _correspondence_arrays(vertex_ids, targets_px, rest_vertices, weights)
+    init = np.minimum(np.maximum(q0, LOWER_LIMITS), UPPER_LIMITS)  # as solve_fast clips q_init (not the prior)
+    q_inv = _inverse_variances(priors.q_var, "q_var")
+    if q_previous is not None:
+        qh = np.ascontiguousarray(q_previous, dtype=np.float64).ravel()
+        if qh.shape != (N_DOF,):
+            raise InputError(f"q_previous must be ({N_DOF},) or None, got shape {np.shape(q_previous)}")
+        qhs, p_inv = np.ascontiguousarray(np.broadcast_to(qh, q0.shape)), _inverse_variances(priors.p_var, "p_var")
+    else:
+        qhs, p_inv = init.copy(), np.zeros(N_DOF)  # what solve_fast passes without a previous pose
+    total = int(iterations)
+    first = total if start_iterations is None else max(1, min(int(start_iterations), total)) if total > 0 else 0
+    rest, axes = _skeleton_arrays(skeleton)
+    cam, distort = _camera_params(camera)
+    q, it, residual, chosen = _best_of_starts(
+        init, q0, qhs, q_previous is not None, c, rest, axes, rv, w, cam, distort, _STEP, LOWER_LIMITS,
+        UPPER_LIMITS, float(priors.r_px2), q_inv, p_inv, first, total, int(keep), bool(keep_first), float(temporal_weight),
+        HUBER_K,
+    )
+    return IKResult(q, float(residual), int(it)), int(chosen)
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel with a tiny problem: call once at start-up."""
     from colorglove.runtime.hand import default_skeleton
@@ -876,6 +1166,11 @@ def warm_up() -> None:
         priors=Priors.default(),
         q_prior=q,
         iterations=1,
+    )
+    solve_starts_fast(
+        np.stack([q, q]), np.arange(2), targets, rest_vertices=rv, weights=w, skeleton=sk, camera=Camera.default(),
+        priors=Priors.default(), q_previous=q, iterations=2, start_iterations=1, keep=2, keep_first=True,
+        temporal_weight=1.0,
     )
     bone_transforms_fast(q, sk)
     project_points_fast(forward_kinematics_fast(q, sk), Camera.default())

@@ -27,6 +27,11 @@ import numpy as np
 
 from colorglove.runtime.hand import ROTATION, TRANSLATION, matrix_to_rotvec, rotvec_to_matrix
 from colorglove.runtime.ik import IKResult
+from colorglove.runtime.ik_fast import solve_starts_fast
+
+#: The grid's tilts in units of the step d, (tx, ty), in the order ``solve_tilts`` tries them (the
+#: untilted blend first, so that it wins every tie).
+GRID = tuple((tx, ty) for tx in (0.0, -1.0, 1.0) for ty in (0.0, -1.0, 1.0))
 
 
 def tilted(pose: np.ndarray, palm_centre: np.ndarray, tilt_x_deg: float, tilt_y_deg: float) -> np.ndarray:
@@ -91,3 +96,47 @@ def solve_tilts(
         more = solve(best.pose, q_prior=best_q0, q_previous=q_previous, iterations=total - first, **solve_kwargs)
         best = IKResult(more.pose, more.residual_px, best.iterations + more.iterations)
     return best
+
+
+def tilted_starts(pose: np.ndarray, palm_centre: np.ndarray, tilts_deg: np.ndarray) -> np.ndarray:
+    """``tilted`` for several (tx, ty) at once: (S, 26) from ``pose`` (26,) and ``tilts_deg`` (S, 2) degrees."""
+    q = np.array(pose, dtype=np.float64)
+    pc = np.asarray(palm_centre, dtype=np.float64)
+    tilts = np.asarray(tilts_deg, dtype=np.float64).reshape(-1, 2)
+    R = rotvec_to_matrix(q[ROTATION])
+    centre = q[TRANSLATION] + R @ pc
+    turn = np.zeros((len(tilts), 3))
+    turn[:, :2] = np.deg2rad(tilts)
+    R2 = R @ rotvec_to_matrix(turn)  # (S, 3, 3)
+    out = np.repeat(q[None], len(tilts), axis=0)
+    out[:, ROTATION] = matrix_to_rotvec(R2)
+    out[:, TRANSLATION] = centre - R2 @ pc
+    untilted = ~tilts.any(axis=1)
+    out[untilted] = q  # the blend itself, not its round trip through a matrix (as ``solve_tilts``)
+    return out
+
+
+def solve_tilts_fast(
+    pose_nn: np.ndarray,
+    palm_centre: np.ndarray,
+    *,
+    tilt_deg: float,
+    temporal_weight: float,
+    q_previous: np.ndarray | None,
+    start_iterations: int = 10,
+    keep: int = 1,
+    keep_blend: bool = False,
+    **solve_kwargs,
+) -> IKResult:
+    """``solve_tilts(solve_fast, ...)`` in one compiled call (``ik_fast.solve_starts_fast``): the same
+    nine starts in the same order, the same choice; ``keep`` (>= 1) of the screened starts go on to
+    the full count and the best of them is kept (1: exactly ``solve_tilts``); ``keep_blend``: the
+    untilted blend is always one of the ``keep``.  The tracker's solver.
+
+    solve_kwargs: ``vertex_ids``, ``targets_px``, mesh, camera, priors and ``iterations`` as for
+    ``solve_tilts``.
+    """
+    starts = tilted_starts(pose_nn, palm_centre, np.asarray(GRID) * tilt_deg)
+    res, _ = solve_starts_fast(starts, q_previous=q_previous, start_iterations=start_iterations, keep=keep,
+                               keep_first=keep_blend, temporal_weight=temporal_weight, **solve_kwargs)
+    return res

@@ -74,7 +74,7 @@ MAX_NEAREST_DISTANCE = 20.0
 #: The [track] keys of issue 19's levers: checked against the schema's range, read only when
 #: present (an artifact built before them keeps the defaults).
 TUNING_KEYS = ("frontal_cone_deg", "frontal_rotation_factor", "tilt_search_deg", "tilt_cone_deg",
-               "tilt_temporal_weight", "tilt_start_iterations")
+               "tilt_temporal_weight", "tilt_start_iterations", "tilt_keep", "tilt_keep_blend")
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,8 @@ class TrackerSettings:
     Gauss-Newton iterations per frame (``track.ik_iterations``).  frontal_cone_deg,
     frontal_rotation_factor: the IK's tighter rotation prior at a palm facing the camera
     (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  tilt_search_deg,
-    tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations: IK from nine tilts of the blend (``track.tilt_*``,
+    tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations, tilt_keep, tilt_keep_blend: IK from nine
+    tilts of the blend (``track.tilt_*``,
     ``colorglove.runtime.tilt_search``; 0: off).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
     min_confidence: a glove seen with a lower confidence is reported as not found
@@ -105,6 +106,8 @@ class TrackerSettings:
     tilt_cone_deg: float = SCHEMA["track"]["tilt_cone_deg"].default
     tilt_temporal_weight: float = SCHEMA["track"]["tilt_temporal_weight"].default
     tilt_start_iterations: int = SCHEMA["track"]["tilt_start_iterations"].default
+    tilt_keep: int = SCHEMA["track"]["tilt_keep"].default
+    tilt_keep_blend: bool = SCHEMA["track"]["tilt_keep_blend"].default
     bilateral: bool = True
     min_confidence: float = conf_model.FOUND_MIN_CONFIDENCE
 
@@ -145,7 +148,7 @@ class TrackerSettings:
             if want is int and value < (0 if name == "ik_iterations" else 1):
                 raise ConfigError(f"tracker option {name} must be >= {0 if name == 'ik_iterations' else 1}, "
                                   f"got {value}")
-            if name in TUNING_KEYS:
+            if name in TUNING_KEYS and SCHEMA["track"][name].low is not None:  # a bool key has no range
                 opt = SCHEMA["track"][name]
                 if not (opt.low <= value <= opt.high):
                     raise ConfigError(f"tracker option {name} must be {opt.low:g}..{opt.high:g}, got {value!r}")
@@ -565,10 +568,11 @@ class Tracker:
             mesh = dict(rest_vertices=self.glove.rest_vertices, weights=self.glove.weights, skeleton=self._skeleton,
                         camera=camera, priors=self._ik_priors(pose_nn), iterations=self.ik_iterations)
             if self._tilt_search(pose_nn, n_corr):
-                res = tilt_search.solve_tilts(
-                    solve_fast, pose_nn, self.database.palm_centre, tilt_deg=self.settings.tilt_search_deg,
+                res = tilt_search.solve_tilts_fast(
+                    pose_nn, self.database.palm_centre, tilt_deg=self.settings.tilt_search_deg,
                     temporal_weight=self.settings.tilt_temporal_weight, q_previous=previous,
-                    start_iterations=self.settings.tilt_start_iterations,
+                    start_iterations=self.settings.tilt_start_iterations, keep=self.settings.tilt_keep,
+                    keep_blend=self.settings.tilt_keep_blend,
                     vertex_ids=vids, targets_px=targets, **mesh)
             else:
                 res = solve_fast(pose_nn, vids, targets, q_prior=pose_nn, q_previous=previous, **mesh)

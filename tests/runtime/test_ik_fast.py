@@ -213,6 +213,23 @@ def test_solve_fast_equals_solve_at_equal_precision(skeleton, mesh, monkeypatch)
         assert np.all(b.pose >= LOWER_LIMITS) and np.all(b.pose <= UPPER_LIMITS)
 
 
+def test_solve_fast_equals_the_plain_loop_bit_for_bit(skeleton, mesh, monkeypatch):
+    """Issue 19's faster kernel (global steps reuse the fingers' transforms, sparse skinning and
+    Gauss-Newton matrix) gives the very floats of the loop it replaced: every pose, residual and
+    iteration count equal, with and without distortion, outliers, clipping and the P term."""
+    from colorglove.runtime import ik_fast
+
+    problems = _problems(skeleton, mesh, 24, seed=13)
+    fast = [solve_fast(q0, vids, c, **_kwargs(skeleton, mesh, qp, prev, cam))
+            for q0, vids, c, qp, prev, cam in problems]
+    monkeypatch.setattr(ik_fast, "_gauss_newton", ik_fast._gauss_newton_plain)  # solve_fast looks it up per call
+    for (q0, vids, c, qp, prev, cam), got in zip(problems, fast, strict=True):
+        want = solve_fast(q0, vids, c, **_kwargs(skeleton, mesh, qp, prev, cam))
+        np.testing.assert_array_equal(got.pose, want.pose)
+        assert got.residual_px == want.residual_px and got.iterations == want.iterations
+    assert len({r.iterations for r in fast}) > 1 or fast[0].iterations == 10  # not all trivially stopped
+
+
 def test_solve_fast_no_worse_than_shipped_solve(skeleton, mesh):
     """Against the float32 solver: an objective no worse and a pose close by.
 
@@ -273,5 +290,5 @@ def test_warm_up_compiles_every_kernel():
     from colorglove.runtime import ik_fast
 
     ik_fast.warm_up()
-    for kernel in (ik_fast._gauss_newton, ik_fast._pixels_batch, ik_fast._transforms_batch):
+    for kernel in (ik_fast._gauss_newton, ik_fast._best_of_starts, ik_fast._pixels_batch, ik_fast._transforms_batch):
         assert kernel.signatures, f"{kernel.__name__} was not compiled"

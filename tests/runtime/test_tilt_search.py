@@ -100,6 +100,67 @@ def test_start_iterations_then_the_rest_equal_one_full_run():
     np.testing.assert_allclose(split.pose, full.pose, atol=1e-6)
 
 
+def _noisy_frontal_problem(seed: int, rotvec=(0.0, 0.0, 0.3)):
+    truth, kw = _problem(rotvec=rotvec)
+    kw["targets_px"] = kw["targets_px"] + np.random.default_rng(seed).normal(0.0, 2.0, kw["targets_px"].shape)
+    return truth, kw
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("start_iterations", [10, 2])
+def test_the_compiled_search_equals_the_reference_search(seed, start_iterations):
+    """solve_tilts_fast (one compiled call) against solve_tilts (nine solve_fast calls): the same
+    chosen start and the same pose, with and without the previous frame's rotation in the score."""
+    truth, kw = _noisy_frontal_problem(seed)
+    rng = np.random.default_rng(100 + seed)
+    blend = tilt_search.tilted(truth, PALM, *rng.uniform(-15.0, 15.0, 2))
+    for previous, weight in ((None, 0.0), (tilt_search.tilted(truth, PALM, *rng.uniform(-10.0, 10.0, 2)), 2.0)):
+        args = dict(tilt_deg=10.0, temporal_weight=weight, q_previous=previous, start_iterations=start_iterations)
+        ref = tilt_search.solve_tilts(solve_fast, blend, PALM, **args, **dict(kw))
+        fast = tilt_search.solve_tilts_fast(blend, PALM, **args, **dict(kw))
+        np.testing.assert_allclose(fast.pose, ref.pose, rtol=0, atol=1e-9)
+        assert fast.residual_px == pytest.approx(ref.residual_px, abs=1e-9)
+        assert fast.iterations == ref.iterations
+        # the same start: the chosen pose is nearer its own start's run than any other start's
+        runs = _nine(blend, kw, previous)
+        dist = [np.abs(r.pose - ref.pose).max() for r in runs]
+        assert int(np.argmin(dist)) == int(np.argmin([np.abs(r.pose - fast.pose).max() for r in runs]))
+
+
+def test_the_starts_are_the_tilted_blends_in_the_reference_order():
+    q = _pose()
+    starts = tilt_search.tilted_starts(q, PALM, np.asarray(tilt_search.GRID) * 10.0)
+    want = [tilt_search.tilted(q, PALM, tx, ty) for tx in (0.0, -10.0, 10.0) for ty in (0.0, -10.0, 10.0)]
+    np.testing.assert_allclose(starts, np.array(want), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(starts[0], q)  # the blend itself, first: it wins every tie
+
+
+def test_keeping_every_start_to_the_end_is_the_best_of_nine_full_runs():
+    """keep=9 with a 2-iteration screen: each start runs the full count and the smallest final
+    residual wins, whatever the screen said."""
+    truth, kw = _noisy_frontal_problem(5)
+    blend = tilt_search.tilted(truth, PALM, 10.0, 0.0)
+    got = tilt_search.solve_tilts_fast(blend, PALM, tilt_deg=10.0, temporal_weight=0.0, q_previous=None,
+                                       start_iterations=2, keep=9, **dict(kw))
+    want = min(_nine(blend, kw), key=lambda r: r.residual_px)
+    np.testing.assert_allclose(got.pose, want.pose, rtol=0, atol=1e-9)
+    one = tilt_search.solve_tilts_fast(blend, PALM, tilt_deg=10.0, temporal_weight=0.0, q_previous=None,
+                                       start_iterations=10, keep=1, **dict(kw))
+    np.testing.assert_allclose(one.pose, want.pose, rtol=0, atol=1e-9)  # a full screen needs no keep
+
+
+def test_solve_starts_fast_rejects_bad_input():
+    from colorglove.runtime.errors import InputError
+    from colorglove.runtime.ik_fast import solve_starts_fast
+
+    _, kw = _problem()
+    kw.pop("iterations")
+    with pytest.raises(InputError, match=r"starts must be \(S, 26\)"):
+        solve_starts_fast(np.zeros((0, N_DOF)), **kw)
+    with pytest.raises(InputError, match="keep must be at least 1"):
+        solve_starts_fast(np.stack([_pose()]), keep=0, **kw)
+
+
 def test_tilt_settings_are_off_by_default_and_checked():
     s = TrackerSettings()
     assert s.tilt_search_deg == 0.0
