@@ -756,14 +756,12 @@ def _best_of_starts(
     first: int,
     total: int,
     keep: int,
-    keep_first: bool,
     temporal_weight: float,
     huber_k: float,
 ) -> tuple[np.ndarray, int, float, int]:
     """``_gauss_newton`` from S starts (S, 26) for ``first`` iterations each, the ``keep`` best by score
     (RMS px + temporal_weight * degrees from qhs' rotation / 10 when ``has_previous``) on to
     ``total``, the best of those returned: (pose (26,), iterations, RMS px, index of its start).
-    keep_first: start 0 is always one of the ``keep``, whatever its screened score.
 
     priors_q: (S, 26) each start's Q-prior centre; qhs: (S, 26) the P term's pose (the previous
     frame's, or anything when p_inv is zero).  With keep 1 this is
@@ -787,8 +785,8 @@ def _best_of_starts(
             score[s] += temporal_weight * _rotation_angle_deg(q[3:6], qhs[s, 3:6]) / 10.0
     taken = np.zeros(n, np.bool_)
     final = np.full(n, np.inf)
-    for j in range(min(max(keep, 1), n)):
-        s = 0 if keep_first and j == 0 else _pick(score, taken)
+    for _ in range(min(max(keep, 1), n)):
+        s = _pick(score, taken)
         taken[s] = True
         # A Gauss-Newton step depends only on the current pose, so going on from the screened pose
         # is the same as having run that start for ``total`` iterations (unless it had converged).
@@ -806,6 +804,125 @@ def _best_of_starts(
         final[s] = score[s]
     best = _pick(final, ~taken)
     return poses[best], its[best], res[best], best
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _matrix_to_rotvec(R: np.ndarray, out: np.ndarray) -> None:
+    """Axis-angle (3,) of rotation matrix R (3, 3), angle in [0, pi], into out (Shepperd's
+    quaternion, then the angle; agrees with ``colorglove.runtime.rotations.matrix_to_rotvec`` to rounding)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = np.sqrt(tr + 1.0) * 2.0
+        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2.0
+        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] > R[2, 2]:
+        s = np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2.0
+        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+    else:
+        s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2.0
+        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    if w < 0.0:  # the short way round: angle in [0, pi]
+        w, x, y, z = -w, -x, -y, -z
+    n = np.sqrt(x * x + y * y + z * z)
+    scale = 2.0 * np.arctan2(n, w) / n if n > _SMALL_ANGLE else 2.0 / w
+    out[0], out[1], out[2] = x * scale, y * scale, z * scale
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _tilted_poses(q: np.ndarray, palm: np.ndarray, tilts_rad: np.ndarray) -> np.ndarray:
+    """(S, 26) poses q (26,) turned about the palm centre ``palm`` (3,) mm, hand frame, by the
+    hand-frame rotation vectors (tx, ty, 0) of ``tilts_rad`` (S, 2) radians; fingers unchanged, a
+    zero tilt gives q itself (``colorglove.runtime.tilt_search.tilted`` for each row)."""
+    n = tilts_rad.shape[0]
+    out = np.empty((n, q.shape[0]))
+    R = np.empty((3, 3))
+    Rt = np.empty((3, 3))
+    R2 = np.empty((3, 3))
+    rv = np.empty(3)
+    theta = np.sqrt(q[3] * q[3] + q[4] * q[4] + q[5] * q[5])
+    div = theta if theta > _SMALL_ANGLE else 1.0
+    _rot_about(q[3] / div, q[4] / div, q[5] / div, theta, R)
+    centre = np.empty(3)
+    for i in range(3):
+        centre[i] = q[i] + R[i, 0] * palm[0] + R[i, 1] * palm[1] + R[i, 2] * palm[2]
+    for s in range(n):
+        out[s] = q
+        tx, ty = tilts_rad[s, 0], tilts_rad[s, 1]
+        if tx == 0.0 and ty == 0.0:
+            continue
+        a = np.sqrt(tx * tx + ty * ty)
+        _rot_about(tx / a, ty / a, 0.0, a, Rt)
+        _matmul3(R, Rt, R2)
+        _matrix_to_rotvec(R2, rv)
+        for i in range(3):
+            out[s, 3 + i] = rv[i]
+            out[s, i] = centre[i] - (R2[i, 0] * palm[0] + R2[i, 1] * palm[1] + R2[i, 2] * palm[2])
+    return out
+
+
+def tilted_poses_fast(pose: np.ndarray, palm_centre: np.ndarray, tilts_deg: np.ndarray) -> np.ndarray:
+    """Compiled ``tilt_search.tilted`` for several tilts: (S, 26) from ``pose`` (26,) camera frame,
+    ``palm_centre`` (3,) mm hand frame and ``tilts_deg`` (S, 2) degrees about hand x, then y."""
+    q = np.ascontiguousarray(pose, dtype=np.float64)
+    if q.shape != (N_DOF,):
+        raise InputError(f"pose must be ({N_DOF},), got shape {q.shape}")
+    pc = np.ascontiguousarray(palm_centre, dtype=np.float64).ravel()
+    tilts = np.ascontiguousarray(np.deg2rad(np.asarray(tilts_deg, dtype=np.float64)).reshape(-1, 2))
+    return _tilted_poses(q, pc, tilts)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fit_then_tilts(
+    q_nn: np.ndarray,
+    palm: np.ndarray,
+    tilts_rad: np.ndarray,
+    q_previous: np.ndarray,
+    has_previous: bool,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    total: int,
+    tilt_iterations: int,
+    temporal_weight: float,
+    huber_k: float,
+) -> tuple[np.ndarray, int, float]:
+    """The single solve from the blend q_nn (26,) (``total`` iterations), then ``_best_of_starts`` over
+    the tilts ``tilts_rad`` (S, 2) of that fit about ``palm`` (3,), each with its Q prior on the same
+    tilt of q_nn, ``tilt_iterations`` each: (pose (26,), iterations in all, RMS px).  Without a
+    residual (no correspondence) or with tilt_iterations <= 0, the single solve's result."""
+    nd = q_nn.shape[0]
+    q = np.empty(nd)
+    for a in range(nd):
+        q[a] = min(max(q_nn[a], lo[a]), hi[a])
+    qh = q_previous.copy() if has_previous else q.copy()
+    q, it, rr = _gauss_newton(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv, q_nn, qh,
+                              total, huber_k)
+    if not np.isfinite(rr) or tilt_iterations <= 0:
+        return q, it, rr
+    blends = _tilted_poses(q_nn, palm, tilts_rad)
+    starts = _tilted_poses(q, palm, tilts_rad)
+    n = starts.shape[0]
+    qhs = np.empty((n, nd))
+    for s in range(n):
+        for a in range(nd):
+            starts[s, a] = min(max(starts[s, a], lo[a]), hi[a])
+            qhs[s, a] = q_previous[a] if has_previous else starts[s, a]
+    pose, it2, rr2, _ = _best_of_starts(starts, blends, qhs, has_previous, c, rest, axes, rv, w, cam, distort, step,
+                                        lo, hi, r_px2, q_inv, p_inv, tilt_iterations, tilt_iterations, 1,
+                                        temporal_weight, huber_k)
+    return pose, it + it2, rr2
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -1101,18 +1218,17 @@ def solve_starts_fast(
     iterations: int = SCHEMA["track"]["ik_iterations"].default,
     start_iterations: int | None = None,
     keep: int = 1,
-    keep_first: bool = False,
     temporal_weight: float = 0.0,
+    priors_q: np.ndarray | None = None,
 ) -> tuple[IKResult, int]:
     """The best of several IK starts in one compiled call (the tilt search's solver, issue 19).
 
     starts: (S, 26) poses; each start is also its own Q-prior centre (``solve_fast`` with
-    ``q_init = q_prior = starts[s]``).  Every start runs ``start_iterations`` (default: all
+    ``q_init = q_prior = starts[s]``) unless ``priors_q`` (S, 26) gives the centres.  Every start runs ``start_iterations`` (default: all
     ``iterations``) Gauss-Newton steps; the ``keep`` with the smallest score (RMS reprojection,
     px, plus ``temporal_weight`` px per 10 degrees of rotation from ``q_previous``, when given)
     go on to ``iterations`` and the best of those, by the same score, is returned with the index
-    of its start; ``keep_first``: ``starts[0]`` is one of the ``keep`` whatever its screened score
-    (the tracker's untilted blend: a screen that misjudges cannot lose it).  Other arguments as ``solve_fast``.  With ``keep`` 1 the result is, start for
+    of its start.  Other arguments as ``solve_fast``.  With ``keep`` 1 the result is, start for
     start, what ``solve_fast`` called once per start and once more for the chosen one gives
     (``colorglove.runtime.tilt_search.solve_tilts``): only the Python between the calls is gone.
     """
@@ -1121,6 +1237,9 @@ def solve_starts_fast(
         raise InputError(f"starts must be (S, {N_DOF}) with S >= 1, got shape {q0.shape}")
     if keep < 1:
         raise InputError(f"keep must be at least 1, got {keep}")
+    centres = q0 if priors_q is None else np.ascontiguousarray(priors_q, dtype=np.float64)
+    if centres.shape != q0.shape:
+        raise InputError(f"priors_q must be {q0.shape} like the starts, got shape {centres.shape}")
     c, rv, w = _correspondence_arrays(vertex_ids, targets_px, rest_vertices, weights)
     init = np.minimum(np.maximum(q0, LOWER_LIMITS), UPPER_LIMITS)  # as solve_fast clips q_init (not the prior)
     q_inv = _inverse_variances(priors.q_var, "q_var")
@@ -1136,11 +1255,59 @@ def solve_starts_fast(
     rest, axes = _skeleton_arrays(skeleton)
     cam, distort = _camera_params(camera)
     q, it, residual, chosen = _best_of_starts(
-        init, q0, qhs, q_previous is not None, c, rest, axes, rv, w, cam, distort, _STEP, LOWER_LIMITS,
-        UPPER_LIMITS, float(priors.r_px2), q_inv, p_inv, first, total, int(keep), bool(keep_first), float(temporal_weight),
-        HUBER_K,
+        init, centres, qhs, q_previous is not None, c, rest, axes, rv, w, cam, distort, _STEP, LOWER_LIMITS,
+        UPPER_LIMITS, float(priors.r_px2), q_inv, p_inv, first, total, int(keep), float(temporal_weight), HUBER_K,
     )
     return IKResult(q, float(residual), int(it)), int(chosen)
+
+
+
+def solve_from_fit_fast(
+    pose_nn: np.ndarray,
+    palm_centre: np.ndarray,
+    tilts_deg: np.ndarray,
+    vertex_ids: np.ndarray,
+    targets_px: np.ndarray,
+    *,
+    rest_vertices: np.ndarray,
+    weights: np.ndarray,
+    skeleton: Skeleton,
+    camera: Camera,
+    priors: Priors,
+    q_previous: np.ndarray | None = None,
+    iterations: int = SCHEMA["track"]["ik_iterations"].default,
+    tilt_iterations: int = 1,
+    temporal_weight: float = 0.0,
+) -> IKResult:
+    """The tilt search from the blend's fit in one compiled call (``tilt_search.solve_tilts_fast`` with
+    ``from_fit``): ``solve_fast`` from ``pose_nn`` (26,), then the tilts ``tilts_deg`` (S, 2) degrees
+    (hand x, then y, about ``palm_centre`` (3,) mm, hand frame) of its result, each with the Q prior
+    on the same tilt of the blend, ``tilt_iterations`` Gauss-Newton steps each; the smallest RMS
+    px plus ``temporal_weight`` px per 10 degrees from ``q_previous`` wins (the first tilt on ties).
+    Other arguments as ``solve_fast``; ``IKResult.iterations`` counts both phases.
+    """
+    q = np.ascontiguousarray(pose_nn, dtype=np.float64)
+    if q.shape != (N_DOF,):
+        raise InputError(f"pose_nn must be ({N_DOF},), got shape {q.shape}")
+    c, rv, w = _correspondence_arrays(vertex_ids, targets_px, rest_vertices, weights)
+    q_inv = _inverse_variances(priors.q_var, "q_var")
+    if q_previous is not None:
+        qh = np.ascontiguousarray(q_previous, dtype=np.float64).ravel()
+        if qh.shape != (N_DOF,):
+            raise InputError(f"q_previous must be ({N_DOF},) or None, got shape {np.shape(q_previous)}")
+        p_inv = _inverse_variances(priors.p_var, "p_var")
+    else:
+        qh, p_inv = np.zeros(N_DOF), np.zeros(N_DOF)
+    tilts = np.ascontiguousarray(np.deg2rad(np.asarray(tilts_deg, dtype=np.float64)).reshape(-1, 2))
+    pc = np.ascontiguousarray(palm_centre, dtype=np.float64).ravel()
+    rest, axes = _skeleton_arrays(skeleton)
+    cam, distort = _camera_params(camera)
+    pose, it, residual = _fit_then_tilts(
+        q, pc, tilts, qh, q_previous is not None, c, rest, axes, rv, w, cam, distort, _STEP, LOWER_LIMITS,
+        UPPER_LIMITS, float(priors.r_px2), q_inv, p_inv, int(iterations), int(tilt_iterations),
+        float(temporal_weight), HUBER_K,
+    )
+    return IKResult(pose, float(residual), int(it))
 
 
 def warm_up() -> None:
@@ -1169,8 +1336,13 @@ def warm_up() -> None:
     )
     solve_starts_fast(
         np.stack([q, q]), np.arange(2), targets, rest_vertices=rv, weights=w, skeleton=sk, camera=Camera.default(),
-        priors=Priors.default(), q_previous=q, iterations=2, start_iterations=1, keep=2, keep_first=True,
-        temporal_weight=1.0,
+        priors=Priors.default(), q_previous=q, iterations=2, start_iterations=1, keep=2, temporal_weight=1.0,
+    )
+    tilted_poses_fast(q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]))
+    solve_from_fit_fast(
+        q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]), np.arange(2), targets, rest_vertices=rv, weights=w,
+        skeleton=sk, camera=Camera.default(), priors=Priors.default(), q_previous=q, iterations=1,
+        tilt_iterations=1, temporal_weight=1.0,
     )
     bone_transforms_fast(q, sk)
     project_points_fast(forward_kinematics_fast(q, sk), Camera.default())

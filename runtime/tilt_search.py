@@ -14,8 +14,15 @@ is the one with the smallest
 (the second term only when the previous frame was tracked: the centroid residual alone picks
 the wrong tilt often enough to lose on the random-trajectory ``stb`` clip; the previous frame's
 rotation breaks those ties).  Each start runs ``start_iterations`` Gauss-Newton steps and only
-the chosen one goes on to the full count: with the default (all 10) the IK costs nine times
-today's; with 3, 9 x 3 + 7 = 34 iterations, at some accuracy (docs/accuracy-levers.md).
+the chosen one goes on to the full count: with all 10 the IK costs nine times the single solve;
+with 3, 9 x 3 + 7 = 34 iterations, at some accuracy (docs/accuracy-levers.md).
+
+The default since 2026-12-15 (``from_fit``, ``track.tilt_from_fit``): the single solve from the
+blend first (the fingers fitted once, as without the search), then the nine tilts of that fit,
+one Gauss-Newton iteration each, with the Q prior on the same tilt of the blend; the best by the
+same score is kept.  19 iterations instead of 90, all of them in one compiled call
+(``colorglove.runtime.ik_fast.solve_starts_fast``); at 100k no clip of eight is worse than
+without the search (docs/accuracy-levers.md, "Making it cheap").
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ import numpy as np
 
 from colorglove.runtime.hand import ROTATION, TRANSLATION, matrix_to_rotvec, rotvec_to_matrix
 from colorglove.runtime.ik import IKResult
-from colorglove.runtime.ik_fast import solve_starts_fast
+from colorglove.runtime.ik_fast import solve_from_fit_fast, solve_starts_fast, tilted_poses_fast
 
 #: The grid's tilts in units of the step d, (tx, ty), in the order ``solve_tilts`` tries them (the
 #: untilted blend first, so that it wins every tie).
@@ -99,21 +106,10 @@ def solve_tilts(
 
 
 def tilted_starts(pose: np.ndarray, palm_centre: np.ndarray, tilts_deg: np.ndarray) -> np.ndarray:
-    """``tilted`` for several (tx, ty) at once: (S, 26) from ``pose`` (26,) and ``tilts_deg`` (S, 2) degrees."""
-    q = np.array(pose, dtype=np.float64)
-    pc = np.asarray(palm_centre, dtype=np.float64)
-    tilts = np.asarray(tilts_deg, dtype=np.float64).reshape(-1, 2)
-    R = rotvec_to_matrix(q[ROTATION])
-    centre = q[TRANSLATION] + R @ pc
-    turn = np.zeros((len(tilts), 3))
-    turn[:, :2] = np.deg2rad(tilts)
-    R2 = R @ rotvec_to_matrix(turn)  # (S, 3, 3)
-    out = np.repeat(q[None], len(tilts), axis=0)
-    out[:, ROTATION] = matrix_to_rotvec(R2)
-    out[:, TRANSLATION] = centre - R2 @ pc
-    untilted = ~tilts.any(axis=1)
-    out[untilted] = q  # the blend itself, not its round trip through a matrix (as ``solve_tilts``)
-    return out
+    """``tilted`` for several (tx, ty) at once, compiled (``ik_fast.tilted_poses_fast``; scipy's
+    conversions cost more than a Gauss-Newton iteration here): (S, 26) from ``pose`` (26,) and
+    ``tilts_deg`` (S, 2) degrees; a (0, 0) row is ``pose`` itself."""
+    return tilted_poses_fast(pose, palm_centre, tilts_deg)
 
 
 def solve_tilts_fast(
@@ -125,18 +121,26 @@ def solve_tilts_fast(
     q_previous: np.ndarray | None,
     start_iterations: int = 10,
     keep: int = 1,
-    keep_blend: bool = False,
+    from_fit: bool = False,
     **solve_kwargs,
 ) -> IKResult:
     """``solve_tilts(solve_fast, ...)`` in one compiled call (``ik_fast.solve_starts_fast``): the same
     nine starts in the same order, the same choice; ``keep`` (>= 1) of the screened starts go on to
-    the full count and the best of them is kept (1: exactly ``solve_tilts``); ``keep_blend``: the
-    untilted blend is always one of the ``keep``.  The tracker's solver.
+    the full count and the best of them is kept (1: exactly ``solve_tilts``).  The tracker's solver.
 
-    solve_kwargs: ``vertex_ids``, ``targets_px``, mesh, camera, priors and ``iterations`` as for
-    ``solve_tilts``.
+    from_fit: first the single solve from the blend (``iterations``, as without the search), then
+    the nine tilts of that fit (the fit itself first), each with the Q prior on the same tilt of
+    the blend, for ``start_iterations`` more; the best by the same score is kept (``keep`` unused).
+    The fingers are fitted once instead of nine times, so a few iterations per tilt compare fits
+    that have (nearly) converged.  solve_kwargs: ``vertex_ids``, ``targets_px``, mesh, camera,
+    priors and ``iterations`` as for ``solve_tilts``.
     """
-    starts = tilted_starts(pose_nn, palm_centre, np.asarray(GRID) * tilt_deg)
-    res, _ = solve_starts_fast(starts, q_previous=q_previous, start_iterations=start_iterations, keep=keep,
-                               keep_first=keep_blend, temporal_weight=temporal_weight, **solve_kwargs)
-    return res
+    grid = np.asarray(GRID) * tilt_deg
+    blends = tilted_starts(pose_nn, palm_centre, grid)
+    common = dict(q_previous=q_previous, temporal_weight=temporal_weight)
+    if not from_fit:
+        res, _ = solve_starts_fast(blends, start_iterations=start_iterations, keep=keep, **common, **solve_kwargs)
+        return res
+    kw = dict(solve_kwargs)
+    return solve_from_fit_fast(pose_nn, palm_centre, grid, kw.pop("vertex_ids"), kw.pop("targets_px"),
+                               tilt_iterations=int(start_iterations), **common, **kw)

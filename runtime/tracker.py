@@ -74,7 +74,7 @@ MAX_NEAREST_DISTANCE = 20.0
 #: The [track] keys of issue 19's levers: checked against the schema's range, read only when
 #: present (an artifact built before them keeps the defaults).
 TUNING_KEYS = ("frontal_cone_deg", "frontal_rotation_factor", "tilt_search_deg", "tilt_cone_deg",
-               "tilt_temporal_weight", "tilt_start_iterations", "tilt_keep", "tilt_keep_blend")
+               "tilt_temporal_weight", "tilt_start_iterations", "tilt_keep", "tilt_from_fit")
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ class TrackerSettings:
     Gauss-Newton iterations per frame (``track.ik_iterations``).  frontal_cone_deg,
     frontal_rotation_factor: the IK's tighter rotation prior at a palm facing the camera
     (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  tilt_search_deg,
-    tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations, tilt_keep, tilt_keep_blend: IK from nine
+    tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations, tilt_keep, tilt_from_fit: IK from nine
     tilts of the blend (``track.tilt_*``,
     ``colorglove.runtime.tilt_search``; 0: off).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
@@ -107,7 +107,7 @@ class TrackerSettings:
     tilt_temporal_weight: float = SCHEMA["track"]["tilt_temporal_weight"].default
     tilt_start_iterations: int = SCHEMA["track"]["tilt_start_iterations"].default
     tilt_keep: int = SCHEMA["track"]["tilt_keep"].default
-    tilt_keep_blend: bool = SCHEMA["track"]["tilt_keep_blend"].default
+    tilt_from_fit: bool = SCHEMA["track"]["tilt_from_fit"].default
     bilateral: bool = True
     min_confidence: float = conf_model.FOUND_MIN_CONFIDENCE
 
@@ -572,7 +572,7 @@ class Tracker:
                     pose_nn, self.database.palm_centre, tilt_deg=self.settings.tilt_search_deg,
                     temporal_weight=self.settings.tilt_temporal_weight, q_previous=previous,
                     start_iterations=self.settings.tilt_start_iterations, keep=self.settings.tilt_keep,
-                    keep_blend=self.settings.tilt_keep_blend,
+                    from_fit=self.settings.tilt_from_fit,
                     vertex_ids=vids, targets_px=targets, **mesh)
             else:
                 res = solve_fast(pose_nn, vids, targets, q_prior=pose_nn, q_previous=previous, **mesh)

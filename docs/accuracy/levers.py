@@ -59,7 +59,7 @@ def plain_ik(on: bool):
     fast_kernel, fast_tilts = ik_fast._gauss_newton, tilt_search.solve_tilts_fast
     ik_fast._gauss_newton = ik_fast._gauss_newton_plain  # solve_fast looks it up per call
     tilt_search.solve_tilts_fast = cpu_timed(
-        lambda pose, palm, keep=1, **kw: tilt_search.solve_tilts(ik_fast.solve_fast, pose, palm, **kw))
+        lambda pose, palm, keep=1, from_fit=False, **kw: tilt_search.solve_tilts(ik_fast.solve_fast, pose, palm, **kw))
     try:
         yield
     finally:

@@ -149,6 +149,70 @@ def test_keeping_every_start_to_the_end_is_the_best_of_nine_full_runs():
     np.testing.assert_allclose(one.pose, want.pose, rtol=0, atol=1e-9)  # a full screen needs no keep
 
 
+def test_from_fit_tilts_the_blends_fit_and_keeps_the_best_short_refit():
+    """from_fit: the single solve from the blend, then its nine tilts (the fit first), each with the
+    Q prior on that tilt of the blend, for start_iterations more; the best residual is kept."""
+    truth, kw = _noisy_frontal_problem(7)
+    blend = tilt_search.tilted(truth, PALM, 10.0, -10.0)
+    got = tilt_search.solve_tilts_fast(blend, PALM, tilt_deg=10.0, temporal_weight=0.0, q_previous=None,
+                                       start_iterations=3, from_fit=True, **dict(kw))
+    fit = solve_fast(blend, q_prior=blend, q_previous=None, **kw)
+    grid = np.asarray(tilt_search.GRID) * 10.0
+    blends = tilt_search.tilted_starts(blend, PALM, grid)
+    refits = [solve_fast(q0, q_prior=qp, q_previous=None, **dict(kw, iterations=3))
+              for q0, qp in zip(tilt_search.tilted_starts(fit.pose, PALM, grid), blends, strict=True)]
+    want = min(refits, key=lambda r: r.residual_px)
+    np.testing.assert_allclose(got.pose, want.pose, rtol=0, atol=1e-9)
+    assert got.iterations == fit.iterations + want.iterations
+    assert got.residual_px <= refits[0].residual_px  # never a worse fit than the blend's fit, refitted
+    assert want is not refits[0]  # the blend's tilt is wrong here: a tilted start must win
+    empty = dict(kw, vertex_ids=np.zeros(0, np.int64), targets_px=np.zeros((0, 2)))
+    r = tilt_search.solve_tilts_fast(blend, PALM, tilt_deg=10.0, temporal_weight=0.0, q_previous=None,
+                                     start_iterations=3, from_fit=True, **empty)
+    assert np.isnan(r.residual_px)  # no correspondence: the single solve's answer
+
+
+def test_the_tracker_makes_one_solve_per_frame_off_the_cone_and_one_search_on_it(tiny_artifacts, monkeypatch):
+    """Off the cone a frame's IK is the single solve (the poses of the search-off tracker, exactly);
+    on it (cone 90: every frame), one compiled search call and no single solve."""
+    from colorglove.runtime import tracker as tracker_module
+    from colorglove.runtime.tracker import Tracker
+    from colorglove.runtime.video import read_video
+
+    calls = {"single": 0, "search": 0}
+    single, search = tracker_module.solve_fast, tilt_search.solve_tilts_fast
+
+    def counted(name, fn):
+        def wrapped(*a, **k):
+            calls[name] += 1
+            return fn(*a, **k)
+        return wrapped
+
+    monkeypatch.setattr(tracker_module, "solve_fast", counted("single", single))
+    monkeypatch.setattr(tilt_search, "solve_tilts_fast", counted("search", search))
+    base = Tracker.from_artifacts(tiny_artifacts).with_options(ik=True, smooth=True)
+    frames = list(read_video(sorted((tiny_artifacts / "training").glob("*/video.avi"))[0]))[:12]
+    preps = [base.prepare(f) for f in frames]
+
+    def track(**options):
+        t = base.with_options(**options)
+        for k in calls:
+            calls[k] = 0
+        out = [t.estimate(p) for p in preps]
+        return out, dict(calls), sum(1 for r in out if r.n_correspondences)
+
+    off, off_calls, fitted = track(tilt_search_deg=0.0)
+    assert fitted > 0 and off_calls == {"single": fitted, "search": 0}
+    outside, outside_calls, _ = track(tilt_search_deg=10.0, tilt_cone_deg=0.0)  # no palm is within 0 degrees
+    assert outside_calls == off_calls
+    for a, b in zip(off, outside, strict=True):
+        assert (a.pose is None) == (b.pose is None)
+        if a.pose is not None:
+            np.testing.assert_array_equal(a.pose, b.pose)
+    _, every_calls, fitted_on = track(tilt_search_deg=10.0, tilt_cone_deg=90.0)
+    assert every_calls == {"single": 0, "search": fitted_on}
+
+
 def test_solve_starts_fast_rejects_bad_input():
     from colorglove.runtime.errors import InputError
     from colorglove.runtime.ik_fast import solve_starts_fast
@@ -159,11 +223,15 @@ def test_solve_starts_fast_rejects_bad_input():
         solve_starts_fast(np.zeros((0, N_DOF)), **kw)
     with pytest.raises(InputError, match="keep must be at least 1"):
         solve_starts_fast(np.stack([_pose()]), keep=0, **kw)
+    with pytest.raises(InputError, match=r"priors_q must be \(1, 26\)"):
+        solve_starts_fast(np.stack([_pose()]), priors_q=np.zeros((2, N_DOF)), **kw)
 
 
-def test_tilt_settings_are_off_by_default_and_checked():
+def test_tilt_settings_default_to_the_cheap_search_and_are_checked():
+    """On by default since the search from the blend's fit (one iteration per tilt) costs about
+    one more single IK and made no clip of eight worse (docs/accuracy-levers.md, 2026-12-15 evening)."""
     s = TrackerSettings()
-    assert s.tilt_search_deg == 0.0
+    assert (s.tilt_search_deg, s.tilt_from_fit, s.tilt_start_iterations, s.tilt_keep) == (10.0, True, 1, 1)
     assert TrackerSettings().replace(tilt_search_deg=10, tilt_start_iterations=3).tilt_start_iterations == 3
     from colorglove.runtime.errors import ConfigError
 
@@ -182,7 +250,8 @@ def test_the_tracker_searches_only_when_on_with_correspondences_and_a_frontal_pa
 
     frontal_blend = _pose(rotvec=(0.0, 0.0, 0.3))  # hand z along the optical axis
     oblique_blend = _pose(rotvec=(0.9, 0.0, 0.0))  # tilted 52 degrees
-    assert not Tracker._tilt_search(stub(), frontal_blend, 12)  # off by default
+    assert not Tracker._tilt_search(stub(tilt_search_deg=0.0), frontal_blend, 12)  # 0: off
+    assert Tracker._tilt_search(stub(), frontal_blend, 12)  # on by default
     on = stub(tilt_search_deg=10.0)
     assert Tracker._tilt_search(on, frontal_blend, 12)
     assert not Tracker._tilt_search(on, oblique_blend, 12)  # outside the 30-degree cone
