@@ -362,16 +362,24 @@ def _skin_row(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _local_transforms(q: np.ndarray, rest: np.ndarray, axes: np.ndarray, L: np.ndarray, scratch: np.ndarray) -> None:
+def _local_transforms(
+    q: np.ndarray, rest: np.ndarray, axes: np.ndarray, L: np.ndarray, scratch: np.ndarray, Rc: np.ndarray
+) -> None:
     """Every finger part's hand-frame transform ``[D | j_s - D @ j_s^rest]`` (3, 4) into L[1..15], as
     ``_finger_transforms`` computes them before the global rotation (the same floats); L[0] unused.
 
     They do not depend on the global DOFs q[0:6], so the Jacobian's six global steps reuse them.
+    Rc (5, 4, 3, 3): each finger's four joint rotations F1, AB, F2, F3 at q, kept for the finger
+    steps (``_finger_step_transforms``: a step in one joint leaves the other three as they are).
     """
     D = scratch[5]
     joint = scratch[7, 1]
     for f in range(5):
         _finger_rotations(f, q, axes, scratch)
+        for r in range(4):
+            for i in range(3):
+                for j in range(3):
+                    Rc[f, r, i, j] = scratch[r, i, j]
         k0 = 1 + 4 * f
         for a in range(3):
             joint[a] = rest[k0, a]
@@ -386,6 +394,52 @@ def _local_transforms(q: np.ndarray, rest: np.ndarray, axes: np.ndarray, L: np.n
                 L[p, a, 2] = D[a, 2]
                 L[p, a, 3] = joint[a] - (D[a, 0] * rest[k, 0] + D[a, 1] * rest[k, 1] + D[a, 2] * rest[k, 2])
             _advance_joint(D, rest, k, joint)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _finger_step_transforms(
+    f: int,
+    joint_index: int,
+    q: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    Rg: np.ndarray,
+    T: np.ndarray,
+    scratch: np.ndarray,
+    Rc: np.ndarray,
+) -> None:
+    """``_finger_transforms(f, q, ...)`` when q differs from the pose of ``Rc`` (5, 4, 3, 3) only in finger
+    f's joint ``joint_index`` (0..3): the other three rotations are taken from Rc instead of being
+    recomputed (the same floats: Rodrigues of the same angle), the rest as ``_finger_transforms``."""
+    for r in range(4):
+        if r == joint_index:
+            _rot_about(axes[f, r, 0], axes[f, r, 1], axes[f, r, 2], q[6 + 4 * f + r], scratch[r])
+        else:
+            for i in range(3):
+                for j in range(3):
+                    scratch[r, i, j] = Rc[f, r, i, j]
+    if f == 0:
+        _matmul3(scratch[0], scratch[1], scratch[5])  # thumb: azimuth, then elevation (as _finger_rotations)
+    else:
+        _matmul3(scratch[1], scratch[0], scratch[5])
+    D = scratch[5]
+    tl = scratch[7, 0]
+    joint = scratch[7, 1]
+    k0 = 1 + 4 * f
+    for a in range(3):
+        joint[a] = rest[k0, a]
+    for s in range(3):
+        if s > 0:
+            _bend_segment(s, scratch)
+        k = k0 + s
+        for a in range(3):
+            tl[a] = joint[a] - (D[a, 0] * rest[k, 0] + D[a, 1] * rest[k, 1] + D[a, 2] * rest[k, 2])
+        p = 1 + 3 * f + s
+        for i in range(3):
+            for j in range(3):
+                T[p, i, j] = Rg[i, 0] * D[0, j] + Rg[i, 1] * D[1, j] + Rg[i, 2] * D[2, j]
+            T[p, i, 3] = Rg[i, 0] * tl[0] + Rg[i, 1] * tl[1] + Rg[i, 2] * tl[2] + q[i]
+        _advance_joint(D, rest, k, joint)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -425,8 +479,8 @@ def _gauss_newton(
     with less work but the same floats (issue 19: the tilt search runs this nine times a frame):
     a translation step changes one coordinate of every vertex, so only that row is re-skinned; a
     rotation step changes only the global rotation, so the fingers' hand-frame transforms (their
-    20 Rodrigues rotations) are kept; skinning visits only a vertex's non-zero weights; and the
-    Gauss-Newton matrix leaves out the products with a finger column on a vertex that finger
+    20 Rodrigues rotations) are kept; a finger step recomputes only its own joint's rotation;
+    skinning visits only a vertex's non-zero weights; and the Gauss-Newton matrix leaves out the products with a finger column on a vertex that finger
     does not move (exact zeros in the reference, so the sums are unchanged).
     tests/runtime/test_ik_fast.py checks the result bit for bit against the plain loop.
     """
@@ -435,6 +489,7 @@ def _gauss_newton(
     T = np.empty((N_PARTS, _N_ROWS, 4))
     T0 = np.empty((N_PARTS, _N_ROWS, 4))
     L = np.zeros((N_PARTS, _N_ROWS, 4))
+    Rc = np.empty((5, 4, 3, 3))
     Rg0 = np.empty((3, 3))
     Rk = np.empty((3, 3))
     scratch = np.empty((8, 3, 3))
@@ -473,7 +528,7 @@ def _gauss_newton(
         if m == 0:
             break
         _palm_transform(q, T0, Rg0)
-        _local_transforms(q, rest, axes, L, scratch)
+        _local_transforms(q, rest, axes, L, scratch, Rc)
         _globalize(Rg0, q, L, T0)
         for v in range(m):
             for i in range(3):
@@ -508,7 +563,7 @@ def _gauss_newton(
             qk[:] = q
             qk[k] += step[k]
             f = finger_of[k]
-            _finger_transforms(f, qk, rest, axes, Rg0, T, scratch)
+            _finger_step_transforms(f, (k - _N_GLOBAL) % 4, qk, rest, axes, Rg0, T, scratch, Rc)
             for v in range(m):
                 if moves[f, v]:
                     for i in range(3):

@@ -292,3 +292,20 @@ def test_warm_up_compiles_every_kernel():
     ik_fast.warm_up()
     for kernel in (ik_fast._gauss_newton, ik_fast._best_of_starts, ik_fast._pixels_batch, ik_fast._transforms_batch):
         assert kernel.signatures, f"{kernel.__name__} was not compiled"
+
+
+def test_compiled_matrix_to_rotvec_matches_scipy_at_every_angle():
+    """The tilt search's compiled conversion (Shepperd's quaternion) against scipy's, from tiny
+    angles to a half turn, on every branch of the method."""
+    from colorglove.runtime import ik_fast
+    from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
+
+    rng = np.random.default_rng(21)
+    axis = rng.normal(size=(400, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = np.r_[rng.uniform(0.0, np.pi - 1e-3, 380), np.full(10, 1e-9), np.full(10, np.pi - 1e-4)]
+    R = rotvec_to_matrix(axis * angle[:, None])
+    out = np.empty(3)
+    for m, want in zip(R, matrix_to_rotvec(R), strict=True):
+        ik_fast._matrix_to_rotvec(np.ascontiguousarray(m), out)
+        np.testing.assert_allclose(out, want, rtol=0, atol=1e-9)
