@@ -24,8 +24,9 @@ import math
 
 import numpy as np
 
-from colorglove.runtime.hand import ROTATION, TRANSLATION, rotvec_to_matrix
+from colorglove.runtime.hand import ROTATION
 from colorglove.runtime.ik import Priors
+from colorglove.runtime.ik_fast import palm_cosine_fast
 
 
 def palm_cosine(pose: np.ndarray, palm_centre: np.ndarray) -> float:
@@ -36,13 +37,9 @@ def palm_cosine(pose: np.ndarray, palm_centre: np.ndarray) -> float:
     the hand) faces the camera squarely; 0: the palm is seen edge-on.  NaN for a non-finite pose
     or a palm centre at the camera centre.
     """
-    q = np.asarray(pose, dtype=np.float64)
-    R = rotvec_to_matrix(q[ROTATION])
-    centre = q[TRANSLATION] + R @ np.asarray(palm_centre, dtype=np.float64)
-    norm = float(np.linalg.norm(centre))
-    if not (np.isfinite(norm) and norm > 0.0):
-        return float("nan")
-    return abs(float(R[:, 2] @ centre)) / norm  # hand-frame +z is the palm normal (hand_layout)
+    # hand-frame +z is the palm normal (hand_layout); compiled: the tracker asks this on every frame
+    # with the tilt search on, and scipy's rotation cost ~0.1 ms a call
+    return palm_cosine_fast(pose, palm_centre)
 
 
 def is_frontal(pose: np.ndarray, palm_centre: np.ndarray, cone_deg: float) -> bool:

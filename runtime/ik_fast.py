@@ -981,6 +981,30 @@ def _fit_then_tilts(
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _palm_cosine(q: np.ndarray, palm: np.ndarray) -> float:
+    """|cos| of the angle between the palm normal (hand +z) of pose q (26,) and the line of sight to
+    the palm centre ``palm`` (3,) mm, hand frame; NaN for a non-finite pose or a centre at the camera."""
+    R = np.empty((3, 3))
+    theta = np.sqrt(q[3] * q[3] + q[4] * q[4] + q[5] * q[5])
+    div = theta if theta > _SMALL_ANGLE else 1.0
+    _rot_about(q[3] / div, q[4] / div, q[5] / div, theta, R)
+    c0 = q[0] + R[0, 0] * palm[0] + R[0, 1] * palm[1] + R[0, 2] * palm[2]
+    c1 = q[1] + R[1, 0] * palm[0] + R[1, 1] * palm[1] + R[1, 2] * palm[2]
+    c2 = q[2] + R[2, 0] * palm[0] + R[2, 1] * palm[1] + R[2, 2] * palm[2]
+    norm = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    if not (np.isfinite(norm) and norm > 0.0):
+        return np.nan
+    return abs(R[0, 2] * c0 + R[1, 2] * c1 + R[2, 2] * c2) / norm
+
+
+def palm_cosine_fast(pose: np.ndarray, palm_centre: np.ndarray) -> float:
+    """Compiled ``colorglove.runtime.frontal.palm_cosine`` (scipy's rotation costs more than the tilt
+    search's own glue): pose (26,) camera frame, palm_centre (3,) mm hand frame."""
+    return float(_palm_cosine(np.ascontiguousarray(pose, dtype=np.float64),
+                              np.ascontiguousarray(palm_centre, dtype=np.float64).ravel()))
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _pixels_batch(
     q: np.ndarray,
     rest: np.ndarray,
@@ -1394,6 +1418,7 @@ def warm_up() -> None:
         priors=Priors.default(), q_previous=q, iterations=2, start_iterations=1, keep=2, temporal_weight=1.0,
     )
     tilted_poses_fast(q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]))
+    palm_cosine_fast(q, np.zeros(3))
     solve_from_fit_fast(
         q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]), np.arange(2), targets, rest_vertices=rv, weights=w,
         skeleton=sk, camera=Camera.default(), priors=Priors.default(), q_previous=q, iterations=1,

@@ -136,9 +136,9 @@ def solve_tilts_fast(
     priors and ``iterations`` as for ``solve_tilts``.
     """
     grid = np.asarray(GRID) * tilt_deg
-    blends = tilted_starts(pose_nn, palm_centre, grid)
     common = dict(q_previous=q_previous, temporal_weight=temporal_weight)
     if not from_fit:
+        blends = tilted_starts(pose_nn, palm_centre, grid)
         res, _ = solve_starts_fast(blends, start_iterations=start_iterations, keep=keep, **common, **solve_kwargs)
         return res
     kw = dict(solve_kwargs)
