@@ -323,6 +323,136 @@ def _pixels(
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _sparse_weights(w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each vertex's non-zero skin weights, parts ascending: counts (M,), parts (M, 16), weights (M, 16).
+
+    w: (M, 16) float64.  ``_skin_row`` sums the same non-zero terms in the same order as
+    ``_skin_vertex`` (which skips the zeros with a branch per part), so the sums are bit-identical.
+    """
+    m = w.shape[0]
+    count = np.zeros(m, np.int64)
+    parts = np.zeros((m, N_PARTS), np.int64)
+    wts = np.zeros((m, N_PARTS))
+    for v in range(m):
+        for p in range(N_PARTS):
+            if w[v, p] != 0.0:
+                parts[v, count[v]] = p
+                wts[v, count[v]] = w[v, p]
+                count[v] += 1
+    return count, parts, wts
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _skin_row(
+    T: np.ndarray, rv: np.ndarray, count: np.ndarray, parts: np.ndarray, wts: np.ndarray, v: int, i: int
+) -> float:
+    """Row i (camera-frame coordinate i, mm) of vertex v skinned by T (16, 3, 4): ``_skin_vertex``'s arithmetic."""
+    m0 = 0.0
+    m1 = 0.0
+    m2 = 0.0
+    m3 = 0.0
+    for j in range(count[v]):
+        p = parts[v, j]
+        wp = wts[v, j]
+        m0 += wp * T[p, i, 0]
+        m1 += wp * T[p, i, 1]
+        m2 += wp * T[p, i, 2]
+        m3 += wp * T[p, i, 3]
+    return m0 * rv[v, 0] + m1 * rv[v, 1] + m2 * rv[v, 2] + m3
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _local_transforms(
+    q: np.ndarray, rest: np.ndarray, axes: np.ndarray, L: np.ndarray, scratch: np.ndarray, Rc: np.ndarray
+) -> None:
+    """Every finger part's hand-frame transform ``[D | j_s - D @ j_s^rest]`` (3, 4) into L[1..15], as
+    ``_finger_transforms`` computes them before the global rotation (the same floats); L[0] unused.
+
+    They do not depend on the global DOFs q[0:6], so the Jacobian's six global steps reuse them.
+    Rc (5, 4, 3, 3): each finger's four joint rotations F1, AB, F2, F3 at q, kept for the finger
+    steps (``_finger_step_transforms``: a step in one joint leaves the other three as they are).
+    """
+    D = scratch[5]
+    joint = scratch[7, 1]
+    for f in range(5):
+        _finger_rotations(f, q, axes, scratch)
+        for r in range(4):
+            for i in range(3):
+                for j in range(3):
+                    Rc[f, r, i, j] = scratch[r, i, j]
+        k0 = 1 + 4 * f
+        for a in range(3):
+            joint[a] = rest[k0, a]
+        for s in range(3):
+            if s > 0:
+                _bend_segment(s, scratch)
+            k = k0 + s
+            p = 1 + 3 * f + s
+            for a in range(3):
+                L[p, a, 0] = D[a, 0]
+                L[p, a, 1] = D[a, 1]
+                L[p, a, 2] = D[a, 2]
+                L[p, a, 3] = joint[a] - (D[a, 0] * rest[k, 0] + D[a, 1] * rest[k, 1] + D[a, 2] * rest[k, 2])
+            _advance_joint(D, rest, k, joint)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _finger_step_transforms(
+    f: int,
+    joint_index: int,
+    q: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    Rg: np.ndarray,
+    T: np.ndarray,
+    scratch: np.ndarray,
+    Rc: np.ndarray,
+) -> None:
+    """``_finger_transforms(f, q, ...)`` when q differs from the pose of ``Rc`` (5, 4, 3, 3) only in finger
+    f's joint ``joint_index`` (0..3): the other three rotations are taken from Rc instead of being
+    recomputed (the same floats: Rodrigues of the same angle), the rest as ``_finger_transforms``."""
+    for r in range(4):
+        if r == joint_index:
+            _rot_about(axes[f, r, 0], axes[f, r, 1], axes[f, r, 2], q[6 + 4 * f + r], scratch[r])
+        else:
+            for i in range(3):
+                for j in range(3):
+                    scratch[r, i, j] = Rc[f, r, i, j]
+    if f == 0:
+        _matmul3(scratch[0], scratch[1], scratch[5])  # thumb: azimuth, then elevation (as _finger_rotations)
+    else:
+        _matmul3(scratch[1], scratch[0], scratch[5])
+    D = scratch[5]
+    tl = scratch[7, 0]
+    joint = scratch[7, 1]
+    k0 = 1 + 4 * f
+    for a in range(3):
+        joint[a] = rest[k0, a]
+    for s in range(3):
+        if s > 0:
+            _bend_segment(s, scratch)
+        k = k0 + s
+        for a in range(3):
+            tl[a] = joint[a] - (D[a, 0] * rest[k, 0] + D[a, 1] * rest[k, 1] + D[a, 2] * rest[k, 2])
+        p = 1 + 3 * f + s
+        for i in range(3):
+            for j in range(3):
+                T[p, i, j] = Rg[i, 0] * D[0, j] + Rg[i, 1] * D[1, j] + Rg[i, 2] * D[2, j]
+            T[p, i, 3] = Rg[i, 0] * tl[0] + Rg[i, 1] * tl[1] + Rg[i, 2] * tl[2] + q[i]
+        _advance_joint(D, rest, k, joint)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _globalize(Rg: np.ndarray, q: np.ndarray, L: np.ndarray, T: np.ndarray) -> None:
+    """T[1..15] = [Rg @ D | Rg @ tl + q[0:3]] from the hand-frame transforms L: ``_finger_transforms``'s last step."""
+    for p in range(1, N_PARTS):
+        for i in range(3):
+            for j in range(3):
+                T[p, i, j] = Rg[i, 0] * L[p, 0, j] + Rg[i, 1] * L[p, 1, j] + Rg[i, 2] * L[p, 2, j]
+            T[p, i, 3] = Rg[i, 0] * L[p, 0, 3] + Rg[i, 1] * L[p, 1, 3] + Rg[i, 2] * L[p, 2, 3] + q[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _gauss_newton(
     q: np.ndarray,
     c: np.ndarray,
@@ -343,7 +473,194 @@ def _gauss_newton(
     iterations: int,
     huber_k: float,
 ) -> tuple[np.ndarray, int, float]:
-    """The loop of colorglove.runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px)."""
+    """The loop of colorglove.runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px).
+
+    The numeric Jacobian is the reference's (a full re-skinning per step, in effect), computed
+    with less work but the same floats (issue 19: the tilt search runs this nine times a frame):
+    a translation step changes one coordinate of every vertex, so only that row is re-skinned; a
+    rotation step changes only the global rotation, so the fingers' hand-frame transforms (their
+    20 Rodrigues rotations) are kept; a finger step recomputes only its own joint's rotation;
+    skinning visits only a vertex's non-zero weights; and the Gauss-Newton matrix leaves out the products with a finger column on a vertex that finger
+    does not move (exact zeros in the reference, so the sums are unchanged).
+    tests/runtime/test_ik_fast.py checks the result bit for bit against the plain loop.
+    """
+    m = rv.shape[0]
+    nd = q.shape[0]
+    T = np.empty((N_PARTS, _N_ROWS, 4))
+    T0 = np.empty((N_PARTS, _N_ROWS, 4))
+    L = np.zeros((N_PARTS, _N_ROWS, 4))
+    Rc = np.empty((5, 4, 3, 3))
+    Rg0 = np.empty((3, 3))
+    Rk = np.empty((3, 3))
+    scratch = np.empty((8, 3, 3))
+    P0 = np.empty((m, 3))
+    P = np.empty((m, 3))
+    f0 = np.empty((m, 2))
+    fk = np.empty((m, 2))
+    J = np.empty((2 * m, nd))
+    r = np.empty(2 * m)
+    wr = np.empty(2 * m)
+    H = np.empty((nd, nd))
+    g = np.empty(nd)
+    qk = np.empty(nd)
+    dq = np.empty(nd)
+    count, parts, wts = _sparse_weights(w)
+    # moves[f, v]: vertex v has weight on a part of finger f; members[f, :n_members[f]]: those v, ascending
+    moves = np.zeros((5, m), np.bool_)
+    for v in range(m):
+        for p in range(1, N_PARTS):
+            if w[v, p] != 0.0:
+                moves[(p - 1) // 3, v] = True
+    members = np.zeros((5, max(m, 1)), np.int64)
+    n_members = np.zeros(5, np.int64)
+    for f in range(5):
+        for v in range(m):
+            if moves[f, v]:
+                members[f, n_members[f]] = v
+                n_members[f] += 1
+    finger_of = np.full(nd, -1, np.int64)  # -1: a global column (every vertex)
+    for k in range(_N_GLOBAL, nd):
+        finger_of[k] = (k - _N_GLOBAL) // 4
+    sigma = np.sqrt(r_px2)
+    it = 0
+    for _ in range(iterations):
+        it += 1  # counted as colorglove.runtime.ik.solve does: an empty problem stops at iteration 1
+        if m == 0:
+            break
+        _palm_transform(q, T0, Rg0)
+        _local_transforms(q, rest, axes, L, scratch, Rc)
+        _globalize(Rg0, q, L, T0)
+        for v in range(m):
+            for i in range(3):
+                P0[v, i] = _skin_row(T0, rv, count, parts, wts, v, i)
+        _project(P0, cam, distort, f0)
+        for k in range(_N_GLOBAL):
+            qk[:] = q
+            qk[k] += step[k]
+            if k < 3:  # translation: only T[:, k, 3], so only coordinate k of each vertex, changes
+                T[:, :, :] = T0
+                T[0, k, 3] = qk[k]
+                for p in range(1, N_PARTS):
+                    T[p, k, 3] = Rg0[k, 0] * L[p, 0, 3] + Rg0[k, 1] * L[p, 1, 3] + Rg0[k, 2] * L[p, 2, 3] + qk[k]
+                P[:, :] = P0
+                for v in range(m):
+                    P[v, k] = _skin_row(T, rv, count, parts, wts, v, k)
+            else:  # rotation: a new Rg over the same hand-frame transforms
+                _palm_transform(qk, T, Rk)
+                _globalize(Rk, qk, L, T)
+                for v in range(m):
+                    for i in range(3):
+                        P[v, i] = _skin_row(T, rv, count, parts, wts, v, i)
+            _project(P, cam, distort, fk)
+            for v in range(m):
+                J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
+                J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
+        # A finger step moves only that finger's three parts: recompute those (the same
+        # arithmetic as a full _bone_transforms, so the same bits) and only the vertices
+        # they weigh on; every other vertex has exactly zero difference, as in colorglove.runtime.ik.
+        T[:, :, :] = T0
+        for k in range(_N_GLOBAL, nd):
+            qk[:] = q
+            qk[k] += step[k]
+            f = finger_of[k]
+            _finger_step_transforms(f, (k - _N_GLOBAL) % 4, qk, rest, axes, Rg0, T, scratch, Rc)
+            for v in range(m):
+                if moves[f, v]:
+                    for i in range(3):
+                        P[v, i] = _skin_row(T, rv, count, parts, wts, v, i)
+                    _project_point(P, v, cam, distort, fk)
+                    J[2 * v, k] = (fk[v, 0] - f0[v, 0]) / step[k]
+                    J[2 * v + 1, k] = (fk[v, 1] - f0[v, 1]) / step[k]
+                else:
+                    J[2 * v, k] = 0.0
+                    J[2 * v + 1, k] = 0.0
+            for p in range(1 + 3 * f, 4 + 3 * f):  # back to q's transforms for the next step
+                for i in range(3):
+                    for j in range(4):
+                        T[p, i, j] = T0[p, i, j]
+        for v in range(m):
+            dx = c[v, 0] - f0[v, 0]
+            dy = c[v, 1] - f0[v, 1]
+            r[2 * v] = dx
+            r[2 * v + 1] = dy
+            e = np.sqrt(dx * dx + dy * dy) / sigma
+            hub = 1.0 if e <= huber_k else huber_k / max(e, _HUBER_EPS)
+            wr[2 * v] = hub / r_px2
+            wr[2 * v + 1] = hub / r_px2
+        for a in range(nd):
+            fa = finger_of[a]
+            ga = 0.0
+            if fa < 0:
+                for i in range(2 * m):
+                    ga += J[i, a] * (wr[i] * r[i])
+            else:
+                for n in range(n_members[fa]):
+                    i = 2 * members[fa, n]
+                    ga += J[i, a] * (wr[i] * r[i])
+                    ga += J[i + 1, a] * (wr[i + 1] * r[i + 1])
+            g[a] = ga + q_inv[a] * (q_prior[a] - q[a]) + p_inv[a] * (qh[a] - q[a])
+            for b in range(a, nd):
+                fb = finger_of[b]
+                hab = 0.0
+                if fb < 0:  # then fa < 0 too (a <= b): every row
+                    for i in range(2 * m):
+                        hab += J[i, a] * (J[i, b] * wr[i])
+                else:  # only the vertices column b's finger moves (and a's, when a is a finger column)
+                    for n in range(n_members[fb]):
+                        v = members[fb, n]
+                        if fa >= 0 and fa != fb and not moves[fa, v]:
+                            continue
+                        i = 2 * v
+                        hab += J[i, a] * (J[i, b] * wr[i])
+                        hab += J[i + 1, a] * (J[i + 1, b] * wr[i + 1])
+                H[a, b] = hab
+                H[b, a] = hab
+            H[a, a] += q_inv[a] + p_inv[a] + _RIDGE
+        _lu_solve(H, g, dq)
+        small = True
+        for a in range(nd):
+            qa = q[a] + dq[a]
+            q[a] = min(max(qa, lo[a]), hi[a])
+            tol = _CONVERGED_MM if a < 3 else _CONVERGED_RAD
+            if not abs(dq[a]) < tol:  # a NaN step does not count as converged (as in colorglove.runtime.ik)
+                small = False
+        if small:
+            break
+    residual = np.nan
+    if m > 0:
+        _pixels(q, rest, axes, rv, w, cam, distort, T, scratch, P, f0)
+        acc = 0.0
+        for v in range(m):
+            dx = c[v, 0] - f0[v, 0]
+            dy = c[v, 1] - f0[v, 1]
+            acc += dx * dx + dy * dy
+        residual = np.sqrt(acc / m)
+    return q, it, residual
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gauss_newton_plain(
+    q: np.ndarray,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    q_prior: np.ndarray,
+    qh: np.ndarray,
+    iterations: int,
+    huber_k: float,
+) -> tuple[np.ndarray, int, float]:
+    """``_gauss_newton`` as it was written first, a full re-skinning per Jacobian column: kept as the
+    reference the faster loop must match bit for bit (tests/runtime/test_ik_fast.py); not used to track."""
     m = rv.shape[0]
     nd = q.shape[0]
     T = np.empty((N_PARTS, _N_ROWS, 4))
@@ -439,6 +756,252 @@ def _gauss_newton(
             acc += dx * dx + dy * dy
         residual = np.sqrt(acc / m)
     return q, it, residual
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rotation_angle_deg(rv_a: np.ndarray, rv_b: np.ndarray) -> float:
+    """Angle, degrees, of the rotation between two axis-angle rotations (3,) (tilt_search.rotation_angle_deg)."""
+    Ra = np.empty((3, 3))
+    Rb = np.empty((3, 3))
+    ta = np.sqrt(rv_a[0] * rv_a[0] + rv_a[1] * rv_a[1] + rv_a[2] * rv_a[2])
+    da = ta if ta > _SMALL_ANGLE else 1.0
+    _rot_about(rv_a[0] / da, rv_a[1] / da, rv_a[2] / da, ta, Ra)
+    tb = np.sqrt(rv_b[0] * rv_b[0] + rv_b[1] * rv_b[1] + rv_b[2] * rv_b[2])
+    db = tb if tb > _SMALL_ANGLE else 1.0
+    _rot_about(rv_b[0] / db, rv_b[1] / db, rv_b[2] / db, tb, Rb)
+    tr = 0.0  # trace(Ra^T Rb)
+    for i in range(3):
+        for j in range(3):
+            tr += Ra[i, j] * Rb[i, j]
+    return np.degrees(np.arccos(min(1.0, max(-1.0, (tr - 1.0) / 2.0))))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pick(score: np.ndarray, taken: np.ndarray) -> int:
+    """The first not-taken index, replaced by any later one with a strictly smaller score (so a NaN
+    score never wins over a number, ties go to the earlier start); -1 when all are taken."""
+    pick = -1
+    for s in range(score.shape[0]):
+        if taken[s]:
+            continue
+        if pick < 0 or score[s] < score[pick]:
+            pick = s
+    return pick
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _best_of_starts(
+    starts: np.ndarray,
+    priors_q: np.ndarray,
+    qhs: np.ndarray,
+    has_previous: bool,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    first: int,
+    total: int,
+    keep: int,
+    temporal_weight: float,
+    huber_k: float,
+) -> tuple[np.ndarray, int, float, int]:
+    """``_gauss_newton`` from S starts (S, 26) for ``first`` iterations each, the ``keep`` best by score
+    (RMS px + temporal_weight * degrees from qhs' rotation / 10 when ``has_previous``) on to
+    ``total``, the best of those returned: (pose (26,), iterations, RMS px, index of its start).
+
+    priors_q: (S, 26) each start's Q-prior centre; qhs: (S, 26) the P term's pose (the previous
+    frame's, or anything when p_inv is zero).  With keep 1 this is
+    ``colorglove.runtime.tilt_search.solve_tilts`` in one compiled call.
+    """
+    n = starts.shape[0]
+    nd = starts.shape[1]
+    poses = np.empty((n, nd))
+    its = np.zeros(n, np.int64)
+    res = np.empty(n)
+    score = np.empty(n)
+    for s in range(n):
+        q = starts[s].copy()
+        q, it, rr = _gauss_newton(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv,
+                                  priors_q[s], qhs[s], first, huber_k)
+        poses[s] = q
+        its[s] = it
+        res[s] = rr
+        score[s] = rr
+        if has_previous and temporal_weight > 0.0:
+            score[s] += temporal_weight * _rotation_angle_deg(q[3:6], qhs[s, 3:6]) / 10.0
+    taken = np.zeros(n, np.bool_)
+    final = np.full(n, np.inf)
+    for _ in range(min(max(keep, 1), n)):
+        s = _pick(score, taken)
+        taken[s] = True
+        # A Gauss-Newton step depends only on the current pose, so going on from the screened pose
+        # is the same as having run that start for ``total`` iterations (unless it had converged).
+        if total > first and its[s] >= first:
+            q = poses[s].copy()
+            q, it, rr = _gauss_newton(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv,
+                                      priors_q[s], qhs[s], total - first, huber_k)
+            poses[s] = q
+            its[s] += it
+            res[s] = rr
+            if keep > 1:  # the choice among the finished ones, on their final fit
+                score[s] = rr
+                if has_previous and temporal_weight > 0.0:
+                    score[s] += temporal_weight * _rotation_angle_deg(q[3:6], qhs[s, 3:6]) / 10.0
+        final[s] = score[s]
+    best = _pick(final, ~taken)
+    return poses[best], its[best], res[best], best
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _matrix_to_rotvec(R: np.ndarray, out: np.ndarray) -> None:
+    """Axis-angle (3,) of rotation matrix R (3, 3), angle in [0, pi], into out (Shepperd's
+    quaternion, then the angle; agrees with ``colorglove.runtime.rotations.matrix_to_rotvec`` to rounding)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = np.sqrt(tr + 1.0) * 2.0
+        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2.0
+        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] > R[2, 2]:
+        s = np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2.0
+        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+    else:
+        s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2.0
+        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    if w < 0.0:  # the short way round: angle in [0, pi]
+        w, x, y, z = -w, -x, -y, -z
+    n = np.sqrt(x * x + y * y + z * z)
+    scale = 2.0 * np.arctan2(n, w) / n if n > _SMALL_ANGLE else 2.0 / w
+    out[0], out[1], out[2] = x * scale, y * scale, z * scale
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _tilted_poses(q: np.ndarray, palm: np.ndarray, tilts_rad: np.ndarray) -> np.ndarray:
+    """(S, 26) poses q (26,) turned about the palm centre ``palm`` (3,) mm, hand frame, by the
+    hand-frame rotation vectors (tx, ty, 0) of ``tilts_rad`` (S, 2) radians; fingers unchanged, a
+    zero tilt gives q itself (``colorglove.runtime.tilt_search.tilted`` for each row)."""
+    n = tilts_rad.shape[0]
+    out = np.empty((n, q.shape[0]))
+    R = np.empty((3, 3))
+    Rt = np.empty((3, 3))
+    R2 = np.empty((3, 3))
+    rv = np.empty(3)
+    theta = np.sqrt(q[3] * q[3] + q[4] * q[4] + q[5] * q[5])
+    div = theta if theta > _SMALL_ANGLE else 1.0
+    _rot_about(q[3] / div, q[4] / div, q[5] / div, theta, R)
+    centre = np.empty(3)
+    for i in range(3):
+        centre[i] = q[i] + R[i, 0] * palm[0] + R[i, 1] * palm[1] + R[i, 2] * palm[2]
+    for s in range(n):
+        out[s] = q
+        tx, ty = tilts_rad[s, 0], tilts_rad[s, 1]
+        if tx == 0.0 and ty == 0.0:
+            continue
+        a = np.sqrt(tx * tx + ty * ty)
+        _rot_about(tx / a, ty / a, 0.0, a, Rt)
+        _matmul3(R, Rt, R2)
+        _matrix_to_rotvec(R2, rv)
+        for i in range(3):
+            out[s, 3 + i] = rv[i]
+            out[s, i] = centre[i] - (R2[i, 0] * palm[0] + R2[i, 1] * palm[1] + R2[i, 2] * palm[2])
+    return out
+
+
+def tilted_poses_fast(pose: np.ndarray, palm_centre: np.ndarray, tilts_deg: np.ndarray) -> np.ndarray:
+    """Compiled ``tilt_search.tilted`` for several tilts: (S, 26) from ``pose`` (26,) camera frame,
+    ``palm_centre`` (3,) mm hand frame and ``tilts_deg`` (S, 2) degrees about hand x, then y."""
+    q = np.ascontiguousarray(pose, dtype=np.float64)
+    if q.shape != (N_DOF,):
+        raise InputError(f"pose must be ({N_DOF},), got shape {q.shape}")
+    pc = np.ascontiguousarray(palm_centre, dtype=np.float64).ravel()
+    tilts = np.ascontiguousarray(np.deg2rad(np.asarray(tilts_deg, dtype=np.float64)).reshape(-1, 2))
+    return _tilted_poses(q, pc, tilts)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fit_then_tilts(
+    q_nn: np.ndarray,
+    palm: np.ndarray,
+    tilts_rad: np.ndarray,
+    q_previous: np.ndarray,
+    has_previous: bool,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    total: int,
+    tilt_iterations: int,
+    temporal_weight: float,
+    huber_k: float,
+) -> tuple[np.ndarray, int, float]:
+    """The single solve from the blend q_nn (26,) (``total`` iterations), then ``_best_of_starts`` over
+    the tilts ``tilts_rad`` (S, 2) of that fit about ``palm`` (3,), each with its Q prior on the same
+    tilt of q_nn, ``tilt_iterations`` each: (pose (26,), iterations in all, RMS px).  Without a
+    residual (no correspondence) or with tilt_iterations <= 0, the single solve's result."""
+    nd = q_nn.shape[0]
+    q = np.empty(nd)
+    for a in range(nd):
+        q[a] = min(max(q_nn[a], lo[a]), hi[a])
+    qh = q_previous.copy() if has_previous else q.copy()
+    q, it, rr = _gauss_newton(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv, q_nn, qh,
+                              total, huber_k)
+    if not np.isfinite(rr) or tilt_iterations <= 0:
+        return q, it, rr
+    blends = _tilted_poses(q_nn, palm, tilts_rad)
+    starts = _tilted_poses(q, palm, tilts_rad)
+    n = starts.shape[0]
+    qhs = np.empty((n, nd))
+    for s in range(n):
+        for a in range(nd):
+            starts[s, a] = min(max(starts[s, a], lo[a]), hi[a])
+            qhs[s, a] = q_previous[a] if has_previous else starts[s, a]
+    pose, it2, rr2, _ = _best_of_starts(starts, blends, qhs, has_previous, c, rest, axes, rv, w, cam, distort, step,
+                                        lo, hi, r_px2, q_inv, p_inv, tilt_iterations, tilt_iterations, 1,
+                                        temporal_weight, huber_k)
+    return pose, it + it2, rr2
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _palm_cosine(q: np.ndarray, palm: np.ndarray) -> float:
+    """|cos| of the angle between the palm normal (hand +z) of pose q (26,) and the line of sight to
+    the palm centre ``palm`` (3,) mm, hand frame; NaN for a non-finite pose or a centre at the camera."""
+    R = np.empty((3, 3))
+    theta = np.sqrt(q[3] * q[3] + q[4] * q[4] + q[5] * q[5])
+    div = theta if theta > _SMALL_ANGLE else 1.0
+    _rot_about(q[3] / div, q[4] / div, q[5] / div, theta, R)
+    c0 = q[0] + R[0, 0] * palm[0] + R[0, 1] * palm[1] + R[0, 2] * palm[2]
+    c1 = q[1] + R[1, 0] * palm[0] + R[1, 1] * palm[1] + R[1, 2] * palm[2]
+    c2 = q[2] + R[2, 0] * palm[0] + R[2, 1] * palm[1] + R[2, 2] * palm[2]
+    norm = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    if not (np.isfinite(norm) and norm > 0.0):
+        return np.nan
+    return abs(R[0, 2] * c0 + R[1, 2] * c1 + R[2, 2] * c2) / norm
+
+
+def palm_cosine_fast(pose: np.ndarray, palm_centre: np.ndarray) -> float:
+    """Compiled ``colorglove.runtime.frontal.palm_cosine`` (scipy's rotation costs more than the tilt
+    search's own glue): pose (26,) camera frame, palm_centre (3,) mm hand frame."""
+    return float(_palm_cosine(np.ascontiguousarray(pose, dtype=np.float64),
+                              np.ascontiguousarray(palm_centre, dtype=np.float64).ravel()))
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -639,6 +1202,22 @@ def project_points_fast(points: np.ndarray, camera: Camera) -> np.ndarray:
     return out
 
 
+def _correspondence_arrays(
+    vertex_ids: np.ndarray, targets_px: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Checked (M, 2) float64 targets, px, and the M corresponded vertices' (M, 3) rest positions and (M, 16) weights."""
+    vids = np.asarray(vertex_ids, dtype=np.int64).ravel()
+    c = np.ascontiguousarray(targets_px, dtype=np.float64)
+    if c.size == 0 and vids.size == 0:
+        c = np.zeros((0, 2))
+    if c.shape != (vids.size, 2):
+        raise InputError(
+            f"targets_px must be ({vids.size}, 2) for {vids.size} vertex ids, got shape {np.shape(targets_px)}"
+        )
+    rv, w = _mesh_arrays(rest_vertices, weights, vids)
+    return c, rv, w
+
+
 def solve_fast(
     q_init: np.ndarray,
     vertex_ids: np.ndarray,
@@ -666,15 +1245,7 @@ def solve_fast(
     if q.shape != (N_DOF,):
         raise InputError(f"q_init must be ({N_DOF},), got shape {q.shape}")
     q = np.minimum(np.maximum(q, LOWER_LIMITS), UPPER_LIMITS)  # np.clip; a fresh array, updated in place
-    vids = np.asarray(vertex_ids, dtype=np.int64).ravel()
-    c = np.ascontiguousarray(targets_px, dtype=np.float64)
-    if c.size == 0 and vids.size == 0:
-        c = np.zeros((0, 2))
-    if c.shape != (vids.size, 2):
-        raise InputError(
-            f"targets_px must be ({vids.size}, 2) for {vids.size} vertex ids, got shape {np.shape(targets_px)}"
-        )
-    rv, w = _mesh_arrays(rest_vertices, weights, vids)
+    c, rv, w = _correspondence_arrays(vertex_ids, targets_px, rest_vertices, weights)
     qp = np.ascontiguousarray(q_prior, dtype=np.float64).ravel()
     if qp.shape != (N_DOF,):
         raise InputError(f"q_prior must be ({N_DOF},), got shape {np.shape(q_prior)}")
@@ -711,6 +1282,113 @@ def solve_fast(
     return IKResult(q, float(residual), int(it))
 
 
+
+def solve_starts_fast(
+    starts: np.ndarray,
+    vertex_ids: np.ndarray,
+    targets_px: np.ndarray,
+    *,
+    rest_vertices: np.ndarray,
+    weights: np.ndarray,
+    skeleton: Skeleton,
+    camera: Camera,
+    priors: Priors,
+    q_previous: np.ndarray | None = None,
+    iterations: int = SCHEMA["track"]["ik_iterations"].default,
+    start_iterations: int | None = None,
+    keep: int = 1,
+    temporal_weight: float = 0.0,
+    priors_q: np.ndarray | None = None,
+) -> tuple[IKResult, int]:
+    """The best of several IK starts in one compiled call (the tilt search's solver, issue 19).
+
+    starts: (S, 26) poses; each start is also its own Q-prior centre (``solve_fast`` with
+    ``q_init = q_prior = starts[s]``) unless ``priors_q`` (S, 26) gives the centres.  Every start runs ``start_iterations`` (default: all
+    ``iterations``) Gauss-Newton steps; the ``keep`` with the smallest score (RMS reprojection,
+    px, plus ``temporal_weight`` px per 10 degrees of rotation from ``q_previous``, when given)
+    go on to ``iterations`` and the best of those, by the same score, is returned with the index
+    of its start.  Other arguments as ``solve_fast``.  With ``keep`` 1 the result is, start for
+    start, what ``solve_fast`` called once per start and once more for the chosen one gives
+    (``colorglove.runtime.tilt_search.solve_tilts``): only the Python between the calls is gone.
+    """
+    q0 = np.ascontiguousarray(starts, dtype=np.float64)
+    if q0.ndim != 2 or q0.shape[1] != N_DOF or q0.shape[0] == 0:
+        raise InputError(f"starts must be (S, {N_DOF}) with S >= 1, got shape {q0.shape}")
+    if keep < 1:
+        raise InputError(f"keep must be at least 1, got {keep}")
+    centres = q0 if priors_q is None else np.ascontiguousarray(priors_q, dtype=np.float64)
+    if centres.shape != q0.shape:
+        raise InputError(f"priors_q must be {q0.shape} like the starts, got shape {centres.shape}")
+    c, rv, w = _correspondence_arrays(vertex_ids, targets_px, rest_vertices, weights)
+    init = np.minimum(np.maximum(q0, LOWER_LIMITS), UPPER_LIMITS)  # as solve_fast clips q_init (not the prior)
+    q_inv = _inverse_variances(priors.q_var, "q_var")
+    if q_previous is not None:
+        qh = np.ascontiguousarray(q_previous, dtype=np.float64).ravel()
+        if qh.shape != (N_DOF,):
+            raise InputError(f"q_previous must be ({N_DOF},) or None, got shape {np.shape(q_previous)}")
+        qhs, p_inv = np.ascontiguousarray(np.broadcast_to(qh, q0.shape)), _inverse_variances(priors.p_var, "p_var")
+    else:
+        qhs, p_inv = init.copy(), np.zeros(N_DOF)  # what solve_fast passes without a previous pose
+    total = int(iterations)
+    first = total if start_iterations is None else max(1, min(int(start_iterations), total)) if total > 0 else 0
+    rest, axes = _skeleton_arrays(skeleton)
+    cam, distort = _camera_params(camera)
+    q, it, residual, chosen = _best_of_starts(
+        init, centres, qhs, q_previous is not None, c, rest, axes, rv, w, cam, distort, _STEP, LOWER_LIMITS,
+        UPPER_LIMITS, float(priors.r_px2), q_inv, p_inv, first, total, int(keep), float(temporal_weight), HUBER_K,
+    )
+    return IKResult(q, float(residual), int(it)), int(chosen)
+
+
+
+def solve_from_fit_fast(
+    pose_nn: np.ndarray,
+    palm_centre: np.ndarray,
+    tilts_deg: np.ndarray,
+    vertex_ids: np.ndarray,
+    targets_px: np.ndarray,
+    *,
+    rest_vertices: np.ndarray,
+    weights: np.ndarray,
+    skeleton: Skeleton,
+    camera: Camera,
+    priors: Priors,
+    q_previous: np.ndarray | None = None,
+    iterations: int = SCHEMA["track"]["ik_iterations"].default,
+    tilt_iterations: int = 1,
+    temporal_weight: float = 0.0,
+) -> IKResult:
+    """The tilt search from the blend's fit in one compiled call (``tilt_search.solve_tilts_fast`` with
+    ``from_fit``): ``solve_fast`` from ``pose_nn`` (26,), then the tilts ``tilts_deg`` (S, 2) degrees
+    (hand x, then y, about ``palm_centre`` (3,) mm, hand frame) of its result, each with the Q prior
+    on the same tilt of the blend, ``tilt_iterations`` Gauss-Newton steps each; the smallest RMS
+    px plus ``temporal_weight`` px per 10 degrees from ``q_previous`` wins (the first tilt on ties).
+    Other arguments as ``solve_fast``; ``IKResult.iterations`` counts both phases.
+    """
+    q = np.ascontiguousarray(pose_nn, dtype=np.float64)
+    if q.shape != (N_DOF,):
+        raise InputError(f"pose_nn must be ({N_DOF},), got shape {q.shape}")
+    c, rv, w = _correspondence_arrays(vertex_ids, targets_px, rest_vertices, weights)
+    q_inv = _inverse_variances(priors.q_var, "q_var")
+    if q_previous is not None:
+        qh = np.ascontiguousarray(q_previous, dtype=np.float64).ravel()
+        if qh.shape != (N_DOF,):
+            raise InputError(f"q_previous must be ({N_DOF},) or None, got shape {np.shape(q_previous)}")
+        p_inv = _inverse_variances(priors.p_var, "p_var")
+    else:
+        qh, p_inv = np.zeros(N_DOF), np.zeros(N_DOF)
+    tilts = np.ascontiguousarray(np.deg2rad(np.asarray(tilts_deg, dtype=np.float64)).reshape(-1, 2))
+    pc = np.ascontiguousarray(palm_centre, dtype=np.float64).ravel()
+    rest, axes = _skeleton_arrays(skeleton)
+    cam, distort = _camera_params(camera)
+    pose, it, residual = _fit_then_tilts(
+        q, pc, tilts, qh, q_previous is not None, c, rest, axes, rv, w, cam, distort, _STEP, LOWER_LIMITS,
+        UPPER_LIMITS, float(priors.r_px2), q_inv, p_inv, int(iterations), int(tilt_iterations),
+        float(temporal_weight), HUBER_K,
+    )
+    return IKResult(pose, float(residual), int(it))
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel with a tiny problem: call once at start-up."""
     from colorglove.runtime.hand import default_skeleton
@@ -734,6 +1412,17 @@ def warm_up() -> None:
         priors=Priors.default(),
         q_prior=q,
         iterations=1,
+    )
+    solve_starts_fast(
+        np.stack([q, q]), np.arange(2), targets, rest_vertices=rv, weights=w, skeleton=sk, camera=Camera.default(),
+        priors=Priors.default(), q_previous=q, iterations=2, start_iterations=1, keep=2, temporal_weight=1.0,
+    )
+    tilted_poses_fast(q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]))
+    palm_cosine_fast(q, np.zeros(3))
+    solve_from_fit_fast(
+        q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]), np.arange(2), targets, rest_vertices=rv, weights=w,
+        skeleton=sk, camera=Camera.default(), priors=Priors.default(), q_previous=q, iterations=1,
+        tilt_iterations=1, temporal_weight=1.0,
     )
     bone_transforms_fast(q, sk)
     project_points_fast(forward_kinematics_fast(q, sk), Camera.default())

@@ -213,6 +213,23 @@ def test_solve_fast_equals_solve_at_equal_precision(skeleton, mesh, monkeypatch)
         assert np.all(b.pose >= LOWER_LIMITS) and np.all(b.pose <= UPPER_LIMITS)
 
 
+def test_solve_fast_equals_the_plain_loop_bit_for_bit(skeleton, mesh, monkeypatch):
+    """Issue 19's faster kernel (global steps reuse the fingers' transforms, sparse skinning and
+    Gauss-Newton matrix) gives the very floats of the loop it replaced: every pose, residual and
+    iteration count equal, with and without distortion, outliers, clipping and the P term."""
+    from colorglove.runtime import ik_fast
+
+    problems = _problems(skeleton, mesh, 24, seed=13)
+    fast = [solve_fast(q0, vids, c, **_kwargs(skeleton, mesh, qp, prev, cam))
+            for q0, vids, c, qp, prev, cam in problems]
+    monkeypatch.setattr(ik_fast, "_gauss_newton", ik_fast._gauss_newton_plain)  # solve_fast looks it up per call
+    for (q0, vids, c, qp, prev, cam), got in zip(problems, fast, strict=True):
+        want = solve_fast(q0, vids, c, **_kwargs(skeleton, mesh, qp, prev, cam))
+        np.testing.assert_array_equal(got.pose, want.pose)
+        assert got.residual_px == want.residual_px and got.iterations == want.iterations
+    assert len({r.iterations for r in fast}) > 1 or fast[0].iterations == 10  # not all trivially stopped
+
+
 def test_solve_fast_no_worse_than_shipped_solve(skeleton, mesh):
     """Against the float32 solver: an objective no worse and a pose close by.
 
@@ -273,5 +290,22 @@ def test_warm_up_compiles_every_kernel():
     from colorglove.runtime import ik_fast
 
     ik_fast.warm_up()
-    for kernel in (ik_fast._gauss_newton, ik_fast._pixels_batch, ik_fast._transforms_batch):
+    for kernel in (ik_fast._gauss_newton, ik_fast._best_of_starts, ik_fast._pixels_batch, ik_fast._transforms_batch):
         assert kernel.signatures, f"{kernel.__name__} was not compiled"
+
+
+def test_compiled_matrix_to_rotvec_matches_scipy_at_every_angle():
+    """The tilt search's compiled conversion (Shepperd's quaternion) against scipy's, from tiny
+    angles to a half turn, on every branch of the method."""
+    from colorglove.runtime import ik_fast
+    from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
+
+    rng = np.random.default_rng(21)
+    axis = rng.normal(size=(400, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = np.r_[rng.uniform(0.0, np.pi - 1e-3, 380), np.full(10, 1e-9), np.full(10, np.pi - 1e-4)]
+    R = rotvec_to_matrix(axis * angle[:, None])
+    out = np.empty(3)
+    for m, want in zip(R, matrix_to_rotvec(R), strict=True):
+        ik_fast._matrix_to_rotvec(np.ascontiguousarray(m), out)
+        np.testing.assert_allclose(out, want, rtol=0, atol=1e-9)
