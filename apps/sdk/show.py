@@ -10,15 +10,17 @@ The window lives in its own thread (``colorglove-window``), off the tracking loo
 ``show`` only hands the newest frame over (microseconds) and never waits; the window thread draws
 the newest frame it has not shown yet, shows it, and reads the keys, at most ``max_fps`` times a
 second.  A tracker faster than that (a video at 100+ fps) has its in-between frames skipped, not
-drawn; a 30 fps camera shows every frame.  OpenCV's GUI calls (Qt on Linux) all happen in that one
-thread, which owns the window from ``namedWindow`` to ``destroyWindow``.
+drawn; a 30 fps camera shows every frame.  The window's GUI calls all happen in that one thread,
+which owns the window from opening to closing.
 
 The picture is ``colorglove.runtime.draw.draw_live``: the frame with the skeleton in MediaPipe's
 colours, the crop, fps, latency, found / confidence, the finger-spelling letter and text, and a
-side view of the 3-D hand.  Showing it needs an OpenCV build with a GUI (``highgui``):
-``opencv-python`` (the ``gui`` extra), not the headless build the runtime depends on.  Both
-provide the same ``cv2`` module, so only one can be installed in an environment; ``gui_problem``
-says which one is there and what to do.
+side view of the 3-D hand.  Two window backends (``window_backend``): SDL2 through ``pygame`` (the
+``gui`` extra; ``colorglove.apps.sdk.window_sdl``), which draws into the window's own pixels and
+costs about a third of the other per picture, and OpenCV's highgui (``opencv-python``, Qt on Linux,
+whose ``cv2`` replaces the headless build the runtime depends on: only one can be installed).
+``COLORGLOVE_WINDOW=sdl|opencv`` picks one; otherwise SDL when pygame is there.  ``gui_problem``
+says what is missing and what to do.
 """
 
 from __future__ import annotations
@@ -46,13 +48,19 @@ FPS_WINDOW = 30
 MAX_DISPLAY_FPS = 30.0
 #: Longest the window thread goes without reading the keys, ms (q stays prompt when no frame comes).
 KEY_POLL_MS = 50
+#: How often the status line's figures (fps, latency, confidence) change, s: read at a glance, and its
+#: text is drawn again only when it changes (``LiveDrawCache``); found / no hand shows at once.
+STATUS_PERIOD_S = 0.25
+#: The environment variable that picks the window backend: "sdl" or "opencv" (default: sdl if pygame is there).
+BACKEND_ENV = "COLORGLOVE_WINDOW"
+BACKENDS = ("sdl", "opencv")
 #: Longest the window may take to open, s (a display that does not answer).
 OPEN_TIMEOUT_S = 60.0
 #: Longest ``close`` waits for the window thread to finish, s.
 CLOSE_TIMEOUT_S = 10.0
 
-GUI_HINT = ("--show needs OpenCV with a GUI; the headless build is installed: "
-            "pip uninstall -y opencv-python-headless && pip install 'colorglove[gui]'")
+GUI_HINT = ("--show needs a window library: pip install 'colorglove[gui]' (pygame); or OpenCV with a GUI: "
+            "pip uninstall -y opencv-python-headless && pip install opencv-python")
 
 
 def _gui_backend() -> str:
@@ -63,10 +71,29 @@ def _gui_backend() -> str:
                  if line.strip().startswith("GUI:")), "NONE")
 
 
-def gui_problem() -> str | None:
-    """Why a window cannot open here (one line), or None when it can: OpenCV built without a GUI, or
-    (Linux) no X11 / Wayland display to open it on."""
-    if _gui_backend().upper() == "NONE":
+def window_backend() -> str:
+    """The window backend ``LiveWindow`` uses: $COLORGLOVE_WINDOW if set ("sdl" or "opencv"; ConfigError
+    otherwise), else "sdl" when pygame can be used here (``window_sdl.available``), else "opencv"."""
+    from colorglove.apps.sdk import window_sdl
+
+    asked = os.environ.get(BACKEND_ENV, "").strip().lower()
+    if asked:
+        if asked not in BACKENDS:
+            raise ConfigError(f"{BACKEND_ENV}={asked!r}: expected one of {', '.join(BACKENDS)}")
+        return asked
+    return "sdl" if window_sdl.available() else "opencv"
+
+
+def gui_problem(backend: str | None = None) -> str | None:
+    """Why a window cannot open here (one line), or None when it can: no window library (neither
+    pygame nor an OpenCV built with a GUI; or the one asked for is missing), or (Linux) no X11 /
+    Wayland display to open it on.  ``backend``: default ``window_backend()``."""
+    from colorglove.apps.sdk import window_sdl
+
+    backend = backend or window_backend()
+    if backend == "sdl" and not window_sdl.available():
+        return f"{BACKEND_ENV}=sdl: pygame is not installed (pip install 'colorglove[gui]')"
+    if backend == "opencv" and _gui_backend().upper() == "NONE":
         return GUI_HINT
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         return "--show needs a display: DISPLAY is not set (run it in a desktop session, or under xvfb-run)"
@@ -76,7 +103,14 @@ def gui_problem() -> str | None:
 class OpenCvGui:
     """The window operations ``LiveWindow`` uses, done with OpenCV's highgui (every call from the
     window thread).  A stand-in with the same four methods lets tests run the window without a
-    display."""
+    display; a backend may also have ``canvas(shape)``, the array to draw the next picture into
+    (``window_sdl.SdlGui``: the window's own pixels), else the window draws into a BGR buffer of its own.
+
+    Per picture (docs/live.md) ``imshow`` converts the picture to RGB, and the ``waitKey`` after it
+    has Qt convert that to its 32-bit backing store and paint it through a QGraphicsView: ~1.5 ms of
+    CPU that neither the window flags nor the picture's format change."""
+
+    name = "opencv"
 
     def open(self, title: str) -> None:
         import cv2
@@ -109,20 +143,22 @@ class OpenCvGui:
             pass
 
 
-#: Whether this process has opened a ``LiveWindow`` on OpenCV (see the class notes).
-_opencv_window_opened = False
+#: Whether this process has opened a ``LiveWindow`` on a real window backend (see the class notes).
+_window_opened = False
 
 
 class LiveWindow:
     """One window showing ``draw_live`` pictures of the newest frame, from its own thread.
 
     title: the window's name.  max_fps: most pictures drawn and shown per second.  gui: the window
-    operations (default ``OpenCvGui``; tests pass a stand-in).  Raises ConfigError (one line, what to
-    install) when ``gui_problem``, or when the window does not open.
+    operations (default: ``window_sdl.SdlGui`` or ``OpenCvGui``, as ``window_backend`` says; tests pass
+    a stand-in).  Raises ConfigError (one line, what to install) when ``gui_problem``, or when the
+    window does not open.  ``backend``: the backend's name ("sdl", "opencv", or the stand-in's).
 
     One per process: OpenCV's Qt backend stays with the thread that opened the first window, and a
-    second window thread would wait on that (finished) one for ever, so a second ``LiveWindow`` on
-    OpenCV is refused (ConfigError); nothing else in the process may open OpenCV windows.
+    second window thread would wait on that (finished) one for ever; SDL (pygame) has one display
+    per process.  So a second ``LiveWindow`` on either is refused (ConfigError); nothing else in the
+    process may open OpenCV or pygame windows.
 
     Counters (read them after ``close``): ``submitted`` frames handed over by ``show``, ``shown``
     pictures drawn and shown, ``skipped`` frames replaced by a newer one before they were drawn,
@@ -133,14 +169,21 @@ class LiveWindow:
         if not max_fps > 0:
             raise ConfigError(f"max_fps must be > 0, got {max_fps}")
         if gui is None:
-            problem = gui_problem()
+            backend = window_backend()
+            problem = gui_problem(backend)
             if problem is not None:
                 raise ConfigError(problem)
-            global _opencv_window_opened
-            if _opencv_window_opened:
-                raise ConfigError("one live window per process: OpenCV's GUI stays with the thread of the first")
-            _opencv_window_opened = True
-            gui = OpenCvGui()
+            global _window_opened
+            if _window_opened:
+                raise ConfigError("one live window per process: the window library stays with the thread of the first")
+            _window_opened = True
+            if backend == "sdl":
+                from colorglove.apps.sdk.window_sdl import SdlGui
+
+                gui = SdlGui()
+            else:
+                gui = OpenCvGui()
+        self.backend = getattr(gui, "name", type(gui).__name__)
         self.title = title
         self.max_fps = float(max_fps)
         self._gui = gui
@@ -154,6 +197,9 @@ class LiveWindow:
         self.submitted = self.shown = self.skipped = 0
         self.thread_cpu_s = 0.0
         self._picture: np.ndarray | None = None  # drawn into again for each frame (see draw_live's out)
+        self._status: tuple = (None, None, None)  # the fps, latency and confidence the status line shows
+        self._status_due = 0.0  # monotonic time after which they are updated
+        self._cache = None  # draw_live's LiveDrawCache (made in the window thread)
         self._thread = threading.Thread(target=self._run, name="colorglove-window", daemon=True)
         self._thread.start()
         if not self._opened.wait(OPEN_TIMEOUT_S):
@@ -204,15 +250,28 @@ class LiveWindow:
     # -- the window thread -------------------------------------------------------------------------
 
     def _draw(self, item: tuple) -> np.ndarray:
-        from colorglove.runtime.draw import draw_live
+        from colorglove.runtime.draw import LiveDrawCache, draw_live
 
         frame, result, spelled, fps = item
-        t = result.timings_ms
-        self._picture = draw_live(frame, result, fps=fps, latency_ms=t.get("latency", t.get("total")),
-                                  confidence=getattr(result, "confidence", None),
-                                  letter=(spelled or {}).get("letter"), text=(spelled or {}).get("text"),
-                                  out=self._picture)
-        return self._picture
+        now = time.monotonic()
+        if now >= self._status_due:
+            t = result.timings_ms
+            self._status = (fps, t.get("latency", t.get("total")), getattr(result, "confidence", None))
+            self._status_due = now + STATUS_PERIOD_S
+        if self._cache is None:
+            self._cache = LiveDrawCache()
+        canvas = getattr(self._gui, "canvas", None)
+        if canvas is not None:
+            out = canvas(frame.shape)  # the window's own pixels (SDL): drawn there, no copy after
+        else:
+            out = self._picture
+        fps, latency, confidence = self._status
+        picture = draw_live(frame, result, fps=fps, latency_ms=latency, confidence=confidence,
+                            letter=(spelled or {}).get("letter"), text=(spelled or {}).get("text"),
+                            out=out, cache=self._cache)
+        if canvas is None:
+            self._picture = picture
+        return picture
 
     def _run(self) -> None:
         cpu0 = time.thread_time()
@@ -248,7 +307,8 @@ class LiveWindow:
                     gui.show(title, self._draw(item))
                     self.shown += 1
                     next_show = started + period
-                # Qt paints the picture and delivers the keys while waitKey processes window events.
+                # OpenCV: Qt paints the picture and delivers the keys while waitKey processes window
+                # events; SDL: the pending events are read (the picture was sent by show).
                 key, visible = gui.wait_key(title, 1)
                 next_poll = time.monotonic() + KEY_POLL_MS / 1e3
                 # The window's close button: it is no longer visible once a first frame was shown.

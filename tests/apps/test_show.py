@@ -88,6 +88,7 @@ def test_headless_opencv_is_a_one_line_config_error(monkeypatch):
 
     if "GUI:                           NONE" not in cv2.getBuildInformation():
         pytest.skip("this environment's OpenCV has a GUI")
+    monkeypatch.setenv(show.BACKEND_ENV, "opencv")  # pygame may be installed: ask for OpenCV's window
     assert show.gui_problem() == show.GUI_HINT
     with pytest.raises(ConfigError, match="opencv-python-headless"):
         show.LiveWindow()
@@ -239,7 +240,7 @@ def test_a_window_that_does_not_open_is_a_config_error():
 def test_a_second_opencv_window_in_one_process_is_refused(monkeypatch):
     from colorglove.apps.sdk import show
 
-    monkeypatch.setattr(show, "gui_problem", lambda: None)
-    monkeypatch.setattr(show, "_opencv_window_opened", True)  # as after a first LiveWindow
+    monkeypatch.setattr(show, "gui_problem", lambda backend=None: None)
+    monkeypatch.setattr(show, "_window_opened", True)  # as after a first LiveWindow
     with pytest.raises(ConfigError, match="one live window per process"):
         show.LiveWindow("second")
