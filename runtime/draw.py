@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 
 from colorglove.runtime.glove import PALETTE_RGB
@@ -85,11 +86,25 @@ def model_outline(vertices_px: np.ndarray) -> np.ndarray:
 #: The skeleton as polylines, one per colour (palm: 1-0-5-9-13-17-0 covers the six palm connections
 #: once each; each finger base to tip), with its BGR colour and line width (px): one OpenCV call per
 #: colour instead of one per bone, the same segments as ``STYLED_CONNECTIONS``.
-_SKELETON_POLYLINES = ((np.array([1, 0, 5, 9, 13, 17, 0]), MP_GRAY, 3),) + tuple(
-    (np.arange(b, b + 4), FINGER_BGR[f], 2) for f, b in enumerate((1, 5, 9, 13, 17)))
+_SKELETON_POLYLINES = (((1, 0, 5, 9, 13, 17, 0), MP_GRAY, 3),) + tuple(
+    (tuple(range(b, b + 4)), FINGER_BGR[f], 2) for f, b in enumerate((1, 5, 9, 13, 17)))
 #: Keypoint indices of each dot colour (the palm's six red, then each finger's three), with the colour.
-_DOT_GROUPS = tuple((np.array([k for k in range(21) if KEYPOINT_BGR[k] == c]), c)
-                    for c in dict.fromkeys(KEYPOINT_BGR))
+_DOT_GROUPS = tuple((tuple(k for k in range(21) if KEYPOINT_BGR[k] == c), c) for c in dict.fromkeys(KEYPOINT_BGR))
+#: One gather of the keypoints puts every polyline's and dot group's points one after the other, so
+#: each call gets a slice (a view) instead of a fancy-indexed copy: (order, line slices, dot slices).
+_ORDER = np.array([k for index, _, _ in _SKELETON_POLYLINES for k in index] + [k for index, _ in _DOT_GROUPS for k in index])
+
+
+def _slices(lengths, start=0):
+    out = []
+    for n in lengths:
+        out.append(slice(start, start + n))
+        start += n
+    return tuple(out)
+
+
+_LINE_SLICES = _slices(len(index) for index, _, _ in _SKELETON_POLYLINES)
+_DOT_SLICES = _slices((len(index) for index, _ in _DOT_GROUPS), start=_LINE_SLICES[-1].stop)
 
 
 def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 4, scale: float = 1.0,
@@ -107,16 +122,97 @@ def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 
     # Antialiased: integer pixels with 4 bits of sub-pixel precision (shift=4), smoother lines at the
     # same cost.  One polylines call per colour (13 calls instead of 63): a one-point closed polyline
     # is a disc of half the thickness, pixel for pixel cv2.circle's.
+    if not antialiased and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4):
+        _paint_skeleton(image, kp, _SEG_A, _SEG_B, _SEG_COLOR, _SEG_WIDTH * scale, _DOT_COLOR, float(radius),
+                        float(radius + 1) if ringed else 0.0, np.array(MP_WHITE, np.uint8))
+        return image
     shift, line = (4, cv2.LINE_AA) if antialiased else (0, cv2.LINE_8)
-    fixed = np.rint(kp * (1 << shift)).astype(np.int32)
-    for index, color, width in _SKELETON_POLYLINES:
-        cv2.polylines(image, [fixed[index]], False, color, max(1, round(width * scale)), line, shift)
-    dots = fixed[:, None, :]
+    fixed = np.rint(kp[_ORDER] * (1 << shift)).astype(np.int32)
+    for part, (_, color, width) in zip(_LINE_SLICES, _SKELETON_POLYLINES):
+        cv2.polylines(image, [fixed[part]], False, color, max(1, round(width * scale)), line, shift)
+    dots = fixed[_DOT_SLICES[0].start:, None, :]
+    start = _DOT_SLICES[0].start
     if ringed:
         cv2.polylines(image, dots, True, MP_WHITE, 2 * (radius + 1), line, shift)
-    for index, color in _DOT_GROUPS:
-        cv2.polylines(image, dots[index], True, color, 2 * radius, line, shift)
+    for part, (_, color) in zip(_DOT_SLICES, _DOT_GROUPS):
+        cv2.polylines(image, dots[part.start - start:part.stop - start], True, color, 2 * radius, line, shift)
     return image
+
+
+#: ``STYLED_CONNECTIONS`` as arrays for ``_paint_skeleton``: each bone's ends, BGR colour and width (px).
+_SEG_A = np.array([a for a, _, _, _ in STYLED_CONNECTIONS], np.int64)
+_SEG_B = np.array([b for _, b, _, _ in STYLED_CONNECTIONS], np.int64)
+_SEG_COLOR = np.array([c for _, _, c, _ in STYLED_CONNECTIONS], np.uint8)
+_SEG_WIDTH = np.array([w for _, _, _, w in STYLED_CONNECTIONS], np.float64)
+_DOT_COLOR = np.array(KEYPOINT_BGR, np.uint8)
+
+
+@numba.njit(cache=True, nogil=True)
+def _paint_capsule(img, xa, ya, xb, yb, r, color):
+    """Set the pixels whose centres lie within ``r`` px of the segment (xa, ya)-(xb, yb) to ``color``
+    (3 channels; a fourth is left as it is): a line with round ends, or a disc when the ends meet.
+    Row by row: the shape is convex, so each row holds one run of pixels, the hull of the two end
+    discs' and the band's runs, each found in closed form (no per-pixel distance)."""
+    h, w = img.shape[0], img.shape[1]
+    y0 = max(int(np.ceil(min(ya, yb) - r)), 0)
+    y1 = min(int(np.floor(max(ya, yb) + r)), h - 1)
+    dx, dy = xb - xa, yb - ya
+    length2 = dx * dx + dy * dy
+    rl = r * np.sqrt(length2)
+    for y in range(y0, y1 + 1):
+        lo, hi = np.inf, -np.inf
+        for cx, cy in ((xa, ya), (xb, yb)):  # the end discs
+            d2 = r * r - (y - cy) * (y - cy)
+            if d2 >= 0.0:
+                half = np.sqrt(d2)
+                lo, hi = min(lo, cx - half), max(hi, cx + half)
+        if length2 > 0.0:  # the band: |cross| <= r * length and 0 <= dot <= length^2
+            oy = y - ya
+            blo, bhi = -np.inf, np.inf
+            if dy != 0.0:
+                u, v = xa + (oy * dx - rl) / dy, xa + (oy * dx + rl) / dy
+                blo, bhi = max(blo, min(u, v)), min(bhi, max(u, v))
+            elif abs(oy * dx) > rl:
+                blo, bhi = np.inf, -np.inf
+            if dx != 0.0:
+                u, v = xa - oy * dy / dx, xa + (length2 - oy * dy) / dx
+                blo, bhi = max(blo, min(u, v)), min(bhi, max(u, v))
+            elif not 0.0 <= oy * dy <= length2:
+                blo, bhi = np.inf, -np.inf
+            if blo <= bhi:
+                lo, hi = min(lo, blo), max(hi, bhi)
+        if lo > hi:
+            continue
+        x0, x1 = max(int(np.ceil(lo)), 0), min(int(np.floor(hi)), w - 1)
+        for x in range(x0, x1 + 1):
+            img[y, x, 0] = color[0]
+            img[y, x, 1] = color[1]
+            img[y, x, 2] = color[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _paint_skeleton(img, kp, seg_a, seg_b, seg_color, seg_width, dot_color, radius, ring, ring_color):
+    """``draw_skeleton`` without antialiasing, in one compiled call: every bone (``seg_*``: ends,
+    colour, width px), then white rings of ``ring`` px (0: none), then dots of ``radius`` px in
+    ``dot_color`` (21, 3), all at whole pixels (keypoints rounded), as MediaPipe's drawing_utils
+    draws with OpenCV's default 8-connected lines (a pixel is painted when its centre is within half
+    the width, or the radius, plus half a pixel: about the pixels the shape covers half of).  On a live window a picture's ~60 OpenCV calls
+    cost ~5-10 us each, as every cache is cold when a picture is drawn; this one call costs
+    ~0.03 ms (docs/live.md).  ``kp`` (21, 2) finite pixels; far-off points are clipped."""
+    h, w = img.shape[0], img.shape[1]
+    pts = np.empty((kp.shape[0], 2))
+    for k in range(kp.shape[0]):  # whole pixels, kept within a frame's reach of the image
+        pts[k, 0] = np.rint(min(max(kp[k, 0], -w), 2.0 * w))
+        pts[k, 1] = np.rint(min(max(kp[k, 1], -h), 2.0 * h))
+    for s in range(seg_a.shape[0]):
+        a, b = seg_a[s], seg_b[s]
+        _paint_capsule(img, pts[a, 0], pts[a, 1], pts[b, 0], pts[b, 1], max(seg_width[s], 1.0) / 2.0 + 0.5,
+                       seg_color[s])
+    if ring > 0.0:
+        for k in range(pts.shape[0]):
+            _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], ring + 0.5, ring_color)
+    for k in range(pts.shape[0]):
+        _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], radius + 0.5, dot_color[k])
 
 
 def _draw_skeleton_partial(image: np.ndarray, kp: np.ndarray, *, radius: int, scale: float, ringed: bool,
@@ -142,6 +238,9 @@ def _draw_skeleton_partial(image: np.ndarray, kp: np.ndarray, *, radius: int, sc
 #: Side-view inset: size (px) and how many millimetres its height spans.
 SIDE_VIEW_PX = 160
 SIDE_VIEW_SPAN_MM = 260.0
+#: How many times a second the live window draws the side view anew (``draw_live``'s ``reuse_inset``
+#: in between): a small picture read at a glance, which half the rate of a 30 fps camera keeps current.
+INSET_FPS = 15.0
 
 
 def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
@@ -158,8 +257,7 @@ def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
     return (zy - centre) * (size_px / span_mm) + size_px / 2
 
 
-#: The side view's label bar: its height (px), background and text BGR colours.
-SIDE_LABEL_PX = 18
+#: The side view's background (BGR) and label.
 _SIDE_LABEL_BG = (36, 36, 36)
 _SIDE_LABEL_TEXT = "side (depth ->)"
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -175,6 +273,8 @@ class LiveDrawCache:
 
     def __init__(self):
         self._strips: dict[tuple, np.ndarray] = {}
+        #: The side view's box as last drawn, by (size px, channels) (``draw_side_view``).
+        self.inset: dict[tuple, np.ndarray] = {}
 
     def strip(self, key: tuple, make) -> np.ndarray:
         """The strip of ``key``, made by ``make()`` the first time."""
@@ -193,39 +293,48 @@ def _text_strip(text: str, rows: int, width: int, baseline: int, scale: float, c
     return strip
 
 
-def _side_label(size_px: int, channels: int) -> np.ndarray:
-    strip = np.empty((SIDE_LABEL_PX, size_px, channels), np.uint8)
-    strip[:] = _SIDE_LABEL_BG + (0,) * (channels - 3)
-    cv2.putText(strip, _SIDE_LABEL_TEXT, (4, 13), _FONT, 0.4, (220, 220, 220), 1, cv2.LINE_AA)
-    return strip
+def _side_box(size_px: int, channels: int) -> np.ndarray:
+    """The side view's empty box: dark, a grey border, the label at the top."""
+    box = np.empty((size_px, size_px, channels), np.uint8)
+    box[:] = _SIDE_LABEL_BG + (0,) * (channels - 3)
+    cv2.putText(box, _SIDE_LABEL_TEXT, (4, 13), _FONT, 0.4, (220, 220, 220), 1, cv2.LINE_AA)
+    cv2.rectangle(box, (0, 0), (size_px - 1, size_px - 1), (160, 160, 160), 1)
+    return box
 
 
-def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray, origin: tuple[int, int],
+def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray | None, origin: tuple[int, int],
                    size_px: int = SIDE_VIEW_PX, *, antialiased: bool = True,
                    cache: LiveDrawCache | None = None) -> None:
-    """Draw the side view (``side_view_points``) into ``image`` (BGR or BGRA) in place, in a dark box
-    whose top-left corner is ``origin`` (x, y) px, under a label bar saying where depth grows."""
+    """Draw the side view (``side_view_points``) into ``image`` (BGR or BGRA) in place: a dark box of
+    ``size_px`` whose top-left corner is ``origin`` (x, y) px, under a label bar saying where depth
+    grows.  ``keypoints_mm`` None: the box ``cache`` kept from its last drawing (``LiveDrawCache.inset``)
+    is pasted again, as it was (the live window redraws the inset at a lower rate than the frame)."""
     x0, y0 = origin
     h, w = image.shape[:2]
     x1, y1 = min(x0 + size_px, w), min(y0 + size_px, h)
     if x0 < 0 or y0 < 0 or x1 <= x0 or y1 <= y0:
         return
-    roi = image[y0:y1, x0:x1]
-    roi //= 3  # darken in place (no temporary), the frame stays faintly visible
+    cache = cache or LiveDrawCache()
     channels = image.shape[2]
-    label = (cache or LiveDrawCache()).strip(("side", size_px, channels), lambda: _side_label(size_px, channels))
-    rows, cols = min(SIDE_LABEL_PX, y1 - y0), x1 - x0
-    roi[:rows] = label[:rows, :cols]
-    cv2.rectangle(image, (x0, y0), (x1 - 1, y1 - 1), (160, 160, 160), 1)
-    # Dots without the white rings: at this size they would hide the bones (and cost 21 more discs).
-    draw_skeleton(roi, side_view_points(keypoints_mm, size_px), radius=2, scale=0.7, ringed=False,
-                  antialiased=antialiased)
+    key = (size_px, channels)
+    box = cache.inset.get(key)
+    if keypoints_mm is not None or box is None:
+        empty = cache.strip(("side", size_px, channels), lambda: _side_box(size_px, channels))
+        if box is None:
+            box = cache.inset[key] = empty.copy()
+        else:
+            np.copyto(box, empty)
+        if keypoints_mm is not None:
+            # Dots without the white rings: at this size they would hide the bones.
+            draw_skeleton(box, side_view_points(keypoints_mm, size_px), radius=2, scale=0.7, ringed=False,
+                          antialiased=antialiased)
+    image[y0:y1, x0:x1] = box[: y1 - y0, : x1 - x0]
 
 
 def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms: float | None = None,
               confidence: float | None = None, letter: str | None = None, text: str | None = None,
               out: np.ndarray | None = None, antialiased: bool = False,
-              cache: LiveDrawCache | None = None) -> np.ndarray:
+              cache: LiveDrawCache | None = None, reuse_inset: bool = False) -> np.ndarray:
     """The live window's picture: a copy of ``frame`` (H, W, 3) uint8 BGR with the skeleton in
     MediaPipe's colours, the crop, a status line (fps, latency ms, found / confidence), the
     finger-spelling letter and text when given, and the side-view inset (bottom right).
@@ -238,6 +347,8 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
     ``antialiased``: the skeleton's edges (``draw_skeleton``; off by default, as MediaPipe draws it,
     3-5 times cheaper); text is always smooth.  ``cache``: a ``LiveDrawCache`` kept between pictures
     (the text strips are then drawn only when they change; the picture is the same either way).
+    ``reuse_inset``: paste the side view ``cache`` drew last instead of drawing it for this result
+    (the live window does so between its redraws, at ``INSET_FPS``).
     """
     if out is None or out.shape[:2] != frame.shape[:2] or out.dtype != frame.dtype \
             or out.ndim != 3 or out.shape[2] not in (3, 4) or np.shares_memory(out, frame):
@@ -256,8 +367,8 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
                           (int(c.cx + c.half_size), int(c.cy + c.half_size)), (200, 200, 200), 1)
         draw_skeleton(out, result.keypoints_px, antialiased=antialiased)
         if result.keypoints_mm is not None and h > SIDE_VIEW_PX + 8 and w > SIDE_VIEW_PX + 8:
-            draw_side_view(out, result.keypoints_mm, (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4),
-                           antialiased=antialiased, cache=cache)
+            draw_side_view(out, None if reuse_inset else result.keypoints_mm,
+                           (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4), antialiased=antialiased, cache=cache)
     parts = [f"{fps:4.1f} fps" if fps is not None and np.isfinite(fps) else "-- fps"]
     if latency_ms is not None and np.isfinite(latency_ms):
         parts.append(f"{latency_ms:3.0f} ms")

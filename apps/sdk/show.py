@@ -199,6 +199,7 @@ class LiveWindow:
         self._picture: np.ndarray | None = None  # drawn into again for each frame (see draw_live's out)
         self._status: tuple = (None, None, None)  # the fps, latency and confidence the status line shows
         self._status_due = 0.0  # monotonic time after which they are updated
+        self._inset_due = 0.0  # monotonic time after which the side view is drawn anew
         self._cache = None  # draw_live's LiveDrawCache (made in the window thread)
         self._thread = threading.Thread(target=self._run, name="colorglove-window", daemon=True)
         self._thread.start()
@@ -250,7 +251,7 @@ class LiveWindow:
     # -- the window thread -------------------------------------------------------------------------
 
     def _draw(self, item: tuple) -> np.ndarray:
-        from colorglove.runtime.draw import LiveDrawCache, draw_live
+        from colorglove.runtime.draw import INSET_FPS, LiveDrawCache, draw_live
 
         frame, result, spelled, fps = item
         now = time.monotonic()
@@ -266,9 +267,12 @@ class LiveWindow:
         else:
             out = self._picture
         fps, latency, confidence = self._status
+        reuse_inset = now < self._inset_due
+        if not reuse_inset and result.found:
+            self._inset_due = now + 1.0 / INSET_FPS
         picture = draw_live(frame, result, fps=fps, latency_ms=latency, confidence=confidence,
                             letter=(spelled or {}).get("letter"), text=(spelled or {}).get("text"),
-                            out=out, cache=self._cache)
+                            out=out, cache=self._cache, reuse_inset=reuse_inset)
         if canvas is None:
             self._picture = picture
         return picture
