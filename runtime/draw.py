@@ -128,13 +128,13 @@ def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 
         return image
     shift, line = (4, cv2.LINE_AA) if antialiased else (0, cv2.LINE_8)
     fixed = np.rint(kp[_ORDER] * (1 << shift)).astype(np.int32)
-    for part, (_, color, width) in zip(_LINE_SLICES, _SKELETON_POLYLINES):
+    for part, (_, color, width) in zip(_LINE_SLICES, _SKELETON_POLYLINES, strict=True):
         cv2.polylines(image, [fixed[part]], False, color, max(1, round(width * scale)), line, shift)
     dots = fixed[_DOT_SLICES[0].start:, None, :]
     start = _DOT_SLICES[0].start
     if ringed:
         cv2.polylines(image, dots, True, MP_WHITE, 2 * (radius + 1), line, shift)
-    for part, (_, color) in zip(_DOT_SLICES, _DOT_GROUPS):
+    for part, (_, color) in zip(_DOT_SLICES, _DOT_GROUPS, strict=True):
         cv2.polylines(image, dots[part.start - start:part.stop - start], True, color, 2 * radius, line, shift)
     return image
 
@@ -213,6 +213,13 @@ def _paint_skeleton(img, kp, seg_a, seg_b, seg_color, seg_width, dot_color, radi
             _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], ring + 0.5, ring_color)
     for k in range(pts.shape[0]):
         _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], radius + 0.5, dot_color[k])
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the drawing ``draw_live`` uses, so that the first picture is
+    not late by it: the live window calls this before it opens."""
+    for channels in (3, 4):
+        draw_skeleton(np.zeros((8, 8, channels), np.uint8), np.full((21, 2), 4.0), antialiased=False)
 
 
 def _draw_skeleton_partial(image: np.ndarray, kp: np.ndarray, *, radius: int, scale: float, ringed: bool,

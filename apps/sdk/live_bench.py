@@ -12,18 +12,24 @@ per frame of every thread (the server's event loop sending to one connected clie
 reading, included), which on a single core is the cost that counts.  One thread's timings: run it
 with the thread-count variables at 1, as the bench does.
 
-The window (``display=True``) is measured in a child process, because the environment's OpenCV is
-the headless build and the bench has no display: the child runs with the GUI build that
-``make setup`` puts beside the environment ($VENV/gui-cv2, or $COLORGLOVE_GUI_CV2) first on its
-``PYTHONPATH``, on an ``Xvfb`` this module starts (Debian's ``xvfb``; skipped, saying why, without
-them).  ``show_display`` is ``imshow`` + ``waitKey(1)`` of a drawn picture, back to back in one
-thread; ``show_inline_30fps`` what ``--show`` cost before the window had its thread: drawing and
-showing each frame in the tracking thread, a frame every 1/30 s (caches go cold between frames, as
-they do when tracking); ``show_window_<N>fps`` is ``LiveWindow`` (its own thread) fed by a loop handing it a frame N times a
-second: ``median_ms`` / ``thread_cpu_ms`` what the tracking thread spends in ``show()``,
-``window_cpu_ms`` the window thread (drawing, ``imshow``, Qt painting, keys), ``cpu_ms`` the two
-together: all that ``--show`` adds to the process per tracked frame; ``xvfb_cpu_ms`` the X server's
-share (another process, on the same cores); ``shown`` the pictures it drew and showed.
+The window (``display=True``) is measured in child processes, one per entry, on an ``Xvfb`` this
+module starts for each (Debian's ``xvfb``; skipped, saying why, without it).  The OpenCV entries run
+with the GUI build of OpenCV that ``make setup`` puts beside the environment ($VENV/gui-cv2, or
+$COLORGLOVE_GUI_CV2) first on their ``PYTHONPATH`` (the environment's own is headless); the SDL
+entries need pygame (the ``gui`` extra).  ``show_display`` is OpenCV's ``imshow`` + ``waitKey(1)``
+of a drawn picture, back to back in one thread; ``show_inline_30fps`` what ``--show`` cost before
+the window had its thread: drawing and showing each frame in the tracking thread (OpenCV), a frame
+every 1/30 s (caches go cold between frames, as they do when tracking).  ``show_window_<N>fps`` is
+``LiveWindow`` (its own thread) with the default backend (``backend``: SDL when pygame is there) fed
+by a loop handing it a frame N times a second, ``show_window_opencv_<N>fps`` the same on OpenCV's
+window: ``median_ms`` / ``thread_cpu_ms`` what the tracking thread spends in ``show()``,
+``window_cpu_ms`` the window thread, split into ``draw_cpu_ms`` (``draw_live``, with the BGR to
+BGRX conversion on SDL), ``present_cpu_ms`` (``imshow``; SDL's flip), ``events_cpu_ms`` (``waitKey``
+with Qt's painting; SDL's event queue) and the rest (the thread's loop); ``cpu_ms`` the window and
+tracking threads together: all that ``--show`` adds per tracked frame; ``process_cpu_ms`` every
+thread of the process, the feeding loop's own ``loop_cpu_ms`` (measured alone first) included, and
+``added_cpu_ms`` the difference; ``xvfb_cpu_ms`` the X server's share (another process, on the
+same cores); ``shown`` the pictures drawn and shown, ``display_fps`` their rate.
 
     python -m colorglove.apps.sdk.live_bench            # every entry, the window under its own Xvfb
 """
@@ -170,55 +176,106 @@ def _per_frame_ms(before: float | None, after: float | None, n: int) -> float | 
     return None if before is None or after is None else round((after - before) * 1e3 / n, 4)
 
 
-def _window_run(results: list, frame: np.ndarray, fps: float, xvfb_pid: int | None) -> dict:
-    """``LiveWindow`` fed ``results`` at ``fps`` by this thread (sleeping between frames, where a tracker
-    would work): see the module notes for the entry's fields."""
-    from colorglove.apps.sdk.show import LiveWindow
-
-    window = LiveWindow("colorglove bench")
-    clock = time.pthread_getcpuclockid(window._thread.ident)
+def _feed(results: list, fps: float, show) -> tuple[list[float], float, float, float]:
+    """Call ``show(r)`` for each of ``results`` at ``fps``, sleeping between calls (where a tracker would
+    work): (wall ms of each call after the warm-up, this thread's CPU s in them, the process's CPU s and
+    the wall s from the warm-up on)."""
     period, ms, in_show = 1.0 / fps, [], 0.0
     start = time.perf_counter()
+    process0 = wall0 = 0.0
+    for i, r in enumerate(results):
+        delay = start + i * period - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        if i == WARM_UP:
+            process0, wall0 = time.process_time(), time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
+        show(r)
+        if i >= WARM_UP:
+            ms.append((time.perf_counter() - t0) * 1e3)
+            in_show += time.thread_time() - c0
+    return ms, in_show, time.process_time() - process0, time.perf_counter() - wall0
+
+
+def _timed_method(obj, name: str, totals: dict, key: str) -> None:
+    """Wrap ``obj.name`` (if it has one) so that the calling thread's CPU s in it add up in ``totals[key]``."""
+    method = getattr(obj, name, None)
+    if method is None:
+        return
+
+    def timed(*args, **kwargs):
+        c0 = time.thread_time()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            totals[key] += time.thread_time() - c0
+
+    setattr(obj, name, timed)
+
+
+def _window_run(results: list, frame: np.ndarray, fps: float, xvfb_pid: int | None) -> dict:
+    """``LiveWindow`` fed ``results`` at ``fps`` by this thread: see the module notes for the entry's fields."""
+    from colorglove.apps.sdk.show import LiveWindow
+
+    # The feeding loop alone first (a show that does nothing), so its own CPU can be told apart.
+    _, _, loop_cpu, _ = _feed(results, fps, lambda r: None)
+    window = LiveWindow("colorglove bench")
+    parts = {"draw": 0.0, "present": 0.0, "events": 0.0}
+    _timed_method(window, "_draw", parts, "draw")
+    _timed_method(window._gui, "show", parts, "present")
+    _timed_method(window._gui, "wait_key", parts, "events")
+    clock = time.pthread_getcpuclockid(window._thread.ident)
     try:
-        for i, r in enumerate(results):
-            delay = start + i * period - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            if i == WARM_UP:
-                shown0, window0 = window.shown, time.clock_gettime(clock)
-                process0, xvfb0 = time.process_time(), _process_cpu_s(xvfb_pid)
-            c0, t0 = time.thread_time(), time.perf_counter()
+        # The first picture (the compiled drawing loads, the window maps) before anything is counted.
+        window.show(frame, results[0])
+        deadline = time.monotonic() + 60
+        while window.shown < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)
+        state = {"calls": 0}
+
+        def show(r):
+            if state["calls"] == WARM_UP:  # the first measured frame: where every counter starts
+                state.update(shown=window.shown, window=time.clock_gettime(clock), xvfb=_process_cpu_s(xvfb_pid),
+                             parts=dict(parts))
+            state["calls"] += 1
             window.show(frame, r)
-            if i >= WARM_UP:
-                ms.append((time.perf_counter() - t0) * 1e3)
-                in_show += time.thread_time() - c0
+
+        ms, in_show, process_cpu, wall = _feed(results, fps, show)
         # the last frame's picture is drawn and shown before the counters are read
-        time.sleep(2 * period)
-        window_cpu, process_cpu, xvfb1 = time.clock_gettime(clock) - window0, time.process_time() - process0, \
-            _process_cpu_s(xvfb_pid)
-        shown = window.shown - shown0
+        time.sleep(2.0 / fps)
+        window_cpu, xvfb1 = time.clock_gettime(clock) - state["window"], _process_cpu_s(xvfb_pid)
+        shown = window.shown - state["shown"]
+        spent = {k: parts[k] - state["parts"][k] for k in parts}
     finally:
         window.close()
     n = len(ms)
-    entry = _stats((ms, in_show * 1e3 / max(n, 1)), fps=fps)
-    entry.update(window_cpu_ms=round(window_cpu * 1e3 / n, 4), cpu_ms=round((window_cpu + in_show) * 1e3 / n, 4),
-                 process_cpu_ms=round(process_cpu * 1e3 / n, 4), xvfb_cpu_ms=_per_frame_ms(xvfb0, xvfb1, n),
-                 shown=shown)
+
+    def per_frame(seconds: float) -> float:
+        return round(seconds * 1e3 / max(n, 1), 4)
+
+    entry = _stats((ms, in_show * 1e3 / max(n, 1)), fps=fps, backend=window.backend)
+    entry.update(window_cpu_ms=per_frame(window_cpu), draw_cpu_ms=per_frame(spent["draw"]),
+                 present_cpu_ms=per_frame(spent["present"]), events_cpu_ms=per_frame(spent["events"]),
+                 cpu_ms=per_frame(window_cpu + in_show), process_cpu_ms=per_frame(process_cpu),
+                 loop_cpu_ms=per_frame(loop_cpu), added_cpu_ms=per_frame(process_cpu - loop_cpu),
+                 xvfb_cpu_ms=_per_frame_ms(state["xvfb"], xvfb1, n), shown=shown,
+                 display_fps=round(shown / wall, 2) if wall > 0 else None)
     return entry
 
 
 def measure_display_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = None,
                           xvfb_pid: int | None = None, part: str = "window") -> dict:
     """The window's entries (module notes), in this process: it needs OpenCV with a GUI and a display.
-    ``part``: "sync" (``show_display``, the window in the calling thread) or a rate in frames per
-    second as text ("30": ``show_window_30fps``).  One part per process: OpenCV's Qt backend
+    ``part``: "sync" (``show_display``, OpenCV's window in the calling thread) or a rate in frames per
+    second as text ("30": ``show_window_30fps``, the backend ``show.window_backend`` picks; the caller
+    sets $COLORGLOVE_WINDOW for the ``show_window_opencv_*`` entries).  One part per process: OpenCV's Qt backend
     belongs to the thread that first opened a window (``LiveWindow``: one per process).
     ``xvfb_pid``: the X server, whose CPU time is then reported too."""
     results = _results(n_frames + WARM_UP)
     frame = np.full((480, 640, 3), 110, np.uint8) if frame is None else frame
     if part != "sync":
-        fps = float(part)
-        return {f"show_window_{fps:g}fps": _window_run(results, frame, fps, xvfb_pid)}
+        return {_entry_name(part): _window_run(results, frame, float(part.rsplit(":", 1)[-1]), xvfb_pid)}
     import cv2
 
     from colorglove.apps.sdk.show import OpenCvGui
@@ -226,7 +283,7 @@ def measure_display_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None 
 
     gui = OpenCvGui()
     gui.open("colorglove bench")
-    pictures = [draw_live(frame, r) for r in results]
+    pictures = [draw_live(frame, r) for r in results]  # (compiles the drawing, too)
 
     def show(p):
         cv2.imshow("colorglove bench", p)
@@ -277,26 +334,36 @@ def _start_xvfb() -> tuple[subprocess.Popen, str]:
 
 
 def display_costs(n_frames: int = N_FRAMES, *, frame: np.ndarray | None = None) -> dict:
-    """The window's entries, measured in a child process with the GUI OpenCV on an Xvfb of its own
-    (module notes); ``{"show_display": {"skipped": why}}`` when that cannot run here."""
-    folder = gui_cv2_folder()
-    if folder is None:
-        return {"show_display": {"skipped": "no GUI OpenCV beside the environment ($VENV/gui-cv2: make setup)"}}
+    """The window's entries, each measured in a child process on an Xvfb of its own (module notes):
+    OpenCV's with the GUI OpenCV, the default backend's (SDL) with the environment's own; an entry
+    says ``{"skipped": why}`` when it cannot run here (``{"show_display": ...}`` alone without Xvfb)."""
+    from colorglove.apps.sdk import window_sdl
+
     if shutil.which("Xvfb") is None:
         return {"show_display": {"skipped": "no Xvfb (Debian's xvfb: make system-deps)"}}
+    folder = gui_cv2_folder()
+    no_cv2 = "no GUI OpenCV beside the environment ($VENV/gui-cv2: make setup)"
     report: dict = {}
-    for part in ("sync", *(f"{fps:g}" for fps in WINDOW_PACES)):
-        report.update(_display_child(part, n_frames, folder, frame))
+    for part in ("sync", *(f"{fps:g}" for fps in WINDOW_PACES), *(f"opencv:{fps:g}" for fps in WINDOW_PACES)):
+        opencv = part == "sync" or part.startswith("opencv:") or \
+            os.environ.get("COLORGLOVE_WINDOW", "").strip().lower() == "opencv" or not window_sdl.available()
+        if opencv and folder is None:
+            report[_entry_name(part)] = {"skipped": no_cv2}
+            continue
+        report.update(_display_child(part, n_frames, folder if opencv else None, frame))
     return report
 
 
 def _entry_name(part: str) -> str:
-    return "show_display" if part == "sync" else f"show_window_{float(part):g}fps"
+    if part == "sync":
+        return "show_display"
+    backend, _, fps = part.rpartition(":")
+    return f"show_window_{backend + '_' if backend else ''}{float(fps):g}fps"
 
 
-def _display_child(part: str, n_frames: int, folder: Path, frame: np.ndarray | None) -> dict:
-    """``measure_display_costs(part=part)`` in a child process with ``folder``'s cv2 first on its
-    path, on an Xvfb started for it."""
+def _display_child(part: str, n_frames: int, folder: Path | None, frame: np.ndarray | None) -> dict:
+    """``measure_display_costs(part=part)`` in a child process with ``folder``'s cv2 (if given) first on
+    its path, on an Xvfb started for it; "opencv:N" parts ask for OpenCV's window."""
     args = [sys.executable, "-m", "colorglove.apps.sdk.live_bench", "--display-only", part, "--frames", str(n_frames)]
     tmp = None
     xvfb, display = _start_xvfb()
@@ -308,9 +375,12 @@ def _display_child(part: str, n_frames: int, folder: Path, frame: np.ndarray | N
                 np.save(f, frame)
             tmp = f.name
             args += ["--frame", tmp]
+        path = ([str(folder)] if folder is not None else []) + [os.environ.get("PYTHONPATH", "")]
         env = {**os.environ, "DISPLAY": display, "COLORGLOVE_XVFB_PID": str(xvfb.pid),
-               "PYTHONPATH": os.pathsep.join([str(folder), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+               "PYTHONPATH": os.pathsep.join(path).rstrip(os.pathsep)}
         env.pop("WAYLAND_DISPLAY", None)
+        if part.startswith("opencv:"):
+            env["COLORGLOVE_WINDOW"] = "opencv"
         run = subprocess.run(args, env=env, capture_output=True, text=True, timeout=DISPLAY_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         return {_entry_name(part): {"skipped": f"the window's measurement took over {DISPLAY_TIMEOUT_S} s"}}
@@ -330,7 +400,7 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description="Per-frame cost of each live output (JSON on stdout).")
     parser.add_argument("--frames", type=int, default=N_FRAMES)
-    parser.add_argument("--display-only", metavar="sync|FPS",
+    parser.add_argument("--display-only", metavar="sync|FPS|opencv:FPS",
                         help="only this window entry, in this process (needs a GUI OpenCV and a display)")
     parser.add_argument("--frame", help="a .npy (480, 640, 3) uint8 BGR picture to draw on")
     a = parser.parse_args()

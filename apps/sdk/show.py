@@ -287,6 +287,11 @@ class LiveWindow:
             self._opened.set()
             return
         self._opened.set()
+        from colorglove.runtime.draw import warm_up
+
+        # The compiled drawing (numba: seconds the first time on a machine, then its cache), after the
+        # window opened: the tracking goes on meanwhile, and the first frames are skipped, not late.
+        warm_up()
         period = 1.0 / self.max_fps
         next_show = 0.0  # monotonic time before which no new picture is shown (the pace)
         next_poll = 0.0  # when the keys are read next if no picture is shown before

@@ -26,6 +26,8 @@ SDL_HINTS = {
     # The desktop's screensaver is not the tracker's business.
     "SDL_VIDEO_ALLOW_SCREENSAVER": "1",
     "PYGAME_HIDE_SUPPORT_PROMPT": "1",
+    # The X11 window class (desktops group windows by it; SDL's default is the script's name, __main__.py).
+    "SDL_VIDEO_X11_WMCLASS": "colorglove",
 }
 #: On X11: the window's pixels in shared memory, not an OpenGL texture.  Without it SDL 2 draws the
 #: window through OpenGL when it can, which on a display without a GPU (Xvfb, a remote X) is Mesa's
@@ -76,6 +78,7 @@ class SdlGui:
         surface = pg.display.get_surface()
         if surface is None or surface.get_size() != (w, h):
             surface = pg.display.set_mode((w, h))
+            pg.display.set_caption(self._title)
         # The surface's pixels stay where they are until the window is made again (set_mode) or
         # resized; the view is made again when its address or size changes.
         key = (surface.get_size(), surface.get_pitch(), getattr(surface, "_pixels_address", None))
@@ -99,7 +102,10 @@ class SdlGui:
         # No lock: SDL's window surfaces are not RLE, so their pixels need none (SDL_MUSTLOCK is false),
         # and pygame's locking view would stay locked while the window thread keeps the picture.
         raw = (ctypes.c_uint8 * (pitch * h)).from_address(surface._pixels_address)
-        return np.frombuffer(raw, np.uint8).reshape(h, pitch)[:, : 4 * w].reshape(h, w, 4)
+        rows = np.frombuffer(raw, np.uint8).reshape(h, pitch)
+        # Rows without padding (the usual case) give a C-contiguous array, the layout the compiled
+        # drawing (draw._paint_skeleton) was compiled for at the window's start.
+        return rows.reshape(h, w, 4) if pitch == 4 * w else rows[:, : 4 * w].reshape(h, w, 4)
 
     def show(self, title: str, picture: np.ndarray) -> None:
         """Show ``picture``: the canvas as drawn, or any (H, W, 3) BGR array (copied in)."""

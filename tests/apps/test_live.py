@@ -294,10 +294,22 @@ def start_xvfb(size: tuple[int, int]) -> tuple[subprocess.Popen, str]:
     return proc, f":{number}"
 
 
+def _has_pygame() -> bool:
+    from colorglove.apps.sdk import window_sdl
+
+    return window_sdl.available()
+
+
 @pytest.mark.skipif(shutil.which("Xvfb") is None or shutil.which("xdotool") is None,
                     reason="needs Debian's xvfb and xdotool (make system-deps)")
-@pytest.mark.skipif(gui_cv2_folder() is None, reason="needs a GUI OpenCV in $VENV/gui-cv2 (make setup)")
-def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, tmp_path):
+@pytest.mark.parametrize("backend", [
+    pytest.param("sdl", marks=pytest.mark.skipif(not _has_pygame(), reason="needs pygame (the gui extra)")),
+    pytest.param("opencv", marks=pytest.mark.skipif(gui_cv2_folder() is None,
+                                                    reason="needs a GUI OpenCV in $VENV/gui-cv2 (make setup)")),
+])
+def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, tmp_path, backend):
+    """Both window backends: SDL with the environment's headless OpenCV (no GUI OpenCV needed), and
+    OpenCV's own window with the GUI build first on the path."""
     from PIL import ImageGrab
 
     from colorglove.runtime.output import read_jsonl
@@ -317,9 +329,12 @@ def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, t
         (folder / f"{i:06d}.png").symlink_to(folder / "000000.png")
     xvfb, display = start_xvfb((1024, 768))
     out = tmp_path / "track.jsonl"
-    env = {"DISPLAY": display,
-           "PYTHONPATH": os.pathsep.join([str(gui_cv2_folder()), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    path = ([str(gui_cv2_folder())] if backend == "opencv" else []) + [os.environ.get("PYTHONPATH", "")]
+    env = {"DISPLAY": display, "COLORGLOVE_WINDOW": backend, "PYTHONPATH": os.pathsep.join(path).rstrip(os.pathsep)}
     run = Cli(["track", str(folder), "-a", str(tiny_artifacts), "-o", str(out), "--show", "--pipelined"], env=env)
+    xenv = {**os.environ, "DISPLAY": display}
+    # xdotool cannot read the UTF-8 title SDL sets, but the window class colorglove's SDL window has.
+    search = ["--class", "colorglove"] if backend == "sdl" else ["--name", "colorglove track"]
     try:
         deadline = time.monotonic() + 120
         shot = None
@@ -328,14 +343,17 @@ def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, t
             # track streams into a temporary file beside --out and renames it at the end
             streaming = sorted(tmp_path.glob("track.partial-*.jsonl"))
             if streaming and streaming[0].read_text().count("\n") >= 21:  # header + 20 frames
-                shot = np.asarray(ImageGrab.grab(xdisplay=display))  # RGB
-                break
+                # The window shows its first picture once its drawing is compiled (or loaded): wait for it.
+                geometry = subprocess.run(["xdotool", "search", *search, "getwindowgeometry", "--shell"], env=xenv,
+                                          timeout=30, capture_output=True, text=True)
+                if geometry.returncode == 0:
+                    time.sleep(1.0)  # a few pictures shown
+                    shot = np.asarray(ImageGrab.grab(xdisplay=display))  # RGB
+                    geometry = geometry.stdout
+                    break
         assert shot is not None, f"no window frames (exit {run.proc.poll()}): {run.lines[-10:]}"
-        xenv = {**os.environ, "DISPLAY": display}
-        geometry = subprocess.run(["xdotool", "search", "--name", "colorglove track", "getwindowgeometry", "--shell"],
-                                  env=xenv, check=True, timeout=30, capture_output=True, text=True).stdout
-        subprocess.run(["xdotool", "search", "--name", "colorglove track", "windowfocus", "--sync", "key", "q"],
-                       env=xenv, check=True, timeout=30)
+        subprocess.run(["xdotool", "search", *search, "windowfocus", "--sync", "key", "q"], env=xenv, check=True,
+                       timeout=30)
         code = run.proc.wait(60)
     finally:
         run.stop()
@@ -369,18 +387,33 @@ def test_live_bench_measures_the_window_under_its_own_xvfb():
     from colorglove.apps.sdk.live_bench import display_costs
 
     r = display_costs(n_frames=5)
-    assert set(r) == {"show_display", "show_inline_30fps", "show_window_30fps", "show_window_100fps"}, r
+    windows = ("show_window_30fps", "show_window_100fps", "show_window_opencv_30fps", "show_window_opencv_100fps")
+    assert set(r) == {"show_display", "show_inline_30fps", *windows}, r
     for key, entry in r.items():
         assert entry["frames"] == 5 and entry["median_ms"] > 0 and entry["thread_cpu_ms"] > 0, (key, entry)
         assert entry["xvfb_cpu_ms"] is not None, key  # the X server it started, measured too
-    for key in ("show_window_30fps", "show_window_100fps"):
+    for key in windows:
         # the window thread drew and showed pictures; the process figure includes it
-        assert r[key]["shown"] >= 1 and r[key]["cpu_ms"] >= r[key]["window_cpu_ms"] > 0, r[key]
+        e = r[key]
+        assert e["shown"] >= 1 and e["cpu_ms"] >= e["window_cpu_ms"] > 0, e
+        assert e["window_cpu_ms"] >= e["draw_cpu_ms"] > 0 and e["present_cpu_ms"] > 0, e
+        assert e["display_fps"] > 0 and e["added_cpu_ms"] == pytest.approx(e["process_cpu_ms"] - e["loop_cpu_ms"],
+                                                                         abs=1e-3), e
+    assert r["show_window_opencv_30fps"]["backend"] == "opencv"
+    assert r["show_window_30fps"]["backend"] == ("sdl" if _has_pygame() else "opencv")
 
 
 def test_live_bench_says_why_the_window_is_not_measured(monkeypatch, tmp_path):
     from colorglove.apps.sdk import live_bench
 
+    from colorglove.apps.sdk import window_sdl
+
+    if shutil.which("Xvfb") is None:
+        assert live_bench.display_costs(5) == {"show_display": {"skipped": "no Xvfb (Debian's xvfb: make system-deps)"}}
+        return
     monkeypatch.setenv("COLORGLOVE_GUI_CV2", str(tmp_path))  # no cv2 there
-    assert live_bench.display_costs(5) == {
-        "show_display": {"skipped": "no GUI OpenCV beside the environment ($VENV/gui-cv2: make setup)"}}
+    monkeypatch.setattr(window_sdl, "available", lambda: False)  # and no pygame
+    why = {"skipped": "no GUI OpenCV beside the environment ($VENV/gui-cv2: make setup)"}
+    assert live_bench.display_costs(5) == {key: why for key in (
+        "show_display", "show_window_30fps", "show_window_100fps", "show_window_opencv_30fps",
+        "show_window_opencv_100fps")}
