@@ -33,11 +33,12 @@ system-deps:
 	    echo "libOSMesa is missing: install it with 'sudo apt-get install libosmesa6' (offscreen rendering needs it)"; exit 1; \
 	  fi; \
 	fi
-	@# The live outputs' tests: a virtual X server and key presses for the --show window, a browser for the viewer.
+	@# The live outputs' tests: a virtual X server and key presses for the --show window, a browser for the viewer;
+	@# libX11 and libXext (MIT-SHM), which pygame's SDL2 loads for the window (xdotool brings them too).
 	@if ! command -v Xvfb >/dev/null || ! command -v xdotool >/dev/null || ! command -v chromium >/dev/null; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	    echo "installing xvfb, xdotool and chromium (tests of the live window and the browser viewer)"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb xdotool chromium >/dev/null; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb xdotool chromium libx11-6 libxext6 >/dev/null; \
 	  else \
 	    echo "xvfb, xdotool or chromium is missing: the live window and viewer tests will be skipped"; \
 	  fi; \
@@ -63,7 +64,7 @@ system-deps:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[build,dev,stream,apps]'
+	$(PY) -m pip install -q -e '.[build,dev,stream,apps,gui]'
 	@# A GUI OpenCV for the --show window test, beside the environment (its cv2 would replace the
 	@# headless one the runtime uses): tests/apps/test_live.py puts this folder first on the PYTHONPATH.
 	$(PY) -m pip install -q --upgrade --no-deps --target $(VENV)/gui-cv2 \

@@ -244,3 +244,165 @@ def test_a_second_opencv_window_in_one_process_is_refused(monkeypatch):
     monkeypatch.setattr(show, "_window_opened", True)  # as after a first LiveWindow
     with pytest.raises(ConfigError, match="one live window per process"):
         show.LiveWindow("second")
+
+
+# ---------------------------------------------------------------------------
+# What makes a picture cheap: the window's own pixels, one compiled call, cached text and inset
+# ---------------------------------------------------------------------------
+
+
+def test_a_picture_drawn_into_32_bit_pixels_is_the_bgr_picture():
+    frame = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    r = open_hand()
+    bgr = draw.draw_live(frame, r, fps=29.5, latency_ms=35.0, confidence=0.8, letter="B", text="AB")
+    canvas = np.full((480, 640, 4), 7, np.uint8)
+    out = draw.draw_live(frame, r, fps=29.5, latency_ms=35.0, confidence=0.8, letter="B", text="AB", out=canvas)
+    assert out is canvas  # drawn where it was asked (a window's pixels), not into a copy
+    np.testing.assert_array_equal(canvas[:, :, :3], bgr)
+
+
+def test_the_compiled_skeleton_paints_every_keypoint_and_bone_in_its_colour():
+    r = open_hand()
+    image = np.full((480, 640, 3), 90, np.uint8)
+    draw.draw_skeleton(image, r.keypoints_px, antialiased=False)
+    px = np.rint(r.keypoints_px).astype(int)
+    for k, (x, y) in enumerate(px):
+        np.testing.assert_array_equal(image[y, x], draw.KEYPOINT_BGR[k], err_msg=f"keypoint {k}")
+    # the dots are discs of radius 4 ringed in white (radius 5): 6 px to the left of the wrist is the frame
+    x, y = px[0]
+    np.testing.assert_array_equal(image[y, x - 5], draw.MP_WHITE)
+    np.testing.assert_array_equal(image[y, x - 7], (90, 90, 90))
+    # a fourth channel is left as it was
+    bgra = np.full((480, 640, 4), 90, np.uint8)
+    draw.draw_skeleton(bgra, r.keypoints_px, antialiased=False)
+    np.testing.assert_array_equal(bgra[:, :, :3], image)
+    assert np.all(bgra[:, :, 3] == 90)
+
+
+def test_the_compiled_skeleton_covers_about_what_opencv_draws():
+    """The whole-pixel drawing against OpenCV's own 8-connected lines and discs of the same widths:
+    nearly the same pixels (it rounds differently at the edges)."""
+    import cv2
+
+    r = open_hand()
+    ours = np.zeros((480, 640, 3), np.uint8)
+    draw.draw_skeleton(ours, r.keypoints_px, antialiased=False)
+    theirs = np.zeros((480, 640, 3), np.uint8)
+    px = [tuple(p) for p in np.rint(r.keypoints_px).astype(int).tolist()]
+    for a, b, color, width in draw.STYLED_CONNECTIONS:
+        cv2.line(theirs, px[a], px[b], color, width)
+    for k, p in enumerate(px):
+        cv2.circle(theirs, p, 5, draw.MP_WHITE, -1)
+        cv2.circle(theirs, p, 4, draw.KEYPOINT_BGR[k], -1)
+    a, b = ours.any(axis=2), theirs.any(axis=2)
+    assert (a & b).sum() / (a | b).sum() > 0.8
+    same = np.all(ours == theirs, axis=2) & a & b
+    assert same.sum() / (a & b).sum() > 0.8  # and in the same colours (0.87 and 0.87 when written)
+
+
+def test_keypoints_far_outside_or_not_finite_are_drawn_safely():
+    r = open_hand()
+    image = np.full((480, 640, 3), 90, np.uint8)
+    far = r.keypoints_px.copy()
+    far[8] = (1e12, -1e12)  # a wild estimate: clipped, no overflow, nothing written out of bounds
+    draw.draw_skeleton(image, far, antialiased=False)
+    x, y = np.rint(r.keypoints_px[0]).astype(int)
+    np.testing.assert_array_equal(image[y, x], draw.MP_RED)
+    missing = r.keypoints_px.copy()
+    missing[8] = np.nan  # the index tip: skipped with its bone, the rest drawn
+    image = np.full((480, 640, 3), 90, np.uint8)
+    draw.draw_skeleton(image, missing, antialiased=False)
+    np.testing.assert_array_equal(image[y, x], draw.MP_RED)
+    tx, ty = np.rint(r.keypoints_px[8]).astype(int)
+    np.testing.assert_array_equal(image[ty, tx], (90, 90, 90))
+
+
+def test_the_cache_gives_the_same_picture_and_reuse_inset_pastes_the_last_side_view():
+    frame = np.full((480, 640, 3), 90, np.uint8)
+    r1 = open_hand()
+    r2 = open_hand()
+    r2.keypoints_mm = r2.keypoints_mm + np.linspace(0, 60, 21)[:, None] * np.array([0, 0, 1.0])  # fingers deeper
+    cache = draw.LiveDrawCache()
+    first = draw.draw_live(frame, r1, fps=30.0, cache=cache)
+    np.testing.assert_array_equal(first, draw.draw_live(frame, r1, fps=30.0))  # cached strips: the same picture
+    np.testing.assert_array_equal(draw.draw_live(frame, r1, fps=30.0, cache=cache), first)
+    inset = (slice(-draw.SIDE_VIEW_PX - 4, -4), slice(-draw.SIDE_VIEW_PX - 4, -4))
+    fresh = draw.draw_live(frame, r2, fps=30.0, cache=cache)
+    assert np.any(fresh[inset] != first[inset])  # r2's side view differs
+    reused = draw.draw_live(frame, r1, fps=30.0, cache=cache, reuse_inset=True)
+    np.testing.assert_array_equal(reused[inset], fresh[inset])  # the last one drawn (r2's), pasted again
+    reused[inset] = first[inset]
+    np.testing.assert_array_equal(reused, first)  # the rest is r1's picture
+
+
+class CanvasGui(FakeGui):
+    """A backend that hands out its own pixels to draw into (as SDL's window does)."""
+
+    def __init__(self):
+        super().__init__()
+        self.canvas_array = np.zeros((480, 640, 4), np.uint8)
+        self.shown_canvas = []
+
+    def canvas(self, shape):
+        self._called()
+        return self.canvas_array
+
+    def show(self, title, picture):
+        self.shown_canvas.append(picture is self.canvas_array)
+        super().show(title, picture)
+
+
+def test_a_backend_with_a_canvas_gets_the_picture_drawn_into_it():
+    import threading
+
+    from colorglove.apps.sdk.show import LiveWindow
+
+    gui = CanvasGui()
+    window = LiveWindow("test", gui=gui)
+    r, frame = open_hand(), _frame()
+    window.show(frame, r)
+    deadline = 600
+    while not gui.pictures and deadline:
+        threading.Event().wait(0.05)
+        deadline -= 1
+    window.close()
+    assert gui.shown_canvas == [True] and len(gui.threads) == 1
+    expected = draw.draw_live(frame, r, fps=None, latency_ms=35.0, confidence=r.confidence)
+    np.testing.assert_array_equal(gui.pictures[0][:, :, :3], expected)
+
+
+def test_the_window_backend_is_sdl_with_pygame_else_opencv_or_as_asked(monkeypatch):
+    from colorglove.apps.sdk import show, window_sdl
+
+    monkeypatch.delenv(show.BACKEND_ENV, raising=False)
+    monkeypatch.setattr(window_sdl, "available", lambda: True)
+    assert show.window_backend() == "sdl"
+    monkeypatch.setattr(window_sdl, "available", lambda: False)
+    assert show.window_backend() == "opencv"
+    monkeypatch.setenv(show.BACKEND_ENV, "SDL")
+    assert show.window_backend() == "sdl"
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert "pygame is not installed" in show.gui_problem()
+    monkeypatch.setenv(show.BACKEND_ENV, "tk")
+    with pytest.raises(ConfigError, match="expected one of sdl, opencv"):
+        show.window_backend()
+
+
+def test_sdl_events_map_to_the_window_keys(monkeypatch):
+    pygame = pytest.importorskip("pygame")
+    from colorglove.apps.sdk.window_sdl import SdlGui
+
+    class Event:
+        def __init__(self, type_, key=0, mod=0):
+            self.type, self.key, self.mod = type_, key, mod
+
+    gui = SdlGui()
+    gui._pg = pygame
+    for events, expected in (([Event(pygame.KEYDOWN, pygame.K_q)], (ord("q"), True)),
+                             ([Event(pygame.KEYDOWN, pygame.K_ESCAPE)], (27, True)),
+                             ([Event(pygame.KEYDOWN, pygame.K_q, pygame.KMOD_LSHIFT)], (ord("Q"), True)),
+                             ([Event(pygame.QUIT)], (-1, False)),
+                             ([Event(pygame.KEYDOWN, pygame.K_F1)], (-1, True)),  # no character: no key
+                             ([], (-1, True))):
+        monkeypatch.setattr(pygame.event, "get", lambda events=events: events)
+        assert gui.wait_key("t", 1) == expected
