@@ -404,9 +404,7 @@ def test_live_bench_measures_the_window_under_its_own_xvfb():
 
 
 def test_live_bench_says_why_the_window_is_not_measured(monkeypatch, tmp_path):
-    from colorglove.apps.sdk import live_bench
-
-    from colorglove.apps.sdk import window_sdl
+    from colorglove.apps.sdk import live_bench, window_sdl
 
     if shutil.which("Xvfb") is None:
         assert live_bench.display_costs(5) == {"show_display": {"skipped": "no Xvfb (Debian's xvfb: make system-deps)"}}
