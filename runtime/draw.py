@@ -117,15 +117,23 @@ def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 
     lines and discs at whole pixels), 3-5 times cheaper, which the live window uses.  ``image``:
     (H, W, 3) BGR or (H, W, 4) BGRA / BGRX uint8 (the colours' fourth channel is 0).  Returns ``image``."""
     kp = np.asarray(keypoints_px, dtype=np.float64)
-    if kp.shape != (21, 2) or not np.isfinite(kp).all():
+    if kp.shape != (21, 2):
+        return _draw_skeleton_partial(image, kp, radius=radius, scale=scale, ringed=ringed, antialiased=antialiased)
+    if not antialiased and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4):
+        widths = _SEG_WIDTHS.get(scale)
+        if widths is None:
+            widths = _SEG_WIDTHS[scale] = _SEG_WIDTH * scale
+        # One compiled call (a picture's few NumPy calls cost more than its painting); it checks that
+        # every keypoint is finite first, and paints nothing if not.
+        if _paint_skeleton(image, kp, _SEG_A, _SEG_B, _SEG_COLOR, widths, _DOT_COLOR, float(radius),
+                           float(radius + 1) if ringed else 0.0, _WHITE):
+            return image
+        return _draw_skeleton_partial(image, kp, radius=radius, scale=scale, ringed=ringed, antialiased=antialiased)
+    if not np.isfinite(kp).all():
         return _draw_skeleton_partial(image, kp, radius=radius, scale=scale, ringed=ringed, antialiased=antialiased)
     # Antialiased: integer pixels with 4 bits of sub-pixel precision (shift=4), smoother lines at the
     # same cost.  One polylines call per colour (13 calls instead of 63): a one-point closed polyline
     # is a disc of half the thickness, pixel for pixel cv2.circle's.
-    if not antialiased and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4):
-        _paint_skeleton(image, kp, _SEG_A, _SEG_B, _SEG_COLOR, _SEG_WIDTH * scale, _DOT_COLOR, float(radius),
-                        float(radius + 1) if ringed else 0.0, np.array(MP_WHITE, np.uint8))
-        return image
     shift, line = (4, cv2.LINE_AA) if antialiased else (0, cv2.LINE_8)
     fixed = np.rint(kp[_ORDER] * (1 << shift)).astype(np.int32)
     for part, (_, color, width) in zip(_LINE_SLICES, _SKELETON_POLYLINES, strict=True):
@@ -145,6 +153,9 @@ _SEG_B = np.array([b for _, b, _, _ in STYLED_CONNECTIONS], np.int64)
 _SEG_COLOR = np.array([c for _, _, c, _ in STYLED_CONNECTIONS], np.uint8)
 _SEG_WIDTH = np.array([w for _, _, _, w in STYLED_CONNECTIONS], np.float64)
 _DOT_COLOR = np.array(KEYPOINT_BGR, np.uint8)
+_WHITE = np.array(MP_WHITE, np.uint8)
+#: ``_SEG_WIDTH`` times each scale asked for, made once.
+_SEG_WIDTHS: dict[float, np.ndarray] = {}
 
 
 @numba.njit(cache=True, nogil=True)
@@ -198,7 +209,11 @@ def _paint_skeleton(img, kp, seg_a, seg_b, seg_color, seg_width, dot_color, radi
     draws with OpenCV's default 8-connected lines (a pixel is painted when its centre is within half
     the width, or the radius, plus half a pixel: about the pixels the shape covers half of).  On a live window a picture's ~60 OpenCV calls
     cost ~5-10 us each, as every cache is cold when a picture is drawn; this one call costs
-    ~0.03 ms (docs/live.md).  ``kp`` (21, 2) finite pixels; far-off points are clipped."""
+    ~0.03 ms (docs/live.md).  ``kp`` (21, 2) finite pixels; far-off points are clipped.  Returns False
+    (nothing painted) when a keypoint is not finite."""
+    for k in range(kp.shape[0]):
+        if not (np.isfinite(kp[k, 0]) and np.isfinite(kp[k, 1])):
+            return False
     h, w = img.shape[0], img.shape[1]
     pts = np.empty((kp.shape[0], 2))
     for k in range(kp.shape[0]):  # whole pixels, kept within a frame's reach of the image
@@ -213,6 +228,7 @@ def _paint_skeleton(img, kp, seg_a, seg_b, seg_color, seg_width, dot_color, radi
             _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], ring + 0.5, ring_color)
     for k in range(pts.shape[0]):
         _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], radius + 0.5, dot_color[k])
+    return True
 
 
 def warm_up() -> None:

@@ -44,8 +44,12 @@ QUIT_KEYS = {ord("q"), ord("Q"), 27}
 #: Frames the fps figure averages over.
 FPS_WINDOW = 30
 #: Most pictures the window thread draws and shows per second: a 30 fps camera shows every frame; a faster
-#: tracker's in-between frames are skipped, not drawn (each picture costs ~2-3 ms of CPU, docs/live.md).
+#: tracker's in-between frames are skipped, not drawn (each picture costs ~0.6-1 ms of CPU on SDL, ~2 ms
+#: on OpenCV's window, docs/live.md).
 MAX_DISPLAY_FPS = 30.0
+#: How much sooner than 1 / max_fps after a picture the next may be shown, s: a camera at max_fps delivers
+#: its frames a little early or late, and without it every late picture would push the next frame out.
+PACE_SLACK_S = 0.004
 #: Longest the window thread goes without reading the keys, ms (q stays prompt when no frame comes).
 KEY_POLL_MS = 50
 #: How often the status line's figures (fps, latency, confidence) change, s: read at a glance, and its
@@ -251,7 +255,7 @@ class LiveWindow:
     # -- the window thread -------------------------------------------------------------------------
 
     def _draw(self, item: tuple) -> np.ndarray:
-        from colorglove.runtime.draw import INSET_FPS, LiveDrawCache, draw_live
+        from colorglove.runtime.draw import INSET_FPS, LiveDrawCache, draw_live  # (imported once: a lookup)
 
         frame, result, spelled, fps = item
         now = time.monotonic()
@@ -315,7 +319,7 @@ class LiveWindow:
                     started = time.monotonic()
                     gui.show(title, self._draw(item))
                     self.shown += 1
-                    next_show = started + period
+                    next_show = started + period - PACE_SLACK_S
                 # OpenCV: Qt paints the picture and delivers the keys while waitKey processes window
                 # events; SDL: the pending events are read (the picture was sent by show).
                 key, visible = gui.wait_key(title, 1)

@@ -366,6 +366,10 @@ def _app_sections(r: dict) -> list[str]:
         for k, v in sdk.items():
             v = v if isinstance(v, dict) else {}
             note = v.get("skipped") or (f"{v['shown']} of {v['frames']} frames shown" if "shown" in v else "")
+            if "backend" in v and not v.get("skipped"):  # the window entries: which window, its per-part CPU
+                note = (f"{v['backend']}: {note}, {_f(v.get('display_fps'), '.1f')} pictures/s; draw "
+                        f"{_f(v.get('draw_cpu_ms'), '.2f')}, present {_f(v.get('present_cpu_ms'), '.2f')}, "
+                        f"events {_f(v.get('events_cpu_ms'), '.2f')} ms")
             L.append(f"| {k} | {cell(v, 'median_ms')} | {cell(v, 'thread_cpu_ms')} | {cell(v, 'cpu_ms')} | "
                      f"{cell(v, 'xvfb_cpu_ms')} | {note} |")
         L.append("")
