@@ -2,10 +2,12 @@
 under Xvfb, each while ``colorglove`` tracks a synthetic clip, checked pixel by pixel against the
 tracked keypoints; the screenshots are what docs/images/ shows.
 
-The viewer test needs Debian's ``chromium``; the window test ``Xvfb`` and ``xdotool`` and a GUI
-build of OpenCV kept out of the environment (the headless one is the runtime's): the folder that
-``make setup`` installs ``opencv-python`` into with ``pip --target`` ($VENV/gui-cv2, or
-$COLORGLOVE_GUI_CV2), put first on the window process's PYTHONPATH.  Each is skipped without them.
+The viewer test needs Debian's ``chromium``; the window test ``Xvfb`` and ``xdotool``, and runs once
+per window backend: SDL (pygame, the ``gui`` extra, beside the environment's headless OpenCV) and
+OpenCV's own, with a GUI build of OpenCV kept out of the environment (the headless one is the
+runtime's): the folder that ``make setup`` installs ``opencv-python`` into with ``pip --target``
+($VENV/gui-cv2, or $COLORGLOVE_GUI_CV2), put first on the window process's PYTHONPATH.  Each is
+skipped without what it needs.
 Chromium is driven over the DevTools protocol (a WebSocket); nothing but 127.0.0.1 is contacted.
 """
 
