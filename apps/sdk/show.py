@@ -17,7 +17,7 @@ The picture is ``colorglove.runtime.draw.draw_live``: the frame with the skeleto
 colours, the crop, fps, latency, found / confidence, the finger-spelling letter and text, and a
 side view of the 3-D hand.  Two window backends (``window_backend``): SDL2 through ``pygame`` (the
 ``gui`` extra; ``colorglove.apps.sdk.window_sdl``), which draws into the window's own pixels and
-costs about a third of the other per picture, and OpenCV's highgui (``opencv-python``, Qt on Linux,
+costs about half the CPU of the other per picture, and OpenCV's highgui (``opencv-python``, Qt on Linux,
 whose ``cv2`` replaces the headless build the runtime depends on: only one can be installed).
 ``COLORGLOVE_WINDOW=sdl|opencv`` picks one; otherwise SDL when pygame is there.  ``gui_problem``
 says what is missing and what to do.
@@ -111,7 +111,7 @@ class OpenCvGui:
     (``window_sdl.SdlGui``: the window's own pixels), else the window draws into a BGR buffer of its own.
 
     Per picture (docs/live.md) ``imshow`` converts the picture to RGB, and the ``waitKey`` after it
-    has Qt convert that to its 32-bit backing store and paint it through a QGraphicsView: ~1.5 ms of
+    has Qt convert that to its 32-bit backing store and paint it through a QGraphicsView: ~1 ms of
     CPU that neither the window flags nor the picture's format change."""
 
     name = "opencv"

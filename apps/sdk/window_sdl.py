@@ -1,7 +1,7 @@
 """The live window drawn with SDL2 (``pygame``, the ``gui`` extra): the picture is drawn straight into
 the window's own 32-bit pixels and sent to the X server through shared memory (MIT-SHM), so a shown
 frame costs one conversion of the camera frame (BGR to BGRX, in ``draw_live``), the drawing, and a
-``XShmPutImage`` (docs/live.md: about a third of what OpenCV's Qt window costs per picture).
+``XShmPutImage`` (docs/live.md: about half what OpenCV's Qt window costs per picture, drawing included).
 
 ``SdlGui`` has the methods ``colorglove.apps.sdk.show.LiveWindow`` calls (``open``, ``canvas``,
 ``show``, ``wait_key``, ``close``), all from the window thread, which owns SDL's video subsystem from
