@@ -406,3 +406,15 @@ def test_sdl_events_map_to_the_window_keys(monkeypatch):
                              ([], (-1, True))):
         monkeypatch.setattr(pygame.event, "get", lambda events=events: events)
         assert gui.wait_key("t", 1) == expected
+
+
+def test_the_antialiased_overlay_skeleton_has_each_bone_in_its_colour():
+    """``track --overlay``'s drawing (antialiased, one OpenCV polylines call per colour)."""
+    r = open_hand()
+    out = draw.draw_result(np.full((480, 640, 3), 90, np.uint8), r)
+    for f, conns in enumerate(FINGER_CONNECTIONS):
+        for a, b in conns:
+            x, y = np.round((r.keypoints_px[a] + r.keypoints_px[b]) / 2).astype(int)
+            np.testing.assert_array_equal(out[y, x], draw.FINGER_BGR[f], err_msg=f"bone {a}-{b}")
+    x, y = np.round(r.keypoints_px[0]).astype(int)
+    np.testing.assert_array_equal(out[y, x], draw.MP_RED)
