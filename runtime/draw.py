@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 
 from colorglove.runtime.glove import PALETTE_RGB
@@ -82,34 +83,187 @@ def model_outline(vertices_px: np.ndarray) -> np.ndarray:
     return cv2.convexHull(pts).reshape(-1, 2)
 
 
+#: The skeleton as polylines, one per colour (palm: 1-0-5-9-13-17-0 covers the six palm connections
+#: once each; each finger base to tip), with its BGR colour and line width (px): one OpenCV call per
+#: colour instead of one per bone, the same segments as ``STYLED_CONNECTIONS``.
+_SKELETON_POLYLINES = (((1, 0, 5, 9, 13, 17, 0), MP_GRAY, 3),) + tuple(
+    (tuple(range(b, b + 4)), FINGER_BGR[f], 2) for f, b in enumerate((1, 5, 9, 13, 17)))
+#: Keypoint indices of each dot colour (the palm's six red, then each finger's three), with the colour.
+_DOT_GROUPS = tuple((tuple(k for k in range(21) if KEYPOINT_BGR[k] == c), c) for c in dict.fromkeys(KEYPOINT_BGR))
+#: One gather of the keypoints puts every polyline's and dot group's points one after the other, so
+#: each call gets a slice (a view) instead of a fancy-indexed copy: (order, line slices, dot slices).
+_ORDER = np.array([k for index, _, _ in _SKELETON_POLYLINES for k in index] + [k for index, _ in _DOT_GROUPS for k in index])
+
+
+def _slices(lengths, start=0):
+    out = []
+    for n in lengths:
+        out.append(slice(start, start + n))
+        start += n
+    return tuple(out)
+
+
+_LINE_SLICES = _slices(len(index) for index, _, _ in _SKELETON_POLYLINES)
+_DOT_SLICES = _slices((len(index) for index, _ in _DOT_GROUPS), start=_LINE_SLICES[-1].stop)
+
+
 def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 4, scale: float = 1.0,
-                  ringed: bool = True) -> np.ndarray:
+                  ringed: bool = True, antialiased: bool = True) -> np.ndarray:
     """Draw the 21 keypoints (21, 2) (OpenCV pixels of ``image``) in place as MediaPipe Hands draws them:
     grey palm, one colour per finger (``FINGER_BGR``), dots of ``radius`` px ringed in white (unless
     not ``ringed``).  ``scale`` multiplies the line widths (small insets use < 1).  Keypoints that
-    are not finite are skipped with their connections.  Returns ``image``."""
+    are not finite are skipped with their connections.  ``antialiased``: smooth edges at 1/16 px
+    (``track --overlay``); False draws as MediaPipe's ``drawing_utils`` does (OpenCV's default 8-connected
+    lines and discs at whole pixels), 3-5 times cheaper, which the live window uses.  ``image``:
+    (H, W, 3) BGR or (H, W, 4) BGRA / BGRX uint8 (the colours' fourth channel is 0).  Returns ``image``."""
     kp = np.asarray(keypoints_px, dtype=np.float64)
-    ok = np.all(np.isfinite(kp), axis=1)
-    # Integer pixels with 4 bits of sub-pixel precision: smoother lines at the same cost.  As Python
-    # ints (tolist): OpenCV parses those several times faster than NumPy scalars, and the 63 calls
-    # here are most of the live window's drawing time.
-    fixed = [tuple(p) for p in np.round(np.where(ok[:, None], kp, 0.0) * 16).astype(np.int64).tolist()]
+    if kp.shape != (21, 2):
+        return _draw_skeleton_partial(image, kp, radius=radius, scale=scale, ringed=ringed, antialiased=antialiased)
+    if not antialiased and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4):
+        widths = _SEG_WIDTHS.get(scale)
+        if widths is None:
+            widths = _SEG_WIDTHS[scale] = _SEG_WIDTH * scale
+        # One compiled call (a picture's few NumPy calls cost more than its painting); it checks that
+        # every keypoint is finite first, and paints nothing if not.
+        if _paint_skeleton(image, kp, _SEG_A, _SEG_B, _SEG_COLOR, widths, _DOT_COLOR, float(radius),
+                           float(radius + 1) if ringed else 0.0, _WHITE):
+            return image
+        return _draw_skeleton_partial(image, kp, radius=radius, scale=scale, ringed=ringed, antialiased=antialiased)
+    if not np.isfinite(kp).all():
+        return _draw_skeleton_partial(image, kp, radius=radius, scale=scale, ringed=ringed, antialiased=antialiased)
+    # Antialiased: integer pixels with 4 bits of sub-pixel precision (shift=4), smoother lines at the
+    # same cost.  One polylines call per colour (13 calls instead of 63): a one-point closed polyline
+    # is a disc of half the thickness, pixel for pixel cv2.circle's.
+    shift, line = (4, cv2.LINE_AA) if antialiased else (0, cv2.LINE_8)
+    fixed = np.rint(kp[_ORDER] * (1 << shift)).astype(np.int32)
+    for part, (_, color, width) in zip(_LINE_SLICES, _SKELETON_POLYLINES, strict=True):
+        cv2.polylines(image, [fixed[part]], False, color, max(1, round(width * scale)), line, shift)
+    dots = fixed[_DOT_SLICES[0].start:, None, :]
+    start = _DOT_SLICES[0].start
+    if ringed:
+        cv2.polylines(image, dots, True, MP_WHITE, 2 * (radius + 1), line, shift)
+    for part, (_, color) in zip(_DOT_SLICES, _DOT_GROUPS, strict=True):
+        cv2.polylines(image, dots[part.start - start:part.stop - start], True, color, 2 * radius, line, shift)
+    return image
+
+
+#: ``STYLED_CONNECTIONS`` as arrays for ``_paint_skeleton``: each bone's ends, BGR colour and width (px).
+_SEG_A = np.array([a for a, _, _, _ in STYLED_CONNECTIONS], np.int64)
+_SEG_B = np.array([b for _, b, _, _ in STYLED_CONNECTIONS], np.int64)
+_SEG_COLOR = np.array([c for _, _, c, _ in STYLED_CONNECTIONS], np.uint8)
+_SEG_WIDTH = np.array([w for _, _, _, w in STYLED_CONNECTIONS], np.float64)
+_DOT_COLOR = np.array(KEYPOINT_BGR, np.uint8)
+_WHITE = np.array(MP_WHITE, np.uint8)
+#: ``_SEG_WIDTH`` times each scale asked for, made once.
+_SEG_WIDTHS: dict[float, np.ndarray] = {}
+
+
+@numba.njit(cache=True, nogil=True)
+def _paint_capsule(img, xa, ya, xb, yb, r, color):
+    """Set the pixels whose centres lie within ``r`` px of the segment (xa, ya)-(xb, yb) to ``color``
+    (3 channels; a fourth is left as it is): a line with round ends, or a disc when the ends meet.
+    Row by row: the shape is convex, so each row holds one run of pixels, the hull of the two end
+    discs' and the band's runs, each found in closed form (no per-pixel distance)."""
+    h, w = img.shape[0], img.shape[1]
+    y0 = max(int(np.ceil(min(ya, yb) - r)), 0)
+    y1 = min(int(np.floor(max(ya, yb) + r)), h - 1)
+    dx, dy = xb - xa, yb - ya
+    length2 = dx * dx + dy * dy
+    rl = r * np.sqrt(length2)
+    for y in range(y0, y1 + 1):
+        lo, hi = np.inf, -np.inf
+        for cx, cy in ((xa, ya), (xb, yb)):  # the end discs
+            d2 = r * r - (y - cy) * (y - cy)
+            if d2 >= 0.0:
+                half = np.sqrt(d2)
+                lo, hi = min(lo, cx - half), max(hi, cx + half)
+        if length2 > 0.0:  # the band: |cross| <= r * length and 0 <= dot <= length^2
+            oy = y - ya
+            blo, bhi = -np.inf, np.inf
+            if dy != 0.0:
+                u, v = xa + (oy * dx - rl) / dy, xa + (oy * dx + rl) / dy
+                blo, bhi = max(blo, min(u, v)), min(bhi, max(u, v))
+            elif abs(oy * dx) > rl:
+                blo, bhi = np.inf, -np.inf
+            if dx != 0.0:
+                u, v = xa - oy * dy / dx, xa + (length2 - oy * dy) / dx
+                blo, bhi = max(blo, min(u, v)), min(bhi, max(u, v))
+            elif not 0.0 <= oy * dy <= length2:
+                blo, bhi = np.inf, -np.inf
+            if blo <= bhi:
+                lo, hi = min(lo, blo), max(hi, bhi)
+        if lo > hi:
+            continue
+        x0, x1 = max(int(np.ceil(lo)), 0), min(int(np.floor(hi)), w - 1)
+        for x in range(x0, x1 + 1):
+            img[y, x, 0] = color[0]
+            img[y, x, 1] = color[1]
+            img[y, x, 2] = color[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _paint_skeleton(img, kp, seg_a, seg_b, seg_color, seg_width, dot_color, radius, ring, ring_color):
+    """``draw_skeleton`` without antialiasing, in one compiled call: every bone (``seg_*``: ends,
+    colour, width px), then white rings of ``ring`` px (0: none), then dots of ``radius`` px in
+    ``dot_color`` (21, 3), all at whole pixels (keypoints rounded), as MediaPipe's drawing_utils
+    draws with OpenCV's default 8-connected lines (a pixel is painted when its centre is within half
+    the width, or the radius, plus half a pixel: about the pixels the shape covers half of).  On a live window a picture's ~60 OpenCV calls
+    cost ~5-10 us each, as every cache is cold when a picture is drawn; this one call costs
+    ~0.03 ms (docs/live.md).  ``kp`` (21, 2) finite pixels; far-off points are clipped.  Returns False
+    (nothing painted) when a keypoint is not finite."""
+    for k in range(kp.shape[0]):
+        if not (np.isfinite(kp[k, 0]) and np.isfinite(kp[k, 1])):
+            return False
+    h, w = img.shape[0], img.shape[1]
+    pts = np.empty((kp.shape[0], 2))
+    for k in range(kp.shape[0]):  # whole pixels, kept within a frame's reach of the image
+        pts[k, 0] = np.rint(min(max(kp[k, 0], -w), 2.0 * w))
+        pts[k, 1] = np.rint(min(max(kp[k, 1], -h), 2.0 * h))
+    for s in range(seg_a.shape[0]):
+        a, b = seg_a[s], seg_b[s]
+        _paint_capsule(img, pts[a, 0], pts[a, 1], pts[b, 0], pts[b, 1], max(seg_width[s], 1.0) / 2.0 + 0.5,
+                       seg_color[s])
+    if ring > 0.0:
+        for k in range(pts.shape[0]):
+            _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], ring + 0.5, ring_color)
+    for k in range(pts.shape[0]):
+        _paint_capsule(img, pts[k, 0], pts[k, 1], pts[k, 0], pts[k, 1], radius + 0.5, dot_color[k])
+    return True
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the drawing ``draw_live`` uses, so that the first picture is
+    not late by it: the live window calls this before it opens."""
+    for channels in (3, 4):
+        draw_skeleton(np.zeros((8, 8, channels), np.uint8), np.full((21, 2), 4.0), antialiased=False)
+
+
+def _draw_skeleton_partial(image: np.ndarray, kp: np.ndarray, *, radius: int, scale: float, ringed: bool,
+                           antialiased: bool) -> np.ndarray:
+    """``draw_skeleton`` for keypoints some of which are not finite: bone by bone, dot by dot."""
+    ok = np.all(np.isfinite(kp), axis=1) if kp.ndim == 2 and kp.shape[1:] == (2,) else np.zeros(len(kp), bool)
+    shift, line = (4, cv2.LINE_AA) if antialiased else (0, cv2.LINE_8)
+    # As Python ints (tolist): OpenCV parses those several times faster than NumPy scalars.
+    fixed = [tuple(p) for p in np.rint(np.where(ok[:, None], kp, 0.0) * (1 << shift)).astype(np.int64).tolist()]
     ok = ok.tolist()
     for a, b, color, width in STYLED_CONNECTIONS:
-        if ok[a] and ok[b]:
-            cv2.line(image, fixed[a], fixed[b], color, max(1, round(width * scale)), cv2.LINE_AA, 4)
-    ring, dot = (radius + 1) * 16, radius * 16
-    for k, p in enumerate(fixed):
+        if a < len(ok) and b < len(ok) and ok[a] and ok[b]:
+            cv2.line(image, fixed[a], fixed[b], color, max(1, round(width * scale)), line, shift)
+    ring, dot = (radius + 1) << shift, radius << shift
+    for k, p in enumerate(fixed[:21]):
         if ok[k]:
             if ringed:
-                cv2.circle(image, p, ring, MP_WHITE, -1, cv2.LINE_AA, 4)
-            cv2.circle(image, p, dot, KEYPOINT_BGR[k], -1, cv2.LINE_AA, 4)
+                cv2.circle(image, p, ring, MP_WHITE, -1, line, shift)
+            cv2.circle(image, p, dot, KEYPOINT_BGR[k], -1, line, shift)
     return image
 
 
 #: Side-view inset: size (px) and how many millimetres its height spans.
 SIDE_VIEW_PX = 160
 SIDE_VIEW_SPAN_MM = 260.0
+#: How many times a second the live window draws the side view anew (``draw_live``'s ``reuse_inset``
+#: in between): a small picture read at a glance, which half the rate of a 30 fps camera keeps current.
+INSET_FPS = 15.0
 
 
 def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
@@ -120,57 +274,124 @@ def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
     camera) runs left to right, image down (camera y) stays down, both at ``size_px / span_mm``
     px per mm about the keypoints' centre, so the hand's depth relief is what the inset shows.
     """
-    kp = np.asarray(keypoints_mm, dtype=np.float64)
-    finite = np.all(np.isfinite(kp), axis=1)
-    centre = kp[finite].mean(axis=0) if finite.any() else np.zeros(3)
-    s = size_px / span_mm
-    return np.stack([(kp[:, 2] - centre[2]) * s + size_px / 2, (kp[:, 1] - centre[1]) * s + size_px / 2], axis=1)
+    zy = np.asarray(keypoints_mm, dtype=np.float64)[:, (2, 1)]
+    finite = np.isfinite(zy).all(axis=1)
+    centre = zy.mean(axis=0) if finite.all() else zy[finite].mean(axis=0) if finite.any() else np.zeros(2)
+    return (zy - centre) * (size_px / span_mm) + size_px / 2
 
 
-def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray, origin: tuple[int, int],
-                   size_px: int = SIDE_VIEW_PX) -> None:
-    """Draw the side view (``side_view_points``) into ``image`` in place, in a dark box whose top-left
-    corner is ``origin`` (x, y) px, with a "camera" arrow showing where depth grows from."""
+#: The side view's background (BGR) and label.
+_SIDE_LABEL_BG = (36, 36, 36)
+_SIDE_LABEL_TEXT = "side (depth ->)"
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+class LiveDrawCache:
+    """What ``draw_live`` can keep from one picture to the next: the text strips (the status line, the
+    side view's label, the spelled text), each an opaque (rows, columns, channels) uint8 patch pasted
+    where it goes, drawn again only when its text changes.  One per window; not thread-safe."""
+
+    #: Most strips kept (a status line's fps changes a few times a second; old ones are dropped).
+    MAX_STRIPS = 64
+
+    def __init__(self):
+        self._strips: dict[tuple, np.ndarray] = {}
+        #: The side view's box as last drawn, by (size px, channels) (``draw_side_view``).
+        self.inset: dict[tuple, np.ndarray] = {}
+
+    def strip(self, key: tuple, make) -> np.ndarray:
+        """The strip of ``key``, made by ``make()`` the first time."""
+        got = self._strips.get(key)
+        if got is None:
+            if len(self._strips) >= self.MAX_STRIPS:
+                self._strips.clear()
+            got = self._strips[key] = make()
+        return got
+
+
+def _text_strip(text: str, rows: int, width: int, baseline: int, scale: float, color, channels: int) -> np.ndarray:
+    """``text`` at (6, baseline) px on a black strip of ``rows`` x ``width`` px (the box it is shown in)."""
+    strip = np.zeros((rows, width, channels), np.uint8)
+    cv2.putText(strip, text, (6, baseline), _FONT, scale, color, 1, cv2.LINE_AA)
+    return strip
+
+
+def _side_box(size_px: int, channels: int) -> np.ndarray:
+    """The side view's empty box: dark, a grey border, the label at the top."""
+    box = np.empty((size_px, size_px, channels), np.uint8)
+    box[:] = _SIDE_LABEL_BG + (0,) * (channels - 3)
+    cv2.putText(box, _SIDE_LABEL_TEXT, (4, 13), _FONT, 0.4, (220, 220, 220), 1, cv2.LINE_AA)
+    cv2.rectangle(box, (0, 0), (size_px - 1, size_px - 1), (160, 160, 160), 1)
+    return box
+
+
+def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray | None, origin: tuple[int, int],
+                   size_px: int = SIDE_VIEW_PX, *, antialiased: bool = True,
+                   cache: LiveDrawCache | None = None) -> None:
+    """Draw the side view (``side_view_points``) into ``image`` (BGR or BGRA) in place: a dark box of
+    ``size_px`` whose top-left corner is ``origin`` (x, y) px, under a label bar saying where depth
+    grows.  ``keypoints_mm`` None: the box ``cache`` kept from its last drawing (``LiveDrawCache.inset``)
+    is pasted again, as it was (the live window redraws the inset at a lower rate than the frame)."""
     x0, y0 = origin
     h, w = image.shape[:2]
     x1, y1 = min(x0 + size_px, w), min(y0 + size_px, h)
     if x0 < 0 or y0 < 0 or x1 <= x0 or y1 <= y0:
         return
-    roi = image[y0:y1, x0:x1]
-    roi //= 3  # darken in place (no temporary), the frame stays faintly visible
-    cv2.rectangle(image, (x0, y0), (x1 - 1, y1 - 1), (160, 160, 160), 1)
-    cv2.putText(image, "side (depth ->)", (x0 + 4, y0 + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (220, 220, 220), 1,
-                cv2.LINE_AA)
-    # Dots without the white rings: at this size they would hide the bones (and cost 21 more calls).
-    draw_skeleton(roi, side_view_points(keypoints_mm, size_px), radius=2, scale=0.7, ringed=False)
+    cache = cache or LiveDrawCache()
+    channels = image.shape[2]
+    key = (size_px, channels)
+    box = cache.inset.get(key)
+    if keypoints_mm is not None or box is None:
+        empty = cache.strip(("side", size_px, channels), lambda: _side_box(size_px, channels))
+        if box is None:
+            box = cache.inset[key] = empty.copy()
+        else:
+            np.copyto(box, empty)
+        if keypoints_mm is not None:
+            # Dots without the white rings: at this size they would hide the bones.
+            draw_skeleton(box, side_view_points(keypoints_mm, size_px), radius=2, scale=0.7, ringed=False,
+                          antialiased=antialiased)
+    image[y0:y1, x0:x1] = box[: y1 - y0, : x1 - x0]
 
 
 def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms: float | None = None,
               confidence: float | None = None, letter: str | None = None, text: str | None = None,
-              out: np.ndarray | None = None) -> np.ndarray:
+              out: np.ndarray | None = None, antialiased: bool = False,
+              cache: LiveDrawCache | None = None, reuse_inset: bool = False) -> np.ndarray:
     """The live window's picture: a copy of ``frame`` (H, W, 3) uint8 BGR with the skeleton in
     MediaPipe's colours, the crop, a status line (fps, latency ms, found / confidence), the
     finger-spelling letter and text when given, and the side-view inset (bottom right).
 
     The frame's pixels keep their place (keypoints_px land where they were tracked), so the window
-    can be compared with the tracked keypoints pixel for pixel.  ``out``: an array of the frame's
-    shape and dtype to draw into (reused by the live window: a fresh 0.9 MB picture per frame costs
-    page faults), not ``frame`` itself.
+    can be compared with the tracked keypoints pixel for pixel.  ``out``: an array to draw into, not
+    ``frame`` itself: (H, W, 3) uint8 (BGR, the frame copied in) or (H, W, 4) uint8 (BGRA / BGRX, e.g.
+    a window's own 32-bit pixels: the frame converted in; the fourth channel means nothing), reused
+    by the live window (a fresh 0.9 MB picture per frame costs page faults and one more pass).
+    ``antialiased``: the skeleton's edges (``draw_skeleton``; off by default, as MediaPipe draws it,
+    3-5 times cheaper); text is always smooth.  ``cache``: a ``LiveDrawCache`` kept between pictures
+    (the text strips are then drawn only when they change; the picture is the same either way).
+    ``reuse_inset``: paste the side view ``cache`` drew last instead of drawing it for this result
+    (the live window does so between its redraws, at ``INSET_FPS``).
     """
-    if out is not None and out.shape == frame.shape and out.dtype == frame.dtype and not np.shares_memory(out, frame):
-        np.copyto(out, frame)
-    else:
+    if out is None or out.shape[:2] != frame.shape[:2] or out.dtype != frame.dtype \
+            or out.ndim != 3 or out.shape[2] not in (3, 4) or np.shares_memory(out, frame):
         out = frame.copy()
-    h, w = out.shape[:2]
+    elif out.shape[2] == 4:
+        cv2.cvtColor(frame, cv2.COLOR_BGR2BGRA, dst=out)
+    else:
+        np.copyto(out, frame)
+    cache = cache or LiveDrawCache()
+    h, w, channels = out.shape
     found = bool(result.found)
     if found and result.keypoints_px is not None:
         c = result.crop
         if c is not None:
             cv2.rectangle(out, (int(c.cx - c.half_size), int(c.cy - c.half_size)),
                           (int(c.cx + c.half_size), int(c.cy + c.half_size)), (200, 200, 200), 1)
-        draw_skeleton(out, result.keypoints_px)
+        draw_skeleton(out, result.keypoints_px, antialiased=antialiased)
         if result.keypoints_mm is not None and h > SIDE_VIEW_PX + 8 and w > SIDE_VIEW_PX + 8:
-            draw_side_view(out, result.keypoints_mm, (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4))
+            draw_side_view(out, None if reuse_inset else result.keypoints_mm,
+                           (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4), antialiased=antialiased, cache=cache)
     parts = [f"{fps:4.1f} fps" if fps is not None and np.isfinite(fps) else "-- fps"]
     if latency_ms is not None and np.isfinite(latency_ms):
         parts.append(f"{latency_ms:3.0f} ms")
@@ -179,16 +400,24 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
     else:
         parts.append("no hand")
     status = "  ".join(parts)
-    (tw, _), _ = cv2.getTextSize(status, cv2.FONT_HERSHEY_SIMPLEX, 0.55, 1)
-    cv2.rectangle(out, (0, 0), (min(w, tw + 12), 26), (0, 0, 0), -1)
-    cv2.putText(out, status, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255) if found else (80, 80, 255),
-                1, cv2.LINE_AA)
+
+    def status_strip() -> np.ndarray:
+        (tw, _), _ = cv2.getTextSize(status, _FONT, 0.55, 1)
+        return _text_strip(status, 27, min(w, tw + 13), 18, 0.55, (255, 255, 255) if found else (80, 80, 255),
+                           channels)
+
+    strip = cache.strip(("status", status, found, w, channels), status_strip)
+    out[:strip.shape[0], :strip.shape[1]] = strip
     if letter:
-        cv2.putText(out, letter, (10, 80), cv2.FONT_HERSHEY_SIMPLEX, 2.0, (0, 0, 0), 6, cv2.LINE_AA)
-        cv2.putText(out, letter, (10, 80), cv2.FONT_HERSHEY_SIMPLEX, 2.0, (255, 255, 255), 2, cv2.LINE_AA)
+        cv2.putText(out, letter, (10, 80), _FONT, 2.0, (0, 0, 0), 6, cv2.LINE_AA)
+        cv2.putText(out, letter, (10, 80), _FONT, 2.0, (255, 255, 255), 2, cv2.LINE_AA)
     if text:
         shown = text[-40:]
-        (tw, _), _ = cv2.getTextSize(shown, cv2.FONT_HERSHEY_SIMPLEX, 0.65, 1)
-        cv2.rectangle(out, (0, h - 30), (min(w, tw + 12), h), (0, 0, 0), -1)
-        cv2.putText(out, shown, (6, h - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (255, 255, 255), 1, cv2.LINE_AA)
+
+        def text_strip() -> np.ndarray:
+            (tw, _), _ = cv2.getTextSize(shown, _FONT, 0.65, 1)
+            return _text_strip(shown, 30, min(w, tw + 13), 21, 0.65, (255, 255, 255), channels)
+
+        strip = cache.strip(("text", shown, w, channels), text_strip)
+        out[h - strip.shape[0]:, :strip.shape[1]] = strip
     return out
