@@ -73,6 +73,13 @@ ONE_TO_ONE_MAX = 15.0
 AFFINE_ROUNDS = 2
 #: ... fitted with this ridge towards the translation (feature units squared).
 AFFINE_RIDGE = 50.0
+#: The camera model (``fit_camera``): random starts besides the default camera, their spread
+#: (matrix entries and log power), the ridge towards the default camera, and the darkest linear
+#: value a colour is clipped to (the log of the Chong features).
+CAMERA_STARTS, CAMERA_START_SPREAD, CAMERA_PRIOR = 8, 0.15, 5.0
+#: Most labellings under fitted cameras the tracker tries when the translation's table is refused.
+CAMERA_CANDIDATES = 3
+CAMERA_MIN_LINEAR = 1e-4
 #: Fewest colours that must agree on a second translation (``match_clusters``).
 SECOND_GROUP_MIN = 3
 #: Weight of the brightness direction in the matching features (``match_features``): shading and
@@ -92,6 +99,10 @@ REFINE_MAX_REPROJ_PX = 5.0
 
 class VideoCalibrationError(InputError):
     """The video does not show what the calibration needs (the message says what is missing)."""
+
+
+class TrackRefusedError(VideoCalibrationError):
+    """The provisional table tracks too few frames well to refine on (``_refine``'s first round)."""
 
 
 def _read(source: str, max_frames: int) -> tuple[list[np.ndarray], float]:
@@ -146,12 +157,19 @@ def match_features(bgr: np.ndarray, gains: np.ndarray | None = None) -> np.ndarr
     ``BRIGHTNESS_WEIGHT``: matching is then by chroma mostly (measured on the webcam bench's
     calibration clips, the matched clusters' labels right on glove pixels, plain Chong -> these
     features with the grey-world gains: default 0.78 -> 0.93, warm 0.68 -> 0.89, matrix 0.19 -> 0.73)."""
-    from colorglove.runtime.colorspace import CHONG_A, linear_rgb_to_xyz, srgb_to_linear, xyz_to_chong
+    from colorglove.runtime.colorspace import srgb_to_linear
 
     lin = srgb_to_linear(np.ascontiguousarray(np.asarray(bgr)[..., ::-1])).astype(np.float32)
     if gains is not None:
         lin = lin / np.asarray(gains, np.float32)
-    c = xyz_to_chong(linear_rgb_to_xyz(lin)).astype(np.float64)
+    return linear_match_features(lin)
+
+
+def linear_match_features(lin: np.ndarray) -> np.ndarray:
+    """``match_features`` of (..., 3) linear RGB in [0, 1] (float; already white-balanced)."""
+    from colorglove.runtime.colorspace import CHONG_A, linear_rgb_to_xyz, xyz_to_chong
+
+    c = xyz_to_chong(linear_rgb_to_xyz(np.asarray(lin, np.float32))).astype(np.float64)
     d = CHONG_A @ np.ones(3)
     d /= np.linalg.norm(d)
     return c - (1.0 - BRIGHTNESS_WEIGHT) * (c @ d)[..., None] * d
@@ -287,10 +305,144 @@ def _affine_rematch(centres: np.ndarray, palette: np.ndarray, labels: np.ndarray
     return new if n_new >= n_old else labels
 
 
+def camera_palette(theta: np.ndarray, palette_lin: np.ndarray) -> np.ndarray:
+    """(10, 3) ``match_features`` of the palette seen through the camera model ``theta`` (10,).
+
+    palette_lin: (10, 3) the glove's colours in linear RGB (0..1, neutral light).  The model is
+    what a webcam does after white balance (``grey_world_gains`` has undone that): a 3x3 colour
+    matrix in linear RGB whose rows sum to 1 (white stays white; ``theta[:6]`` its off-diagonal
+    entries, row by row), clipping to [0, 1], a power ``exp(theta[6])`` (a transfer curve other
+    than the sRGB one the frame is decoded with: gamma 1.8 read as sRGB is about a power 1.2),
+    and a translation ``theta[7:10]`` of the features (the illuminant, and the shading's mean
+    brightness)."""
+    m = np.eye(3)
+    m[0, 1], m[0, 2], m[1, 0], m[1, 2], m[2, 0], m[2, 1] = theta[:6]
+    m -= np.diag(m.sum(axis=1) - 1.0)
+    lin = np.clip(palette_lin @ m.T, CAMERA_MIN_LINEAR, 1.0) ** np.exp(theta[6])
+    return linear_match_features(lin) + theta[7:10]
+
+
+def _camera_cost(theta: np.ndarray, centres: np.ndarray, palette_lin: np.ndarray) -> float:
+    """The camera fit's objective: one cluster per colour (Hungarian) at distances capped at
+    ``MATCH_MAX`` (a colour with no cluster near costs the cap, whatever the clutter), plus a
+    ridge ``CAMERA_PRIOR`` on the matrix and the power (towards the default camera)."""
+    from scipy.optimize import linear_sum_assignment
+
+    cost = np.minimum(np.linalg.norm(centres[:, None, :] - camera_palette(theta, palette_lin)[None], axis=2).T,
+                      MATCH_MAX)  # (10, K)
+    rows, cols = linear_sum_assignment(cost)
+    return float(cost[rows, cols].sum() + CAMERA_PRIOR * np.sum(theta[:7] ** 2))
+
+
+def fit_camera(centres: np.ndarray, palette_rgb: np.ndarray, t: np.ndarray, seed: int) -> list[tuple[float, np.ndarray]]:
+    """Fit ``camera_palette``'s model to the cluster centres (K, 3), no first track needed.
+
+    palette_rgb: (10, 3) sRGB 0..255; t: the translation ``match_clusters`` found.  Powell's
+    method on ``_camera_cost`` from the default camera (identity matrix, power 1, ``t``) and from
+    ``CAMERA_STARTS`` seeded random cameras around it (the capped cost has local minima: measured
+    under ``matrix``, the default camera's start ends at 28.9, a random start at 16.2).
+    Returns [(cost, theta (10,))] of every start, lowest cost first."""
+    from scipy.optimize import minimize
+
+    from colorglove.runtime.colorspace import srgb_to_linear
+
+    palette_lin = srgb_to_linear(np.asarray(palette_rgb, np.uint8)).astype(np.float64)
+    rng = np.random.default_rng(seed)
+    starts = [np.r_[np.zeros(7), t]] + [np.r_[rng.normal(0.0, CAMERA_START_SPREAD, 7), t]
+                                        for _ in range(CAMERA_STARTS)]
+    fits = [minimize(_camera_cost, s0, args=(centres, palette_lin), method="Powell",
+                     options={"maxiter": 20_000, "xtol": 1e-3, "ftol": 1e-4}) for s0 in starts]
+    return sorted(((float(r.fun), r.x) for r in fits), key=lambda f: f[0])
+
+
+def camera_labels(centres: np.ndarray, palette_rgb: np.ndarray, labels: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """The clusters (K, 3) labelled under the camera ``theta`` (``camera_palette``): each cluster
+    takes its nearest colour of the camera's palette within ``MATCH_MAX``, then one cluster per
+    colour within ``ONE_TO_ONE_MAX`` (as in ``match_clusters``); a cluster the camera leaves to
+    the background keeps ``labels``' colour (a colour spread over several clusters, blue in a
+    channel a warm cast clips, has some beyond ``MATCH_MAX`` of any smooth camera's palette,
+    which the translation's second group finds).  Returns (K,) uint8."""
+    from scipy.optimize import linear_sum_assignment
+
+    from colorglove.runtime.colorspace import srgb_to_linear
+
+    pred = camera_palette(theta, srgb_to_linear(np.asarray(palette_rgb, np.uint8)).astype(np.float64))
+    cost = np.linalg.norm(centres[:, None, :] - pred[None, :, :], axis=2)
+    new = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
+    new[cost.min(axis=1) > MATCH_MAX] = 0
+    rows, cols = linear_sum_assignment(cost)
+    close = cost[rows, cols] <= ONE_TO_ONE_MAX
+    new[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    return np.where(new > 0, new, labels).astype(np.uint8)
+
+
+def camera_candidates(centres: np.ndarray, palette_rgb: np.ndarray, labels: np.ndarray, t: np.ndarray,
+                      seed: int) -> list[tuple[np.ndarray, dict]]:
+    """Other labellings of the clusters, under fitted cameras: up to ``CAMERA_CANDIDATES``
+    distinct ones (differing from ``labels`` and from one another), from the lowest-cost fit of
+    ``fit_camera`` up.  Returns [(labels (K,), info)].
+
+    Why: under another colour matrix and gamma (the ``matrix`` webcam) the translation puts
+    green where lime's cluster is, cyan among the background's and pink on magenta; the affine
+    rematch starts from those matches and cannot leave them.  A camera model with 7 parameters
+    fitted over the whole palette can, but the clusters alone do not always tell which fit is
+    right (measured under ``matrix``: the lowest-cost fit put orange on red's largest cluster;
+    the exact labels' own fit costs more).  So these are candidates the tracker judges (``run``:
+    the first whose table tracks enough frames well), used only when the translation's table
+    tracks too few."""
+    out: list[tuple[np.ndarray, dict]] = []
+    seen = [labels]
+    for cost, theta in fit_camera(centres, palette_rgb, t, seed):
+        new = camera_labels(centres, palette_rgb, labels, theta)
+        if any(np.array_equal(new, old) for old in seen):
+            continue
+        seen.append(new)
+        out.append((new, {"camera_theta": theta.tolist(), "camera_cost": cost,
+                          "camera_relabelled_clusters": int(np.sum(new != labels))}))
+        if len(out) >= CAMERA_CANDIDATES:
+            break
+    return out
+
+
+class Clusters:
+    """The training frames' foreground pixels clustered (``provisional_masks``), so that label
+    masks for another labelling of the clusters cost no second k-means."""
+
+    def __init__(self, fg: list[np.ndarray], ids: list[np.ndarray], centres: np.ndarray):
+        self.fg, self.ids, self.centres = fg, ids, centres
+
+    def masks(self, labels: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """(label masks (H, W) uint8, pixels per label (11,)) of cluster labels (K,)."""
+        masks = []
+        counts = np.zeros(N_LABELS, np.int64)
+        for m, ids in zip(self.fg, self.ids, strict=True):
+            mask = np.zeros(m.shape, np.uint8)
+            mask[m] = labels[ids]
+            # unmatched foreground (skin, shadows) and a ring around the foreground (glove in shadow, the
+            # filter's blur) are not trained as background: they may be glove
+            near = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=RING_PX).astype(bool)
+            mask[(near & ~m) | (m & (mask == 0))] = IGNORE_LABEL
+            masks.append(mask)
+            counts += np.bincount(mask[mask != IGNORE_LABEL].ravel(), minlength=256)[:N_LABELS]
+        return masks, counts
+
+
+def _missing_error(counts: np.ndarray) -> VideoCalibrationError | None:
+    from colorglove.runtime.glove import GloveColor
+
+    missing = [c for c in range(1, N_COLORS + 1) if counts[c] < 50]
+    if not missing:
+        return None
+    names = ", ".join(GloveColor(c).name.lower() for c in missing)
+    return VideoCalibrationError(f"no pixels of {names} were found: show every side of the glove in the video")
+
+
 def provisional_masks(filtered: list[np.ndarray], fg: list[np.ndarray], palette_rgb: np.ndarray, seed: int,
-                      gains: np.ndarray | None = None) -> tuple[list[np.ndarray], dict]:
+                      gains: np.ndarray | None = None, clusters_out: list | None = None) -> tuple[list[np.ndarray], dict]:
     """Cluster the foreground in ``match_features`` (white-balanced by ``gains``), match to the
-    colours: (label masks, info)."""
+    colours (``match_clusters``): (label masks, info).  ``clusters_out``: a list the ``Clusters``
+    are appended to (for ``camera_candidates``' labellings).  A colour with (almost) no pixels
+    is a ``VideoCalibrationError`` naming it (after the ``Clusters`` are appended)."""
     from sklearn.cluster import KMeans
 
     rng = np.random.default_rng(seed)
@@ -303,25 +455,18 @@ def provisional_masks(filtered: list[np.ndarray], fg: list[np.ndarray], palette_
     km = KMeans(n_clusters=N_CLUSTERS, n_init=3, random_state=seed).fit(sample.astype(np.float64))
     palette = match_features(np.asarray(palette_rgb, dtype=np.uint8)[:, ::-1])
     labels, t = match_clusters(km.cluster_centers_, palette)
-    masks = []
-    counts = np.zeros(N_LABELS, np.int64)
-    for c, m in zip(chong, fg, strict=True):
-        mask = np.zeros(m.shape, np.uint8)
-        if m.any():
-            mask[m] = labels[km.predict(c[m].astype(np.float64))]
-        # unmatched foreground (skin, shadows) and a ring around the foreground (glove in shadow, the
-        # filter's blur) are not trained as background: they may be glove
-        near = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=RING_PX).astype(bool)
-        mask[(near & ~m) | (m & (mask == 0))] = IGNORE_LABEL
-        masks.append(mask)
-        counts += np.bincount(mask[mask != IGNORE_LABEL].ravel(), minlength=256)[:N_LABELS]
-    missing = [c for c in range(1, N_COLORS + 1) if counts[c] < 50]
-    if missing:
-        from colorglove.runtime.glove import GloveColor
-
-        names = ", ".join(GloveColor(c).name.lower() for c in missing)
-        raise VideoCalibrationError(f"no pixels of {names} were found: show every side of the glove in the video")
-    return masks, {"translation": t.tolist(), "cluster_labels": labels.tolist(), "pixels": counts.tolist()}
+    ids = [km.predict(c[m].astype(np.float64)) if m.any() else np.zeros(0, np.int64)
+           for c, m in zip(chong, fg, strict=True)]
+    clusters = Clusters(fg, ids, km.cluster_centers_)
+    if clusters_out is not None:
+        clusters_out.append(clusters)
+    masks, counts = clusters.masks(labels)
+    info = {"translation": t.tolist(), "cluster_labels": labels.tolist(), "pixels": counts.tolist()}
+    error = _missing_error(counts)
+    if error is not None:
+        error.info = info
+        raise error
+    return masks, info
 
 
 def _fit(images, masks, seed):
@@ -356,24 +501,68 @@ def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, 
     train = [hand[i] for i in pick]
     fg = glove_pixels(train, background)
     gains = grey_world_gains(background)
-    masks, info = provisional_masks(train, fg, PALETTE_RGB[1:], seed, gains)
+    clusters: list[Clusters] = []
+    try:
+        masks, info = provisional_masks(train, fg, PALETTE_RGB[1:], seed, gains, clusters_out=clusters)
+        first_error = None
+    except VideoCalibrationError as exc:
+        if not clusters:  # too few glove-like pixels: no labelling helps
+            raise
+        masks, info, first_error = None, exc.info, exc
     info["white_balance_gains"] = gains.tolist()
+    empty_masks = []
     if n_empty:  # the empty scene is all background
         for i in np.unique(np.linspace(0, n_empty - 1, min(3, n_empty)).round().astype(int)):
-            train.append(empty[i])
-            masks.append(np.zeros(empty[i].shape[:2], np.uint8))
-    table, _ = _fit(train, masks, seed)
-    log.info("video calibration: provisional table from %d frames (%s glove pixels)", len(pick),
-             f"{sum(info['pixels'][1:]):,}")
-    refined = {"frames": 0}
-    if refine and (artifacts / "database.h5").is_file():
-        table, refined = _refine(artifacts, frames[: len(frames) - n_empty] if n_empty else frames, table, seed,
-                                 background_frames=[empty[i] for i in range(0, len(empty), max(1, len(empty) // 3))]
-                                 if n_empty else [])
+            empty_masks.append((empty[i], np.zeros(empty[i].shape[:2], np.uint8)))
+    can_refine = refine and (artifacts / "database.h5").is_file()
+    hand_frames = frames[: len(frames) - n_empty] if n_empty else frames
+    background_frames = [empty[i] for i in range(0, len(empty), max(1, len(empty) // 3))] if n_empty else []
+
+    def attempt(masks_: list[np.ndarray]):
+        """(table, refinement info) from provisional masks; TrackRefusedError when the tracker cannot use it."""
+        images = train[: len(pick)] + [im for im, _ in empty_masks]
+        table_, _ = _fit(images, list(masks_) + [m for _, m in empty_masks], seed)
+        if not can_refine:
+            return table_, {"frames": 0}
+        return _refine(artifacts, hand_frames, table_, seed, background_frames=background_frames)
+
+    result = None
+    if masks is not None:
+        log.info("video calibration: provisional table from %d frames (%s glove pixels)", len(pick),
+                 f"{sum(info['pixels'][1:]):,}")
+        try:
+            result = attempt(masks)
+        except TrackRefusedError as exc:
+            first_error = exc
+    if result is None:
+        # The translation's labels lost a colour or gave a table the tracker cannot use: try the
+        # clusters labelled under fitted camera models (a colour matrix, a gamma), the tracker judging.
+        tried = 0
+        for labels, cam in camera_candidates(clusters[0].centres, PALETTE_RGB[1:], np.asarray(info["cluster_labels"]),
+                                             np.asarray(info["translation"]), seed):
+            cand_masks, counts = clusters[0].masks(labels)
+            if _missing_error(counts) is not None:
+                continue
+            tried += 1
+            log.info("video calibration: trying the clusters under a fitted camera (cost %.1f, %d clusters relabelled)",
+                     cam["camera_cost"], cam["camera_relabelled_clusters"])
+            try:
+                result = attempt(cand_masks)
+            except TrackRefusedError:
+                continue
+            info.update(cam, cluster_labels=labels.tolist(), pixels=counts.tolist())
+            break
+        if result is None:
+            raise type(first_error)(f"{first_error} (also tried {tried} labellings of the colours under fitted "
+                                    "camera models)") from None
+    table, refined = result
     gid = glove_of_path(art.default_path(artifacts, "colorglove.glove")) or design_id()
     metrics = {"provisional_pixels": info["pixels"], "illuminant_translation": info["translation"],
                "white_balance_gains": info["white_balance_gains"], "refined_frames": refined["frames"],
-               "well_tracked_per_round": refined.get("well_tracked", [])}
+               "well_tracked_per_round": refined.get("well_tracked", []),
+               "camera_model": None if "camera_theta" not in info else {
+                   "theta": info["camera_theta"], "cost": info["camera_cost"],
+                   "relabelled_clusters": info["camera_relabelled_clusters"]}}
     p_out = art.write_artifact(
         out, "colorglove.colors", config=cfg, depends=cfg.section("project"),
         datasets={"table": table.table, "confusion": np.asarray(refined.get("confusion", np.zeros((11, 11))),
@@ -408,7 +597,7 @@ def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, backgro
             # Measured under a 2,800 K cast (docs/webcam.md, before white balancing): the provisional
             # table then tracked 0 frames well and, kept, tracked worse (62.9 mm, found 0.28) than the
             # build's synthetic table (31.2 mm): a table the tracker cannot use is refused, never written.
-            raise VideoCalibrationError(
+            raise TrackRefusedError(
                 f"the colours found in the video track only {len(good)} of {len(frames)} frames well (found, "
                 f">= {REFINE_MIN_CORRESPONDENCES} patches, reprojection under {REFINE_MAX_REPROJ_PX:g} px): the "
                 "camera's colour is too far from the glove's for the video route (a strong white-balance cast, or "
