@@ -388,8 +388,8 @@ def camera_candidates(centres: np.ndarray, palette_rgb: np.ndarray, labels: np.n
     fitted over the whole palette can, but the clusters alone do not always tell which fit is
     right (measured under ``matrix``: the lowest-cost fit put orange on red's largest cluster;
     the exact labels' own fit costs more).  So these are candidates the tracker judges (``run``:
-    the first whose table tracks enough frames well), used only when the translation's table
-    tracks too few."""
+    the one whose table tracks the most frames well), used only when the translation's labels
+    lose a colour or their table tracks too few frames well."""
     out: list[tuple[np.ndarray, dict]] = []
     seen = [labels]
     for cost, theta in fit_camera(centres, palette_rgb, t, seed):
@@ -535,26 +535,32 @@ def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, 
         except TrackRefusedError as exc:
             first_error = exc
     if result is None:
-        # The translation's labels lost a colour or gave a table the tracker cannot use: try the
-        # clusters labelled under fitted camera models (a colour matrix, a gamma), the tracker judging.
-        tried = 0
+        # The translation's labels lost a colour or gave a table the tracker cannot use: label the
+        # clusters under fitted camera models (a colour matrix, a gamma); the tracker judges them
+        # (the one whose table tracks the most frames well), and without a tracker the fit's cost.
+        scored = []
         for labels, cam in camera_candidates(clusters[0].centres, PALETTE_RGB[1:], np.asarray(info["cluster_labels"]),
                                              np.asarray(info["translation"]), seed):
             cand_masks, counts = clusters[0].masks(labels)
             if _missing_error(counts) is not None:
                 continue
-            tried += 1
-            log.info("video calibration: trying the clusters under a fitted camera (cost %.1f, %d clusters relabelled)",
-                     cam["camera_cost"], cam["camera_relabelled_clusters"])
+            images = train[: len(pick)] + [im for im, _ in empty_masks]
+            table_, _ = _fit(images, list(cand_masks) + [m for _, m in empty_masks], seed)
+            n_good = _count_well_tracked(artifacts, hand_frames, table_) if can_refine else 0
+            log.info("video calibration: the clusters under a fitted camera (cost %.1f, %d clusters relabelled)%s",
+                     cam["camera_cost"], cam["camera_relabelled_clusters"],
+                     f": {n_good} of {len(hand_frames)} frames tracked well" if can_refine else "")
+            scored.append((n_good, -cam["camera_cost"], labels, cam, counts, cand_masks))
+        if scored:
+            n_good, _, labels, cam, counts, cand_masks = max(scored, key=lambda c: c[:2])
             try:
                 result = attempt(cand_masks)
+                info.update(cam, cluster_labels=labels.tolist(), pixels=counts.tolist())
             except TrackRefusedError:
-                continue
-            info.update(cam, cluster_labels=labels.tolist(), pixels=counts.tolist())
-            break
+                pass
         if result is None:
-            raise type(first_error)(f"{first_error} (also tried {tried} labellings of the colours under fitted "
-                                    "camera models)") from None
+            raise type(first_error)(f"{first_error} (also tried {len(scored)} labellings of the colours under "
+                                    "fitted camera models)") from None
     table, refined = result
     gid = glove_of_path(art.default_path(artifacts, "colorglove.glove")) or design_id()
     metrics = {"provisional_pixels": info["pixels"], "illuminant_translation": info["translation"],
@@ -572,6 +578,22 @@ def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, 
     )
     review_sheet(review or artifacts / "colors_user_review.png", train[: len(pick)], table, info, refined)
     return p_out
+
+
+def _count_well_tracked(artifacts: Path, frames: list[np.ndarray], table) -> int:
+    """How many of ``frames`` the tracker, with colour table ``table``, tracks well (found, at least
+    ``REFINE_MIN_CORRESPONDENCES`` correspondences, reprojection under ``REFINE_MAX_REPROJ_PX``)."""
+    from colorglove.runtime.tracker import Tracker
+
+    tracker = Tracker.from_artifacts(artifacts)
+    tracker.table = table
+    tracker.reset()
+    n = 0
+    for f in frames:
+        r = tracker.process(f)
+        n += bool(r.found and r.n_correspondences >= REFINE_MIN_CORRESPONDENCES
+                  and r.reprojection_px < REFINE_MAX_REPROJ_PX)
+    return n
 
 
 def _refine(artifacts: Path, frames: list[np.ndarray], table, seed: int, background_frames: list,

@@ -192,3 +192,78 @@ def test_a_warm_webcam_clip_calibrates_from_video_about_as_well_as_from_masks(ti
            for name, folder in (("masks", masks_art), ("video", video_art))}
     assert acc["video"] >= acc["masks"] - 0.1, acc
     assert (tmp_path / "review.png").is_file()
+
+
+def test_a_fitted_camera_model_undoes_another_colour_matrix_and_gamma():
+    """The palette through the ``matrix`` webcam's colour matrix and gamma 1.8 (each colour lit
+    and in shade, plus two clutter clusters): the translation swaps magenta and pink; the first
+    labelling under a fitted camera (``camera_candidates``) has them right in both lights, every
+    colour a cluster, the clutter background."""
+    from colorglove.pipeline.rendering.camera_effects import OTHER_COLOR_MATRIX, srgb_to_linear
+    from colorglove.pipeline.stages.calibrate_video import camera_candidates, match_features
+
+    rng = np.random.default_rng(6)
+    lin = srgb_to_linear(PALETTE_RGB[1:].astype(np.float32) / 255.0)
+    encoded = np.clip(lin @ np.asarray(OTHER_COLOR_MATRIX, np.float32).T, 0, 1) ** (1 / 1.8)
+    lit = match_features((encoded * 255).round().astype(np.uint8)[:, ::-1])
+    shade = match_features((encoded * 0.7 * 255).round().astype(np.uint8)[:, ::-1])
+    palette = match_features(np.asarray(PALETTE_RGB[1:], np.uint8)[:, ::-1])
+    clutter = palette.mean(axis=0) + np.array([[0, 0, 3.0], [5, -8, 0]])
+    centres = np.concatenate([lit + rng.normal(0, 0.7, (10, 3)), shade + rng.normal(0, 0.7, (10, 3)), clutter])
+    truth = np.array([*range(1, 11), *range(1, 11), 0, 0])
+    magenta_pink = [8, 9, 18, 19]
+    labels, t = match_clusters(centres, palette)
+    assert labels[magenta_pink].tolist() == [10, 9, 10, 9]  # swapped: the failure this fixes
+    candidates = camera_candidates(centres, PALETTE_RGB[1:], labels, t, seed=0)
+    assert candidates
+    camera, info = candidates[0]
+    assert camera[magenta_pink].tolist() == [9, 10, 9, 10]
+    assert set(camera[:20].tolist()) == set(range(1, 11)) and camera[20:].tolist() == [0, 0]
+    assert np.mean(camera == truth) >= 0.9 and info["camera_relabelled_clusters"] > 0
+
+
+def test_a_matrix_webcam_clip_calibrates_from_video_about_as_well_as_from_masks(tiny_artifacts, tiny_config, tmp_path,
+                                                                                  monkeypatch):
+    """Under another colour matrix and gamma 1.8 the video route refused (docs/webcam.md: the
+    translation's table tracked 2 of 150 frames well).  Now the clusters are labelled again under
+    fitted camera models and the tracker picks the table that tracks the most frames well.  The
+    tracker is stood in for here (the tiny database tracks too poorly to judge a table): it
+    refuses the translation's table, as it did on the bench's clip, and a table tracks as many
+    frames well as it labels per cent of the clip's glove pixels right; there is no refinement.
+    The calibration then does not refuse, writes a table that labels the glove pixels better
+    than the translation's and within 0.3 of the table calibrated from 8 painted masks of the
+    same clip (unrefined, on a 1.5 s clip; refined by the tracker on the small preset's 5 s clip
+    it comes within 0.01: docs/webcam.md)."""
+    from colorglove.pipeline.bench import webcam
+    from colorglove.pipeline.stages import calibrate_colors, calibrate_video
+    from colorglove.pipeline.stages.calibrate_colors import evaluate, labelled_frames
+    from colorglove.runtime.tracker import Tracker
+
+    _scene, base, n_hand = webcam.calibration_clips(tiny_config, tiny_artifacts, tmp_path, calibration_seconds=1.5)
+    calib, calib_hand = webcam.condition_calibration(tiny_config, base, tmp_path, "matrix", n_hand)
+    masks_art = webcam.linked_artifacts(tiny_artifacts, tmp_path / "art-masks")
+    video_art = webcam.linked_artifacts(tiny_artifacts, tmp_path / "art-video")
+    calibrate_colors.run(tiny_config, masks_art, [calib_hand], n_train=8, n_test=4, user=True, overwrite=True)
+    images, masks = labelled_frames([calib_hand], 6, np.random.default_rng(5))
+
+    def accuracy(table) -> float:
+        return float(evaluate(table, images, masks)["glove_pixel_accuracy"])
+
+    refined = []
+
+    def refine(artifacts, frames, table, seed, background_frames):
+        refined.append(accuracy(table))
+        if len(refined) == 1:  # the translation's table: refused, as the tracker refused it on the bench's clip
+            raise calibrate_video.TrackRefusedError("track only 2 of 150 frames well")
+        return table, {"frames": 0, "well_tracked": [len(frames)]}
+
+    monkeypatch.setattr(calibrate_video, "_refine", refine)
+    monkeypatch.setattr(calibrate_video, "_count_well_tracked",
+                        lambda artifacts, frames, table: int(round(100 * accuracy(table))))
+    calibrate_video.run(tiny_config, video_art, str(calib / "video.avi"), empty_seconds=webcam.EMPTY_SECONDS,
+                        review=tmp_path / "review.png", overwrite=True)
+    masks_acc = accuracy(Tracker.from_artifacts(masks_art).table)
+    video_acc = accuracy(Tracker.from_artifacts(video_art).table)
+    assert len(refined) == 2, refined
+    assert video_acc > refined[0], (video_acc, refined)
+    assert video_acc >= masks_acc - 0.3, (video_acc, masks_acc)
