@@ -26,7 +26,8 @@ scene for the last few seconds (``empty_seconds``).  Then:
    well (step 5), the clusters are labelled again under camera models fitted to the whole
    palette (``camera_candidates``: a 3x3 colour matrix, a power and a translation; several
    local optima of the fit), and the tracker keeps the one whose table tracks the most frames
-   well.  A colour no labelling matches is an error naming it.
+   well (without a database to track with: the lowest-cost fit's, unverified).  A colour no
+   labelling matches is an error naming it.
 4. **Provisional table.**  The matched pixels are label masks; ``fit_color_models`` and
    ``bake_table`` (the same as for painted masks) make the table.
 5. **Refinement by the tracker** (with an artifacts folder holding a database), ``REFINE_ROUNDS``
@@ -35,9 +36,10 @@ scene for the last few seconds (``empty_seconds``).  Then:
    ``REFINE_MAX_REPROJ_PX``), render the tracked pose's exact labels and retrain on them: inside
    each rendered patch (``REFINE_INTERIOR_PX`` from its edge) the rendered label even where the
    table disagreed, at the seams only where they agree (the tracked pose is a few pixels off),
-   and everything more than ``REFINE_BACKGROUND_GAP_PX`` outside the rendered hand as background.  Fewer than 3 such frames in the
-   first round is an error: the provisional table is not good enough to keep; a round whose
-   table tracks fewer frames well than its predecessor's is not kept.
+   and everything more than ``REFINE_BACKGROUND_GAP_PX`` outside the rendered hand as
+   background.  Fewer than 3 such frames in the first round (for every labelling tried) is an
+   error: the provisional table is not good enough to keep; a round whose table tracks fewer
+   frames well than ``REFINE_KEEP_FRACTION`` of its predecessor's is not kept.
 
 Writes colors_user.h5 (``calibration`` = "user", ``method`` = "video") and a review sheet PNG:
 frames with their labels, pixel counts per colour, and which colours the refinement found
