@@ -267,3 +267,20 @@ def test_a_matrix_webcam_clip_calibrates_from_video_about_as_well_as_from_masks(
     assert len(refined) == 2, refined
     assert video_acc > refined[0], (video_acc, refined)
     assert video_acc >= masks_acc - 0.3, (video_acc, masks_acc)
+
+
+def test_the_default_camera_model_is_the_palette_itself():
+    """``camera_palette`` with every parameter 0 (identity matrix, power 1, no translation) is the
+    palette's own matching features; a translation moves them by itself; rows of the matrix sum
+    to 1, so white stays where it is whatever the off-diagonal entries."""
+    from colorglove.pipeline.stages.calibrate_video import camera_palette, linear_match_features, match_features
+    from colorglove.runtime.colorspace import srgb_to_linear
+
+    lin = srgb_to_linear(np.asarray(PALETTE_RGB[1:], np.uint8)).astype(np.float64)
+    palette = match_features(np.asarray(PALETTE_RGB[1:], np.uint8)[:, ::-1])
+    assert np.allclose(camera_palette(np.zeros(10), lin), palette, atol=0.05)
+    t = np.array([1.0, -2.0, 3.0])
+    assert np.allclose(camera_palette(np.r_[np.zeros(7), t], lin), palette + t, atol=0.05)
+    white = np.ones((1, 3))
+    twisted = np.r_[0.3, -0.2, 0.1, 0.2, -0.3, 0.25, 0.0, 0.0, 0.0, 0.0]
+    assert np.allclose(camera_palette(twisted, white), linear_match_features(white), atol=1e-6)
