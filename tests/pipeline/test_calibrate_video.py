@@ -273,7 +273,11 @@ def test_the_default_camera_model_is_the_palette_itself():
     """``camera_palette`` with every parameter 0 (identity matrix, power 1, no translation) is the
     palette's own matching features; a translation moves them by itself; rows of the matrix sum
     to 1, so white stays where it is whatever the off-diagonal entries."""
-    from colorglove.pipeline.stages.calibrate_video import camera_palette, linear_match_features, match_features
+    from colorglove.pipeline.stages.calibrate_video import (
+        camera_palette,
+        linear_match_features,
+        match_features,
+    )
     from colorglove.runtime.colorspace import srgb_to_linear
 
     lin = srgb_to_linear(np.asarray(PALETTE_RGB[1:], np.uint8)).astype(np.float64)
