@@ -7,8 +7,10 @@ into ``(N, W)`` uint64 words (zero-padded to whole words, which adds nothing to 
 Which entries: the ``m`` smallest by (Hamming distance, index), i.e. ties at the last
 distance taken go to the lower index, which is also what faiss's heap keeps (checked against
 faiss in tests/runtime/test_fast_search.py).  Returned sorted by (distance, index).  The scan costs
-one XOR and one POPCNT per word per entry (about 0.2 ms for 100,000 192-bit codes); the select
-reads the histogram of the distances, so no sort of the whole database is needed.
+one XOR and one POPCNT per word per entry, vectorized over entries in the word-major layout of
+``ColumnCodes`` (the tracker's; about 0.1 ms for 100,000 192-bit codes); the select reads the
+histogram of the distances, so no sort of the whole database is needed.  ``hamming_top`` over
+row-major words is the earlier scan, kept as the reference.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import numpy as np
 from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
+
+from colorglove.runtime.errors import InputError
 
 
 @intrinsic
@@ -38,6 +42,7 @@ def _popcount64(typingctx, x):
 def _hamming_top(words, query, m, dist, out_idx, out_d):
     """The m nearest rows of words (N, W) uint64 to query (W,) uint64; see the module docstring.
 
+    The row-major reference of ``_top_of_columns`` (kept for tests/runtime/test_fast_search.py).
     dist: (N,) int32 scratch.  out_idx: (m,) int64, out_d: (m,) int32, written sorted by
     (distance, index).
     """
@@ -77,6 +82,67 @@ def _hamming_top(words, query, m, dist, out_idx, out_d):
             slot[d] = k + 1
 
 
+@numba.njit(cache=True)
+def _scan_columns(columns, query, dist):
+    """dist[i] = Hamming distance of entry i ((W, N) uint64 ``columns``) to query (W,) uint64.
+
+    One pass per word: each is a straight loop over contiguous words, which the compiler turns into
+    vector XORs and popcounts (AVX-512 VPOPCNTQ where the CPU has it); the row-major layout of
+    ``pack_words`` allowed neither.  W = 3 (the tracker's 192-bit codes) is one fused pass.
+    """
+    w, n = columns.shape
+    if w == 3:
+        c0, c1, c2 = columns[0], columns[1], columns[2]
+        q0, q1, q2 = query[0], query[1], query[2]
+        for i in range(n):
+            dist[i] = np.uint16(_popcount64(c0[i] ^ q0) + _popcount64(c1[i] ^ q1) + _popcount64(c2[i] ^ q2))
+        return
+    c0, q0 = columns[0], query[0]
+    for i in range(n):
+        dist[i] = np.uint16(_popcount64(c0[i] ^ q0))
+    for k in range(1, w):
+        ck, qk = columns[k], query[k]
+        for i in range(n):
+            dist[i] += np.uint16(_popcount64(ck[i] ^ qk))
+
+
+@numba.njit(cache=True)
+def _top_of_columns(columns, query, m, dist, hist, out_idx, out_d):
+    """``_hamming_top`` over the column layout, with the caller's scratch (no allocation per query).
+
+    dist: (N,) uint16 scratch; hist: (64 W + 1,) int64 scratch.  out_idx: (m,) int64, out_d: (m,)
+    int32, written sorted by (distance, index): the same entries in the same order as
+    ``_hamming_top`` (the same threshold and counting sort, over the same distances).
+    """
+    n = columns.shape[1]
+    _scan_columns(columns, query, dist)
+    hist[:] = 0
+    for i in range(n):
+        hist[dist[i]] += 1
+    taken = 0
+    t = 0
+    while taken + hist[t] < m:
+        taken += hist[t]
+        t += 1
+    left = m - taken
+    acc = 0
+    for d in range(t + 1):  # hist becomes the slot of the next entry at each distance
+        h = hist[d]
+        hist[d] = acc
+        acc += h
+    for i in range(n):
+        d = dist[i]
+        if d <= t:
+            if d == t:
+                if left == 0:
+                    continue
+                left -= 1
+            k = hist[d]
+            out_idx[k] = i
+            out_d[k] = d
+            hist[d] = k + 1
+
+
 def pack_words(codes: np.ndarray) -> np.ndarray:
     """Packed codes ``(N, B // 8)`` uint8 -> ``(N, ceil(B / 64))`` uint64, zero-padded (same distances)."""
     codes = np.asarray(codes, np.uint8)
@@ -101,4 +167,43 @@ def hamming_top(words: np.ndarray, query_words: np.ndarray, m: int) -> tuple[np.
     return out_idx, out_d
 
 
-__all__ = ["hamming_top", "pack_words"]
+class ColumnCodes:
+    """Packed codes held word-major for the scan: ``columns`` (W, N) uint64, word k of every entry
+    contiguous (the same 8 bytes per word as ``pack_words``, so the same distances).
+
+    ``top(query_words, m)`` is ``hamming_top`` of the same codes: the same indices and distances.
+    Scratch for the distances and the histogram is kept between queries (one query at a time:
+    not for concurrent use from several threads).
+    """
+
+    def __init__(self, codes: np.ndarray):
+        words = pack_words(codes)
+        self.n_bytes = int(np.asarray(codes).shape[1])
+        self.columns = np.ascontiguousarray(words.T)
+        n, w = words.shape
+        if 64 * w > np.iinfo(np.uint16).max:
+            raise InputError(f"{64 * w}-bit codes do not fit the scan's uint16 distances")
+        self._dist = np.empty(n, np.uint16)
+        self._hist = np.zeros(64 * w + 1, np.int64)
+
+    def __len__(self) -> int:
+        return int(self.columns.shape[1])
+
+    @property
+    def codes(self) -> np.ndarray:
+        """The packed codes ``(N, B // 8)`` uint8 (a new array, rebuilt from the columns)."""
+        return np.ascontiguousarray(self.columns.T).view(np.uint8)[:, : self.n_bytes]
+
+    def top(self, query_words: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ``m`` nearest entries (``min(m, N)``) to one query (``pack_words`` of its code, (W,)):
+        ``(idx (m,) int64, hamming (m,) int32)`` sorted by (distance, index)."""
+        n = len(self)
+        m = min(int(m), n)
+        out_idx = np.empty(m, np.int64)
+        out_d = np.empty(m, np.int32)
+        if m > 0:
+            _top_of_columns(self.columns, query_words, m, self._dist, self._hist, out_idx, out_d)
+        return out_idx, out_d
+
+
+__all__ = ["ColumnCodes", "hamming_top", "pack_words"]

@@ -134,7 +134,73 @@ def runs_from_tiny(tiny: np.ndarray, chunk: int = 8192) -> tuple[np.ndarray, np.
 # --------------------------------------------------------------------------- the distance
 
 
-@numba.njit(cache=True, fastmath={"nnan", "ninf", "nsz", "reassoc", "contract"})
+#: fastmath flags of the re-rank kernels: they license vectorizing the float32 minimum and the float64
+#: sums, and change no result (see ``_rerank_kernel``).  Deliberately absent: "arcp" and "afn", which
+#: would approximate the division and the square root.
+_EXACT_FASTMATH = {"nnan", "ninf", "nsz", "reassoc", "contract"}
+
+
+@numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
+def _backward(prefix, offsets, runs, base, rows):
+    """Candidate -> query over one candidate's runs: (sum of the query's DT at its glove pixels, their
+    count), both int64; rows[c] is set to the bit mask of the tiny rows holding colour c + 1."""
+    s_bwd = 0
+    n_bwd = 0
+    for c in range(N_COLORS):
+        mask = 0
+        for r in range(offsets[base + c], offsets[base + c + 1]):
+            ry = runs[r, 0]
+            x0 = runs[r, 1]
+            x1 = runs[r, 2]
+            s_bwd += prefix[c, ry, x1 + 1] - prefix[c, ry, x0]
+            n_bwd += np.int64(x1) - np.int64(x0) + 1
+            mask |= np.int64(1) << np.int64(ry)
+        rows[c] = mask
+    return s_bwd, n_bwd
+
+
+@numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
+def _forward(q_y, q_x, q_n, q_real, table, offsets, runs, base, best):
+    """Query -> candidate over one candidate's runs: the sum over the query's real glove pixels of
+    the stored value of their squared distance to the candidate's nearest pixel of the same colour
+    (``MISSING_SQ`` when it has none).  best: (10, L) float32 scratch."""
+    width = q_y.shape[1]
+    flat_best = best.reshape(N_COLORS * width)
+    best[:, :] = MISSING_SQ
+    for c in range(N_COLORS):
+        n = q_n[c]
+        for r in range(offsets[base + c], offsets[base + c + 1]):
+            # squared distance of each query pixel of colour c to the run, kept if nearer (a
+            # branch-free loop over the pixels, which the compiler vectorizes)
+            fy = np.float32(runs[r, 0])
+            f0 = np.float32(runs[r, 1])
+            f1 = np.float32(runs[r, 2])
+            for j in range(n):
+                dy = q_y[c, j] - fy
+                dx = max(max(f0 - q_x[c, j], q_x[c, j] - f1), np.float32(0.0))
+                best[c, j] = min(best[c, j], dy * dy + dx * dx)
+    s_fwd = 0.0
+    for j in range(q_real.shape[0]):
+        s_fwd += table[np.int64(flat_best[q_real[j]])]
+    return s_fwd
+
+
+@numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
+def _combine_directed(s_fwd, nq, s_bwd, n_bwd):
+    """Both directed sums -> the image distance (the empty-image rules of ``distance._combine``)."""
+    root_missing = np.sqrt(np.float64(MISSING_SQ))
+    if nq > 0:
+        fwd = np.sqrt(s_fwd / nq)
+    else:
+        fwd = root_missing if n_bwd > 0 else 0.0
+    if n_bwd > 0:
+        bwd = np.sqrt(np.float64(s_bwd) / n_bwd)
+    else:
+        bwd = root_missing if nq > 0 else 0.0
+    return fwd, bwd
+
+
+@numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
 def _rerank_kernel(q_y, q_x, q_n, q_real, prefix, table, offsets, runs, cand, out):
     """d(query, db[cand[m]]) for every m from the runs; see ``RerankStore.distances``.
 
@@ -145,52 +211,85 @@ def _rerank_kernel(q_y, q_x, q_n, q_real, prefix, table, offsets, runs, cand, ou
     squared DT.  table: (MISSING_SQ + 1,) float32, squared distance -> stored value.  offsets,
     runs: the store.  out: (M,) float64.
 
-    The fastmath flags license vectorizing the float32 minimum and the float64 sum, and change
-    no result: every value is finite and non-negative; each float32 operand is an integer below
-    2^24, so every float32 operation is exact (fused or not); the float64 sum is exact in any
-    order (module docstring).  Deliberately absent: "arcp" and "afn", which would approximate
-    the division and the square root.
+    The fastmath flags (``_EXACT_FASTMATH``) change no result: every value is finite and
+    non-negative; each float32 operand is an integer below 2^24, so every float32 operation is
+    exact (fused or not); the float64 sum is exact in any order (module docstring).
     """
-    root_missing = np.sqrt(np.float64(MISSING_SQ))
     nq = q_real.shape[0]
-    width = q_y.shape[1]
-    best = np.empty((N_COLORS, width), np.float32)
-    flat_best = best.reshape(N_COLORS * width)
+    best = np.empty((N_COLORS, q_y.shape[1]), np.float32)
+    rows = np.empty(N_COLORS, np.int64)
     for m in range(cand.shape[0]):
         base = cand[m] * N_COLORS
-        best[:, :] = MISSING_SQ
-        s_bwd = 0
-        n_bwd = 0
-        for c in range(N_COLORS):
-            n = q_n[c]
-            for r in range(offsets[base + c], offsets[base + c + 1]):
-                ry = runs[r, 0]
-                x0 = runs[r, 1]
-                x1 = runs[r, 2]
-                # candidate -> query: the query's DT summed over the run
-                s_bwd += prefix[c, ry, x1 + 1] - prefix[c, ry, x0]
-                n_bwd += np.int64(x1) - np.int64(x0) + 1
-                # query -> candidate: squared distance of each query pixel of colour c to the run,
-                # kept if nearer (a branch-free loop over the pixels, which the compiler vectorizes)
-                fy = np.float32(ry)
-                f0 = np.float32(x0)
-                f1 = np.float32(x1)
-                for j in range(n):
-                    dy = q_y[c, j] - fy
-                    dx = max(max(f0 - q_x[c, j], q_x[c, j] - f1), np.float32(0.0))
-                    best[c, j] = min(best[c, j], dy * dy + dx * dx)
-        s_fwd = 0.0
-        for j in range(nq):
-            s_fwd += table[np.int64(flat_best[q_real[j]])]
-        if nq > 0:
-            fwd = np.sqrt(s_fwd / nq)
-        else:
-            fwd = root_missing if n_bwd > 0 else 0.0
-        if n_bwd > 0:
-            bwd = np.sqrt(np.float64(s_bwd) / n_bwd)
-        else:
-            bwd = root_missing if nq > 0 else 0.0
+        s_bwd, n_bwd = _backward(prefix, offsets, runs, base, rows)
+        s_fwd = _forward(q_y, q_x, q_n, q_real, table, offsets, runs, base, best)
+        fwd, bwd = _combine_directed(s_fwd, nq, s_bwd, n_bwd)
         out[m] = fwd + bwd
+
+
+@numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
+def _row_bound(q_rows, q_row_count, rows, table):
+    """A lower bound of ``_forward``'s sum: each query pixel's squared distance to the candidate's
+    nearest pixel of its colour is at least the squared distance between their rows, so the stored
+    value of (row distance)^2 (the table rises with the distance), summed, is at most the true sum.
+
+    q_rows: (10, 40, 2) int64, (row, pixels in it) of the rows holding query pixels of each colour,
+    first q_row_count[c] used; q_row_count: (10,); rows: (10,) the candidate's row masks (``_backward``).  The terms are
+    the very table values the true sum adds, so this sum is exact too and the comparison sound.
+    """
+    s_low = 0.0
+    for c in range(N_COLORS):
+        mask = rows[c]
+        for i in range(q_row_count[c]):
+            y = q_rows[c, i, 0]
+            d2 = MISSING_SQ
+            if mask != 0:
+                for d in range(TINY_SIZE):  # outwards to the nearest row holding the colour
+                    if (y + d < TINY_SIZE and (mask >> (y + d)) & 1) or (y - d >= 0 and (mask >> (y - d)) & 1):
+                        d2 = min(d * d, MISSING_SQ)
+                        break
+            s_low += q_rows[c, i, 1] * np.float64(table[d2])
+    return s_low
+
+
+@numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
+def _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, table, offsets, runs, cand, k, out,
+                    done):
+    """``_rerank_kernel`` for the candidates that can still be among the k nearest (branch and bound).
+
+    Candidates are taken in the given order (the Hamming shortlist's, nearest codes first, so the
+    k-th distance falls fast).  Once k distances are known, a candidate whose lower bound,
+    ``fwd_low + bwd`` (``_row_bound`` for the query -> candidate half, the exact candidate -> query
+    half), exceeds the k-th smallest known distance is skipped: its distance is larger still, so
+    it cannot be among the k nearest whatever the tie-break.  Every other candidate's distance is
+    computed exactly as ``_rerank_kernel`` does.  out: (M,) float64, done: (M,) bool, written
+    (out[m] is meaningful where done[m]).  Returns how many were computed.
+    """
+    nq = q_real.shape[0]
+    best = np.empty((N_COLORS, q_y.shape[1]), np.float32)
+    rows = np.empty(N_COLORS, np.int64)
+    kth = np.full(k, np.inf)  # the k smallest distances known, ascending
+    computed = 0
+    for m in range(cand.shape[0]):
+        base = cand[m] * N_COLORS
+        s_bwd, n_bwd = _backward(prefix, offsets, runs, base, rows)
+        done[m] = False
+        if computed >= k and nq > 0:
+            low_fwd, bwd = _combine_directed(_row_bound(q_rows, q_row_count, rows, table), nq, s_bwd, n_bwd)
+            if low_fwd + bwd > kth[k - 1]:
+                continue
+        s_fwd = _forward(q_y, q_x, q_n, q_real, table, offsets, runs, base, best)
+        fwd, bwd = _combine_directed(s_fwd, nq, s_bwd, n_bwd)
+        d = fwd + bwd
+        out[m] = d
+        done[m] = True
+        computed += 1
+        i = k - 1
+        if d < kth[i]:
+            while i > 0 and kth[i - 1] > d:
+                kth[i] = kth[i - 1]
+                i -= 1
+            kth[i] = d
+    return computed
 
 
 @numba.njit(cache=True)
@@ -242,6 +341,27 @@ def _query_arrays(query_tiny, query_dt):
                 acc += min(np.int64(query_dt[c, y, x]), MISSING_SQ)
                 prefix[c, y, x + 1] = acc
     return q_y, q_x, q_n, q_real, prefix
+
+
+@numba.njit(cache=True)
+def _query_rows(query_tiny):
+    """(q_rows (10, 40, 2) int64, q_row_count (10,) int64): per colour, the rows holding query pixels
+    of it and how many, for ``_row_bound``."""
+    per_row = np.zeros((N_COLORS, TINY_SIZE), np.int64)
+    for y in range(TINY_SIZE):
+        for x in range(TINY_SIZE):
+            lab = query_tiny[y, x]
+            if lab != 0:
+                per_row[lab - 1, y] += 1
+    q_rows = np.zeros((N_COLORS, TINY_SIZE, 2), np.int64)
+    q_row_count = np.zeros(N_COLORS, np.int64)
+    for c in range(N_COLORS):
+        for y in range(TINY_SIZE):
+            if per_row[c, y]:
+                q_rows[c, q_row_count[c], 0] = y
+                q_rows[c, q_row_count[c], 1] = per_row[c, y]
+                q_row_count[c] += 1
+    return q_rows, q_row_count
 
 
 class TinyImages:
@@ -376,6 +496,38 @@ class RerankStore:
         out = np.empty(cand.shape[0], np.float64)
         _rerank_kernel(q_y, q_x, q_n, q_real, prefix, self._table, self.offsets, self.runs, cand, out)
         return out
+
+    def nearest(
+        self, query_tiny: np.ndarray, query_dt: np.ndarray, candidates: np.ndarray, k: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The k nearest of ``candidates`` (M,) to the query: ``(indices (k,) int64, distances (k,)
+        float64)`` sorted by (distance, index), fewer only when M < k.
+
+        The same as ``distances`` followed by that sort (the search's re-rank), without computing
+        the distances of candidates that provably cannot be among the k (``_nearest_kernel``; about
+        two thirds of a 300-entry shortlist at 100,000 entries).  Give the candidates nearest-first
+        (the Hamming order) for the most skipped.  The distances returned are bit-identical.
+        """
+        query_tiny = check_tiny(query_tiny, name="query_tiny", batched=False)
+        query_dt = check_dt(query_dt, name="query_dt", batched=False)
+        if query_dt.dtype == np.uint8 or not np.issubdtype(query_dt.dtype, np.integer):
+            raise RerankStoreError(f"query_dt must be the exact squared DT (integers, e.g. uint16 from "
+                                   f"squared_distance_transforms), got dtype {query_dt.dtype}")
+        if int(k) < 1:
+            raise RerankStoreError(f"k must be >= 1, got {k}")
+        n = len(self)
+        cand = np.ascontiguousarray(candidates, dtype=np.int64).reshape(-1)
+        if cand.size and (cand.min() < 0 or cand.max() >= n):
+            raise RerankStoreError(f"candidate indices must be in [0, {n}), got [{cand.min()}, {cand.max()}]")
+        q_y, q_x, q_n, q_real, prefix = _query_arrays(query_tiny, query_dt)
+        q_rows, q_row_count = _query_rows(query_tiny)
+        out = np.empty(cand.shape[0], np.float64)
+        done = np.empty(cand.shape[0], np.bool_)
+        _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, self._table, self.offsets, self.runs,
+                        cand, min(int(k), max(cand.shape[0], 1)), out, done)
+        cand, out = cand[done], out[done]
+        best = np.lexsort((cand, out))[: int(k)]
+        return cand[best], out[best]
 
 
 __all__ = ["SCHEMA", "STORED_FORMS", "RerankStore", "RerankStoreError", "TinyImages", "runs_from_tiny"]

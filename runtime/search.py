@@ -36,7 +36,7 @@ from colorglove.runtime.distance import (
     squared_distance_transforms,
 )
 from colorglove.runtime.errors import ColorgloveError, InputError
-from colorglove.runtime.hamming import hamming_top, pack_words
+from colorglove.runtime.hamming import ColumnCodes
 from colorglove.runtime.rerank import RerankStore
 
 DEFAULT_K = SCHEMA["search"]["k"].default  # neighbours blended per frame (docs/method.md section 5)
@@ -254,15 +254,20 @@ class FastSearcher(Searcher):
                 f"codes: expected ({n}, {encoder.n_bytes}) uint8 for {n} entries and a {encoder.n_bits}-bit "
                 f"encoder, got {codes.shape} {codes.dtype}"
             )
-        self.words = pack_words(codes)
-        # the uint8 view of the same memory (``rank_of_true_neighbour`` and the bench read it)
-        self.codes = self.words.view(np.uint8)[:, : encoder.n_bytes]
+        # word-major for the vectorized scan (``colorglove.runtime.hamming``; 2.4 MB at 100,000)
+        self.columns = ColumnCodes(codes)
         self.store = store
         self.tiny = store.tiny_images()
         self.encoder = encoder
 
     def __len__(self) -> int:
         return len(self.store)
+
+    @property
+    def codes(self) -> np.ndarray:
+        """The packed codes ``(N, B // 8)`` uint8 (rebuilt from the word-major copy on each call:
+        ``rank_of_true_neighbour`` and the bench read them, the search does not)."""
+        return self.columns.codes
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) every kernel of a search now, not in the first frame."""
@@ -274,10 +279,23 @@ class FastSearcher(Searcher):
         code = np.asarray(code, np.uint8).reshape(1, -1)
         if code.shape[1] != self.encoder.n_bytes:
             raise SearchError(f"code: expected {self.encoder.n_bytes} bytes, got {code.shape[1]}")
-        return hamming_top(self.words, pack_words(code)[0], shortlist)
+        padded = np.zeros(8 * self.columns.columns.shape[0], np.uint8)
+        padded[: code.shape[1]] = code[0]
+        return self.columns.top(padded.view(np.uint64), shortlist)
 
     def _rerank(self, query_tiny: np.ndarray, query_dt: np.ndarray, cand: np.ndarray) -> np.ndarray:
         return self.store.distances(query_tiny, query_dt, cand)
+
+    def search(
+        self, query_tiny: np.ndarray, k: int = DEFAULT_K, shortlist: int = DEFAULT_SHORTLIST
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``Searcher.search``'s result (the same indices and bit-identical distances), with the
+        re-rank skipping the shortlisted entries that cannot be among the k nearest
+        (``RerankStore.nearest``)."""
+        k, shortlist = self._check_k(k, shortlist)
+        dt, code = self.encode_query(query_tiny)
+        cand, _ = self.hamming_shortlist(code, shortlist)
+        return self.store.nearest(query_tiny, dt, cand, k)
 
     def search_bruteforce(self, query_tiny: np.ndarray, k: int = DEFAULT_K) -> tuple[np.ndarray, np.ndarray]:
         """The k nearest by exact image distance over the whole database (reference; 0.16 s CPU at 100,000)."""
