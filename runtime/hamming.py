@@ -167,6 +167,18 @@ def hamming_top(words: np.ndarray, query_words: np.ndarray, m: int) -> tuple[np.
     return out_idx, out_d
 
 
+@numba.njit(cache=True)
+def _encode_words(features, feature_index, thresholds, out):
+    """Bit n = features[feature_index[n]] > thresholds[n], packed as ``BitEncoder.encode`` packs it
+    (bit n is bit n % 8 of byte n // 8) into out, the (8 W,) uint8 bytes of the query's words
+    (zeroed here; the padding stays 0).  features: (F,) uint16 squared DTs; thresholds: float32,
+    compared in float32 as numpy compares uint16 with float32 (every uint16 is exact in float32)."""
+    out[:] = 0
+    for n in range(feature_index.shape[0]):
+        if np.float32(features[feature_index[n]]) > thresholds[n]:
+            out[n >> 3] |= np.uint8(1 << (n & 7))
+
+
 class ColumnCodes:
     """Packed codes held word-major for the scan: ``columns`` (W, N) uint64, word k of every entry
     contiguous (the same 8 bytes per word as ``pack_words``, so the same distances).
@@ -193,6 +205,14 @@ class ColumnCodes:
     def codes(self) -> np.ndarray:
         """The packed codes ``(N, B // 8)`` uint8 (a new array, rebuilt from the columns)."""
         return np.ascontiguousarray(self.columns.T).view(np.uint8)[:, : self.n_bytes]
+
+    def encode(self, features: np.ndarray, feature_index: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+        """The query's words (W,) uint64 straight from its features (F,) uint16 (the squared DT,
+        flattened) and a ``BitEncoder``'s ``feature_index_`` (B,) int64 and ``thresholds_`` (B,)
+        float32: ``pack_words(encoder.encode(features[None]))[0]``, without the bool and byte copies."""
+        out = np.empty(8 * self.columns.shape[0], np.uint8)
+        _encode_words(features, feature_index, thresholds, out)
+        return out.view(np.uint64)
 
     def top(self, query_words: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
         """The ``m`` nearest entries (``min(m, N)``) to one query (``pack_words`` of its code, (W,)):

@@ -30,6 +30,9 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime.distance import (
@@ -226,6 +229,40 @@ def _rerank_kernel(q_y, q_x, q_n, q_real, prefix, table, offsets, runs, cand, ou
         out[m] = fwd + bwd
 
 
+def _bit_scan(name):
+    """An intrinsic: LLVM's ``name`` ("cttz" / "ctlz") of an int64, 64 for 0 (one TZCNT / LZCNT)."""
+
+    @intrinsic
+    def scan(typingctx, x):
+        if not isinstance(x, types.Integer) or x.bitwidth != 64:
+            return None
+
+        def codegen(context, builder, signature, args):
+            fn = builder.module.declare_intrinsic(f"llvm.{name}", [ir.IntType(64), ir.IntType(1)])
+            return builder.call(fn, [args[0], ir.Constant(ir.IntType(1), 0)])
+
+        return types.int64(x), codegen
+
+    return scan
+
+
+_cttz64 = _bit_scan("cttz")
+_ctlz64 = _bit_scan("ctlz")
+
+
+@numba.njit(cache=True)
+def _nearest_row_sq(mask, y):
+    """Squared distance from row y (0..39) to the nearest row set in the 40-bit ``mask`` (> 0)."""
+    d = TINY_SIZE
+    below = mask >> y  # bit 0: row y itself
+    if below != 0:
+        d = _cttz64(below)
+    above = mask & ((np.int64(1) << y) - 1)  # rows 0..y-1
+    if above != 0:
+        d = min(d, y - (63 - _ctlz64(above)))
+    return min(d * d, MISSING_SQ)
+
+
 @numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
 def _row_bound(q_rows, q_row_count, rows, table):
     """A lower bound of ``_forward``'s sum: each query pixel's squared distance to the candidate's
@@ -240,15 +277,27 @@ def _row_bound(q_rows, q_row_count, rows, table):
     for c in range(N_COLORS):
         mask = rows[c]
         for i in range(q_row_count[c]):
-            y = q_rows[c, i, 0]
-            d2 = MISSING_SQ
-            if mask != 0:
-                for d in range(TINY_SIZE):  # outwards to the nearest row holding the colour
-                    if (y + d < TINY_SIZE and (mask >> (y + d)) & 1) or (y - d >= 0 and (mask >> (y - d)) & 1):
-                        d2 = min(d * d, MISSING_SQ)
-                        break
+            d2 = _nearest_row_sq(mask, q_rows[c, i, 0]) if mask != 0 else MISSING_SQ
             s_low += q_rows[c, i, 1] * np.float64(table[d2])
     return s_low
+
+
+@numba.njit(cache=True)
+def _touch(offsets, runs, cand):
+    """Read every cache line of the candidates' offsets and runs once, in two passes of independent
+    loads: the store is 29 MB, so at 100,000 entries these are mostly cache misses, which the CPU
+    overlaps when nothing depends on them (inside the distance loop each waited on its own).
+    Returns a checksum so that the reads are not optimized away."""
+    acc = 0
+    for m in range(cand.shape[0]):
+        acc += offsets[cand[m] * N_COLORS] + offsets[cand[m] * N_COLORS + N_COLORS]
+    flat = runs.reshape(runs.shape[0] * 3)
+    for m in range(cand.shape[0]):
+        r0 = offsets[cand[m] * N_COLORS] * 3
+        r1 = offsets[cand[m] * N_COLORS + N_COLORS] * 3
+        for b in range(r0, r1, 64):
+            acc += flat[b]
+    return acc
 
 
 @numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
@@ -267,6 +316,8 @@ def _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, table, o
     nq = q_real.shape[0]
     best = np.empty((N_COLORS, q_y.shape[1]), np.float32)
     rows = np.empty(N_COLORS, np.int64)
+    if _touch(offsets, runs, cand) < 0:  # never (offsets and runs are non-negative); keeps the reads
+        return -1
     kth = np.full(k, np.inf)  # the k smallest distances known, ascending
     computed = 0
     for m in range(cand.shape[0]):
@@ -274,6 +325,9 @@ def _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, table, o
         s_bwd, n_bwd = _backward(prefix, offsets, runs, base, rows)
         done[m] = False
         if computed >= k and nq > 0:
+            _, bwd = _combine_directed(0.0, nq, s_bwd, n_bwd)
+            if bwd > kth[k - 1]:  # the candidate -> query half alone is too far (the other is >= 0)
+                continue
             low_fwd, bwd = _combine_directed(_row_bound(q_rows, q_row_count, rows, table), nq, s_bwd, n_bwd)
             if low_fwd + bwd > kth[k - 1]:
                 continue
@@ -519,6 +573,11 @@ class RerankStore:
         cand = np.ascontiguousarray(candidates, dtype=np.int64).reshape(-1)
         if cand.size and (cand.min() < 0 or cand.max() >= n):
             raise RerankStoreError(f"candidate indices must be in [0, {n}), got [{cand.min()}, {cand.max()}]")
+        return self._nearest(query_tiny, query_dt, cand, k)
+
+    def _nearest(self, query_tiny: np.ndarray, query_dt: np.ndarray, cand: np.ndarray, k: int):
+        """``nearest`` of arguments already checked: query_tiny (40, 40) uint8, its exact squared DT,
+        cand (M,) int64 in range, k >= 1 (``FastSearcher.search``, which made all of them)."""
         q_y, q_x, q_n, q_real, prefix = _query_arrays(query_tiny, query_dt)
         q_rows, q_row_count = _query_rows(query_tiny)
         out = np.empty(cand.shape[0], np.float64)

@@ -293,9 +293,12 @@ class FastSearcher(Searcher):
         re-rank skipping the shortlisted entries that cannot be among the k nearest
         (``RerankStore.nearest``)."""
         k, shortlist = self._check_k(k, shortlist)
-        dt, code = self.encode_query(query_tiny)
-        cand, _ = self.hamming_shortlist(code, shortlist)
-        return self.store.nearest(query_tiny, dt, cand, k)
+        query_tiny = check_tiny(query_tiny, name="query_tiny", batched=False)
+        dt = squared_distance_transforms(query_tiny)
+        # set_bits keeps the encoder's arrays int64 / float32, and the DT is uint16: one compiled signature
+        words = self.columns.encode(dt.reshape(-1), self.encoder.feature_index_, self.encoder.thresholds_)
+        cand, _ = self.columns.top(words, shortlist)
+        return self.store._nearest(query_tiny, dt, cand, k)
 
     def search_bruteforce(self, query_tiny: np.ndarray, k: int = DEFAULT_K) -> tuple[np.ndarray, np.ndarray]:
         """The k nearest by exact image distance over the whole database (reference; 0.16 s CPU at 100,000)."""
