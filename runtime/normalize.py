@@ -442,18 +442,11 @@ def _multicolour_small(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
     """(h, w) bool: one-coloured 8-connected regions of ``small`` with more than max_area pixels."""
-    large = np.zeros(small.shape, bool)
-    pixels = np.bincount(small.ravel(), minlength=N_LABELS)
-    for c in range(1, N_LABELS):
-        if pixels[c] <= max_area:  # no region of this colour can be larger (usually all of them)
-            continue
-        mask = (small == c).astype(np.uint8)
-        n, regions, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        too_big = stats[:, cv2.CC_STAT_AREA] > max_area
-        too_big[0] = False  # region 0 is the background of this colour's mask
-        if too_big.any():
-            large |= too_big[regions]  # a table lookup per pixel (np.isin sorts)
-    return large
+    out = np.empty(small.shape, np.uint8)
+    # Compiled, every colour in one labelling pass (was: a cv2.connectedComponentsWithStats per
+    # colour with enough pixels; the same regions).
+    _kernels.large_regions(np.ascontiguousarray(small), float(max_area), out)
+    return out.view(bool)
 
 
 def _dilate_near(core: np.ndarray, reach: int) -> np.ndarray:

@@ -304,25 +304,54 @@ def _glove_integrals(labels: np.ndarray, mask: np.ndarray, use_mask: bool, scale
         if bottom <= top:
             top, bottom, left, right = 0, 0, 0, 0
     h, w = bottom - top, right - left
-    s0 = np.zeros((h + 1, w + 1), np.int64)
-    s_x = np.zeros((h + 1, w + 1), np.int64)
-    s_xx = np.zeros((h + 1, w + 1), np.int64)
-    s_y = np.zeros((h + 1, w + 1), np.int64)
-    s_yy = np.zeros((h + 1, w + 1), np.int64)
+    s0 = np.empty((h + 1, w + 1), np.int64)
+    s_x = np.empty((h + 1, w + 1), np.int64)
+    s_xx = np.empty((h + 1, w + 1), np.int64)
+    s_y = np.empty((h + 1, w + 1), np.int64)
+    s_yy = np.empty((h + 1, w + 1), np.int64)
+    s0[0, :] = 0
+    s_x[0, :] = 0
+    s_xx[0, :] = 0
+    s_y[0, :] = 0
+    s_yy[0, :] = 0
+    # Per row: the mask's blocks spread over the columns once per block row (no division per
+    # pixel), the three row prefix sums in one serial pass, then the five integral rows added to
+    # the row above in straight loops the compiler vectorizes.  The same integers as summing pixel
+    # by pixel (integer sums in any order).
+    selected = np.ones(w, np.int64)
+    c0 = np.empty(w, np.int64)
+    c_x = np.empty(w, np.int64)
+    c_xx = np.empty(w, np.int64)
+    mask_row = -1
     for i in range(h):
         row = top + i
+        if use_mask and row // scale != mask_row:
+            mask_row = row // scale
+            for j in range(w):
+                selected[j] = 1 if mask[mask_row, (left + j) // scale] > 0 else 0
         a0 = a_x = a_xx = 0
         for j in range(w):
-            col = left + j
-            if labels[row, col] > 0 and (not use_mask or mask[row // scale, col // scale] > 0):
-                a0 += 1
-                a_x += col
-                a_xx += col * col
-            s0[i + 1, j + 1] = s0[i, j + 1] + a0
-            s_x[i + 1, j + 1] = s_x[i, j + 1] + a_x
-            s_xx[i + 1, j + 1] = s_xx[i, j + 1] + a_xx
-            s_y[i + 1, j + 1] = s_y[i, j + 1] + a0 * row
-            s_yy[i + 1, j + 1] = s_yy[i, j + 1] + a0 * row * row
+            col = np.int64(left + j)
+            g = selected[j] if labels[row, left + j] > 0 else 0
+            a0 += g
+            a_x += g * col
+            a_xx += g * (col * col)
+            c0[j] = a0
+            c_x[j] = a_x
+            c_xx[j] = a_xx
+        s0[i + 1, 0] = 0
+        s_x[i + 1, 0] = 0
+        s_xx[i + 1, 0] = 0
+        s_y[i + 1, 0] = 0
+        s_yy[i + 1, 0] = 0
+        r1 = np.int64(row)
+        r2 = r1 * r1
+        for j in range(w):
+            s0[i + 1, j + 1] = s0[i, j + 1] + c0[j]
+            s_x[i + 1, j + 1] = s_x[i, j + 1] + c_x[j]
+            s_xx[i + 1, j + 1] = s_xx[i, j + 1] + c_xx[j]
+            s_y[i + 1, j + 1] = s_y[i, j + 1] + c0[j] * r1
+            s_yy[i + 1, j + 1] = s_yy[i, j + 1] + c0[j] * r2
     return top, left, s0, s_x, s_xx, s_y, s_yy
 
 
@@ -434,28 +463,84 @@ def many_coloured(small: np.ndarray, window: int, min_colors: int, out: np.ndarr
     Equal to the old per-colour ``cv2.boxFilter(small == c, (window, window),
     normalize=False) > 0`` count: a colour is "near" when any pixel of it lies
     in the window clipped to the image (OpenCV's reflected border only
-    repeats pixels that are in the clipped window already).  Evaluated only at
-    glove pixels, the only ones the result keeps.
+    repeats pixels that are in the clipped window already).  The set of colours in each
+    window is the OR of one bit per colour (labels above N_COLORS were never counted), taken
+    along the rows and then along the columns (an OR over a rectangle is separable) over
+    zero-padded copies, so that every pass is a straight loop the compiler vectorizes; the count
+    is read only at glove pixels, the only ones the result keeps.
     """
     h, w = small.shape
     r = window // 2
+    bits = np.zeros((h, w + 2 * r), np.uint16)  # one bit per colour, r zero columns each side
     for y in range(h):
+        for x in range(w):
+            v = small[y, x]
+            bits[y, x + r] = (np.uint16(1) << np.uint16(v)) if 1 <= v < _N_LABELS else np.uint16(0)
+    across = np.zeros((h + 2 * r, w), np.uint16)  # the rows' window ORs, r zero rows above and below
+    for y in range(h):
+        for d in range(2 * r + 1):
+            for x in range(w):
+                across[y + r, x] |= bits[y, x + d]
+    near = np.zeros(w, np.uint16)
+    for y in range(h):
+        near[:] = 0
+        for d in range(2 * r + 1):
+            for x in range(w):
+                near[x] |= across[y + d, x]
         for x in range(w):
             out[y, x] = 0
             if small[y, x] == 0:
                 continue
-            bits = 0
-            for yy in range(max(0, y - r), min(h, y + r + 1)):
-                for xx in range(max(0, x - r), min(w, x + r + 1)):
-                    v = small[yy, xx]
-                    if v < _N_LABELS:  # labels above N_COLORS were never counted as colours
-                        bits |= 1 << v
-            bits >>= 1  # background is not a colour
-            n = 0
-            while bits:
-                n += bits & 1
-                bits >>= 1
-            out[y, x] = 1 if n >= min_colors else 0
+            b = np.int64(near[x]) >> 1  # bit 0 is never set: background is not a colour
+            c = 0
+            while b:
+                c += b & 1
+                b >>= 1
+            out[y, x] = 1 if c >= min_colors else 0
+
+
+@numba.njit(cache=True, nogil=True)
+def large_regions(small: np.ndarray, max_area: float, out: np.ndarray) -> None:
+    """out[y, x] = 1 where the pixel's one-coloured 8-connected region (labels 1..N_COLORS) has more
+    than ``max_area`` pixels, else 0 (the body of ``normalize._large_one_coloured``).
+
+    small: (h, w) uint8 labels; out: (h, w) uint8, written.  The same pixel sets as one
+    ``cv2.connectedComponentsWithStats(small == c, connectivity=8)`` per colour (a union-find
+    over the earlier neighbours W, NW, N, NE of the same label, as ``label_components``); only
+    areas are compared, so the components' numbering plays no part.
+    """
+    rows, cols = small.shape
+    n = rows * cols
+    parent = np.empty(n, np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            p = r * cols + c
+            parent[p] = p
+            label = small[r, c]
+            if label == 0 or label >= _N_LABELS:
+                continue
+            if c > 0 and small[r, c - 1] == label:
+                a, b = _find_root(parent, p), _find_root(parent, p - 1)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+            if r > 0:
+                for dc in (-1, 0, 1):
+                    cc = c + dc
+                    if 0 <= cc < cols and small[r - 1, cc] == label:
+                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
+                        if a != b:
+                            parent[max(a, b)] = min(a, b)
+    area = np.zeros(n, np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            label = small[r, c]
+            if label != 0 and label < _N_LABELS:
+                area[_find_root(parent, r * cols + c)] += 1
+    for r in range(rows):
+        for c in range(cols):
+            label = small[r, c]
+            big = label != 0 and label < _N_LABELS and area[_find_root(parent, r * cols + c)] > max_area
+            out[r, c] = 1 if big else 0
 
 
 def warm_up() -> None:
@@ -472,3 +557,4 @@ def warm_up() -> None:
     mask = np.ones((2, 2), np.uint8)
     mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
     many_coloured(labels, 3, 1, np.empty((8, 8), np.uint8))
+    large_regions(labels, 3.0, np.empty((8, 8), np.uint8))
