@@ -639,23 +639,26 @@ def color_blobs(
     cols_any = np.flatnonzero(labels.any(axis=0))
     row0, col0 = int(rows_any[0]), int(cols_any[0])
     region = labels[row0 : int(rows_any[-1]) + 1, col0 : int(cols_any[-1]) + 1]
-    # One compiled labelling pass over every colour at once (5x the ten
-    # cv2.connectedComponentsWithStats calls it replaced, with their areas,
-    # centroids and numbering: see label_components).
-    color, area, sum_col, sum_row, order = _kernels.label_components(np.ascontiguousarray(region), int(min_pixels))
+    # One compiled labelling pass over every colour at once, by runs (the ten
+    # cv2.connectedComponentsWithStats calls it replaced, with their areas, centroids
+    # and numbering: see label_components, the pixel version, and label_runs).
+    color, area, sum_col, sum_row, order = _kernels.label_runs(np.ascontiguousarray(region), int(min_pixels))
     # By colour, then largest first; equal areas in OpenCV's numbering order (the
-    # old stable argsort over its labels).
+    # old stable argsort over its labels; a colour's order keys are distinct, so
+    # sorting by the key tuple gives the same sequence).  On Python numbers: the
+    # sums are integers below 2**53, so int / int is OpenCV's double(sum) / area.
+    color_l, area_l, sum_col_l, sum_row_l, order_l = (a.tolist() for a in (color, area, sum_col, sum_row, order))
     blobs: list[Blob] = []
-    kept = np.zeros(n_colors + 1, np.int64)
-    for k in np.lexsort((order, -area, color)):
-        c = int(color[k])
+    kept = [0] * (n_colors + 1)
+    for k in sorted(range(len(color_l)), key=lambda i: (color_l[i], -area_l[i], order_l[i])):
+        c = color_l[k]
         if c > n_colors or kept[c] >= max_per_color:
             continue
         kept[c] += 1
         # OpenCV's centroid is double(sum) / double(area); then the old offsets, in the old order.
-        cx, cy = float(sum_col[k] / area[k]), float(sum_row[k] / area[k])
+        cx, cy = sum_col_l[k] / area_l[k], sum_row_l[k] / area_l[k]
         blobs.append(Blob(color=c, centroid=(cx + col0 + PIXEL_CENTRE_OFFSET, cy + row0 + PIXEL_CENTRE_OFFSET),
-                          pixels=int(area[k])))
+                          pixels=area_l[k]))
     return blobs
 
 

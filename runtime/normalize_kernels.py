@@ -260,6 +260,87 @@ def label_components(region: np.ndarray, min_pixels: int):
     return color[:count][keep], area[:count][keep], sum_col[:count][keep], sum_row[:count][keep], order[:count][keep]
 
 
+@numba.njit(cache=True, nogil=True)
+def label_runs(region: np.ndarray, min_pixels: int):
+    """``label_components`` by horizontal runs: the same components with the same statistics (and the
+    same ``order`` keys), in another sequence (``color_blobs`` sorts them by key anyway).
+
+    A component is a set of runs (maximal horizontal stretches of one label in a row); two runs of
+    one label in consecutive rows are 8-connected when their column ranges overlap once widened by
+    one.  Union-find over runs instead of pixels (a tenth as many nodes on glove images), with each
+    run's area, column sum (an arithmetic series), row sum and smallest 2x2-block key (its first
+    pixel's) accumulated per component: integers, so equal to the pixel sums.
+    """
+    rows, cols = region.shape
+    n_max = rows * ((cols + 1) // 2) + rows  # at most one run per two pixels of a row, plus one
+    run_row = np.empty(n_max, np.int64)
+    run_x0 = np.empty(n_max, np.int64)
+    run_x1 = np.empty(n_max, np.int64)
+    run_label = np.empty(n_max, np.int64)
+    row_start = np.empty(rows + 1, np.int64)
+    n = 0
+    for r in range(rows):
+        row_start[r] = n
+        c = 0
+        while c < cols:
+            label = region[r, c]
+            if label == 0:
+                c += 1
+                continue
+            x0 = c
+            while c + 1 < cols and region[r, c + 1] == label:
+                c += 1
+            run_row[n] = r
+            run_x0[n] = x0
+            run_x1[n] = c
+            run_label[n] = label
+            n += 1
+            c += 1
+    row_start[rows] = n
+    parent = np.empty(n, np.int64)
+    for i in range(n):
+        parent[i] = i
+    for r in range(1, rows):
+        j0 = row_start[r - 1]
+        j1 = row_start[r]
+        for i in range(row_start[r], row_start[r + 1]):
+            a0 = run_x0[i] - 1
+            a1 = run_x1[i] + 1
+            while j0 < j1 and run_x1[j0] < a0:  # runs above ending left of this one's reach
+                j0 += 1
+            j = j0
+            while j < j1 and run_x0[j] <= a1:
+                if run_label[j] == run_label[i]:
+                    a, b = _find_root(parent, i), _find_root(parent, j)
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+                j += 1
+    index = np.full(n, -1, np.int64)
+    count = 0
+    for i in range(n):
+        if _find_root(parent, i) == i:
+            index[i] = count
+            count += 1
+    color = np.empty(count, np.int64)
+    area = np.zeros(count, np.int64)
+    sum_col = np.zeros(count, np.int64)
+    sum_row = np.zeros(count, np.int64)
+    order = np.full(count, np.iinfo(np.int64).max, np.int64)
+    block_cols = (cols + 1) // 2
+    for i in range(n):
+        k = index[_find_root(parent, i)]
+        length = run_x1[i] - run_x0[i] + 1
+        color[k] = run_label[i]
+        area[k] += length
+        sum_col[k] += (run_x0[i] + run_x1[i]) * length // 2
+        sum_row[k] += run_row[i] * length
+        key = (run_row[i] // 2) * block_cols + run_x0[i] // 2
+        if key < order[k]:
+            order[k] = key
+    keep = area >= min_pixels
+    return color[keep], area[keep], sum_col[keep], sum_row[keep], order[keep]
+
+
 # ---------------------------------------------------------------------------
 # Mean-shift crop
 # ---------------------------------------------------------------------------
@@ -554,6 +635,7 @@ def warm_up() -> None:
     classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
     tiny_majority(labels, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
     label_components(labels, 1)
+    label_runs(labels, 1)
     mask = np.ones((2, 2), np.uint8)
     mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
     many_coloured(labels, 3, 1, np.empty((8, 8), np.uint8))

@@ -679,7 +679,8 @@ def blobs_in_window(window: np.ndarray, origin: tuple[int, int], crop: Crop) -> 
     """``find_blobs`` of labels[y0:y1, x0:x1] (``window``, from ``blob_window``) with origin (x0, y0)."""
     min_px = max(4, int(MIN_BLOB_FRACTION * (2 * crop.half_size) ** 2))
     blobs = color_blobs(window, min_pixels=min_px)
-    return [(b.color, np.array(b.centroid) + np.array(origin)) for b in blobs]
+    x0, y0 = origin  # the same float + int sums as adding the (2,) arrays
+    return [(b.color, np.array((b.centroid[0] + x0, b.centroid[1] + y0))) for b in blobs]
 
 
 def load_searcher(folder: Path, store: RerankStore) -> FastSearcher:
