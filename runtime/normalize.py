@@ -491,12 +491,12 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
     small, multi = _multicolour_small(labels)
     glove = (small > 0).astype(np.uint8)
     n_regions, regions = cv2.connectedComponents(cv2.dilate(glove, _BRIDGE), connectivity=8)
-    votes = np.bincount(regions[multi > 0], minlength=n_regions)
-    votes[0] = 0
-    if n_regions <= 1 or votes.max() == 0:
+    # Compiled: the votes, the hand's region (ties to the lowest label, as np.argmax), its core and
+    # glove count in one pass (was seven whole-image numpy steps).
+    core = np.empty(small.shape, np.uint8)
+    hand, hand_glove = _kernels.hand_region(regions, int(n_regions), multi, small, core)
+    if hand < 0:
         return None
-    hand = regions == int(np.argmax(votes))
-    core = ((multi > 0) & hand).astype(np.uint8)
     # Dilating by one small pixel keeps the full-resolution edge pixels a
     # replicated 1/4-scale mask would cut off.
     located = _mean_shift(labels, cv2.dilate(core, _BRIDGE), min_pixels=min_pixels,
@@ -505,8 +505,9 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
         return None
     reach = max(1, int(round(CLUTTER_REACH * located.half_size / CLUTTER_SCALE)))
     near = _dilate_near(core, reach)
-    patch_limit = CLUTTER_MAX_PATCH * np.count_nonzero(hand & (glove > 0))
-    keep = (hand & near & ~_large_one_coloured(small, patch_limit)).astype(np.uint8)
+    patch_limit = CLUTTER_MAX_PATCH * hand_glove
+    keep = np.empty(small.shape, np.uint8)
+    _kernels.keep_mask(regions, hand, near, _large_one_coloured(small, patch_limit), keep)
     return _mean_shift(labels, cv2.dilate(keep, _BRIDGE), min_pixels=min_pixels, bandwidth_factor=bandwidth_factor,
                        size=size, start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
 

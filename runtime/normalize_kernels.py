@@ -624,6 +624,49 @@ def large_regions(small: np.ndarray, max_area: float, out: np.ndarray) -> None:
             out[r, c] = 1 if big else 0
 
 
+@numba.njit(cache=True, nogil=True)
+def hand_region(regions: np.ndarray, n_regions: int, multi: np.ndarray, small: np.ndarray, core: np.ndarray):
+    """The hand's region of ``normalize.robust_crop`` and its many-coloured core, in one pass.
+
+    regions: (h, w) int32 labels of ``cv2.connectedComponents`` (n_regions of them, 0 the
+    background); multi, small: (h, w) uint8.  Returns (hand, glove pixels of small in it): hand
+    is the region holding the most pixels with multi > 0, ties to the lowest label (as
+    ``np.argmax`` of the old ``np.bincount`` votes), or -1 when there is none (no region, or no
+    votes).  core: (h, w) uint8, written (multi > 0 inside the hand) when hand >= 0.
+    """
+    h, w = regions.shape
+    votes = np.zeros(max(n_regions, 1), np.int64)
+    for y in range(h):
+        for x in range(w):
+            if multi[y, x] > 0:
+                votes[regions[y, x]] += 1
+    votes[0] = 0
+    hand = 0
+    for r in range(1, n_regions):
+        if votes[r] > votes[hand]:
+            hand = r
+    if n_regions <= 1 or votes[hand] == 0:
+        return -1, 0
+    glove = 0
+    for y in range(h):
+        for x in range(w):
+            inside = regions[y, x] == hand
+            core[y, x] = 1 if inside and multi[y, x] > 0 else 0
+            if inside and small[y, x] > 0:
+                glove += 1
+    return hand, glove
+
+
+@numba.njit(cache=True, nogil=True)
+def keep_mask(regions: np.ndarray, hand: int, near: np.ndarray, large: np.ndarray, out: np.ndarray) -> None:
+    """out = 1 where the pixel is in region ``hand``, ``near`` and not ``large`` (all (h, w)), else 0:
+    ``robust_crop``'s pixels for the final mean-shift."""
+    h, w = regions.shape
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = 1 if regions[y, x] == hand and near[y, x] and not large[y, x] else 0
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel here with tiny inputs: call once at start-up.
 
@@ -640,3 +683,6 @@ def warm_up() -> None:
     mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
     many_coloured(labels, 3, 1, np.empty((8, 8), np.uint8))
     large_regions(labels, 3.0, np.empty((8, 8), np.uint8))
+    regions = np.zeros((8, 8), np.int32)
+    hand_region(regions, 1, labels, labels, np.empty((8, 8), np.uint8))
+    keep_mask(regions, 0, np.zeros((8, 8), np.bool_), np.zeros((8, 8), np.uint8), np.empty((8, 8), np.uint8))
