@@ -37,6 +37,7 @@ tests/runtime/reference_normalize.py (tests/runtime/test_normalize_exact.py).
 from __future__ import annotations
 
 from collections.abc import Callable
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -449,20 +450,32 @@ def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
     return out.view(bool)
 
 
-def _dilate_near(core: np.ndarray, reach: int) -> np.ndarray:
+#: ``cv2.getStructuringElement`` ellipses by reach (``_dilate_near``): made once per reach.
+_DISCS: dict[int, np.ndarray] = {}
+
+
+def _dilate_near(core: np.ndarray, reach: int, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """(h, w) bool: within the (2 reach + 1) ellipse of a ``core`` pixel (``cv2.dilate`` of ``core``).
 
     Dilates only the box of ``core``'s pixels grown by ``reach``: nothing
     outside it is that close to a core pixel, and inside it every core pixel
-    is present, so the result equals the whole-image dilation.
+    is present, so the result equals the whole-image dilation.  box: (row0,
+    row1, col0, col1) of the core's pixels when the caller knows it (end
+    exclusive; ``normalize_kernels.hand_region`` gives it), else it is found here.
     """
     near = np.zeros(core.shape, bool)
-    rows, cols = np.flatnonzero(core.any(axis=1)), np.flatnonzero(core.any(axis=0))
-    if len(rows) == 0:
+    if box is None:
+        rows, cols = np.flatnonzero(core.any(axis=1)), np.flatnonzero(core.any(axis=0))
+        if len(rows) == 0:
+            return near
+        box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+    if box[1] <= box[0]:
         return near
-    r0, r1 = max(int(rows[0]) - reach, 0), min(int(rows[-1]) + reach + 1, core.shape[0])
-    c0, c1 = max(int(cols[0]) - reach, 0), min(int(cols[-1]) + reach + 1, core.shape[1])
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    r0, r1 = max(box[0] - reach, 0), min(box[1] + reach, core.shape[0])
+    c0, c1 = max(box[2] - reach, 0), min(box[3] + reach, core.shape[1])
+    disc = _DISCS.get(reach)
+    if disc is None:
+        disc = _DISCS[reach] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
     near[r0:r1, c0:c1] = cv2.dilate(np.ascontiguousarray(core[r0:r1, c0:c1]), disc) > 0
     return near
 
@@ -494,7 +507,7 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
     # Compiled: the votes, the hand's region (ties to the lowest label, as np.argmax), its core and
     # glove count in one pass (was seven whole-image numpy steps).
     core = np.empty(small.shape, np.uint8)
-    hand, hand_glove = _kernels.hand_region(regions, int(n_regions), multi, small, core)
+    hand, hand_glove, *core_box = _kernels.hand_region(regions, int(n_regions), multi, small, core)
     if hand < 0:
         return None
     # Dilating by one small pixel keeps the full-resolution edge pixels a
@@ -504,7 +517,7 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
     if located is None:
         return None
     reach = max(1, int(round(CLUTTER_REACH * located.half_size / CLUTTER_SCALE)))
-    near = _dilate_near(core, reach)
+    near = _dilate_near(core, reach, tuple(core_box))
     patch_limit = CLUTTER_MAX_PATCH * hand_glove
     keep = np.empty(small.shape, np.uint8)
     _kernels.keep_mask(regions, hand, near, _large_one_coloured(small, patch_limit), keep)
@@ -534,26 +547,27 @@ def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.nd
     height, width = labels.shape
     x_edges = crop.cx - crop.half_size + (2.0 * crop.half_size / size) * np.arange(size + 1)
     y_edges = crop.cy - crop.half_size + (2.0 * crop.half_size / size) * np.arange(size + 1)
-    # Source window holding every pixel the crop touches, clipped to the image.
-    col0 = int(np.clip(np.floor(x_edges[0]), 0, width))
-    col1 = int(np.clip(np.ceil(x_edges[-1]), 0, width))
-    row0 = int(np.clip(np.floor(y_edges[0]), 0, height))
-    row1 = int(np.clip(np.ceil(y_edges[-1]), 0, height))
+    # Source window holding every pixel the crop touches, clipped to the image (on Python
+    # numbers: the same integers as np.clip of np.floor / np.ceil, without their per-call cost).
+    col0 = min(max(math.floor(x_edges[0]), 0), width)
+    col1 = min(max(math.ceil(x_edges[-1]), 0), width)
+    row0 = min(max(math.floor(y_edges[0]), 0), height)
+    row1 = min(max(math.ceil(y_edges[-1]), 0), height)
     tiny = np.zeros((size, size), dtype=np.uint8)
     if col1 <= col0 or row1 <= row0:
         return tiny
-    region = np.ascontiguousarray(labels[row0:row1, col0:col1])
-    # Cell edges in region coordinates, clipped: area outside the image holds
+    # Cell edges in window coordinates, clipped: area outside the image holds
     # no colour mass, so it ends up as background.
     xs = np.clip(x_edges - col0, 0, col1 - col0)
     ys = np.clip(y_edges - row0, 0, row1 - row0)
-    if int(region.max()) > N_COLORS:  # the kernel indexes its counts by label
-        raise NormalizeError(f"labels must be 0..{N_COLORS}, found {int(region.max())}")
     cell_area = (2.0 * crop.half_size / size) ** 2
     # Compiled: the integral images are read only around the cell corners, so
     # the kernel counts pixels into the bands between those rows and columns
-    # (5-9x; the same integers, then the same float steps, see the kernel).
-    _kernels.tiny_majority(region, xs, ys, cell_area, tiny)
+    # (5-9x; the same integers, then the same float steps, see the kernel).  It reads
+    # the window in place and stops at a label above N_COLORS (its counts are indexed by label).
+    bad = _kernels.tiny_majority(np.ascontiguousarray(labels), row0, row1, col0, col1, xs, ys, cell_area, tiny)
+    if bad >= 0:
+        raise NormalizeError(f"labels must be 0..{N_COLORS}, found {bad}")
     return tiny
 
 

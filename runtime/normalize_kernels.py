@@ -58,14 +58,16 @@ def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray
 
 
 @numba.njit(cache=True, nogil=True)
-def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area: float, out: np.ndarray) -> None:
+def tiny_majority(labels: np.ndarray, row0: int, row1: int, col0: int, col1: int, xs: np.ndarray, ys: np.ndarray,
+                  cell_area: float, out: np.ndarray) -> int:
     """Per-cell majority label by exact covered area (the body of ``normalize.tiny_image``).
 
-    region: (R, C) uint8 labels, the source window the crop touches.
+    labels: (H, W) uint8; region = labels[row0:row1, col0:col1] (R, C) is the source window the
+    crop touches (read in place).  Returns -1, or the first label above N_COLORS met, in which
+    case ``out`` is not written (the caller raises).
     xs, ys: (size + 1,) float64 cell edges in region pixels, clipped to 0..C and 0..R.
     cell_area: area of one cell, source pixels squared (``(2 * half_size / size) ** 2``).
     out: (size, size) uint8, written: the label covering most of each cell, ties to the lower label.
-    Every label must be <= N_COLORS (``tiny_image`` checks it).
 
     Why it equals the old version: that one built, per colour present, the
     integral image of a 0/255 mask (``cv2.integral``), interpolated it
@@ -79,6 +81,7 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
     the old order (``np.round(x, 9)`` is ``rint(x * 1e9) / 1e9``; numpy sums
     the colour axis one colour after the other).
     """
+    region = labels[row0:row1, col0:col1]
     rows, cols = region.shape
     n = xs.shape[0]
     size = n - 1
@@ -130,6 +133,8 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
         rb = row_band[r]
         for c in range(cols):
             label = region[r, c]
+            if label >= _N_LABELS:
+                return label
             present[label] = True
             counts[label, rb, col_band[c]] += 1
     for label in range(1, _N_LABELS):
@@ -170,6 +175,7 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
                 if value > best_value:
                     best, best_value = label, value
             out[i, j] = best
+    return -1
 
 
 # ---------------------------------------------------------------------------
@@ -646,15 +652,22 @@ def hand_region(regions: np.ndarray, n_regions: int, multi: np.ndarray, small: n
         if votes[r] > votes[hand]:
             hand = r
     if n_regions <= 1 or votes[hand] == 0:
-        return -1, 0
+        return -1, 0, 0, 0, 0, 0
     glove = 0
+    row0, row1, col0, col1 = h, 0, w, 0
     for y in range(h):
         for x in range(w):
             inside = regions[y, x] == hand
-            core[y, x] = 1 if inside and multi[y, x] > 0 else 0
+            is_core = inside and multi[y, x] > 0
+            core[y, x] = 1 if is_core else 0
+            if is_core:
+                row0 = min(row0, y)
+                row1 = max(row1, y + 1)
+                col0 = min(col0, x)
+                col1 = max(col1, x + 1)
             if inside and small[y, x] > 0:
                 glove += 1
-    return hand, glove
+    return hand, glove, row0, row1, col0, col1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -676,7 +689,7 @@ def warm_up() -> None:
     labels = np.zeros((8, 8), np.uint8)
     labels[2:6, 2:6] = 1
     classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
-    tiny_majority(labels, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
+    tiny_majority(labels, 0, 8, 0, 8, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
     label_components(labels, 1)
     label_runs(labels, 1)
     mask = np.ones((2, 2), np.uint8)
