@@ -646,18 +646,15 @@ def color_blobs(
     _check_labels(labels)
     if max_per_color < 1:
         raise NormalizeError(f"max_per_color must be >= 1, got {max_per_color}")
-    # Work inside the bounding box of all glove pixels: on a camera frame the
-    # hand is a small part of it and each colour costs one labelling pass.
-    rows_any = np.flatnonzero(labels.any(axis=1))
-    if len(rows_any) == 0:
-        return []
-    cols_any = np.flatnonzero(labels.any(axis=0))
-    row0, col0 = int(rows_any[0]), int(cols_any[0])
-    region = labels[row0 : int(rows_any[-1]) + 1, col0 : int(cols_any[-1]) + 1]
+    # Work inside the bounding box of all glove pixels (found by the kernel; row0 < 0: none):
+    # positions and OpenCV's numbering are the box's, as when the box was cut out first.
     # One compiled labelling pass over every colour at once, by runs (the ten
     # cv2.connectedComponentsWithStats calls it replaced, with their areas, centroids
     # and numbering: see label_components, the pixel version, and label_runs).
-    color, area, sum_col, sum_row, order = _kernels.label_runs(np.ascontiguousarray(region), int(min_pixels))
+    row0, col0, color, area, sum_col, sum_row, order = _kernels.glove_box_runs(np.ascontiguousarray(labels),
+                                                                               int(min_pixels))
+    if row0 < 0:
+        return []
     # By colour, then largest first; equal areas in OpenCV's numbering order (the
     # old stable argsort over its labels; a colour's order keys are distinct, so
     # sorting by the key tuple gives the same sequence).  On Python numbers: the

@@ -347,6 +347,27 @@ def label_runs(region: np.ndarray, min_pixels: int):
     return color[keep], area[keep], sum_col[keep], sum_row[keep], order[keep]
 
 
+@numba.njit(cache=True, nogil=True)
+def glove_box_runs(labels: np.ndarray, min_pixels: int):
+    """``label_runs`` of the bounding box of ``labels``'s non-zero pixels: (row0, col0, color, area,
+    sum_col, sum_row, order), the box's top-left corner first (-1, -1 and empty arrays when every
+    pixel is 0); sums and keys in box coordinates, as when the box is cut out and labelled."""
+    rows, cols = labels.shape
+    row0, row1, col0, col1 = rows, -1, cols, -1
+    for r in range(rows):
+        for c in range(cols):
+            if labels[r, c] != 0:
+                row0 = min(row0, r)
+                row1 = max(row1, r)
+                col0 = min(col0, c)
+                col1 = max(col1, c)
+    if row1 < 0:
+        empty = np.zeros(0, np.int64)
+        return -1, -1, empty, empty, empty, empty, empty
+    color, area, sum_col, sum_row, order = label_runs(labels[row0:row1 + 1, col0:col1 + 1], min_pixels)
+    return row0, col0, color, area, sum_col, sum_row, order
+
+
 # ---------------------------------------------------------------------------
 # Mean-shift crop
 # ---------------------------------------------------------------------------
@@ -692,6 +713,7 @@ def warm_up() -> None:
     tiny_majority(labels, 0, 8, 0, 8, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
     label_components(labels, 1)
     label_runs(labels, 1)
+    glove_box_runs(labels, 1)
     mask = np.ones((2, 2), np.uint8)
     mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
     many_coloured(labels, 3, 1, np.empty((8, 8), np.uint8))
