@@ -301,49 +301,53 @@ def _touch(offsets, runs, cand):
 
 
 @numba.njit(cache=True, fastmath=_EXACT_FASTMATH)
-def _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, table, offsets, runs, cand, k, out,
-                    done):
-    """``_rerank_kernel`` for the candidates that can still be among the k nearest (branch and bound).
+def _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, table, offsets, runs, cand, k, top_d,
+                    top_i):
+    """The k nearest candidates by ``_rerank_kernel``'s distance, sorted by (distance, index), by branch
+    and bound; returns how many there are (min(k, M)).
 
     Candidates are taken in the given order (the Hamming shortlist's, nearest codes first, so the
     k-th distance falls fast).  Once k distances are known, a candidate whose lower bound,
     ``fwd_low + bwd`` (``_row_bound`` for the query -> candidate half, the exact candidate -> query
     half), exceeds the k-th smallest known distance is skipped: its distance is larger still, so
     it cannot be among the k nearest whatever the tie-break.  Every other candidate's distance is
-    computed exactly as ``_rerank_kernel`` does.  out: (M,) float64, done: (M,) bool, written
-    (out[m] is meaningful where done[m]).  Returns how many were computed.
+    computed exactly as ``_rerank_kernel`` does and kept in top_d, top_i ((k,) float64 and int64,
+    written), ordered by (distance, index) as ``np.lexsort((cand, d))`` orders them.
     """
     nq = q_real.shape[0]
     best = np.empty((N_COLORS, q_y.shape[1]), np.float32)
     rows = np.empty(N_COLORS, np.int64)
     if _touch(offsets, runs, cand) < 0:  # never (offsets and runs are non-negative); keeps the reads
         return -1
-    kth = np.full(k, np.inf)  # the k smallest distances known, ascending
-    computed = 0
+    filled = 0
     for m in range(cand.shape[0]):
         base = cand[m] * N_COLORS
         s_bwd, n_bwd = _backward(prefix, offsets, runs, base, rows)
-        done[m] = False
-        if computed >= k and nq > 0:
+        if filled >= k and nq > 0:
             _, bwd = _combine_directed(0.0, nq, s_bwd, n_bwd)
-            if bwd > kth[k - 1]:  # the candidate -> query half alone is too far (the other is >= 0)
+            if bwd > top_d[k - 1]:  # the candidate -> query half alone is too far (the other is >= 0)
                 continue
             low_fwd, bwd = _combine_directed(_row_bound(q_rows, q_row_count, rows, table), nq, s_bwd, n_bwd)
-            if low_fwd + bwd > kth[k - 1]:
+            if low_fwd + bwd > top_d[k - 1]:
                 continue
         s_fwd = _forward(q_y, q_x, q_n, q_real, table, offsets, runs, base, best)
         fwd, bwd = _combine_directed(s_fwd, nq, s_bwd, n_bwd)
         d = fwd + bwd
-        out[m] = d
-        done[m] = True
-        computed += 1
-        i = k - 1
-        if d < kth[i]:
-            while i > 0 and kth[i - 1] > d:
-                kth[i] = kth[i - 1]
-                i -= 1
-            kth[i] = d
-    return computed
+        c = cand[m]
+        if filled < k:
+            i = filled
+            filled += 1
+        elif d < top_d[k - 1] or (d == top_d[k - 1] and c < top_i[k - 1]):
+            i = k - 1
+        else:
+            continue
+        while i > 0 and (top_d[i - 1] > d or (top_d[i - 1] == d and top_i[i - 1] > c)):
+            top_d[i] = top_d[i - 1]
+            top_i[i] = top_i[i - 1]
+            i -= 1
+        top_d[i] = d
+        top_i[i] = c
+    return filled
 
 
 @numba.njit(cache=True)
@@ -580,13 +584,12 @@ class RerankStore:
         cand (M,) int64 in range, k >= 1 (``FastSearcher.search``, which made all of them)."""
         q_y, q_x, q_n, q_real, prefix = _query_arrays(query_tiny, query_dt)
         q_rows, q_row_count = _query_rows(query_tiny)
-        out = np.empty(cand.shape[0], np.float64)
-        done = np.empty(cand.shape[0], np.bool_)
-        _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, self._table, self.offsets, self.runs,
-                        cand, min(int(k), max(cand.shape[0], 1)), out, done)
-        cand, out = cand[done], out[done]
-        best = np.lexsort((cand, out))[: int(k)]
-        return cand[best], out[best]
+        k = int(k)
+        top_d = np.empty(k, np.float64)
+        top_i = np.empty(k, np.int64)
+        n = _nearest_kernel(q_y, q_x, q_n, q_real, prefix, q_rows, q_row_count, self._table, self.offsets,
+                            self.runs, cand, k, top_d, top_i)
+        return top_i[:n], top_d[:n]
 
 
 __all__ = ["SCHEMA", "STORED_FORMS", "RerankStore", "RerankStoreError", "TinyImages", "runs_from_tiny"]
