@@ -34,6 +34,7 @@ Features (all finite; see ``FEATURES``; the first five enter as ``log(1 + x)``):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -66,8 +67,14 @@ class ConfidenceModel:
     def predict(self, features: np.ndarray) -> np.ndarray:
         """(..., len(FEATURES)) features -> (...,) probabilities in [0, 1]."""
         f = np.asarray(features, dtype=np.float64)
-        z = ((f - np.asarray(self.mean)) / np.asarray(self.scale)) @ np.asarray(self.weights) + self.intercept
+        mean, scale, weights = self._arrays
+        z = ((f - mean) / scale) @ weights + self.intercept
         return 1.0 / (1.0 + np.exp(-np.clip(z, -40.0, 40.0)))
+
+    @functools.cached_property
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mean, scale, weights) as float64 arrays, made once (``predict`` runs every frame)."""
+        return tuple(np.asarray(v, dtype=np.float64) for v in (self.mean, self.scale, self.weights))
 
     def to_dict(self) -> dict:
         return {"features": list(FEATURES), "mean": list(self.mean), "scale": list(self.scale),

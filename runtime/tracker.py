@@ -380,6 +380,7 @@ class Tracker:
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
         self._frontal_cache: tuple[tuple[int, float], Priors] | None = None  # see _ik_priors
+        self._patch_colors: tuple[np.ndarray, list[int]] | None = None  # the glove's, as a list (correspondences)
         self._verified = False
         self._artifact_paths: list[Path] = []  # set by from_artifacts: what _wait_verified waits for
         #: which colour table is in use: "user" (colors_user.h5), "synthetic" (colors.h5) or "given"
@@ -631,12 +632,14 @@ class Tracker:
         # Crop.to_tiny on plain floats (the same operations in the same order), then the matching
         x0, y0, scale = crop.cx - crop.half_size, crop.cy - crop.half_size, crop.scale
         xy = [(float(p[0]), float(p[1])) for _, p in blobs]
+        colors = self._patch_colors
+        if colors is None or colors[0] is not self.glove.patch_color:  # set_hand_length may swap the glove
+            colors = self._patch_colors = (self.glove.patch_color, self.glove.patch_color.tolist())
         pairs = match_patches_fast(
             [(c, ((x - x0) * scale, (y - y0) * scale)) for (c, _), (x, y) in zip(blobs, xy, strict=True)],
-            self.glove.patch_color.tolist(), db.patch_centroid[neighbour].tolist(),
-            db.patch_visible[neighbour].tolist(),
+            colors[1], db.patch_centroid[neighbour].tolist(), db.patch_visible[neighbour].tolist(),
         )
-        vertex = db.patch_vertex[neighbour]
+        vertex = db.patch_vertex[neighbour].tolist()
         vids = np.array([vertex[p] for _, p in pairs], dtype=np.int64)
         targets = np.array([(xy[b][0] - PIXEL_CENTRE_OFFSET, xy[b][1] - PIXEL_CENTRE_OFFSET) for b, _ in pairs],
                            dtype=np.float64).reshape(-1, 2)

@@ -179,7 +179,7 @@ def test_patch_matching_agrees_with_the_reference():
 def test_correspondences_agree_with_the_reference(database):
     rng = np.random.default_rng(6)
     glove = SimpleNamespace(patch_color=rng.integers(1, 11, N_PATCHES).astype(np.uint8))
-    tracker = SimpleNamespace(database=database, glove=glove)
+    tracker = SimpleNamespace(database=database, glove=glove, _patch_colors=None)  # what correspondences reads
     n_pairs = 0
     for _ in range(500):
         entry = int(rng.integers(0, N_ENTRIES))
