@@ -36,8 +36,8 @@ tests/runtime/reference_normalize.py (tests/runtime/test_normalize_exact.py).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2

@@ -1,0 +1,164 @@
+"""The normalization kernels of the second fast path (issue 18, speed18c) against what they replaced.
+
+Each kernel on random label images (many colours, labels above N_COLORS, empty images, odd sizes)
+against the reference it must equal exactly: OpenCV / numpy (tests/runtime/reference_normalize.py)
+or the previous kernel.  The whole normalization against the old implementation, on synthetic
+camera frames, is tests/runtime/test_normalize_exact.py.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from colorglove.runtime import normalize as fast
+from colorglove.runtime import normalize_kernels as K
+from colorglove.runtime.normalize import CLUTTER_MIN_COLORS, CLUTTER_SCALE, N_COLORS
+from tests.runtime import reference_normalize as ref
+
+
+def _labels(rng, shape, density, blobs=0, high=N_COLORS):
+    """Random labels: scattered pixels plus ``blobs`` filled rectangles, values 1..high."""
+    out = np.zeros(shape, np.uint8)
+    mask = rng.random(shape) < density
+    out[mask] = rng.integers(1, high + 1, int(mask.sum()))
+    for _ in range(blobs):
+        y, x = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+        out[y : y + rng.integers(1, 30), x : x + rng.integers(1, 30)] = rng.integers(1, high + 1)
+    return out
+
+
+def _cases(seed, n=40):
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        shape = (int(rng.integers(1, 140)), int(rng.integers(1, 170)))
+        yield _labels(rng, shape, rng.uniform(0.0, 0.5), blobs=int(rng.integers(0, 12)),
+                      high=N_COLORS + (3 if i % 5 == 0 else 0))
+
+
+def test_many_coloured_equals_the_box_filters():
+    for labels in _cases(1):
+        small, want = ref._multicolour_small(labels)
+        got = np.empty(small.shape, np.uint8)
+        K.many_coloured(np.ascontiguousarray(small), 9, CLUTTER_MIN_COLORS, got)
+        np.testing.assert_array_equal(got, want)
+        for window, colours in ((1, 1), (3, 2), (5, 4)):
+            got = np.empty(small.shape, np.uint8)
+            K.many_coloured(np.ascontiguousarray(small), window, colours, got)
+            count = sum((cv2.boxFilter((small == c).astype(np.uint8), -1, (window, window), normalize=False) > 0)
+                        .astype(int) for c in range(1, N_COLORS + 1))
+            np.testing.assert_array_equal(got, ((count >= colours) & (small > 0)).astype(np.uint8))
+
+
+def test_large_regions_equal_opencv_components():
+    for labels in _cases(2):
+        for max_area in (0.0, 3.0, 40.5, 1e9):
+            np.testing.assert_array_equal(fast._large_one_coloured(labels, max_area),
+                                          ref._large_one_coloured(labels, max_area))
+
+
+def test_runs_give_the_pixel_components():
+    for labels in _cases(3):
+        for min_pixels in (1, 4, 30):
+            want = K.label_components(np.ascontiguousarray(labels), min_pixels)
+            got = K.label_runs(np.ascontiguousarray(labels), min_pixels)
+            key_w, key_g = np.lexsort((want[4], want[0])), np.lexsort((got[4], got[0]))
+            for a, b in zip(want, got, strict=True):
+                np.testing.assert_array_equal(a[key_w], b[key_g])
+
+
+def test_glove_box_runs_equal_the_cut_out_box():
+    for labels in _cases(4):
+        row0, col0, *got = K.glove_box_runs(np.ascontiguousarray(labels), 1)
+        if not labels.any():
+            assert row0 == -1 and all(a.size == 0 for a in got)
+            continue
+        rows, cols = np.flatnonzero(labels.any(axis=1)), np.flatnonzero(labels.any(axis=0))
+        assert (row0, col0) == (rows[0], cols[0])
+        box = np.ascontiguousarray(labels[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1])
+        for a, b in zip(K.label_runs(box, 1), got, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_color_blobs_equal_the_reference():
+    for labels in _cases(5):
+        for min_pixels in (1, 4, 25):
+            got = fast.color_blobs(labels, min_pixels=min_pixels)
+            want = ref.color_blobs(labels, min_pixels=min_pixels)
+            assert [(b.color, b.centroid, b.pixels) for b in got] == [(b.color, b.centroid, b.pixels) for b in want]
+
+
+def _integrals_reference(labels, mask, use_mask, scale):
+    """The five integral images by numpy cumulative sums over the mask's box (or the whole image)."""
+    h, w = labels.shape
+    sel = labels > 0
+    if use_mask:
+        full = np.repeat(np.repeat(mask > 0, scale, axis=0), scale, axis=1)[:h, :w]
+        sel &= full
+        rows, cols = np.flatnonzero(full.any(axis=1)), np.flatnonzero(full.any(axis=0))
+        if len(rows) == 0:
+            return 0, 0, *([np.zeros((1, 1), np.int64)] * 5)
+        top, bottom, left, right = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    else:
+        top, bottom, left, right = 0, h, 0, w
+    yy, xx = np.mgrid[top:bottom, left:right].astype(np.int64)
+    g = sel[top:bottom, left:right].astype(np.int64)
+    out = []
+    for v in (g, g * xx, g * xx * xx, g * yy, g * yy * yy):
+        s = np.zeros((bottom - top + 1, right - left + 1), np.int64)
+        s[1:, 1:] = v.cumsum(axis=0).cumsum(axis=1)
+        out.append(s)
+    return top, left, *out
+
+
+@pytest.mark.parametrize("use_mask", [False, True])
+def test_glove_integrals_equal_cumulative_sums(use_mask):
+    rng = np.random.default_rng(6)
+    for labels in _cases(6, n=25):
+        mh, mw = -(-labels.shape[0] // CLUTTER_SCALE), -(-labels.shape[1] // CLUTTER_SCALE)
+        mask = (rng.random((mh, mw)) < rng.uniform(0.0, 0.6)).astype(np.uint8)
+        got = K._glove_integrals(labels, mask, use_mask, CLUTTER_SCALE)
+        want = _integrals_reference(labels, mask, use_mask, CLUTTER_SCALE)
+        assert got[:2] == tuple(int(v) for v in want[:2])
+        for a, b in zip(got[2:], want[2:], strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_hand_region_equals_the_numpy_steps():
+    rng = np.random.default_rng(7)
+    for labels in _cases(7):
+        small = np.ascontiguousarray(labels[::2, ::2])
+        multi = (rng.random(small.shape) < 0.3).astype(np.uint8) * (small > 0)
+        n_regions, regions = cv2.connectedComponents(cv2.dilate((small > 0).astype(np.uint8), np.ones((3, 3), np.uint8)),
+                                                     connectivity=8)
+        core = np.empty(small.shape, np.uint8)
+        hand, glove, r0, r1, c0, c1 = K.hand_region(regions, n_regions, multi, small, core)
+        votes = np.bincount(regions[multi > 0], minlength=n_regions)
+        votes[0] = 0
+        if n_regions <= 1 or votes.max() == 0:
+            assert hand == -1
+            continue
+        assert hand == int(np.argmax(votes))
+        inside = regions == hand
+        want_core = ((multi > 0) & inside).astype(np.uint8)
+        np.testing.assert_array_equal(core, want_core)
+        assert glove == np.count_nonzero(inside & (small > 0))
+        rows, cols = np.flatnonzero(want_core.any(axis=1)), np.flatnonzero(want_core.any(axis=0))
+        assert (r0, r1, c0, c1) == (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
+        near = rng.random(small.shape) < 0.5
+        large = (rng.random(small.shape) < 0.2).astype(np.uint8)
+        keep = np.empty(small.shape, np.uint8)
+        K.keep_mask(regions, hand, near, large, keep)
+        np.testing.assert_array_equal(keep, (inside & near & (large == 0)).astype(np.uint8))
+
+
+def test_tiny_image_rejects_labels_above_the_colours_anywhere_in_the_window():
+    labels = np.zeros((50, 50), np.uint8)
+    labels[10:40, 10:40] = 3
+    labels[39, 39] = N_COLORS + 1
+    with pytest.raises(fast.NormalizeError, match=f"found {N_COLORS + 1}"):
+        fast.tiny_image(labels, fast.Crop(25.0, 25.0, 20.0))
+    labels[39, 39] = 3
+    np.testing.assert_array_equal(fast.tiny_image(labels, fast.Crop(25.0, 25.0, 20.0)),
+                                  ref.tiny_image(labels, fast.Crop(25.0, 25.0, 20.0)))
