@@ -243,13 +243,18 @@ class ColorTable:
         frame_bgr: (H, W, 3) uint8 BGR.
         Returns: (H, W) uint8 labels 0..N_COLORS.
         """
+        return self.classify_counting(frame_bgr)[0]
+
+    def classify_counting(self, frame_bgr: np.ndarray) -> tuple[np.ndarray, int]:
+        """``classify`` and how many pixels it called glove (``np.count_nonzero`` of the labels,
+        counted in the same pass): ((H, W) uint8 labels, count)."""
         _check_frame(frame_bgr)
         labels = np.empty(frame_bgr.shape[:2], dtype=np.uint8)
         # One compiled pass (4-5x the old packed whole-array version, which
         # needed a BGRA copy and an np.take over the image; docs/speed-notes.md).
         # Contiguous input keeps to the one compiled signature (a view is copied).
-        _kernels.classify_pixels(np.ascontiguousarray(frame_bgr), self._flat, self._k, labels)
-        return labels
+        glove = _kernels.classify_pixels(np.ascontiguousarray(frame_bgr), self._flat, self._k, labels)
+        return labels, int(glove)
 
 
 # ---------------------------------------------------------------------------
@@ -701,6 +706,23 @@ def frame_to_tiny(
         even), so crops and labels stay in full-frame pixels.
     Returns: (``NormalizedImage`` or None, (H, W) uint8 labels).
     """
+    normalized, labels, _ = frame_to_tiny_counted(frame_bgr, table, filter=filter, half_resolution=half_resolution,
+                                                  size=size, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor)
+    return normalized, labels
+
+
+def frame_to_tiny_counted(
+    frame_bgr: np.ndarray,
+    table: ColorTable,
+    *,
+    filter: bool = True,  # noqa: A002 - the agreed API name
+    half_resolution: bool = False,
+    size: int = TINY_SIZE,
+    min_pixels: int = MIN_GLOVE_PIXELS,
+    bandwidth_factor: float = BANDWIDTH_FACTOR,
+) -> tuple[NormalizedImage | None, np.ndarray, int]:
+    """``frame_to_tiny`` and the number of glove (non-zero) labels, counted while classifying (the
+    tracker's whole-frame glove share, ``MAX_GLOVE_FRACTION``, without another pass)."""
     _check_frame(frame_bgr)
     height, width = frame_bgr.shape[:2]
     work = frame_bgr
@@ -709,9 +731,10 @@ def frame_to_tiny(
     if filter:
         sigma_space = BILATERAL_SIGMA_SPACE / 2.0 if half_resolution else BILATERAL_SIGMA_SPACE
         work = cv2.bilateralFilter(work, BILATERAL_DIAMETER, BILATERAL_SIGMA_COLOR, sigma_space)
-    labels = table.classify(work)
+    labels, glove = table.classify_counting(work)
     if half_resolution:
         labels = cv2.resize(labels, (width, height), interpolation=cv2.INTER_NEAREST)
+        glove = int(np.count_nonzero(labels))
     normalized = normalize_labels(labels, size, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor,
                                   robust=True)
-    return normalized, labels
+    return normalized, labels, glove

@@ -34,22 +34,27 @@ _N_LABELS = 11
 
 
 @numba.njit(cache=True, nogil=True)
-def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray) -> None:
+def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray) -> int:
     """Label every pixel by table lookup: ``out[r, c] = flat[(b >> s) << 2k | (g >> s) << k | r >> s]``.
 
     frame: (H, W, 3) uint8 BGR; flat: (bins**3,) uint8, the table raveled in
     ``[b, g, r]`` order; k: bits kept per channel (bins = 2**k), s = 8 - k;
     out: (H, W) uint8, written.  The same index the old whole-array packing
-    computed, one pixel at a time (no temporaries, no gather over the image).
+    computed, one pixel at a time (no temporaries, no gather over the image).  Returns how many
+    pixels got a non-zero label (``np.count_nonzero(out)``, counted on the way).
     """
     s = 8 - k
     height, width = out.shape
+    glove = 0
     for row in range(height):
         for col in range(width):
             b = np.int64(frame[row, col, 0]) >> s
             g = np.int64(frame[row, col, 1]) >> s
             r = np.int64(frame[row, col, 2]) >> s
-            out[row, col] = flat[(b << (2 * k)) | (g << k) | r]
+            label = flat[(b << (2 * k)) | (g << k) | r]
+            out[row, col] = label
+            glove += label != 0
+    return glove
 
 
 # ---------------------------------------------------------------------------

@@ -40,7 +40,7 @@ from colorglove.runtime.hand import Keypoint
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import forward_kinematics_fast, project_points_fast, solve_fast, warm_up
 from colorglove.runtime.live_setup import camera_for_size, color_table_file
-from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
+from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny_counted
 from colorglove.runtime.pose_fast import blend_poses_fast
 from colorglove.runtime.rerank import RerankStore
 from colorglove.runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
@@ -528,8 +528,8 @@ class Tracker:
             raise InputError(f"expected an HxWx3 uint8 BGR image, got shape {shape} and dtype {dtype}")
         size = (int(frame_bgr.shape[1]), int(frame_bgr.shape[0]))
         t0 = time.perf_counter()
-        norm, labels = frame_to_tiny(frame_bgr, self.table, filter=self.bilateral)
-        if norm is not None and np.count_nonzero(labels) > MAX_GLOVE_FRACTION * labels.size:
+        norm, labels, glove = frame_to_tiny_counted(frame_bgr, self.table, filter=self.bilateral)
+        if norm is not None and glove > MAX_GLOVE_FRACTION * labels.size:
             norm = None  # "no hand": see MAX_GLOVE_FRACTION
         found = (find_blobs(labels, norm.crop) if blobs else None) if norm is not None else []
         ms = (time.perf_counter() - t0) * 1e3

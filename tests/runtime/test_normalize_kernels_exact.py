@@ -162,3 +162,20 @@ def test_tiny_image_rejects_labels_above_the_colours_anywhere_in_the_window():
     labels[39, 39] = 3
     np.testing.assert_array_equal(fast.tiny_image(labels, fast.Crop(25.0, 25.0, 20.0)),
                                   ref.tiny_image(labels, fast.Crop(25.0, 25.0, 20.0)))
+
+
+def test_classify_counts_the_glove_pixels_it_labels():
+    from tests.runtime.test_normalize_exact import TABLE, _frame
+
+    rng = np.random.default_rng(9)
+    frames = [_frame((120, 160), 3), _frame((61, 83), 4, clutter=True),
+              rng.integers(0, 256, (50, 70, 3), dtype=np.uint8)]
+    for frame in frames:
+        labels, glove = TABLE.classify_counting(frame)
+        np.testing.assert_array_equal(labels, TABLE.classify(frame))
+        assert glove == np.count_nonzero(labels)
+        norm, labels2, glove2 = fast.frame_to_tiny_counted(frame, TABLE)
+        norm_ref, labels_ref = fast.frame_to_tiny(frame, TABLE)
+        np.testing.assert_array_equal(labels2, labels_ref)
+        assert glove2 == np.count_nonzero(labels_ref)
+        assert (norm is None) == (norm_ref is None)
