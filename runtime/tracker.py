@@ -40,7 +40,13 @@ from colorglove.runtime.hand import Keypoint
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import forward_kinematics_fast, project_points_fast, solve_fast, warm_up
 from colorglove.runtime.live_setup import camera_for_size, color_table_file
-from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny_counted
+from colorglove.runtime.normalize import (
+    PIXEL_CENTRE_OFFSET,
+    ColorTable,
+    Crop,
+    color_blobs,
+    frame_to_tiny_counted,
+)
 from colorglove.runtime.pose_fast import blend_poses_fast
 from colorglove.runtime.rerank import RerankStore
 from colorglove.runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
