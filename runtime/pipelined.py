@@ -28,18 +28,17 @@ blobs (~2.6 kB a frame) or the labels inside the crop (see ``split``), never
 the whole labels (307 kB at 640x480) and, unless ``with_frames=True``, not the
 frame either.
 
-Balance (measured 2026-12-15 at 100k, docs/speed-notes.md): the image half is
-the slower one, not the database half: decode + prepare 11.5-15 ms of CPU against
-estimate 4-7 ms per frame, so A sets the pace.  The stage boundary that can
-move without reaching into normalization is the patch blobs (~1.6 ms today,
-~0.3 ms once normalization's compiled blobs land): ``split`` says who finds
-them.  "auto" (the default) decides per frame from the measured times: B does
+Balance (measured 2026-12-15 at 100k, docs/speed-notes.md, last section): the image half is
+the slower one, not the database half: decode (~1.2 ms of MJPG) + prepare ~3.9 ms of CPU against
+estimate ~2.3 ms per frame, so A sets the pace, by about 2x.  The stage boundary that can
+move without reaching into normalization is the patch blobs (~0.25 ms): ``split`` says who
+finds them.  "auto" (the default) decides per frame from the measured times: B does
 when A is the busier stage (A's decode + prepare without the blobs against B's
 estimate without them, running means over the last frames), else A; the
 blobs go to the less busy process, which is what shortens the slower stage's
-period.  So the split follows when either half gets faster (normalization is
-being made 2-3x faster: then the halves come within ~1 ms of each other and
-the blobs may swing back and forth; poses are the same either way).
+period (at these figures B takes them on every frame).  Moving more would not balance the
+halves: the tiny image (~0.3 ms) still leaves A the slower, and a balanced split needs the
+crop in B and so the whole labels (307 kB at 640x480) crossing the processes every frame.
 "prepare" keeps them in A (the layout before), "normalize" always hands them
 to B.  A hands them over as the crop's window of labels (``blob_window``, a
 few kB to ~100 kB), and B finds them with the same function A would use
