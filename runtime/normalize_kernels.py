@@ -132,7 +132,8 @@ def tiny_majority(labels: np.ndarray, row0: int, row1: int, col0: int, col1: int
         if c < cols:
             col_band[c] = n_cb
     # counts[label, i, j]: pixels of that label counting towards needed row i and column j.
-    counts = np.zeros((_N_LABELS, n_rb + 1, n_cb + 1), np.int64)
+    # int32: a count is at most the window's pixels; half the memory to clear and cumulate.
+    counts = np.zeros((_N_LABELS, n_rb + 1, n_cb + 1), np.int32)
     present = np.zeros(_N_LABELS, np.bool_)
     for r in range(rows):
         rb = row_band[r]
@@ -162,8 +163,8 @@ def tiny_majority(labels: np.ndarray, row0: int, row1: int, col0: int, col1: int
             for j in range(n):
                 ca, cb = col_index[x0[j]], col_index[x1[j]]
                 # 255 * count: the old integral was of a 0/255 mask (int32, exact).
-                a0 = np.float64(255 * counts[label, ra, ca]) * wa + np.float64(255 * counts[label, rb, ca]) * wb
-                a1 = np.float64(255 * counts[label, ra, cb]) * wa + np.float64(255 * counts[label, rb, cb]) * wb
+                a0 = np.float64(255 * np.int64(counts[label, ra, ca])) * wa + np.float64(255 * np.int64(counts[label, rb, ca])) * wb
+                a1 = np.float64(255 * np.int64(counts[label, ra, cb])) * wa + np.float64(255 * np.int64(counts[label, rb, cb])) * wb
                 corners[i, j] = (a0 * (1.0 - fx[j]) + a1 * fx[j]) / 255.0
         for i in range(size):
             for j in range(size):
