@@ -184,8 +184,8 @@ class ColumnCodes:
     contiguous (the same 8 bytes per word as ``pack_words``, so the same distances).
 
     ``top(query_words, m)`` is ``hamming_top`` of the same codes: the same indices and distances.
-    Scratch for the distances and the histogram is kept between queries (one query at a time:
-    not for concurrent use from several threads).
+    Scratch for the distances and the histogram is kept between queries; the kernel that uses it
+    holds the GIL (it is not ``nogil``), so threads sharing a searcher still take turns.
     """
 
     def __init__(self, codes: np.ndarray):
