@@ -284,7 +284,14 @@ def label_runs(region: np.ndarray, min_pixels: int):
     pixel's) accumulated per component: integers, so equal to the pixel sums.
     """
     rows, cols = region.shape
-    n_max = rows * ((cols + 1) // 2) + rows  # at most one run per two pixels of a row, plus one
+    n_max = 0  # the runs, counted first (adjacent pixels of two colours are two runs: up to one per pixel)
+    for r in range(rows):
+        prev = 0
+        for c in range(cols):
+            label = region[r, c]
+            if label != 0 and label != prev:
+                n_max += 1
+            prev = label
     run_row = np.empty(n_max, np.int64)
     run_x0 = np.empty(n_max, np.int64)
     run_x1 = np.empty(n_max, np.int64)

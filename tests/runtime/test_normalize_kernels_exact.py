@@ -68,6 +68,19 @@ def test_runs_give_the_pixel_components():
                 np.testing.assert_array_equal(a[key_w], b[key_g])
 
 
+def test_runs_of_alternating_colours():
+    """Every pixel its own run (two colours alternating, no background): the run buffers must hold them."""
+    labels = np.where((np.arange(64)[None, :] + np.arange(48)[:, None]) % 2 == 0, 3, 5).astype(np.uint8)
+    labels[::7, ::3] = 8
+    want = K.label_components(labels, 1)
+    got = K.label_runs(labels, 1)
+    key_w, key_g = np.lexsort((want[4], want[0])), np.lexsort((got[4], got[0]))
+    for a, b in zip(want, got, strict=True):
+        np.testing.assert_array_equal(a[key_w], b[key_g])
+    assert [(b.color, b.centroid, b.pixels) for b in fast.color_blobs(labels)] == \
+        [(b.color, b.centroid, b.pixels) for b in ref.color_blobs(labels)]
+
+
 def test_glove_box_runs_equal_the_cut_out_box():
     for labels in _cases(4):
         row0, col0, *got = K.glove_box_runs(np.ascontiguousarray(labels), 1)
