@@ -36,6 +36,7 @@ tests/runtime/reference_normalize.py (tests/runtime/test_normalize_exact.py).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -242,13 +243,18 @@ class ColorTable:
         frame_bgr: (H, W, 3) uint8 BGR.
         Returns: (H, W) uint8 labels 0..N_COLORS.
         """
+        return self.classify_counting(frame_bgr)[0]
+
+    def classify_counting(self, frame_bgr: np.ndarray) -> tuple[np.ndarray, int]:
+        """``classify`` and how many pixels it called glove (``np.count_nonzero`` of the labels,
+        counted in the same pass): ((H, W) uint8 labels, count)."""
         _check_frame(frame_bgr)
         labels = np.empty(frame_bgr.shape[:2], dtype=np.uint8)
         # One compiled pass (4-5x the old packed whole-array version, which
         # needed a BGRA copy and an np.take over the image; docs/speed-notes.md).
         # Contiguous input keeps to the one compiled signature (a view is copied).
-        _kernels.classify_pixels(np.ascontiguousarray(frame_bgr), self._flat, self._k, labels)
-        return labels
+        glove = _kernels.classify_pixels(np.ascontiguousarray(frame_bgr), self._flat, self._k, labels)
+        return labels, int(glove)
 
 
 # ---------------------------------------------------------------------------
@@ -442,34 +448,39 @@ def _multicolour_small(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _large_one_coloured(small: np.ndarray, max_area: float) -> np.ndarray:
     """(h, w) bool: one-coloured 8-connected regions of ``small`` with more than max_area pixels."""
-    large = np.zeros(small.shape, bool)
-    pixels = np.bincount(small.ravel(), minlength=N_LABELS)
-    for c in range(1, N_LABELS):
-        if pixels[c] <= max_area:  # no region of this colour can be larger (usually all of them)
-            continue
-        mask = (small == c).astype(np.uint8)
-        n, regions, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        too_big = stats[:, cv2.CC_STAT_AREA] > max_area
-        too_big[0] = False  # region 0 is the background of this colour's mask
-        if too_big.any():
-            large |= too_big[regions]  # a table lookup per pixel (np.isin sorts)
-    return large
+    out = np.empty(small.shape, np.uint8)
+    # Compiled, every colour in one labelling pass (was: a cv2.connectedComponentsWithStats per
+    # colour with enough pixels; the same regions).
+    _kernels.large_regions(np.ascontiguousarray(small), float(max_area), out)
+    return out.view(bool)
 
 
-def _dilate_near(core: np.ndarray, reach: int) -> np.ndarray:
+#: ``cv2.getStructuringElement`` ellipses by reach (``_dilate_near``): made once per reach.
+_DISCS: dict[int, np.ndarray] = {}
+
+
+def _dilate_near(core: np.ndarray, reach: int, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """(h, w) bool: within the (2 reach + 1) ellipse of a ``core`` pixel (``cv2.dilate`` of ``core``).
 
     Dilates only the box of ``core``'s pixels grown by ``reach``: nothing
     outside it is that close to a core pixel, and inside it every core pixel
-    is present, so the result equals the whole-image dilation.
+    is present, so the result equals the whole-image dilation.  box: (row0,
+    row1, col0, col1) of the core's pixels when the caller knows it (end
+    exclusive; ``normalize_kernels.hand_region`` gives it), else it is found here.
     """
     near = np.zeros(core.shape, bool)
-    rows, cols = np.flatnonzero(core.any(axis=1)), np.flatnonzero(core.any(axis=0))
-    if len(rows) == 0:
+    if box is None:
+        rows, cols = np.flatnonzero(core.any(axis=1)), np.flatnonzero(core.any(axis=0))
+        if len(rows) == 0:
+            return near
+        box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+    if box[1] <= box[0]:
         return near
-    r0, r1 = max(int(rows[0]) - reach, 0), min(int(rows[-1]) + reach + 1, core.shape[0])
-    c0, c1 = max(int(cols[0]) - reach, 0), min(int(cols[-1]) + reach + 1, core.shape[1])
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    r0, r1 = max(box[0] - reach, 0), min(box[1] + reach, core.shape[0])
+    c0, c1 = max(box[2] - reach, 0), min(box[3] + reach, core.shape[1])
+    disc = _DISCS.get(reach)
+    if disc is None:
+        disc = _DISCS[reach] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
     near[r0:r1, c0:c1] = cv2.dilate(np.ascontiguousarray(core[r0:r1, c0:c1]), disc) > 0
     return near
 
@@ -498,12 +509,12 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
     small, multi = _multicolour_small(labels)
     glove = (small > 0).astype(np.uint8)
     n_regions, regions = cv2.connectedComponents(cv2.dilate(glove, _BRIDGE), connectivity=8)
-    votes = np.bincount(regions[multi > 0], minlength=n_regions)
-    votes[0] = 0
-    if n_regions <= 1 or votes.max() == 0:
+    # Compiled: the votes, the hand's region (ties to the lowest label, as np.argmax), its core and
+    # glove count in one pass (was seven whole-image numpy steps).
+    core = np.empty(small.shape, np.uint8)
+    hand, hand_glove, *core_box = _kernels.hand_region(regions, int(n_regions), multi, small, core)
+    if hand < 0:
         return None
-    hand = regions == int(np.argmax(votes))
-    core = ((multi > 0) & hand).astype(np.uint8)
     # Dilating by one small pixel keeps the full-resolution edge pixels a
     # replicated 1/4-scale mask would cut off.
     located = _mean_shift(labels, cv2.dilate(core, _BRIDGE), min_pixels=min_pixels,
@@ -511,9 +522,10 @@ def robust_crop(labels: np.ndarray, *, min_pixels: int = MIN_GLOVE_PIXELS,
     if located is None:
         return None
     reach = max(1, int(round(CLUTTER_REACH * located.half_size / CLUTTER_SCALE)))
-    near = _dilate_near(core, reach)
-    patch_limit = CLUTTER_MAX_PATCH * np.count_nonzero(hand & (glove > 0))
-    keep = (hand & near & ~_large_one_coloured(small, patch_limit)).astype(np.uint8)
+    near = _dilate_near(core, reach, tuple(core_box))
+    patch_limit = CLUTTER_MAX_PATCH * hand_glove
+    keep = np.empty(small.shape, np.uint8)
+    _kernels.keep_mask(regions, hand, near, _large_one_coloured(small, patch_limit), keep)
     return _mean_shift(labels, cv2.dilate(keep, _BRIDGE), min_pixels=min_pixels, bandwidth_factor=bandwidth_factor,
                        size=size, start=located, max_half=CLUTTER_MAX_GROWTH * located.half_size)
 
@@ -540,26 +552,27 @@ def tiny_image(labels: np.ndarray, crop: Crop, size: int | None = None) -> np.nd
     height, width = labels.shape
     x_edges = crop.cx - crop.half_size + (2.0 * crop.half_size / size) * np.arange(size + 1)
     y_edges = crop.cy - crop.half_size + (2.0 * crop.half_size / size) * np.arange(size + 1)
-    # Source window holding every pixel the crop touches, clipped to the image.
-    col0 = int(np.clip(np.floor(x_edges[0]), 0, width))
-    col1 = int(np.clip(np.ceil(x_edges[-1]), 0, width))
-    row0 = int(np.clip(np.floor(y_edges[0]), 0, height))
-    row1 = int(np.clip(np.ceil(y_edges[-1]), 0, height))
+    # Source window holding every pixel the crop touches, clipped to the image (on Python
+    # numbers: the same integers as np.clip of np.floor / np.ceil, without their per-call cost).
+    col0 = min(max(math.floor(x_edges[0]), 0), width)
+    col1 = min(max(math.ceil(x_edges[-1]), 0), width)
+    row0 = min(max(math.floor(y_edges[0]), 0), height)
+    row1 = min(max(math.ceil(y_edges[-1]), 0), height)
     tiny = np.zeros((size, size), dtype=np.uint8)
     if col1 <= col0 or row1 <= row0:
         return tiny
-    region = np.ascontiguousarray(labels[row0:row1, col0:col1])
-    # Cell edges in region coordinates, clipped: area outside the image holds
+    # Cell edges in window coordinates, clipped: area outside the image holds
     # no colour mass, so it ends up as background.
     xs = np.clip(x_edges - col0, 0, col1 - col0)
     ys = np.clip(y_edges - row0, 0, row1 - row0)
-    if int(region.max()) > N_COLORS:  # the kernel indexes its counts by label
-        raise NormalizeError(f"labels must be 0..{N_COLORS}, found {int(region.max())}")
     cell_area = (2.0 * crop.half_size / size) ** 2
     # Compiled: the integral images are read only around the cell corners, so
     # the kernel counts pixels into the bands between those rows and columns
-    # (5-9x; the same integers, then the same float steps, see the kernel).
-    _kernels.tiny_majority(region, xs, ys, cell_area, tiny)
+    # (5-9x; the same integers, then the same float steps, see the kernel).  It reads
+    # the window in place and stops at a label above N_COLORS (its counts are indexed by label).
+    bad = _kernels.tiny_majority(np.ascontiguousarray(labels), row0, row1, col0, col1, xs, ys, cell_area, tiny)
+    if bad >= 0:
+        raise NormalizeError(f"labels must be 0..{N_COLORS}, found {bad}")
     return tiny
 
 
@@ -638,31 +651,31 @@ def color_blobs(
     _check_labels(labels)
     if max_per_color < 1:
         raise NormalizeError(f"max_per_color must be >= 1, got {max_per_color}")
-    # Work inside the bounding box of all glove pixels: on a camera frame the
-    # hand is a small part of it and each colour costs one labelling pass.
-    rows_any = np.flatnonzero(labels.any(axis=1))
-    if len(rows_any) == 0:
+    # Work inside the bounding box of all glove pixels (found by the kernel; row0 < 0: none):
+    # positions and OpenCV's numbering are the box's, as when the box was cut out first.
+    # One compiled labelling pass over every colour at once, by runs (the ten
+    # cv2.connectedComponentsWithStats calls it replaced, with their areas, centroids
+    # and numbering: see label_components, the pixel version, and label_runs).
+    row0, col0, color, area, sum_col, sum_row, order = _kernels.glove_box_runs(np.ascontiguousarray(labels),
+                                                                               int(min_pixels))
+    if row0 < 0:
         return []
-    cols_any = np.flatnonzero(labels.any(axis=0))
-    row0, col0 = int(rows_any[0]), int(cols_any[0])
-    region = labels[row0 : int(rows_any[-1]) + 1, col0 : int(cols_any[-1]) + 1]
-    # One compiled labelling pass over every colour at once (5x the ten
-    # cv2.connectedComponentsWithStats calls it replaced, with their areas,
-    # centroids and numbering: see label_components).
-    color, area, sum_col, sum_row, order = _kernels.label_components(np.ascontiguousarray(region), int(min_pixels))
     # By colour, then largest first; equal areas in OpenCV's numbering order (the
-    # old stable argsort over its labels).
+    # old stable argsort over its labels; a colour's order keys are distinct, so
+    # sorting by the key tuple gives the same sequence).  On Python numbers: the
+    # sums are integers below 2**53, so int / int is OpenCV's double(sum) / area.
+    color_l, area_l, sum_col_l, sum_row_l, order_l = (a.tolist() for a in (color, area, sum_col, sum_row, order))
     blobs: list[Blob] = []
-    kept = np.zeros(n_colors + 1, np.int64)
-    for k in np.lexsort((order, -area, color)):
-        c = int(color[k])
+    kept = [0] * (n_colors + 1)
+    for k in sorted(range(len(color_l)), key=lambda i: (color_l[i], -area_l[i], order_l[i])):
+        c = color_l[k]
         if c > n_colors or kept[c] >= max_per_color:
             continue
         kept[c] += 1
         # OpenCV's centroid is double(sum) / double(area); then the old offsets, in the old order.
-        cx, cy = float(sum_col[k] / area[k]), float(sum_row[k] / area[k])
+        cx, cy = sum_col_l[k] / area_l[k], sum_row_l[k] / area_l[k]
         blobs.append(Blob(color=c, centroid=(cx + col0 + PIXEL_CENTRE_OFFSET, cy + row0 + PIXEL_CENTRE_OFFSET),
-                          pixels=int(area[k])))
+                          pixels=area_l[k]))
     return blobs
 
 
@@ -693,6 +706,23 @@ def frame_to_tiny(
         even), so crops and labels stay in full-frame pixels.
     Returns: (``NormalizedImage`` or None, (H, W) uint8 labels).
     """
+    normalized, labels, _ = frame_to_tiny_counted(frame_bgr, table, filter=filter, half_resolution=half_resolution,
+                                                  size=size, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor)
+    return normalized, labels
+
+
+def frame_to_tiny_counted(
+    frame_bgr: np.ndarray,
+    table: ColorTable,
+    *,
+    filter: bool = True,  # noqa: A002 - the agreed API name
+    half_resolution: bool = False,
+    size: int = TINY_SIZE,
+    min_pixels: int = MIN_GLOVE_PIXELS,
+    bandwidth_factor: float = BANDWIDTH_FACTOR,
+) -> tuple[NormalizedImage | None, np.ndarray, int]:
+    """``frame_to_tiny`` and the number of glove (non-zero) labels, counted while classifying (the
+    tracker's whole-frame glove share, ``MAX_GLOVE_FRACTION``, without another pass)."""
     _check_frame(frame_bgr)
     height, width = frame_bgr.shape[:2]
     work = frame_bgr
@@ -701,9 +731,10 @@ def frame_to_tiny(
     if filter:
         sigma_space = BILATERAL_SIGMA_SPACE / 2.0 if half_resolution else BILATERAL_SIGMA_SPACE
         work = cv2.bilateralFilter(work, BILATERAL_DIAMETER, BILATERAL_SIGMA_COLOR, sigma_space)
-    labels = table.classify(work)
+    labels, glove = table.classify_counting(work)
     if half_resolution:
         labels = cv2.resize(labels, (width, height), interpolation=cv2.INTER_NEAREST)
+        glove = int(np.count_nonzero(labels))
     normalized = normalize_labels(labels, size, min_pixels=min_pixels, bandwidth_factor=bandwidth_factor,
                                   robust=True)
-    return normalized, labels
+    return normalized, labels, glove

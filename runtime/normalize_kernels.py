@@ -34,22 +34,27 @@ _N_LABELS = 11
 
 
 @numba.njit(cache=True, nogil=True)
-def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray) -> None:
+def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray) -> int:
     """Label every pixel by table lookup: ``out[r, c] = flat[(b >> s) << 2k | (g >> s) << k | r >> s]``.
 
     frame: (H, W, 3) uint8 BGR; flat: (bins**3,) uint8, the table raveled in
     ``[b, g, r]`` order; k: bits kept per channel (bins = 2**k), s = 8 - k;
     out: (H, W) uint8, written.  The same index the old whole-array packing
-    computed, one pixel at a time (no temporaries, no gather over the image).
+    computed, one pixel at a time (no temporaries, no gather over the image).  Returns how many
+    pixels got a non-zero label (``np.count_nonzero(out)``, counted on the way).
     """
     s = 8 - k
     height, width = out.shape
+    glove = 0
     for row in range(height):
         for col in range(width):
             b = np.int64(frame[row, col, 0]) >> s
             g = np.int64(frame[row, col, 1]) >> s
             r = np.int64(frame[row, col, 2]) >> s
-            out[row, col] = flat[(b << (2 * k)) | (g << k) | r]
+            label = flat[(b << (2 * k)) | (g << k) | r]
+            out[row, col] = label
+            glove += label != 0
+    return glove
 
 
 # ---------------------------------------------------------------------------
@@ -58,14 +63,16 @@ def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray
 
 
 @numba.njit(cache=True, nogil=True)
-def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area: float, out: np.ndarray) -> None:
+def tiny_majority(labels: np.ndarray, row0: int, row1: int, col0: int, col1: int, xs: np.ndarray, ys: np.ndarray,
+                  cell_area: float, out: np.ndarray) -> int:
     """Per-cell majority label by exact covered area (the body of ``normalize.tiny_image``).
 
-    region: (R, C) uint8 labels, the source window the crop touches.
+    labels: (H, W) uint8; region = labels[row0:row1, col0:col1] (R, C) is the source window the
+    crop touches (read in place).  Returns -1, or the first label above N_COLORS met, in which
+    case ``out`` is not written (the caller raises).
     xs, ys: (size + 1,) float64 cell edges in region pixels, clipped to 0..C and 0..R.
     cell_area: area of one cell, source pixels squared (``(2 * half_size / size) ** 2``).
     out: (size, size) uint8, written: the label covering most of each cell, ties to the lower label.
-    Every label must be <= N_COLORS (``tiny_image`` checks it).
 
     Why it equals the old version: that one built, per colour present, the
     integral image of a 0/255 mask (``cv2.integral``), interpolated it
@@ -79,6 +86,7 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
     the old order (``np.round(x, 9)`` is ``rint(x * 1e9) / 1e9``; numpy sums
     the colour axis one colour after the other).
     """
+    region = labels[row0:row1, col0:col1]
     rows, cols = region.shape
     n = xs.shape[0]
     size = n - 1
@@ -124,12 +132,15 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
         if c < cols:
             col_band[c] = n_cb
     # counts[label, i, j]: pixels of that label counting towards needed row i and column j.
-    counts = np.zeros((_N_LABELS, n_rb + 1, n_cb + 1), np.int64)
+    # int32: a count is at most the window's pixels; half the memory to clear and cumulate.
+    counts = np.zeros((_N_LABELS, n_rb + 1, n_cb + 1), np.int32)
     present = np.zeros(_N_LABELS, np.bool_)
     for r in range(rows):
         rb = row_band[r]
         for c in range(cols):
             label = region[r, c]
+            if label >= _N_LABELS:
+                return label
             present[label] = True
             counts[label, rb, col_band[c]] += 1
     for label in range(1, _N_LABELS):
@@ -152,8 +163,8 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
             for j in range(n):
                 ca, cb = col_index[x0[j]], col_index[x1[j]]
                 # 255 * count: the old integral was of a 0/255 mask (int32, exact).
-                a0 = np.float64(255 * counts[label, ra, ca]) * wa + np.float64(255 * counts[label, rb, ca]) * wb
-                a1 = np.float64(255 * counts[label, ra, cb]) * wa + np.float64(255 * counts[label, rb, cb]) * wb
+                a0 = np.float64(255 * np.int64(counts[label, ra, ca])) * wa + np.float64(255 * np.int64(counts[label, rb, ca])) * wb
+                a1 = np.float64(255 * np.int64(counts[label, ra, cb])) * wa + np.float64(255 * np.int64(counts[label, rb, cb])) * wb
                 corners[i, j] = (a0 * (1.0 - fx[j]) + a1 * fx[j]) / 255.0
         for i in range(size):
             for j in range(size):
@@ -170,6 +181,7 @@ def tiny_majority(region: np.ndarray, xs: np.ndarray, ys: np.ndarray, cell_area:
                 if value > best_value:
                     best, best_value = label, value
             out[i, j] = best
+    return -1
 
 
 # ---------------------------------------------------------------------------
@@ -260,6 +272,115 @@ def label_components(region: np.ndarray, min_pixels: int):
     return color[:count][keep], area[:count][keep], sum_col[:count][keep], sum_row[:count][keep], order[:count][keep]
 
 
+@numba.njit(cache=True, nogil=True)
+def label_runs(region: np.ndarray, min_pixels: int):
+    """``label_components`` by horizontal runs: the same components with the same statistics (and the
+    same ``order`` keys), in another sequence (``color_blobs`` sorts them by key anyway).
+
+    A component is a set of runs (maximal horizontal stretches of one label in a row); two runs of
+    one label in consecutive rows are 8-connected when their column ranges overlap once widened by
+    one.  Union-find over runs instead of pixels (a tenth as many nodes on glove images), with each
+    run's area, column sum (an arithmetic series), row sum and smallest 2x2-block key (its first
+    pixel's) accumulated per component: integers, so equal to the pixel sums.
+    """
+    rows, cols = region.shape
+    n_max = 0  # the runs, counted first (adjacent pixels of two colours are two runs: up to one per pixel)
+    for r in range(rows):
+        prev = 0
+        for c in range(cols):
+            label = region[r, c]
+            if label != 0 and label != prev:
+                n_max += 1
+            prev = label
+    run_row = np.empty(n_max, np.int64)
+    run_x0 = np.empty(n_max, np.int64)
+    run_x1 = np.empty(n_max, np.int64)
+    run_label = np.empty(n_max, np.int64)
+    row_start = np.empty(rows + 1, np.int64)
+    n = 0
+    for r in range(rows):
+        row_start[r] = n
+        c = 0
+        while c < cols:
+            label = region[r, c]
+            if label == 0:
+                c += 1
+                continue
+            x0 = c
+            while c + 1 < cols and region[r, c + 1] == label:
+                c += 1
+            run_row[n] = r
+            run_x0[n] = x0
+            run_x1[n] = c
+            run_label[n] = label
+            n += 1
+            c += 1
+    row_start[rows] = n
+    parent = np.empty(n, np.int64)
+    for i in range(n):
+        parent[i] = i
+    for r in range(1, rows):
+        j0 = row_start[r - 1]
+        j1 = row_start[r]
+        for i in range(row_start[r], row_start[r + 1]):
+            a0 = run_x0[i] - 1
+            a1 = run_x1[i] + 1
+            while j0 < j1 and run_x1[j0] < a0:  # runs above ending left of this one's reach
+                j0 += 1
+            j = j0
+            while j < j1 and run_x0[j] <= a1:
+                if run_label[j] == run_label[i]:
+                    a, b = _find_root(parent, i), _find_root(parent, j)
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+                j += 1
+    index = np.full(n, -1, np.int64)
+    count = 0
+    for i in range(n):
+        if _find_root(parent, i) == i:
+            index[i] = count
+            count += 1
+    color = np.empty(count, np.int64)
+    area = np.zeros(count, np.int64)
+    sum_col = np.zeros(count, np.int64)
+    sum_row = np.zeros(count, np.int64)
+    order = np.full(count, np.iinfo(np.int64).max, np.int64)
+    block_cols = (cols + 1) // 2
+    for i in range(n):
+        k = index[_find_root(parent, i)]
+        length = run_x1[i] - run_x0[i] + 1
+        color[k] = run_label[i]
+        area[k] += length
+        sum_col[k] += (run_x0[i] + run_x1[i]) * length // 2
+        sum_row[k] += run_row[i] * length
+        key = (run_row[i] // 2) * block_cols + run_x0[i] // 2
+        if key < order[k]:
+            order[k] = key
+    keep = area >= min_pixels
+    return color[keep], area[keep], sum_col[keep], sum_row[keep], order[keep]
+
+
+@numba.njit(cache=True, nogil=True)
+def glove_box_runs(labels: np.ndarray, min_pixels: int):
+    """``label_runs`` of the bounding box of ``labels``'s non-zero pixels: (row0, col0, color, area,
+    sum_col, sum_row, order), the box's top-left corner first (-1, -1 and empty arrays when every
+    pixel is 0); sums and keys in box coordinates, as when the box is cut out and labelled."""
+    rows, cols = labels.shape
+    row0, row1, col0, col1 = rows, -1, cols, -1
+    for r in range(rows):
+        for c in range(cols):
+            if labels[r, c] != 0:
+                row0 = min(row0, r)
+                row1 = max(row1, r)
+                col0 = min(col0, c)
+                col1 = max(col1, c)
+    if row1 < 0:
+        empty = np.zeros(0, np.int64)
+        return -1, -1, empty, empty, empty, empty, empty
+    color, area, sum_col, sum_row, order = label_runs(labels[row0:row1 + 1, col0:col1 + 1], min_pixels)
+    return row0, col0, color, area, sum_col, sum_row, order
+
+
 # ---------------------------------------------------------------------------
 # Mean-shift crop
 # ---------------------------------------------------------------------------
@@ -304,25 +425,54 @@ def _glove_integrals(labels: np.ndarray, mask: np.ndarray, use_mask: bool, scale
         if bottom <= top:
             top, bottom, left, right = 0, 0, 0, 0
     h, w = bottom - top, right - left
-    s0 = np.zeros((h + 1, w + 1), np.int64)
-    s_x = np.zeros((h + 1, w + 1), np.int64)
-    s_xx = np.zeros((h + 1, w + 1), np.int64)
-    s_y = np.zeros((h + 1, w + 1), np.int64)
-    s_yy = np.zeros((h + 1, w + 1), np.int64)
+    s0 = np.empty((h + 1, w + 1), np.int64)
+    s_x = np.empty((h + 1, w + 1), np.int64)
+    s_xx = np.empty((h + 1, w + 1), np.int64)
+    s_y = np.empty((h + 1, w + 1), np.int64)
+    s_yy = np.empty((h + 1, w + 1), np.int64)
+    s0[0, :] = 0
+    s_x[0, :] = 0
+    s_xx[0, :] = 0
+    s_y[0, :] = 0
+    s_yy[0, :] = 0
+    # Per row: the mask's blocks spread over the columns once per block row (no division per
+    # pixel), the three row prefix sums in one serial pass, then the five integral rows added to
+    # the row above in straight loops the compiler vectorizes.  The same integers as summing pixel
+    # by pixel (integer sums in any order).
+    selected = np.ones(w, np.int64)
+    c0 = np.empty(w, np.int64)
+    c_x = np.empty(w, np.int64)
+    c_xx = np.empty(w, np.int64)
+    mask_row = -1
     for i in range(h):
         row = top + i
+        if use_mask and row // scale != mask_row:
+            mask_row = row // scale
+            for j in range(w):
+                selected[j] = 1 if mask[mask_row, (left + j) // scale] > 0 else 0
         a0 = a_x = a_xx = 0
         for j in range(w):
-            col = left + j
-            if labels[row, col] > 0 and (not use_mask or mask[row // scale, col // scale] > 0):
-                a0 += 1
-                a_x += col
-                a_xx += col * col
-            s0[i + 1, j + 1] = s0[i, j + 1] + a0
-            s_x[i + 1, j + 1] = s_x[i, j + 1] + a_x
-            s_xx[i + 1, j + 1] = s_xx[i, j + 1] + a_xx
-            s_y[i + 1, j + 1] = s_y[i, j + 1] + a0 * row
-            s_yy[i + 1, j + 1] = s_yy[i, j + 1] + a0 * row * row
+            col = np.int64(left + j)
+            g = selected[j] if labels[row, left + j] > 0 else 0
+            a0 += g
+            a_x += g * col
+            a_xx += g * (col * col)
+            c0[j] = a0
+            c_x[j] = a_x
+            c_xx[j] = a_xx
+        s0[i + 1, 0] = 0
+        s_x[i + 1, 0] = 0
+        s_xx[i + 1, 0] = 0
+        s_y[i + 1, 0] = 0
+        s_yy[i + 1, 0] = 0
+        r1 = np.int64(row)
+        r2 = r1 * r1
+        for j in range(w):
+            s0[i + 1, j + 1] = s0[i, j + 1] + c0[j]
+            s_x[i + 1, j + 1] = s_x[i, j + 1] + c_x[j]
+            s_xx[i + 1, j + 1] = s_xx[i, j + 1] + c_xx[j]
+            s_y[i + 1, j + 1] = s_y[i, j + 1] + c0[j] * r1
+            s_yy[i + 1, j + 1] = s_yy[i, j + 1] + c0[j] * r2
     return top, left, s0, s_x, s_xx, s_y, s_yy
 
 
@@ -434,28 +584,134 @@ def many_coloured(small: np.ndarray, window: int, min_colors: int, out: np.ndarr
     Equal to the old per-colour ``cv2.boxFilter(small == c, (window, window),
     normalize=False) > 0`` count: a colour is "near" when any pixel of it lies
     in the window clipped to the image (OpenCV's reflected border only
-    repeats pixels that are in the clipped window already).  Evaluated only at
-    glove pixels, the only ones the result keeps.
+    repeats pixels that are in the clipped window already).  The set of colours in each
+    window is the OR of one bit per colour (labels above N_COLORS were never counted), taken
+    along the rows and then along the columns (an OR over a rectangle is separable) over
+    zero-padded copies, so that every pass is a straight loop the compiler vectorizes; the count
+    is read only at glove pixels, the only ones the result keeps.
     """
     h, w = small.shape
     r = window // 2
+    bits = np.zeros((h, w + 2 * r), np.uint16)  # one bit per colour, r zero columns each side
     for y in range(h):
+        for x in range(w):
+            v = small[y, x]
+            bits[y, x + r] = (np.uint16(1) << np.uint16(v)) if 1 <= v < _N_LABELS else np.uint16(0)
+    across = np.zeros((h + 2 * r, w), np.uint16)  # the rows' window ORs, r zero rows above and below
+    for y in range(h):
+        for d in range(2 * r + 1):
+            for x in range(w):
+                across[y + r, x] |= bits[y, x + d]
+    near = np.zeros(w, np.uint16)
+    for y in range(h):
+        near[:] = 0
+        for d in range(2 * r + 1):
+            for x in range(w):
+                near[x] |= across[y + d, x]
         for x in range(w):
             out[y, x] = 0
             if small[y, x] == 0:
                 continue
-            bits = 0
-            for yy in range(max(0, y - r), min(h, y + r + 1)):
-                for xx in range(max(0, x - r), min(w, x + r + 1)):
-                    v = small[yy, xx]
-                    if v < _N_LABELS:  # labels above N_COLORS were never counted as colours
-                        bits |= 1 << v
-            bits >>= 1  # background is not a colour
-            n = 0
-            while bits:
-                n += bits & 1
-                bits >>= 1
-            out[y, x] = 1 if n >= min_colors else 0
+            b = np.int64(near[x]) >> 1  # bit 0 is never set: background is not a colour
+            c = 0
+            while b:
+                c += b & 1
+                b >>= 1
+            out[y, x] = 1 if c >= min_colors else 0
+
+
+@numba.njit(cache=True, nogil=True)
+def large_regions(small: np.ndarray, max_area: float, out: np.ndarray) -> None:
+    """out[y, x] = 1 where the pixel's one-coloured 8-connected region (labels 1..N_COLORS) has more
+    than ``max_area`` pixels, else 0 (the body of ``normalize._large_one_coloured``).
+
+    small: (h, w) uint8 labels; out: (h, w) uint8, written.  The same pixel sets as one
+    ``cv2.connectedComponentsWithStats(small == c, connectivity=8)`` per colour (a union-find
+    over the earlier neighbours W, NW, N, NE of the same label, as ``label_components``); only
+    areas are compared, so the components' numbering plays no part.
+    """
+    rows, cols = small.shape
+    n = rows * cols
+    parent = np.empty(n, np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            p = r * cols + c
+            parent[p] = p
+            label = small[r, c]
+            if label == 0 or label >= _N_LABELS:
+                continue
+            if c > 0 and small[r, c - 1] == label:
+                a, b = _find_root(parent, p), _find_root(parent, p - 1)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+            if r > 0:
+                for dc in (-1, 0, 1):
+                    cc = c + dc
+                    if 0 <= cc < cols and small[r - 1, cc] == label:
+                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
+                        if a != b:
+                            parent[max(a, b)] = min(a, b)
+    area = np.zeros(n, np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            label = small[r, c]
+            if label != 0 and label < _N_LABELS:
+                area[_find_root(parent, r * cols + c)] += 1
+    for r in range(rows):
+        for c in range(cols):
+            label = small[r, c]
+            big = label != 0 and label < _N_LABELS and area[_find_root(parent, r * cols + c)] > max_area
+            out[r, c] = 1 if big else 0
+
+
+@numba.njit(cache=True, nogil=True)
+def hand_region(regions: np.ndarray, n_regions: int, multi: np.ndarray, small: np.ndarray, core: np.ndarray):
+    """The hand's region of ``normalize.robust_crop`` and its many-coloured core, in one pass.
+
+    regions: (h, w) int32 labels of ``cv2.connectedComponents`` (n_regions of them, 0 the
+    background); multi, small: (h, w) uint8.  Returns (hand, glove pixels of small in it): hand
+    is the region holding the most pixels with multi > 0, ties to the lowest label (as
+    ``np.argmax`` of the old ``np.bincount`` votes), or -1 when there is none (no region, or no
+    votes).  core: (h, w) uint8, written (multi > 0 inside the hand) when hand >= 0.
+    """
+    h, w = regions.shape
+    votes = np.zeros(max(n_regions, 1), np.int64)
+    for y in range(h):
+        for x in range(w):
+            if multi[y, x] > 0:
+                votes[regions[y, x]] += 1
+    votes[0] = 0
+    hand = 0
+    for r in range(1, n_regions):
+        if votes[r] > votes[hand]:
+            hand = r
+    if n_regions <= 1 or votes[hand] == 0:
+        return -1, 0, 0, 0, 0, 0
+    glove = 0
+    row0, row1, col0, col1 = h, 0, w, 0
+    for y in range(h):
+        for x in range(w):
+            inside = regions[y, x] == hand
+            is_core = inside and multi[y, x] > 0
+            core[y, x] = 1 if is_core else 0
+            if is_core:
+                row0 = min(row0, y)
+                row1 = max(row1, y + 1)
+                col0 = min(col0, x)
+                col1 = max(col1, x + 1)
+            if inside and small[y, x] > 0:
+                glove += 1
+    return hand, glove, row0, row1, col0, col1
+
+
+@numba.njit(cache=True, nogil=True)
+def keep_mask(regions: np.ndarray, hand: int, near: np.ndarray, large: np.ndarray, out: np.ndarray) -> None:
+    """out = 1 where the pixel is in region ``hand``, ``near`` and not ``large`` (all (h, w)), else 0:
+    ``robust_crop``'s pixels for the final mean-shift."""
+    h, w = regions.shape
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = 1 if regions[y, x] == hand and near[y, x] and not large[y, x] else 0
 
 
 def warm_up() -> None:
@@ -467,8 +723,14 @@ def warm_up() -> None:
     labels = np.zeros((8, 8), np.uint8)
     labels[2:6, 2:6] = 1
     classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
-    tiny_majority(labels, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
+    tiny_majority(labels, 0, 8, 0, 8, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
     label_components(labels, 1)
+    label_runs(labels, 1)
+    glove_box_runs(labels, 1)
     mask = np.ones((2, 2), np.uint8)
     mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
     many_coloured(labels, 3, 1, np.empty((8, 8), np.uint8))
+    large_regions(labels, 3.0, np.empty((8, 8), np.uint8))
+    regions = np.zeros((8, 8), np.int32)
+    hand_region(regions, 1, labels, labels, np.empty((8, 8), np.uint8))
+    keep_mask(regions, 0, np.zeros((8, 8), np.bool_), np.zeros((8, 8), np.uint8), np.empty((8, 8), np.uint8))

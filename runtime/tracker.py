@@ -40,7 +40,13 @@ from colorglove.runtime.hand import Keypoint
 from colorglove.runtime.ik import Priors
 from colorglove.runtime.ik_fast import forward_kinematics_fast, project_points_fast, solve_fast, warm_up
 from colorglove.runtime.live_setup import camera_for_size, color_table_file
-from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, ColorTable, Crop, color_blobs, frame_to_tiny
+from colorglove.runtime.normalize import (
+    PIXEL_CENTRE_OFFSET,
+    ColorTable,
+    Crop,
+    color_blobs,
+    frame_to_tiny_counted,
+)
 from colorglove.runtime.pose_fast import blend_poses_fast
 from colorglove.runtime.rerank import RerankStore
 from colorglove.runtime.rotations import average_quaternions, quat_to_rotvec, rotvec_to_quat
@@ -383,6 +389,7 @@ class Tracker:
         self._previous: np.ndarray | None = None
         self._skeleton = glove.skeleton
         self._frontal_cache: tuple[tuple[int, float], Priors] | None = None  # see _ik_priors
+        self._patch_colors: tuple[np.ndarray, list[int]] | None = None  # the glove's, as a list (correspondences)
         self._verified = False
         self._artifact_paths: list[Path] = []  # set by from_artifacts: what _wait_verified waits for
         #: which colour table is in use: "user" (colors_user.h5), "synthetic" (colors.h5) or "given"
@@ -530,8 +537,8 @@ class Tracker:
             raise InputError(f"expected an HxWx3 uint8 BGR image, got shape {shape} and dtype {dtype}")
         size = (int(frame_bgr.shape[1]), int(frame_bgr.shape[0]))
         t0 = time.perf_counter()
-        norm, labels = frame_to_tiny(frame_bgr, self.table, filter=self.bilateral)
-        if norm is not None and np.count_nonzero(labels) > MAX_GLOVE_FRACTION * labels.size:
+        norm, labels, glove = frame_to_tiny_counted(frame_bgr, self.table, filter=self.bilateral)
+        if norm is not None and glove > MAX_GLOVE_FRACTION * labels.size:
             norm = None  # "no hand": see MAX_GLOVE_FRACTION
         found = (find_blobs(labels, norm.crop) if blobs else None) if norm is not None else []
         ms = (time.perf_counter() - t0) * 1e3
@@ -635,12 +642,14 @@ class Tracker:
         # Crop.to_tiny on plain floats (the same operations in the same order), then the matching
         x0, y0, scale = crop.cx - crop.half_size, crop.cy - crop.half_size, crop.scale
         xy = [(float(p[0]), float(p[1])) for _, p in blobs]
+        colors = self._patch_colors
+        if colors is None or colors[0] is not self.glove.patch_color:  # set_hand_length may swap the glove
+            colors = self._patch_colors = (self.glove.patch_color, self.glove.patch_color.tolist())
         pairs = match_patches_fast(
             [(c, ((x - x0) * scale, (y - y0) * scale)) for (c, _), (x, y) in zip(blobs, xy, strict=True)],
-            self.glove.patch_color.tolist(), db.patch_centroid[neighbour].tolist(),
-            db.patch_visible[neighbour].tolist(),
+            colors[1], db.patch_centroid[neighbour].tolist(), db.patch_visible[neighbour].tolist(),
         )
-        vertex = db.patch_vertex[neighbour]
+        vertex = db.patch_vertex[neighbour].tolist()
         vids = np.array([vertex[p] for _, p in pairs], dtype=np.int64)
         targets = np.array([(xy[b][0] - PIXEL_CENTRE_OFFSET, xy[b][1] - PIXEL_CENTRE_OFFSET) for b, _ in pairs],
                            dtype=np.float64).reshape(-1, 2)
@@ -683,7 +692,8 @@ def blobs_in_window(window: np.ndarray, origin: tuple[int, int], crop: Crop) -> 
     """``find_blobs`` of labels[y0:y1, x0:x1] (``window``, from ``blob_window``) with origin (x0, y0)."""
     min_px = max(4, int(MIN_BLOB_FRACTION * (2 * crop.half_size) ** 2))
     blobs = color_blobs(window, min_pixels=min_px)
-    return [(b.color, np.array(b.centroid) + np.array(origin)) for b in blobs]
+    x0, y0 = origin  # the same float + int sums as adding the (2,) arrays
+    return [(b.color, np.array((b.centroid[0] + x0, b.centroid[1] + y0))) for b in blobs]
 
 
 def load_searcher(folder: Path, store: RerankStore) -> FastSearcher:
