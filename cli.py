@@ -564,6 +564,20 @@ def rerank_store_cmd(
     typer.echo(rerank.run(_cfg(config, set_), artifacts, overwrite=overwrite))
 
 
+@command("index-codes")
+def index_codes_cmd(
+    config: ConfigOpt = "default", set_: SetOpt = None, artifacts: ArtifactsOpt = Path("artifacts"),
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """How `track` searches the codes, chosen by database size: the exact flat scan (up to
+    index.flat_max_entries) or an inverted file whose nprobe is measured for index.target_recall.
+
+    Reads codes.h5 and database.h5; writes search_index.h5 (docs/scale.md)."""
+    from colorglove.pipeline.stages import index_codes
+
+    typer.echo(index_codes.run(_cfg(config, set_), artifacts, overwrite=overwrite))
+
+
 def main() -> None:
     """Console entry point."""
     app()

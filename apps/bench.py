@@ -21,13 +21,13 @@ def sections() -> tuple[tuple[str, object], ...]:
     from colorglove.apps.fingerspell import webcam_bench as webcam_letters
     from colorglove.apps.sdk import bench as sdk
     from colorglove.apps.walk import bench as walk
-    from colorglove.pipeline.bench import confidence, faults
+    from colorglove.pipeline.bench import confidence, faults, scale
 
     return (*report.SECTIONS, ("confidence", confidence.section), ("faults", faults.section),
             ("fingerspelling", fingerspelling.section),
             ("fingerspelling.real_signers", real_bench.section), ("webcam_letters", webcam_letters.section),
             ("walk", walk.section), ("blocks", blocks.section),
-            ("sdk", sdk.section))
+            ("sdk", sdk.section), ("scale", scale.section_scale))
 
 
 def run(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False,

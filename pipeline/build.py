@@ -45,6 +45,7 @@ def build_database(
         collect_poses,
         design_glove,
         features,
+        index_codes,
         learn_priors,
         render,
         rerank,
@@ -81,6 +82,8 @@ def build_database(
         rerank.run(cfg, folder, overwrite=overwrite)  # what the tracker re-ranks against (not features.h5)
     with stages.measured("train-codes", stats):
         train_codes.run(cfg, folder, overwrite=overwrite)
+    with stages.measured("index-codes", stats):
+        index_codes.run(cfg, folder, overwrite=overwrite)  # flat up to index.flat_max_entries, else an inverted file
     with stages.measured("tracker-setup", stats):
         tracker_setup.run(cfg, folder, overwrite=overwrite)  # camera.h5 (synth's camera), tracker.h5
     clips = []

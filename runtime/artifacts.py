@@ -66,6 +66,7 @@ SCHEMAS: dict[str, Schema] = {
         Schema("colorglove.features", 1, "features.h5", "colorglove features"),
         Schema("colorglove.rerank", 1, "rerank.h5", "colorglove rerank-store"),
         Schema("colorglove.codes", 1, "codes.h5", "colorglove train-codes"),
+        Schema("colorglove.search_index", 1, "search_index.h5", "colorglove index-codes"),
         Schema("colorglove.colors", 1, "colors.h5", "colorglove calibrate-colors"),
         Schema("colorglove.camera", 1, "camera.h5", "colorglove calibrate-camera"),
         Schema("colorglove.tracking_priors", 1, "priors.h5", "colorglove learn-priors"),

@@ -99,6 +99,18 @@ SCHEMA: dict[str, dict[str, Option]] = {
         "shortlist": Option(300, "Hamming neighbours re-ranked with the exact image distance", 1, 100_000),
         "k": Option(10, "nearest neighbours blended", 1, 1000),
     },
+    # [index]: how the Hamming shortlist is searched (colorglove.runtime.code_index; stage `index-codes`).
+    "index": {
+        "kind": Option("auto", "auto: the exact flat scan up to flat_max_entries, an inverted file (ivf) above; "
+                       "or force flat / ivf", choices=("auto", "flat", "ivf")),
+        "flat_max_entries": Option(
+            250_000, "largest database the auto choice scans flat (exact; the scan costs ~0.6 ms per 100,000 "
+            "192-bit codes on one shared core, docs/scale.md)", 1, 1_000_000_000),
+        "nlist": Option(0, "inverted-file cells (0: 2 * sqrt(N) rounded to a power of two)", 0, 1_000_000),
+        "target_recall": Option(
+            0.99, "smallest recall of the exact Hamming shortlist the build accepts when it picks nprobe", 0.0, 1.0),
+        "n_queries": Option(200, "perturbed database entries the build measures the recall on", 10, 100_000),
+    },
     "synth": {
         "width": Option(640, "camera image width, pixels", 64, 4096),
         "height": Option(480, "camera image height, pixels", 48, 4096),

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from colorglove.runtime.code_index import CodeIndex
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.distance import (
     N_COLORS,
@@ -36,7 +37,7 @@ from colorglove.runtime.distance import (
     squared_distance_transforms,
 )
 from colorglove.runtime.errors import ColorgloveError, InputError
-from colorglove.runtime.hamming import hamming_top, pack_words
+from colorglove.runtime.hamming import pack_words
 from colorglove.runtime.rerank import RerankStore
 
 DEFAULT_K = SCHEMA["search"]["k"].default  # neighbours blended per frame (docs/method.md section 5)
@@ -239,9 +240,12 @@ class FastSearcher(Searcher):
     tests/runtime/test_fast_search.py), without faiss and without the distance-transform
     store.  ``tiny`` paints the database's tiny images from the store on demand; there is no
     ``dts``.  The codes are copied once into 64-bit words (2.4 MB at 100,000 entries).
+    index: None (the exact flat scan) or a callable that makes the ``CodeIndex`` over those
+    words (``functools.partial(code_index.load_index, path)``): an inverted file for the
+    databases that ``colorglove index-codes`` gave one (docs/scale.md).
     """
 
-    def __init__(self, codes: np.ndarray, store: RerankStore, encoder: BitEncoder):
+    def __init__(self, codes: np.ndarray, store: RerankStore, encoder: BitEncoder, *, index=None):
         encoder._check_fitted()
         if not isinstance(store, RerankStore):
             raise SearchError(f"store: expected a RerankStore, got {type(store).__name__}")
@@ -260,6 +264,11 @@ class FastSearcher(Searcher):
         self.store = store
         self.tiny = store.tiny_images()
         self.encoder = encoder
+        # how the shortlist is found: the exact flat scan unless the build stored another choice
+        # (search_index.h5, ``colorglove.runtime.code_index.load_index``; a callable words -> CodeIndex)
+        self.index = CodeIndex(self.words, "flat") if index is None else index(self.words)
+        if len(self.index.words) != n:
+            raise SearchError(f"the index covers {len(self.index.words)} codes, not the {n} entries")
 
     def __len__(self) -> int:
         return len(self.store)
@@ -274,7 +283,7 @@ class FastSearcher(Searcher):
         code = np.asarray(code, np.uint8).reshape(1, -1)
         if code.shape[1] != self.encoder.n_bytes:
             raise SearchError(f"code: expected {self.encoder.n_bytes} bytes, got {code.shape[1]}")
-        return hamming_top(self.words, pack_words(code)[0], shortlist)
+        return self.index.search(pack_words(code)[0], shortlist)
 
     def _rerank(self, query_tiny: np.ndarray, query_dt: np.ndarray, cand: np.ndarray) -> np.ndarray:
         return self.store.distances(query_tiny, query_dt, cand)

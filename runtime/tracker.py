@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Mapping
@@ -31,6 +32,7 @@ from colorglove.runtime import artifacts as art
 from colorglove.runtime import confidence as conf_model
 from colorglove.runtime import frontal, normalize_kernels, tilt_search
 from colorglove.runtime.camera import Camera
+from colorglove.runtime.code_index import load_index
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.database import Database
 from colorglove.runtime.errors import ConfigError, InputError
@@ -691,6 +693,9 @@ def load_searcher(folder: Path, store: RerankStore) -> FastSearcher:
     if len(codes) != len(store):
         raise art.ArtifactError(path, f"has {len(codes)} codes for the {len(store)} entries of rerank.h5",
                                 art.SCHEMAS["colorglove.codes"].command)
-    searcher = FastSearcher(codes, store, encoder)
+    # the index the build chose for this size (search_index.h5); without one, the exact flat scan
+    index_path = art.default_path(folder, "colorglove.search_index")
+    index = functools.partial(load_index, index_path) if index_path.exists() else None
+    searcher = FastSearcher(codes, store, encoder, index=index)
     searcher.warm_up()
     return searcher

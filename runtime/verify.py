@@ -129,6 +129,11 @@ SPECS: dict[str, dict[str, tuple[str, tuple[int | str, ...], str | None]]] = {
         "encoder/feature_index": ("iu", ("K",), None),
         "encoder/thresholds": ("f", ("K",), "finite"),
     },
+    "colorglove.search_index": {
+        "centroids": ("u", ("L", "W"), None),
+        "list_offsets": ("i", ("M",), None),
+        "list_ids": ("i", ("N",), None),
+    },
     "colorglove.colors": {"table": ("u", ("T", "T", "T"), None)},
     "colorglove.camera": {
         "K": ("f", (3, 3), "finite"),

@@ -27,6 +27,7 @@ BAD_ARGUMENTS: dict[str, list[str]] = {
     "render": ["render", "-a", "{empty}"],
     "features": ["features", "-a", "{empty}"],
     "rerank-store": ["rerank-store", "-a", "{empty}"],
+    "index-codes": ["index-codes", "-a", "{empty}"],
     "train-codes": ["train-codes", "-a", "{empty}"],
     "calibrate-colors": ["calibrate-colors", "{missing}", "-a", "{empty}"],  # missing folder
     "calibrate-camera": ["calibrate-camera", "{file}", "-a", "{empty}"],  # wrong file

@@ -341,6 +341,9 @@ def _app_sections(r: dict) -> list[str]:
         L += [f"| {_f(b['predicted'], '.2f')} | {_f(b['observed'], '.2f')} | {b['count']} |"
               for b in conf.get("bins", []) if b.get("count")]
         L += ["", "![reliability](confidence_reliability.png)", ""]
+    from colorglove.pipeline.bench.scale import markdown as scale_markdown
+
+    L += scale_markdown(r)
     faults = r.get("faults") or {}
     if faults.get("after"):
         L += ["## Never confidently wrong", "", "| | plausibility checks off | on |", "|---|---|---|"]
