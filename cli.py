@@ -36,7 +36,7 @@ app = typer.Typer(
 _state = {"verbose": False}
 
 ConfigOpt = Annotated[
-    str, typer.Option("--config", "-c", help="preset name in configs/ (default, small) or a TOML file")
+    str, typer.Option("--config", "-c", help="preset name in configs/ (default, small, large) or a TOML file")
 ]
 SetOpt = Annotated[
     list[str] | None,

@@ -88,6 +88,6 @@ def test_wheel_installs_into_a_fresh_venv_with_its_presets(tmp_path):
     where = _run([str(py), "-c", probe], work, env)
     assert where.returncode == 0, where.stderr
     assert str(env_dir) in where.stdout.splitlines()[0]
-    assert "'default', 'small'" in where.stdout
+    assert "'default', 'large', 'small'" in where.stdout
     as_module = _run([str(py), "-m", "colorglove", "--version"], work, env)
     assert as_module.returncode == 0 and as_module.stdout.startswith("colorglove "), as_module.stderr

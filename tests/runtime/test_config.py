@@ -71,3 +71,15 @@ def test_defaults_are_a_fresh_copy():
     d = defaults()
     d["poses"]["n_database"] = -1
     assert defaults()["poses"]["n_database"] == 100_000
+
+
+def test_the_large_preset_resolves_to_a_million_entries():
+    large = resolve("large")
+    p = large["poses"]
+    assert p["n_database"] == 1_000_000
+    assert (p["n_configs"], p["n_orientations"]) == (1000, 1000)
+    assert p["n_configs"] * p["n_orientations"] >= p["n_database"]
+    assert large["codes"]["n_bits"] == resolve("default")["codes"]["n_bits"]
+    # a million entries is above the flat scan's limit: the build gives it an inverted file
+    assert large["index"]["kind"] == "auto" and large["index"]["flat_max_entries"] < p["n_database"]
+    assert resolve("default")["index"]["flat_max_entries"] >= resolve("default")["poses"]["n_database"]
