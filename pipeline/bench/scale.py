@@ -110,6 +110,7 @@ def probe(artifacts: Path, cfg, n_total: int, queries: np.ndarray, seed: int) ->
     from colorglove.pipeline.bench.context import proc_status_mb
     from colorglove.pipeline.stages import index_codes
     from colorglove.runtime import artifacts as art
+    from colorglove.runtime.code_index import CodeIndex
     from colorglove.runtime.distance import squared_distance_transforms
     from colorglove.runtime.hamming import pack_words
     from colorglove.runtime.rerank import RerankStore
@@ -135,8 +136,15 @@ def probe(artifacts: Path, cfg, n_total: int, queries: np.ndarray, seed: int) ->
     index, info = index_codes.choose(
         words, q_words, kind=ic["kind"], flat_max_entries=ic["flat_max_entries"], nlist=ic["nlist"],
         target_recall=ic["target_recall"], shortlist=shortlist, rng=rng)
-    searcher = FastSearcher(codes, store, encoder, index=lambda w: index)
-    del words, codes
+    def same_index(w: np.ndarray) -> CodeIndex:  # the chosen index over the searcher's own words, as load_index makes it
+        if index.kind == "flat":
+            return CodeIndex(w, "flat")
+        return CodeIndex(w, index.kind, centroids=index.centroids, list_offsets=index.list_offsets,
+                         list_ids=index.list_ids, nprobe=index.nprobe)
+
+    searcher = FastSearcher(codes, store, encoder, index=same_index)
+    del words, codes, index
+    index = searcher.index
     searcher.warm_up()
     search_ms, wall_ms, hamming_ms, hit, idx_recall = [], [], [], [], []
     for q, dt, best in zip(queries, dts, nearest, strict=True):
