@@ -63,7 +63,7 @@ def test_the_section_runs_on_the_tiny_preset(tmp_path, tiny_config, tiny_artifac
     for v in (real, synth):
         assert v["lookup_ms"] > 0 and v["hamming_ms"] > 0 and v["rss_mb"] > 0
         assert 0.0 <= v["recall_at_shortlist"] <= 1.0 and v["index"] == "flat" and v["index_recall"] == 1.0
-    # the synthetic copies only add entries, so a shortlist of a bigger database cannot hold more memory per entry
+    # ten times the entries, the real ones tiled: a bigger store
     assert synth["store_mb"] > real["store_mb"]
     assert synth["build_s"] is None and "not built" in report["notes"]["scale"]
     assert json.loads((tmp_path / "report.json").read_text())["scale"] == sc
