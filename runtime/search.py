@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from colorglove.runtime.code_index import CodeIndex
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.distance import (
     N_COLORS,
@@ -36,7 +37,7 @@ from colorglove.runtime.distance import (
     squared_distance_transforms,
 )
 from colorglove.runtime.errors import ColorgloveError, InputError
-from colorglove.runtime.hamming import ColumnCodes
+from colorglove.runtime.hamming import ColumnCodes, pack_words
 from colorglove.runtime.rerank import RerankStore
 
 DEFAULT_K = SCHEMA["search"]["k"].default  # neighbours blended per frame (docs/method.md section 5)
@@ -238,10 +239,14 @@ class FastSearcher(Searcher):
     Same methods and results as ``Searcher`` (shortlists, distances and neighbours identical:
     tests/runtime/test_fast_search.py), without faiss and without the distance-transform
     store.  ``tiny`` paints the database's tiny images from the store on demand; there is no
-    ``dts``.  The codes are copied once into 64-bit words (2.4 MB at 100,000 entries).
+    ``dts``.  The codes are copied into 64-bit words twice, row-major for the index and word-major for
+    the flat scan (2.4 MB each at 100,000 entries).
+    index: None (the exact flat scan) or a callable that makes the ``CodeIndex`` over those
+    words (``functools.partial(code_index.load_index, path)``): an inverted file for the
+    databases that ``colorglove index-codes`` gave one (docs/scale.md).
     """
 
-    def __init__(self, codes: np.ndarray, store: RerankStore, encoder: BitEncoder):
+    def __init__(self, codes: np.ndarray, store: RerankStore, encoder: BitEncoder, *, index=None):
         encoder._check_fitted()
         if not isinstance(store, RerankStore):
             raise SearchError(f"store: expected a RerankStore, got {type(store).__name__}")
@@ -259,15 +264,21 @@ class FastSearcher(Searcher):
         self.store = store
         self.tiny = store.tiny_images()
         self.encoder = encoder
+        # how the shortlist is found: the exact flat scan unless the build stored another choice
+        # (search_index.h5, ``colorglove.runtime.code_index.load_index``; a callable words -> CodeIndex)
+        self.words = pack_words(codes)  # row-major (N, W) uint64: the index's and the references' layout
+        self.index = CodeIndex(self.words, "flat") if index is None else index(self.words)
+        if len(self.index.words) != n:
+            raise SearchError(f"the index covers {len(self.index.words)} codes, not the {n} entries")
 
     def __len__(self) -> int:
         return len(self.store)
 
     @property
     def codes(self) -> np.ndarray:
-        """The packed codes ``(N, B // 8)`` uint8 (rebuilt from the word-major copy on each call:
-        ``rank_of_true_neighbour`` and the bench read them, the search does not)."""
-        return self.columns.codes
+        """The packed codes ``(N, B // 8)`` uint8, a view of ``words`` (``rank_of_true_neighbour``
+        and the bench read them, the search does not)."""
+        return self.words.view(np.uint8)[:, : self.encoder.n_bytes]
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) every kernel of a search now, not in the first frame."""
@@ -279,9 +290,14 @@ class FastSearcher(Searcher):
         code = np.asarray(code, np.uint8).reshape(1, -1)
         if code.shape[1] != self.encoder.n_bytes:
             raise SearchError(f"code: expected {self.encoder.n_bytes} bytes, got {code.shape[1]}")
-        padded = np.zeros(8 * self.columns.columns.shape[0], np.uint8)
-        padded[: code.shape[1]] = code[0]
-        return self.columns.top(padded.view(np.uint64), shortlist)
+        return self._top(pack_words(code)[0], shortlist)
+
+    def _top(self, query_words: np.ndarray, shortlist: int) -> tuple[np.ndarray, np.ndarray]:
+        # the flat choice scans the word-major copy (the faster kernel, the same result); an
+        # inverted file searches its own cells
+        if self.index.kind == "flat":
+            return self.columns.top(query_words, shortlist)
+        return self.index.search(query_words, shortlist)
 
     def _rerank(self, query_tiny: np.ndarray, query_dt: np.ndarray, cand: np.ndarray) -> np.ndarray:
         return self.store.distances(query_tiny, query_dt, cand)
@@ -297,7 +313,7 @@ class FastSearcher(Searcher):
         dt = squared_distance_transforms(query_tiny)
         # set_bits keeps the encoder's arrays int64 / float32, and the DT is uint16: one compiled signature
         words = self.columns.encode(dt.reshape(-1), self.encoder.feature_index_, self.encoder.thresholds_)
-        cand, _ = self.columns.top(words, shortlist)
+        cand, _ = self._top(words, shortlist)
         return self.store._nearest(query_tiny, dt, cand, k)
 
     def search_bruteforce(self, query_tiny: np.ndarray, k: int = DEFAULT_K) -> tuple[np.ndarray, np.ndarray]:
