@@ -133,7 +133,7 @@ SCHEMA: dict[str, dict[str, Option]] = {
             0.05, "the IK's rotation prior variances are multiplied by this at such a frontal palm", 1e-4, 1.0,
         ),
         "tilt_search_deg": Option(
-            10.0, "start the IK from the blend tilted by -d, 0, +d degrees about the hand's x and y axes (nine "
+            0.0, "start the IK from the blend tilted by -d, 0, +d degrees about the hand's x and y axes (nine "
             "starts) and keep the best fit (colorglove.runtime.tilt_search; 0: one start, the blend)", 0.0, 45.0,
         ),
         "tilt_cone_deg": Option(
@@ -144,8 +144,12 @@ SCHEMA: dict[str, dict[str, Option]] = {
             2.0, "in that choice, px of reprojection error worth 10 degrees of rotation from the previous frame", 0.0, 100.0,
         ),
         "tilt_start_iterations": Option(
-            1, "Gauss-Newton iterations each tilted start runs before the choice (without tilt_from_fit the "
-            "chosen one goes on to ik_iterations)", 1, 1000,
+            10, "without tilt_from_fit: Gauss-Newton iterations each tilted start of the blend runs before the "
+            "choice (the chosen one goes on to ik_iterations)", 1, 1000,
+        ),
+        "tilt_fit_iterations": Option(
+            1, "with tilt_from_fit: Gauss-Newton iterations each tilt of the blend's fit runs before the choice",
+            1, 1000,
         ),
         "tilt_keep": Option(
             1, "how many of the tilted starts, the best after tilt_start_iterations, go on to ik_iterations "
@@ -153,7 +157,7 @@ SCHEMA: dict[str, dict[str, Option]] = {
         ),
         "tilt_from_fit": Option(
             True, "tilt the blend's own fit (one full IK first) instead of the blend, each tilt then runs "
-            "tilt_start_iterations more (tilt_keep unused)",
+            "tilt_fit_iterations more (tilt_keep unused)",
         ),
     },
     "fingerspell": {

@@ -17,9 +17,10 @@ rotation breaks those ties).  Each start runs ``start_iterations`` Gauss-Newton 
 the chosen one goes on to the full count: with all 10 the IK costs nine times the single solve;
 with 3, 9 x 3 + 7 = 34 iterations, at some accuracy (docs/accuracy-levers.md).
 
-The default since 2026-12-15 (``from_fit``, ``track.tilt_from_fit``): the single solve from the
+The cheap search of 2026-12-15 (``from_fit``, ``track.tilt_from_fit``; the search itself stays off
+until a full bench measures it on): the single solve from the
 blend first (the fingers fitted once, as without the search), then the nine tilts of that fit,
-one Gauss-Newton iteration each, with the Q prior on the same tilt of the blend; the best by the
+``track.tilt_fit_iterations`` (1) Gauss-Newton iterations each, with the Q prior on the same tilt of the blend; the best by the
 same score is kept.  19 iterations instead of 90, all of them in one compiled call
 (``colorglove.runtime.ik_fast.solve_starts_fast``); at 100k no clip of eight is worse than
 without the search (docs/accuracy-levers.md, "Making it cheap").

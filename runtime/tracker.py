@@ -82,7 +82,7 @@ MAX_NEAREST_DISTANCE = 20.0
 #: The [track] keys of issue 19's levers: checked against the schema's range, read only when
 #: present (an artifact built before them keeps the defaults).
 TUNING_KEYS = ("frontal_cone_deg", "frontal_rotation_factor", "tilt_search_deg", "tilt_cone_deg",
-               "tilt_temporal_weight", "tilt_start_iterations", "tilt_keep", "tilt_from_fit")
+               "tilt_temporal_weight", "tilt_start_iterations", "tilt_fit_iterations", "tilt_keep", "tilt_from_fit")
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ class TrackerSettings:
     Gauss-Newton iterations per frame (``track.ik_iterations``).  frontal_cone_deg,
     frontal_rotation_factor: the IK's tighter rotation prior at a palm facing the camera
     (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  tilt_search_deg,
-    tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations, tilt_keep, tilt_from_fit: IK from nine
+    tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations, tilt_fit_iterations, tilt_keep, tilt_from_fit: IK from nine
     tilts of the blend (``track.tilt_*``,
     ``colorglove.runtime.tilt_search``; 0: off).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
@@ -114,6 +114,7 @@ class TrackerSettings:
     tilt_cone_deg: float = SCHEMA["track"]["tilt_cone_deg"].default
     tilt_temporal_weight: float = SCHEMA["track"]["tilt_temporal_weight"].default
     tilt_start_iterations: int = SCHEMA["track"]["tilt_start_iterations"].default
+    tilt_fit_iterations: int = SCHEMA["track"]["tilt_fit_iterations"].default
     tilt_keep: int = SCHEMA["track"]["tilt_keep"].default
     tilt_from_fit: bool = SCHEMA["track"]["tilt_from_fit"].default
     bilateral: bool = True
@@ -580,7 +581,8 @@ class Tracker:
                 res = tilt_search.solve_tilts_fast(
                     pose_nn, self.database.palm_centre, tilt_deg=self.settings.tilt_search_deg,
                     temporal_weight=self.settings.tilt_temporal_weight, q_previous=previous,
-                    start_iterations=self.settings.tilt_start_iterations, keep=self.settings.tilt_keep,
+                    start_iterations=(self.settings.tilt_fit_iterations if self.settings.tilt_from_fit
+                                      else self.settings.tilt_start_iterations), keep=self.settings.tilt_keep,
                     from_fit=self.settings.tilt_from_fit,
                     vertex_ids=vids, targets_px=targets, **mesh)
             else:

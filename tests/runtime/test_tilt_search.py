@@ -228,10 +228,12 @@ def test_solve_starts_fast_rejects_bad_input():
 
 
 def test_tilt_settings_default_to_the_cheap_search_and_are_checked():
-    """On by default since the search from the blend's fit (one iteration per tilt) costs about
-    one more single IK and made no clip of eight worse (docs/accuracy-levers.md, 2026-12-15 evening)."""
+    """Off by default until a full bench measures it on (the bench's tracking table was measured
+    without it); turned on, tilt_search_deg alone gives the cheap search from the blend's fit, one
+    iteration per tilt (docs/accuracy-levers.md, 2026-12-15 evening)."""
     s = TrackerSettings()
-    assert (s.tilt_search_deg, s.tilt_from_fit, s.tilt_start_iterations, s.tilt_keep) == (10.0, True, 1, 1)
+    assert (s.tilt_search_deg, s.tilt_from_fit, s.tilt_fit_iterations, s.tilt_keep) == (0.0, True, 1, 1)
+    assert s.tilt_start_iterations == 10  # the search from the blend's tilts, as before
     assert TrackerSettings().replace(tilt_search_deg=10, tilt_start_iterations=3).tilt_start_iterations == 3
     from colorglove.runtime.errors import ConfigError
 
