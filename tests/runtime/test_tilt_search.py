@@ -253,7 +253,7 @@ def test_the_tracker_searches_only_when_on_with_correspondences_and_a_frontal_pa
     frontal_blend = _pose(rotvec=(0.0, 0.0, 0.3))  # hand z along the optical axis
     oblique_blend = _pose(rotvec=(0.9, 0.0, 0.0))  # tilted 52 degrees
     assert not Tracker._tilt_search(stub(tilt_search_deg=0.0), frontal_blend, 12)  # 0: off
-    assert Tracker._tilt_search(stub(), frontal_blend, 12)  # on by default
+    assert not Tracker._tilt_search(stub(), frontal_blend, 12)  # off by default (docs/accuracy-levers.md)
     on = stub(tilt_search_deg=10.0)
     assert Tracker._tilt_search(on, frontal_blend, 12)
     assert not Tracker._tilt_search(on, oblique_blend, 12)  # outside the 30-degree cone
