@@ -79,8 +79,8 @@ SECTIONS: tuple[tuple[str, Callable[[Context], None]], ...] = (
 
 def _same_configuration(now: dict, recorded: dict) -> bool:
     """Whether a report measured with the ``recorded`` configuration compares with one measured
-    with ``now``: every key equal, except that a key added since the report may be present at its
-    default (a new option's default keeps the behaviour the code had before it, the project's rule
+    with ``now``: every key equal, except that a key (or a whole section) added since the report
+    may be present at its default (a new option's default keeps the behaviour the code had before it, the project's rule
     for new options, so the report measured that default)."""
     from colorglove.runtime.config import defaults
 
@@ -88,6 +88,8 @@ def _same_configuration(now: dict, recorded: dict) -> bool:
     missing = object()
     for section in set(now) | set(recorded):
         a, b = now.get(section, missing), recorded.get(section, missing)
+        if isinstance(a, dict) and b is missing:
+            b = {}  # a section added since the report: each of its keys must be at its default
         if not (isinstance(a, dict) and isinstance(b, dict)):
             if a != b:
                 return False

@@ -180,6 +180,10 @@ def test_only_accepts_a_report_that_predates_a_new_option_at_its_default():
     if k2 is not None:
         other[section][k2] = "something else"
         assert not _same_configuration(now, other)  # a recorded key that differs
+    without_section = {s: v for s, v in now.items() if s != section}
+    assert _same_configuration(now, without_section)  # a whole section newer than the report, at its defaults
+    assert not _same_configuration(changed, without_section)  # ... but not set otherwise
+    assert not _same_configuration(without_section, now)  # a section the code no longer has
 
 
 def test_a_section_that_passes_again_loses_its_old_traceback(tmp_path, tiny_config):
