@@ -1389,8 +1389,12 @@ def solve_from_fit_fast(
     return IKResult(pose, float(residual), int(it))
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel with a tiny problem: call once at start-up."""
+def warm_up(tilt_search: bool = True) -> None:
+    """Compile (or load from numba's cache) every kernel with a tiny problem: call once at start-up.
+
+    tilt_search: also the tilt search's kernels (``colorglove.runtime.tilt_search``); a tracker
+    with the search off leaves them out, because their machine code alone holds about 10 MB
+    resident (the search, turned on later, loads them on its first frame)."""
     from colorglove.runtime.hand import default_skeleton
 
     sk = default_skeleton()
@@ -1413,16 +1417,18 @@ def warm_up() -> None:
         q_prior=q,
         iterations=1,
     )
+    palm_cosine_fast(q, np.zeros(3))
+    bone_transforms_fast(q, sk)
+    project_points_fast(forward_kinematics_fast(q, sk), Camera.default())
+    if not tilt_search:
+        return
     solve_starts_fast(
         np.stack([q, q]), np.arange(2), targets, rest_vertices=rv, weights=w, skeleton=sk, camera=Camera.default(),
         priors=Priors.default(), q_previous=q, iterations=2, start_iterations=1, keep=2, temporal_weight=1.0,
     )
     tilted_poses_fast(q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]))
-    palm_cosine_fast(q, np.zeros(3))
     solve_from_fit_fast(
         q, np.zeros(3), np.array([[0.0, 0.0], [1.0, -1.0]]), np.arange(2), targets, rest_vertices=rv, weights=w,
         skeleton=sk, camera=Camera.default(), priors=Priors.default(), q_previous=q, iterations=1,
         tilt_iterations=1, temporal_weight=1.0,
     )
-    bone_transforms_fast(q, sk)
-    project_points_fast(forward_kinematics_fast(q, sk), Camera.default())

@@ -400,7 +400,8 @@ class Tracker:
         #: the user's hand length over the database's (``set_hand_length``)
         self.hand_scale = 1.0
         self._glove_canonical = glove
-        warm_up()  # compile (or load from numba's cache) the pose kernels now, not on the first frame
+        # compile (or load from numba's cache) the pose kernels now, not on the first frame
+        warm_up(tilt_search=self._settings.tilt_search_deg > 0)
         database.warm_up()
         normalize_kernels.warm_up()  # the same for prepare's kernels (colorglove.runtime.normalize)
 
