@@ -83,6 +83,7 @@ def test_a_bad_argument_ends_in_one_line_and_exit_2(name, tmp_path, monkeypatch)
     assert len(lines) == 1 and lines[0].startswith("colorglove: error: "), r.stderr
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_calibrate_colors_on_a_wrong_folder_from_the_shell(tmp_path):
     """The issue's example, as a user runs it: a real process, its real stderr and exit code."""
     r = subprocess.run(

@@ -238,6 +238,7 @@ def test_chirality_tells_a_right_hand_from_a_left_one(skeleton):
         rd.chirality(kp[0])
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_fit_real_mirrors_each_left_hand_frame(skeleton):
     """A source mixing right and left hands (the realtime signer's, csci218's H, M and N):
     per frame, every left hand is mirrored and fits as well as the right ones; one choice

@@ -194,6 +194,7 @@ def test_a_warm_webcam_clip_calibrates_from_video_about_as_well_as_from_masks(ti
     assert (tmp_path / "review.png").is_file()
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_a_fitted_camera_model_undoes_another_colour_matrix_and_gamma():
     """The palette through the ``matrix`` webcam's colour matrix and gamma 1.8 (each colour lit
     and in shade, plus two clutter clusters): the translation swaps magenta and pink; the first

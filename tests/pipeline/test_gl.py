@@ -318,6 +318,7 @@ def test_lighting_is_validated():
 # ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_spawned_pool_matches_single_process(sphere, id_renderer):
     vertices, faces = sphere
     rng = np.random.default_rng(7)
@@ -344,6 +345,7 @@ def test_workers_get_the_render_environment():
     assert os.environ.get("LP_NUM_THREADS") == saved
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_egl_gives_exact_ids_like_osmesa(sphere, id_renderer):
     vertices, faces = sphere
     rng = np.random.default_rng(8)

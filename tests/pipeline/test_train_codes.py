@@ -62,6 +62,7 @@ def test_first_round_picks_the_best_split(pairs):
     assert model.a_[0] + model.b_[0] == pytest.approx(z[same].mean())
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_training_loss_falls(pairs):
     model = T.BoostSSC(n_bits=24).fit(pairs.features_a, pairs.features_b, pairs.z)
     assert model.exp_loss_.shape == (24,) and model.loss_.shape == (24,)
@@ -70,6 +71,7 @@ def test_training_loss_falls(pairs):
     assert np.all(model.loss_ < 1.0)
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_codes_separate_training_pairs(pairs):
     model = T.BoostSSC(n_bits=32).fit(pairs.features_a, pairs.features_b, pairs.z)
     ha = model.encoder_.bits(pairs.features_a)
@@ -168,6 +170,7 @@ def test_rank_tie_rules():
     assert r_ex[0] == 2.0
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 def test_learned_codes_rank_true_neighbours_high(small_db, pairs):
     tiny, dt, params = small_db
     model = T.BoostSSC(n_bits=64).fit(pairs.features_a, pairs.features_b, pairs.z)

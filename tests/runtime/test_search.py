@@ -98,6 +98,7 @@ def test_encoder_validation():
         BitEncoder.from_arrays(np.arange(8), np.zeros(8)).encode(np.zeros((2, 99)))
 
 
+@pytest.mark.slow  # a few seconds: keeps make test-fast under a minute
 @pytest.mark.parametrize("stored", ["uint8", "uint16"])
 def test_full_shortlist_equals_bruteforce(database, stored):
     db, dt, queries = database
