@@ -130,6 +130,7 @@ def _degrade(kps, noise_mm, depth_mm, seed=2):
     return kps * (1 + depth_mm / kps[:, :, 2:].mean(1, keepdims=True)) + rng.normal(0, noise_mm, kps.shape)
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 @pytest.mark.parametrize(("noise_mm", "depth_mm"), [(3.0, 0.0), (0.0, 25.0)])
 def test_the_robust_grasp_rules_stack_through_noise_and_depth_error(stack_clip, noise_mm, depth_mm):
     from colorglove.apps.blocks import grasp as gr

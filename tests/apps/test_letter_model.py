@@ -195,6 +195,7 @@ def test_aspect_ratio_is_recovered_from_rigid_bone_lengths(skeleton):
     np.testing.assert_allclose(rd.palm_size(back), rd.palm_size(skeleton.rest_keypoints), rtol=1e-6)
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 def test_a_mirrored_hand_is_detected_by_its_fit(skeleton):
     rng = np.random.default_rng(2)
     qs = []
@@ -269,6 +270,7 @@ def test_hold_clip_labels_only_settled_frames():
         np.testing.assert_array_equal(clip[of == i], np.repeat(poses[i][None], rs.HOLD_FRAMES - rs.SETTLE_FRAMES, 0))
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 @needs_data
 def test_real_sources_load_as_documented():
     a = rd.load_source("csci218")

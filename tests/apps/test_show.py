@@ -81,6 +81,7 @@ def test_letter_and_text_are_drawn():
     assert np.any(plain[-30:, :60] != spelled[-30:, :60])  # the text, bottom left
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 def test_headless_opencv_is_a_one_line_config_error(monkeypatch):
     import cv2
 

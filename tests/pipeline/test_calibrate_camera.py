@@ -163,6 +163,7 @@ def test_desk_view_without_board_or_out_of_range(views):
         calibrate(views[:6], PATTERN, SQUARE_MM, desk_view=9)
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 def test_video_source(tmp_path, poses, cfg):
     path = tmp_path / "board.avi"
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))

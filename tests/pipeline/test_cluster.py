@@ -105,6 +105,7 @@ def test_cluster_garbage_is_one_line_and_exit_2_before_any_work(command, tmp_pat
     assert not out.exists()  # refused before design-glove (or any stage) wrote anything
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 def test_unreachable_scheduler_is_a_cluster_error(monkeypatch):
     import socket
 

@@ -18,6 +18,7 @@ def guide(tmp_path_factory):
     return write_guide(tmp_path_factory.mktemp("guide") / "guide.pdf", size_mm=190, hand="right", paper="a4")
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 def test_the_guide_has_palm_back_and_legend_pages_on_a4(guide):
     data = guide.read_bytes()
     assert data.startswith(b"%PDF")
@@ -27,6 +28,7 @@ def test_the_guide_has_palm_back_and_legend_pages_on_a4(guide):
     assert not guide.with_name(guide.name + ".partial").exists()
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 @pytest.mark.skipif(shutil.which("pdftoppm") is None, reason="needs pdftoppm (Debian poppler-utils)")
 def test_the_printed_scale_bar_measures_100_mm(guide, tmp_path):
     import cv2
@@ -41,6 +43,7 @@ def test_the_printed_scale_bar_measures_100_mm(guide, tmp_path):
     assert longest / dpi * 25.4 == pytest.approx(SCALE_BAR_MM, abs=0.5)
 
 
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 def test_finger_seams_run_from_the_tip_in_order_between_the_creases():
     from colorglove.pipeline.stages.glove_guide import _hand
 
