@@ -273,6 +273,21 @@ def match_clusters(centres: np.ndarray, palette: np.ndarray) -> tuple[np.ndarray
     return labels, t
 
 
+def _labels_by_nearest_colour(centres: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """Each cluster centre (K, 3) labelled by the predicted palette (10, 3) as in ``match_clusters``:
+    its nearest colour within ``MATCH_MAX`` (else 0, background), then one cluster per colour
+    within ``ONE_TO_ONE_MAX``.  Returns (K,) uint8, labels 1-10 or 0."""
+    from scipy.optimize import linear_sum_assignment
+
+    cost = np.linalg.norm(centres[:, None, :] - pred[None, :, :], axis=2)
+    new = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
+    new[cost.min(axis=1) > MATCH_MAX] = 0
+    rows, cols = linear_sum_assignment(cost)
+    close = cost[rows, cols] <= ONE_TO_ONE_MAX
+    new[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    return new
+
+
 def _affine_rematch(centres: np.ndarray, palette: np.ndarray, labels: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Labels again under an affine map of the palette fitted to the current matches.
 
@@ -284,8 +299,6 @@ def _affine_rematch(centres: np.ndarray, palette: np.ndarray, labels: np.ndarray
     is off by more than ``MATCH_MAX``, and the clusters are matched again as in ``match_clusters``
     (nearest within ``MATCH_MAX``, then one cluster per colour within ``ONE_TO_ONE_MAX``).  The
     new labels are kept only when at least as many colours have a cluster."""
-    from scipy.optimize import linear_sum_assignment
-
     js, ks = [], []
     for j in range(len(palette)):
         own = np.flatnonzero(labels == j + 1)
@@ -305,13 +318,7 @@ def _affine_rematch(centres: np.ndarray, palette: np.ndarray, labels: np.ndarray
             break
         keep = np.arange(len(js)) != np.argmax(res)
         js, ks = js[keep], ks[keep]
-    pred = np.hstack([palette, np.ones((len(palette), 1))]) @ m
-    cost = np.linalg.norm(centres[:, None, :] - pred[None, :, :], axis=2)
-    new = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
-    new[cost.min(axis=1) > MATCH_MAX] = 0
-    rows, cols = linear_sum_assignment(cost)
-    close = cost[rows, cols] <= ONE_TO_ONE_MAX
-    new[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    new = _labels_by_nearest_colour(centres, np.hstack([palette, np.ones((len(palette), 1))]) @ m)
     n_old, n_new = len(np.unique(labels[labels > 0])), len(np.unique(new[new > 0]))
     return new if n_new >= n_old else labels
 
@@ -373,17 +380,10 @@ def camera_labels(centres: np.ndarray, palette_rgb: np.ndarray, labels: np.ndarr
     the background keeps ``labels``' colour (a colour spread over several clusters, blue in a
     channel a warm cast clips, has some beyond ``MATCH_MAX`` of any smooth camera's palette,
     which the translation's second group finds).  Returns (K,) uint8."""
-    from scipy.optimize import linear_sum_assignment
-
     from colorglove.runtime.colorspace import srgb_to_linear
 
-    pred = camera_palette(theta, srgb_to_linear(np.asarray(palette_rgb, np.uint8)).astype(np.float64))
-    cost = np.linalg.norm(centres[:, None, :] - pred[None, :, :], axis=2)
-    new = (np.argmin(cost, axis=1) + 1).astype(np.uint8)
-    new[cost.min(axis=1) > MATCH_MAX] = 0
-    rows, cols = linear_sum_assignment(cost)
-    close = cost[rows, cols] <= ONE_TO_ONE_MAX
-    new[rows[close]] = (cols[close] + 1).astype(np.uint8)
+    new = _labels_by_nearest_colour(
+        centres, camera_palette(theta, srgb_to_linear(np.asarray(palette_rgb, np.uint8)).astype(np.float64)))
     return np.where(new > 0, new, labels).astype(np.uint8)
 
 
