@@ -360,12 +360,15 @@ def bench_cmd(
     artifacts: Annotated[Path | None, typer.Option("--artifacts", "-a", help="built artifacts (default OUT/artifacts; current stages are skipped)")] = None,
     config: ConfigOpt = "default", set_: SetOpt = None,
     only: Annotated[list[str] | None, typer.Option("--only", help="re-run only this section (repeatable: build, "
-                    "coverage, retrieval, tracking, rendering, timing, memory, peer, confidence, faults, fingerspelling, fingerspelling.real_signers, walk, blocks, sdk) and update OUT's report")] = None,
+                    "coverage, retrieval, tracking, rendering, timing, memory, peer, confidence, faults, fingerspelling, fingerspelling.real_signers, walk, blocks, sdk, scale, build_scaling) and update OUT's report")] = None,
+    large_artifacts: Annotated[Path | None, typer.Option("--large-artifacts", help="a built larger database (e.g. "
+                               "the large preset's): the scale section measures it as built, with its build cost, "
+                               "Figure 8 and the tracking clips at its size")] = None,
 ) -> None:
     """Build the preset's database, measure everything and write OUT/report.md and OUT/report.json."""
     from colorglove.apps import bench
 
-    r = bench.run(_cfg(config, set_), out, artifacts=artifacts, quick=quick, only=only)
+    r = bench.run(_cfg(config, set_), out, artifacts=artifacts, quick=quick, only=only, large_artifacts=large_artifacts)
     failed = r.get("errors") or {}
     typer.echo(f"{out / 'report.md'}" + (f" ({len(failed)} sections failed: {', '.join(failed)})" if failed else ""))
 

@@ -31,7 +31,7 @@ def sections() -> tuple[tuple[str, object], ...]:
 
 
 def run(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False,
-        only: Sequence[str] | None = None) -> dict:
+        only: Sequence[str] | None = None, large_artifacts: Path | str | None = None) -> dict:
     """``report.run_bench`` over every section, building with ``colorglove.apps.build.build_all``."""
     return report.run_bench(cfg, out_dir, artifacts=artifacts, quick=quick, only=only, sections=sections(),
-                            build="colorglove.apps.build:build_all")
+                            build="colorglove.apps.build:build_all", large_artifacts=large_artifacts)

@@ -1,6 +1,6 @@
 """Build the large preset (1,000,000 entries) and keep its per-stage cost beside the artifacts.
 
-    nice -n 10 python docs/scale-bench/build_1m.py ARTIFACTS [PRESET]
+    nice -n 10 python docs/scale-bench/build_1m.py ARTIFACTS [PRESET [SECTION.KEY=VALUE ...]]
 
 Runs ``colorglove.pipeline.build.build_database`` (the pipeline stages only: no letter library)
 and writes ``ARTIFACTS/build_stats.json`` after every stage: per stage its seconds, the build
@@ -91,10 +91,12 @@ def main() -> None:
 
     folder = Path(sys.argv[1])
     preset = sys.argv[2] if len(sys.argv) > 2 else "large"
+    overrides = sys.argv[3:]
     folder.mkdir(parents=True, exist_ok=True)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
     stats_path = folder / "build_stats.json"
-    report = json.loads(stats_path.read_text()) if stats_path.is_file() else {"preset": preset, "runs": [], "stages": {}}
+    report = json.loads(stats_path.read_text()) if stats_path.is_file() else {"preset": preset, "overrides": overrides,
+                                                                              "runs": [], "stages": {}}
     src = Path(colorglove.__file__).parent
     # A source snapshot (git archive) has no .git: its COMMIT file names the commit it was taken at.
     commit = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
@@ -138,7 +140,7 @@ def main() -> None:
 
     stages.measured = measured
     save()
-    build_database(resolve(preset), folder)
+    build_database(resolve(preset, overrides), folder)
     run["finished"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     save()
     for name, rec in report["stages"].items():

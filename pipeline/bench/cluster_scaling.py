@@ -1,6 +1,7 @@
 """Render + features on local Dask clusters of different sizes: time per stage and peak memory per worker.
 
-Not a bench section yet (docs/cluster.md has its figures); run it as
+The bench's ``build_scaling`` section (``section``: 1 and 2 workers, one run each, on the bench's
+artifacts) and a script with repeats and other worker counts:
 
     python -m colorglove.pipeline.bench.cluster_scaling SOURCE WORK [-c small] [--workers 1,2] [--repeats 2]
         [--features-only]
@@ -130,6 +131,54 @@ def measure(cfg, source: Path, work: Path, workers=(1, 2), repeats: int = 2, fea
     with h5py.File(source / "database_poses.h5", "r") as f:
         entries = int(f["poses"].shape[0])
     return {"runs": runs, "median": summary, "entries": entries}
+
+
+#: worker counts and repeats of the bench section (each run renders the whole database once)
+SECTION_WORKERS = (1, 2)
+SECTION_REPEATS = 1
+
+
+def section(ctx) -> None:
+    """``build_scaling``: render and features of the bench's database on fresh local clusters of 1 and 2
+    workers (seconds per stage, peak RSS per worker, CPU seconds per worker, the load average); every run
+    checked array by array against the built database."""
+    import os
+
+    work = ctx.out / "build-scaling"
+    shutil.rmtree(work, ignore_errors=True)  # a killed run's copies (this section's own folder)
+    try:
+        res = measure(ctx.cfg, ctx.artifacts, work, SECTION_WORKERS, SECTION_REPEATS)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    ctx.report["build_scaling"] = {"entries": res["entries"], "median": res["median"], "runs": res["runs"],
+                                   "cpus": os.cpu_count()}
+    loads = [r["load_average_1min"] for r in res["runs"]]
+    ctx.report["notes"]["build_scaling"] = (
+        f"{res['entries']:,} entries, {len(SECTION_WORKERS)} worker counts x {SECTION_REPEATS} run(s), alternating; "
+        f"{os.cpu_count()} CPUs, 1-min load average {min(loads):.1f} to {max(loads):.1f} at the runs' ends "
+        "(a loaded machine hides the second worker's gain: see render_worker_cpu_s)")
+
+
+def markdown(r: dict) -> list[str]:
+    """The report.md table of ``build_scaling`` (nothing when it was not measured)."""
+    b = r.get("build_scaling") or {}
+    if not b.get("median"):
+        return []
+
+    def f(v, fmt=".0f"):
+        return "" if v is None else format(v, fmt)
+
+    L = [f"## Build scaling: render and features at {b['entries']:,} entries on 1 and 2 workers", "",
+         "| workers | cluster start s | render s | features s | render + features s | peak RSS per worker, "
+         "render / features MB | worker CPU s, render | identical to the build |", "|---|---|---|---|---|---|---|---|"]
+    for n, m in sorted(b["median"].items(), key=lambda kv: int(kv[0])):
+        cpu = [x["render_worker_cpu_s"] for x in b.get("runs", []) if str(x["workers"]) == n]
+        L.append(f"| {n} | {f(m['start_s'], '.1f')} | {f(m['render_s'])} | {f(m['features_s'])} | "
+                 f"{f(m['render_plus_features_s'])} | {f(m['render_peak_mb_per_worker'])} / "
+                 f"{f(m['features_peak_mb_per_worker'])} | {' + '.join(f(c) for c in cpu[-1]) if cpu else ''} | "
+                 f"{m['identical_to_source']} |")
+    note = (r.get("notes") or {}).get("build_scaling")
+    return L + ([""] + [note] if note else []) + [""]
 
 
 def main() -> None:

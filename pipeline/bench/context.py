@@ -97,6 +97,9 @@ class Context:
     sizes: BenchSizes
     report: dict
     build: str = DEFAULT_BUILD
+    #: a built larger database (``bench --large-artifacts``): the ``scale`` section measures it as built
+    #: (lookup, build cost, Figure 8 and the tracking clips at its size) instead of a synthetic one
+    large_artifacts: Path | None = None
     cache: dict = field(default_factory=dict)
     plots: list[str] = field(default_factory=list)
 

@@ -41,22 +41,21 @@ def prefix_minima(d: np.ndarray, sizes: list[int]) -> np.ndarray:
     return run[:, np.asarray(sizes) - 1]
 
 
-def section_coverage(ctx: Context) -> None:
-    """Figure 8: nearest-neighbour pose and image distance of held-out poses against database size."""
-    from colorglove.runtime.distance import distances_to, squared_distance_transforms
+def coverage_rows(glove, held: dict, poses: np.ndarray, image_distances, sizes: list[int], perm: np.ndarray) -> list[dict]:
+    """Figure 8's points: per size, the mean (and p95) pose and image distance of the held-out poses to
+    their nearest neighbour among the database's first ``size`` entries in ``perm`` order.
+
+    poses: (N, 26) the database's poses; image_distances(q) -> (N,) the exact tiny-image distances of
+    the held-out render ``q`` to every entry, in ``perm`` order."""
     from colorglove.runtime.hand import select_vertex_subset
 
-    glove, db, held = glove_of(ctx), database_of(ctx), heldout_of(ctx)
-    n = len(db["tiny"])
-    sizes = coverage_sizes(n, ctx.sizes.n_coverage_sizes)
-    perm = np.random.default_rng(seed_for(ctx.cfg, "bench:coverage")).permutation(n)
     vsub = select_vertex_subset(glove.rest_vertices, min(POSE_VERTICES, len(glove.rest_vertices)))
     qp = pose_points(held["poses"], glove, vsub).astype(np.float64)
     best_sq = np.full((len(qp), len(sizes)), np.inf)
     chunk = 8192
-    for s in range(0, n, chunk):  # permuted order: column j of the permutation is "entry j of every prefix"
+    for s in range(0, len(perm), chunk):  # permuted order: column j of the permutation is "entry j of every prefix"
         idx = perm[s : s + chunk]
-        dp = pose_points(db["poses"][idx], glove, vsub).astype(np.float64)
+        dp = pose_points(poses[idx], glove, vsub).astype(np.float64)
         d2 = (qp * qp).sum(1)[:, None] + (dp * dp).sum(1)[None] - 2.0 * qp @ dp.T
         for j, size in enumerate(sizes):
             if size > s:
@@ -65,19 +64,31 @@ def section_coverage(ctx: Context) -> None:
     found = np.flatnonzero(held["found"])
     img_nn = np.empty((len(found), len(sizes)))
     for row, i in enumerate(found):
-        q = held["tiny"][i]
-        d = distances_to(q, squared_distance_transforms(q), db["tiny"], db["dts"], perm)
-        img_nn[row] = prefix_minima(d[None], sizes)[0]
-    ctx.report["coverage"] = [
+        img_nn[row] = prefix_minima(image_distances(held["tiny"][i])[None], sizes)[0]
+    return [
         {"database_size": int(size), "pose_nn_mm": float(pose_nn[:, j].mean()),
          "pose_nn_mm_p95": float(np.percentile(pose_nn[:, j], 95)),
          "image_nn": float(img_nn[:, j].mean()) if len(found) else None,
          "image_nn_p95": float(np.percentile(img_nn[:, j], 95)) if len(found) else None}
         for j, size in enumerate(sizes)
     ]
+
+
+def section_coverage(ctx: Context) -> None:
+    """Figure 8: nearest-neighbour pose and image distance of held-out poses against database size."""
+    from colorglove.runtime.distance import distances_to, squared_distance_transforms
+
+    glove, db, held = glove_of(ctx), database_of(ctx), heldout_of(ctx)
+    n = len(db["tiny"])
+    sizes = coverage_sizes(n, ctx.sizes.n_coverage_sizes)
+    perm = np.random.default_rng(seed_for(ctx.cfg, "bench:coverage")).permutation(n)
+    ctx.report["coverage"] = coverage_rows(
+        glove, held, db["poses"],
+        lambda q: distances_to(q, squared_distance_transforms(q), db["tiny"], db["dts"], perm), sizes, perm)
+    found, n_vertices = int(held["found"].sum()), min(POSE_VERTICES, len(glove.rest_vertices))
     ctx.report["notes"]["coverage"] = (
-        f"{len(qp)} held-out poses ({len(found)} rendered with a crop); sizes are nested random subsets of the "
-        f"built database; pose distance over {len(vsub)} vertices, orientation included")
+        f"{len(held['poses'])} held-out poses ({found} rendered with a crop); sizes are nested random subsets of "
+        f"the built database; pose distance over {n_vertices} vertices, orientation included")
     from colorglove.pipeline.bench import plots as bench_plots
 
     ctx.plots.append(bench_plots.coverage(ctx.report["coverage"], ctx.out / "coverage.png"))

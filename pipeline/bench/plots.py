@@ -54,6 +54,25 @@ def coverage(rows: list[dict], path: Path) -> Path:
     return _save(fig, path)
 
 
+def coverage_by_database(series: dict[str, list[dict]], path: Path) -> Path:
+    """Figure 8 continued: mean NN pose and image distance against size, one line per built database
+    (``{label: coverage rows}``), log x."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for label, rows in series.items():
+        n = [r["database_size"] for r in rows]
+        axes[0].plot(n, [r["pose_nn_mm"] for r in rows], "o-", label=label)
+        axes[1].plot(n, [_num(r["image_nn"]) for r in rows], "o-", label=label)
+    axes[0].set_ylabel("mean NN pose distance (RMS vertex, mm)")
+    axes[1].set_ylabel("mean NN image distance (tiny pixels)")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xlabel("database size")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Coverage of held-out poses by database (paper Figure 8, continued)")
+    return _save(fig, path)
+
+
 def retrieval(ret: dict, paper: dict, n_database: int, path: Path) -> Path:
     """Figure 9: mean (+- std) rank of the true neighbour against code length, log y, paper's point marked."""
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
@@ -213,6 +232,9 @@ def write_markdown(r: dict, path: Path) -> Path:
     if b.get("peak_mb_workers"):
         L.append(f"\nRender workers' peak: {_f(b['peak_mb_workers'].get('render'), '.0f')} MB each (largest).")
     L += ["", f"Peak memory: {b.get('peak_mb_method', 'n/a')}.", ""]
+    from colorglove.pipeline.bench.cluster_scaling import markdown as scaling_markdown
+
+    L += scaling_markdown(r)
 
     L += ["## Coverage (Figure 8)", "", "| database size | NN pose distance mean / p95 (mm) | NN image distance mean / p95 |",
           "|---|---|---|"]

@@ -9,7 +9,8 @@ section is a function that records its own wall time; a section that raises
 is reported under ``errors`` and leaves its keys null, the others still run.
 
 Each section is a module beside this one and says in its own docstring what it
-measures and the choices it makes: ``build``, ``coverage`` (Figure 8),
+measures and the choices it makes: ``build``, ``build_scaling`` (in ``cluster_scaling``:
+render and features on 1 and 2 workers), ``coverage`` (Figure 8),
 ``retrieval`` (Figure 9), ``rendering``, ``tracking`` (Figure 11 with ground
 truth), ``timing``, ``memory`` and ``peer`` (both in ``peer``: MediaPipe side by side),
 ``confidence`` and ``faults``; ``context`` holds the
@@ -27,7 +28,17 @@ import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from colorglove.pipeline.bench import build, coverage, peer, rendering, retrieval, timing, tracking, webcam
+from colorglove.pipeline.bench import (
+    build,
+    cluster_scaling,
+    coverage,
+    peer,
+    rendering,
+    retrieval,
+    timing,
+    tracking,
+    webcam,
+)
 from colorglove.pipeline.bench.context import (
     DEFAULT_BUILD,
     SCHEMA,
@@ -66,6 +77,8 @@ def _run_section(name: str, fn: Callable[[Context], None], ctx: Context) -> None
 
 SECTIONS: tuple[tuple[str, Callable[[Context], None]], ...] = (
     ("build", build.section_build),
+    # render + features again on 1 and 2 workers (issue 20's scaling; minutes at 100k)
+    ("build_scaling", cluster_scaling.section),
     ("coverage", coverage.section_coverage),
     ("retrieval", retrieval.section_retrieval),
     ("tracking", tracking.section_tracking),
@@ -124,7 +137,7 @@ def _previous_report(out: Path, cfg: Config, quick: bool) -> dict:
 def run_bench(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None = None, quick: bool = False,
               only: Sequence[str] | None = None,
               sections: Sequence[tuple[str, Callable[[Context], None]]] = SECTIONS,
-              build: str = DEFAULT_BUILD) -> dict:
+              build: str = DEFAULT_BUILD, large_artifacts: Path | str | None = None) -> dict:
     """Build (or verify) the database, measure every section, write DIR/report.md and DIR/report.json.
 
     artifacts: the artifacts folder (default ``DIR/artifacts``); stages that
@@ -132,8 +145,9 @@ def run_bench(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None 
     clips, one cluttered run (minutes on the small preset).  only: re-run
     just these sections (names of ``sections``) and update the report
     already in DIR, keeping the others' figures; each section records the
-    commit it was measured at.  Returns the report as written to JSON
-    (nested dicts, NaN as None).
+    commit it was measured at.  large_artifacts: a built larger database
+    (the large preset's) that the ``scale`` section measures as built.
+    Returns the report as written to JSON (nested dicts, NaN as None).
     """
     out = Path(out_dir)
     names = [n for n, _ in sections]
@@ -144,9 +158,15 @@ def run_bench(cfg: Config, out_dir: Path | str, *, artifacts: Path | str | None 
     out.mkdir(parents=True, exist_ok=True)
     report = _previous_report(out, cfg, quick) if only is not None else empty_report(cfg)
     ctx = Context(cfg=cfg, out=out, artifacts=Path(artifacts) if artifacts is not None else out / "artifacts",
-                  quick=quick, sizes=BenchSizes.for_run(cfg, quick), report=report, build=build)
+                  quick=quick, sizes=BenchSizes.for_run(cfg, quick), report=report, build=build,
+                  large_artifacts=Path(large_artifacts) if large_artifacts is not None else None)
     ctx.report["quick"] = quick
     ctx.report["artifacts"] = str(ctx.artifacts)
+    if large_artifacts is not None:
+        if not (Path(large_artifacts) / "database.h5").is_file():
+            raise InputError(f"--large-artifacts {large_artifacts} holds no database.h5: build it first "
+                             "(docs/scale-bench/build_1m.py, or colorglove build-database -c large -a FOLDER)")
+        ctx.report["large_artifacts"] = str(large_artifacts)
     t0 = time.perf_counter()
     for name, fn in sections:
         if only is not None and name not in only:
