@@ -8,7 +8,8 @@ process's peak RSS (VmHWM, reset at the stage's start) and the largest worker pr
 RSS (sampled every second from /proc, since a spawned worker's ``ru_maxrss`` starts at its
 parent's), and whether it changed the folder.  Resumable like the build: a re-run skips current
 stages and appends a run; ``stages`` keeps, per stage, the run that did its work (seconds summed
-when a stage was resumed after a kill).  The bench's ``scale`` section reads this file.
+when a stage was resumed after a failure, or after a kill: the running stage's seconds are saved
+every ``HEARTBEAT_S`` as ``in_progress``).  The bench's ``scale`` section reads this file.
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
+
+#: seconds between two saves of the running stage's time (what a killed run leaves)
+HEARTBEAT_S = 30.0
 
 
 def _children(pid: int) -> list[int]:
@@ -63,6 +67,12 @@ class WorkerPeaks:
                     with self._lock:
                         self._peak = max(self._peak, mb)
             time.sleep(1.0)
+
+    @property
+    def peak(self) -> float:
+        """The largest since the last ``take()``."""
+        with self._lock:
+            return self._peak
 
     def take(self) -> float:
         with self._lock:
@@ -106,13 +116,32 @@ def main() -> None:
            "source": str(src), "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "nice": os.nice(0), "cpus": os.cpu_count(), "stages": {}}
     report["runs"].append(run)
+    killed = report.pop("in_progress", None)
+    if killed:  # the last run was killed inside this stage: keep the seconds its heartbeat saw, to add up
+        prev = report["stages"].get(killed["stage"])
+        if not (prev and prev.get("ok")):
+            report["stages"][killed["stage"]] = {
+                "seconds": killed["seconds"] + (prev["seconds"] if prev else 0.0), "peak_mb": killed.get("peak_mb"),
+                "peak_mb_worker": killed.get("peak_mb_worker"), "rebuilt": True, "ok": False, "killed": True}
     peaks = WorkerPeaks()
     orig = stages.measured
+    lock = threading.RLock()  # the heartbeat's saves and the stage's own record
 
     def save() -> None:
-        tmp = stats_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(report, indent=2) + "\n")
-        tmp.replace(stats_path)
+        with lock:
+            tmp = stats_path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(report, indent=2) + "\n")
+            tmp.replace(stats_path)
+
+    def heartbeat(name: str, t0: float, done: threading.Event) -> None:
+        """Every half minute, the running stage's seconds so far: a killed run's work is not lost."""
+        while not done.wait(HEARTBEAT_S):
+            with lock:
+                if done.is_set():
+                    return
+                report["in_progress"] = {"stage": name, "seconds": time.perf_counter() - t0,
+                                         "peak_mb": proc_status_mb("self", "VmHWM"), "peak_mb_worker": peaks.peak or None}
+                save()
 
     @contextmanager
     def measured(name, stats=None):
@@ -120,23 +149,28 @@ def main() -> None:
         reset_peak_rss()
         peaks.take()
         ok = False
+        done = threading.Event()
+        threading.Thread(target=heartbeat, args=(name, time.perf_counter(), done), daemon=True).start()
         try:
             with orig(name, stats) as s:
                 yield s
             ok = True
         finally:
-            rec = {"seconds": s.seconds, "peak_mb": proc_status_mb("self", "VmHWM"),
-                   "peak_mb_worker": peaks.take() or None, "rebuilt": _snapshot(folder) != before, "ok": ok}
-            run["stages"][name] = rec
-            if rec["rebuilt"]:
-                prev = report["stages"].get(name)
-                if prev and not prev.get("ok"):  # resumed after a failed or killed run: the work adds up
-                    rec = dict(rec, seconds=prev["seconds"] + rec["seconds"],
-                               peak_mb=max(prev["peak_mb"] or 0, rec["peak_mb"] or 0),
-                               peak_mb_worker=max(prev["peak_mb_worker"] or 0, rec["peak_mb_worker"] or 0) or None,
-                               resumed=True)
-                report["stages"][name] = rec
-            save()
+            done.set()
+            with lock:
+                report.pop("in_progress", None)
+                rec = {"seconds": s.seconds, "peak_mb": proc_status_mb("self", "VmHWM"),
+                       "peak_mb_worker": peaks.take() or None, "rebuilt": _snapshot(folder) != before, "ok": ok}
+                run["stages"][name] = rec
+                if rec["rebuilt"]:
+                    prev = report["stages"].get(name)
+                    if prev and not prev.get("ok"):  # resumed after a failed or killed run: the work adds up
+                        rec = dict(rec, seconds=prev["seconds"] + rec["seconds"],
+                                   peak_mb=max(prev["peak_mb"] or 0, rec["peak_mb"] or 0),
+                                   peak_mb_worker=max(prev["peak_mb_worker"] or 0, rec["peak_mb_worker"] or 0) or None,
+                                   resumed=True)
+                    report["stages"][name] = rec
+                save()
 
     stages.measured = measured
     save()
