@@ -388,7 +388,7 @@ def markdown(r: dict) -> list[str]:
         series = [(r.get("database_size"), r.get("coverage") or [])] + [(int(n), rows) for n, rows in covered]
         for built, rows in series:
             L += [f"| {int(built or 0):,} | {c['database_size']:,} | {f(c['pose_nn_mm'], '.1f')} / "
-                  f"{f(c.get('pose_nn_mm_p95'), '.1f')} | {f(c.get('image_nn'), '.0f')} / {f(c.get('image_nn_p95'), '.0f')} |"
+                  f"{f(c.get('pose_nn_mm_p95'), '.1f')} | {f(c.get('image_nn'), '.2f')} / {f(c.get('image_nn_p95'), '.2f')} |"
                   for c in rows]
         L += ["", "![coverage by database](coverage_large.png)", ""]
     tracked = [(int(n), v["tracking"]) for n, v in by_size if v.get("tracking")]

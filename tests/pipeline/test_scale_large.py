@@ -59,13 +59,14 @@ def test_a_large_artifacts_folder_without_a_database_is_one_error(tmp_path, tiny
 @pytest.fixture(scope="module")
 def larger_artifacts(tmp_path_factory, tiny_overrides):
     """The tiny preset at twice the orientations (960 entries, the same glove), built by the 1M build's
-    script so that its build_stats.json is the script's own."""
+    script so that its build_stats.json is the script's own; searched by an inverted file, as the
+    million is."""
     folder = tmp_path_factory.mktemp("larger") / "artifacts"
     env = dict(os.environ, PYTHONPATH=str(REPO.parent))
     overrides = [o for o in tiny_overrides if not o.startswith(("poses.n_orientations", "poses.n_database",
                                                                 "codes.pair_subset"))]
     subprocess.run([sys.executable, str(BUILD_SCRIPT), str(folder), "small", *overrides, "poses.n_orientations=24",
-                    "poses.n_database=960", "codes.pair_subset=960"], check=True, env=env, cwd=folder.parent,
+                    "poses.n_database=960", "codes.pair_subset=960", "index.kind=ivf"], check=True, env=env, cwd=folder.parent,
                    capture_output=True)
     return folder
 
@@ -90,6 +91,8 @@ def test_the_scale_section_measures_the_built_larger_database(tmp_path, tiny_con
     big = sc["960"]
     assert big["codes"] == "real" and big["real_entries"] == 960 and big["artifacts"] == str(larger_artifacts)
     assert big["lookup_ms"] > 0 and 0.0 <= big["recall_at_shortlist"] <= 1.0 and big["rss_mb"] > 0
+    # the tracker's own index, as index-codes chose and stored it
+    assert big["index"] == "ivf" and big["index_params"]["nprobe"] >= 1 and 0 < big["index_recall"] <= 1.0
     assert big["build_s"] == pytest.approx(sum(big["build_stage_s"].values())) and big["build_finished"]
     assert big["build_peak_mb_worker"]["render"] > 0
     # Figure 8 on the larger database: its nested subsets, the held-out poses the coverage section used
