@@ -41,16 +41,13 @@ def prefix_minima(d: np.ndarray, sizes: list[int]) -> np.ndarray:
     return run[:, np.asarray(sizes) - 1]
 
 
-def coverage_rows(glove, held: dict, poses: np.ndarray, image_distances, sizes: list[int], perm: np.ndarray) -> list[dict]:
-    """Figure 8's points: per size, the mean (and p95) pose and image distance of the held-out poses to
-    their nearest neighbour among the database's first ``size`` entries in ``perm`` order.
-
-    poses: (N, 26) the database's poses; image_distances(q) -> (N,) the exact tiny-image distances of
-    the held-out render ``q`` to every entry, in ``perm`` order."""
+def pose_nn(glove, held_poses: np.ndarray, poses: np.ndarray, sizes: list[int], perm: np.ndarray) -> np.ndarray:
+    """(Q, len(sizes)): each held-out pose's distance (RMS over ``POSE_VERTICES`` vertices, palm centre
+    subtracted, mm) to its nearest among the database's first ``size`` entries in ``perm`` order."""
     from colorglove.runtime.hand import select_vertex_subset
 
     vsub = select_vertex_subset(glove.rest_vertices, min(POSE_VERTICES, len(glove.rest_vertices)))
-    qp = pose_points(held["poses"], glove, vsub).astype(np.float64)
+    qp = pose_points(held_poses, glove, vsub).astype(np.float64)
     best_sq = np.full((len(qp), len(sizes)), np.inf)
     chunk = 8192
     for s in range(0, len(perm), chunk):  # permuted order: column j of the permutation is "entry j of every prefix"
@@ -60,14 +57,23 @@ def coverage_rows(glove, held: dict, poses: np.ndarray, image_distances, sizes: 
         for j, size in enumerate(sizes):
             if size > s:
                 best_sq[:, j] = np.minimum(best_sq[:, j], d2[:, : size - s].min(axis=1))
-    pose_nn = np.sqrt(np.maximum(best_sq, 0.0))
+    return np.sqrt(np.maximum(best_sq, 0.0))
+
+
+def coverage_rows(glove, held: dict, poses: np.ndarray, image_distances, sizes: list[int], perm: np.ndarray) -> list[dict]:
+    """Figure 8's points: per size, the mean (and p95) pose and image distance of the held-out poses to
+    their nearest neighbour among the database's first ``size`` entries in ``perm`` order.
+
+    poses: (N, 26) the database's poses; image_distances(q) -> (N,) the exact tiny-image distances of
+    the held-out render ``q`` to every entry, in ``perm`` order."""
+    pose = pose_nn(glove, held["poses"], poses, sizes, perm)
     found = np.flatnonzero(held["found"])
     img_nn = np.empty((len(found), len(sizes)))
     for row, i in enumerate(found):
         img_nn[row] = prefix_minima(image_distances(held["tiny"][i])[None], sizes)[0]
     return [
-        {"database_size": int(size), "pose_nn_mm": float(pose_nn[:, j].mean()),
-         "pose_nn_mm_p95": float(np.percentile(pose_nn[:, j], 95)),
+        {"database_size": int(size), "pose_nn_mm": float(pose[:, j].mean()),
+         "pose_nn_mm_p95": float(np.percentile(pose[:, j], 95)),
          "image_nn": float(img_nn[:, j].mean()) if len(found) else None,
          "image_nn_p95": float(np.percentile(img_nn[:, j], 95)) if len(found) else None}
         for j, size in enumerate(sizes)
