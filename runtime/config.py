@@ -186,7 +186,8 @@ def defaults() -> dict[str, dict[str, Any]]:
 def preset_path(preset: str) -> Path:
     """Resolve a preset name (``default``, ``small``) or a path to a TOML file."""
     path = Path(preset)
-    if path.suffix == ".toml" or path.exists():
+    # A file, never a folder: `-c large` run beside an artifacts folder named "large" is the preset.
+    if path.suffix == ".toml" or path.is_file():
         if not path.is_file():
             raise ConfigError(f"config file {path} does not exist")
         return path

@@ -54,6 +54,12 @@ def test_unknown_preset_and_bad_toml(tmp_path):
         resolve(str(typo))
 
 
+def test_a_folder_named_like_a_preset_does_not_hide_it(tmp_path, monkeypatch):
+    (tmp_path / "large").mkdir()  # e.g. the artifacts folder of the large preset, in the working folder
+    monkeypatch.chdir(tmp_path)
+    assert resolve("large")["poses"]["n_database"] == 1_000_000
+
+
 def test_parse_override_reads_toml_values():
     assert parse_override("a.b=3") == ("a", "b", 3)
     assert parse_override("a.b=true") == ("a", "b", True)
