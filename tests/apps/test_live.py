@@ -302,6 +302,31 @@ def _has_pygame() -> bool:
     return window_sdl.available()
 
 
+def press_q_until_it_quits(run: Cli, search: list[str], xenv: dict, attempts: int = 5) -> int:
+    """Focus the viewable window and press q, again if the run goes on (a press can be lost under load),
+    until it ends: its exit code (AssertionError if it never does).
+
+    The key goes by XTEST to the focused window (``xdotool key q``), not to the window by id (``xdotool
+    search ... key q``): the press closes the window, and xdotool sends a key's release to a window by id
+    with XSendEvent when that window no longer has the focus, which then fails with BadWindow on a
+    window already destroyed (under load xdotool is late with the release: the test's old flake)."""
+    for _ in range(attempts):
+        if run.proc.poll() is not None:
+            return run.proc.returncode
+        try:
+            focus = subprocess.run(["xdotool", "search", "--sync", "--onlyvisible", *search, "windowfocus", "--sync"],
+                                   env=xenv, timeout=30, capture_output=True, text=True)
+        except subprocess.TimeoutExpired:  # no viewable window (it closed, or the display is very slow)
+            continue
+        if focus.returncode == 0:
+            subprocess.run(["xdotool", "key", "q"], env=xenv, timeout=30, capture_output=True, check=True)
+        try:
+            return run.proc.wait(15)
+        except subprocess.TimeoutExpired:
+            continue
+    raise AssertionError(f"q did not stop colorglove after {attempts} presses: {run.lines[-10:]}")
+
+
 @pytest.mark.skipif(shutil.which("Xvfb") is None or shutil.which("xdotool") is None,
                     reason="needs Debian's xvfb and xdotool (make system-deps)")
 @pytest.mark.parametrize("backend", [
@@ -345,18 +370,17 @@ def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, t
             # track streams into a temporary file beside --out and renames it at the end
             streaming = sorted(tmp_path.glob("track.partial-*.jsonl"))
             if streaming and streaming[0].read_text().count("\n") >= 21:  # header + 20 frames
-                # The window shows its first picture once its drawing is compiled (or loaded): wait for it.
-                geometry = subprocess.run(["xdotool", "search", *search, "getwindowgeometry", "--shell"], env=xenv,
-                                          timeout=30, capture_output=True, text=True)
+                # The window shows its first picture once its drawing is compiled (or loaded): wait for it,
+                # mapped and viewable (--onlyvisible).
+                geometry = subprocess.run(["xdotool", "search", "--onlyvisible", *search, "getwindowgeometry", "--shell"],
+                                          env=xenv, timeout=30, capture_output=True, text=True)
                 if geometry.returncode == 0:
                     time.sleep(1.0)  # a few pictures shown
                     shot = np.asarray(ImageGrab.grab(xdisplay=display))  # RGB
                     geometry = geometry.stdout
                     break
         assert shot is not None, f"no window frames (exit {run.proc.poll()}): {run.lines[-10:]}"
-        subprocess.run(["xdotool", "search", *search, "windowfocus", "--sync", "key", "q"], env=xenv, check=True,
-                       timeout=30)
-        code = run.proc.wait(60)
+        code = press_q_until_it_quits(run, search, xenv)
     finally:
         run.stop()
         xvfb.terminate()
