@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numba
 import numpy as np
@@ -107,7 +109,11 @@ _LINE_SLICES = _slices(len(index) for index, _, _ in _SKELETON_POLYLINES)
 _DOT_SLICES = _slices((len(index) for index, _ in _DOT_GROUPS), start=_LINE_SLICES[-1].stop)
 
 
-def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = 4, scale: float = 1.0,
+#: The keypoints' dot radius (px) on a frame; the white rings are 1 px wider.
+DOT_RADIUS = 4
+
+
+def draw_skeleton(image: np.ndarray, keypoints_px: np.ndarray, *, radius: int = DOT_RADIUS, scale: float = 1.0,
                   ringed: bool = True, antialiased: bool = True) -> np.ndarray:
     """Draw the 21 keypoints (21, 2) (OpenCV pixels of ``image``) in place as MediaPipe Hands draws them:
     grey palm, one colour per finger (``FINGER_BGR``), dots of ``radius`` px ringed in white (unless
@@ -231,11 +237,46 @@ def _paint_skeleton(img, kp, seg_a, seg_b, seg_color, seg_width, dot_color, radi
     return True
 
 
+@numba.njit(cache=True, nogil=True)
+def _bgr_rows_to_bgrx(src, dst):
+    """Each row of ``src`` (H, 3W) uint8, BGR pixels, into the same row of ``dst`` (H, >= 4W) uint8 as
+    BGRX with X 255 (what ``cv2.cvtColor(..., COLOR_BGR2BGRA)`` writes)."""
+    n = src.shape[1] // 3
+    for y in range(src.shape[0]):
+        s, d = src[y], dst[y]
+        for i in range(n):
+            d[4 * i] = s[3 * i]
+            d[4 * i + 1] = s[3 * i + 1]
+            d[4 * i + 2] = s[3 * i + 2]
+            d[4 * i + 3] = 255
+
+
+def bgr_to_bgrx(frame: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Copy ``frame`` (H, W, 3) uint8 BGR into ``out`` (H, W, 4) uint8 as BGRX (X 255), in this thread.
+
+    Not ``cv2.cvtColor``: OpenCV splits a frame this size over its thread pool, whose worker then
+    busy-waits for the next job; on the live window, 30 times a second, that worker cost as much CPU
+    as the whole window thread (docs/live.md), and this one-thread loop is faster than OpenCV's on
+    one thread too.  ``out`` may have padded rows (a window surface's pitch)."""
+    h, w = frame.shape[:2]
+    # copy=False: the rows of out itself (a ValueError, never a silent copy, for a layout with no such view)
+    _bgr_rows_to_bgrx(frame.reshape(h, 3 * w), out.reshape(h, 4 * w, copy=False))
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the drawing ``draw_live`` uses, so that the first picture is
     not late by it: the live window calls this before it opens."""
+    from types import SimpleNamespace
+
+    size = SIDE_VIEW_PX + 16  # room for the side view, so that its drawing is compiled too
+    hand = SimpleNamespace(found=True, keypoints_px=np.full((21, 2), 4.0), keypoints_mm=np.full((21, 3), 500.0),
+                           crop=SimpleNamespace(cx=8.0, cy=8.0, half_size=4.0))
+    frame = np.zeros((size, size, 3), np.uint8)
     for channels in (3, 4):
         draw_skeleton(np.zeros((8, 8, channels), np.uint8), np.full((21, 2), 4.0), antialiased=False)
+        draw_live(frame, hand, out=np.zeros((size, size, channels), np.uint8))
+    bgr_to_bgrx(frame, np.zeros((size, size, 4), np.uint8))
 
 
 def _draw_skeleton_partial(image: np.ndarray, kp: np.ndarray, *, radius: int, scale: float, ringed: bool,
@@ -264,6 +305,9 @@ SIDE_VIEW_SPAN_MM = 260.0
 #: How many times a second the live window draws the side view anew (``draw_live``'s ``reuse_inset``
 #: in between): a small picture read at a glance, which half the rate of a 30 fps camera keeps current.
 INSET_FPS = 15.0
+#: The side view's line widths (a scale of the frame's) and dot radius (px); its dots have no white rings.
+_INSET_SCALE, _INSET_RADIUS = 0.7, 2
+_INSET_SEG_WIDTH = _SEG_WIDTH * _INSET_SCALE
 
 
 def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
@@ -272,12 +316,30 @@ def side_view_points(keypoints_mm: np.ndarray, size_px: int = SIDE_VIEW_PX,
 
     Seen from the camera's right (+x), looking along -x: depth (camera z, growing away from the
     camera) runs left to right, image down (camera y) stays down, both at ``size_px / span_mm``
-    px per mm about the keypoints' centre, so the hand's depth relief is what the inset shows.
+    px per mm about the keypoints' centre (the mean of the finite ones), so the hand's depth relief
+    is what the inset shows.  Keypoints that are not finite stay so.
     """
-    zy = np.asarray(keypoints_mm, dtype=np.float64)[:, (2, 1)]
-    finite = np.isfinite(zy).all(axis=1)
-    centre = zy.mean(axis=0) if finite.all() else zy[finite].mean(axis=0) if finite.any() else np.zeros(2)
-    return (zy - centre) * (size_px / span_mm) + size_px / 2
+    kp = np.ascontiguousarray(keypoints_mm, dtype=np.float64)
+    out = np.empty((len(kp), 2))
+    _side_view_points(kp, size_px / span_mm, size_px / 2, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _side_view_points(kp, px_per_mm, half, out):
+    """``side_view_points`` into ``out`` (N, 2); returns whether every keypoint was finite."""
+    n, cz, cy = 0, 0.0, 0.0
+    for k in range(kp.shape[0]):
+        if np.isfinite(kp[k, 1]) and np.isfinite(kp[k, 2]):
+            cz += kp[k, 2]
+            cy += kp[k, 1]
+            n += 1
+    if n:
+        cz, cy = cz / n, cy / n
+    for k in range(kp.shape[0]):
+        out[k, 0] = (kp[k, 2] - cz) * px_per_mm + half
+        out[k, 1] = (kp[k, 1] - cy) * px_per_mm + half
+    return n == kp.shape[0]
 
 
 #: The side view's background (BGR) and label.
@@ -349,9 +411,94 @@ def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray | None, origin: t
             np.copyto(box, empty)
         if keypoints_mm is not None:
             # Dots without the white rings: at this size they would hide the bones.
-            draw_skeleton(box, side_view_points(keypoints_mm, size_px), radius=2, scale=0.7, ringed=False,
+            draw_skeleton(box, side_view_points(keypoints_mm, size_px), radius=_INSET_RADIUS, scale=_INSET_SCALE, ringed=False,
                           antialiased=antialiased)
     image[y0:y1, x0:x1] = box[: y1 - y0, : x1 - x0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _paint_outline(img, x0, y0, x1, y1, color):
+    """``cv2.rectangle(img, (x0, y0), (x1, y1), color, 1)`` pixel for pixel: the 1-px outline, clipped
+    (``color`` BGR; a fourth channel is set to 0, as OpenCV pads a 3-value colour)."""
+    h, w = img.shape[0], img.shape[1]
+    x0, x1 = min(x0, x1), max(x0, x1)
+    y0, y1 = min(y0, y1), max(y0, y1)
+    for y in (y0, y1):
+        if 0 <= y < h:
+            for x in range(max(x0, 0), min(x1, w - 1) + 1):
+                for c in range(img.shape[2]):
+                    img[y, x, c] = color[c] if c < 3 else 0
+    for x in (x0, x1):
+        if 0 <= x < w:
+            for y in range(max(y0, 0), min(y1, h - 1) + 1):
+                for c in range(img.shape[2]):
+                    img[y, x, c] = color[c] if c < 3 else 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _paste(img_rows, channels, patch, x0, y0):
+    """``patch`` (rows, columns, ``channels``; C-contiguous) into the picture whose rows are ``img_rows``
+    (H, >= W * channels), its top-left corner at (x0, y0) px, clipped: row by row, byte by byte."""
+    rows = patch.reshape((patch.shape[0], patch.shape[1] * channels))
+    h, w = img_rows.shape[0], img_rows.shape[1] // channels
+    xa, xb = max(x0, 0), min(x0 + patch.shape[1], w)
+    if xa >= xb:
+        return
+    n, offset = (xb - xa) * channels, (xa - x0) * channels
+    for y in range(max(y0, 0), min(y0 + patch.shape[0], h)):
+        # Views first, then a plain loop from 0: compiled to a vector copy (offsets inside the loop
+        # were 20 times slower).
+        d, s = img_rows[y, xa * channels:xa * channels + n], rows[y - y0, offset:offset + n]
+        for i in range(n):
+            d[i] = s[i]
+
+
+#: The crop square's BGR colour on the live picture.
+_CROP_BGR = (200, 200, 200)
+_CROP_COLOR = np.array(_CROP_BGR, np.uint8)
+
+
+@numba.njit(cache=True, nogil=True)
+def _paint_live(frame_rows, out_rows, out, skeleton, kp_px, crop, box_x0, box_y0, box_x1, box_y1, inset_x,
+                inset_y, redraw_inset, inset, inset_empty, kp_mm, strip):
+    """``draw_live``'s picture but the letter and text, in one compiled call (a window's picture is drawn
+    with every cache cold, where each of the ~20 NumPy and OpenCV calls it replaces costs 5-50 us):
+    the frame into ``out`` (``frame_rows`` (H, 3W) into ``out_rows``, the same memory as ``out``
+    (H, W, 3 or 4)); with ``skeleton``, the crop square (if ``crop``: corners (box_x0, box_y0) and (box_x1, box_y1)), the
+    skeleton at ``kp_px`` (21, 2) and, with ``inset_x`` >= 0, the side view ``inset`` pasted at
+    (inset_x, inset_y), first drawn anew from ``inset_empty`` and ``kp_mm`` (21, 3) if
+    ``redraw_inset``; then the status ``strip`` at the top left.  Returns False, having painted
+    nothing, when a keypoint it would draw is not finite (``draw_live`` then draws it the general way)."""
+    if skeleton:
+        for k in range(kp_px.shape[0]):
+            if not (np.isfinite(kp_px[k, 0]) and np.isfinite(kp_px[k, 1])):
+                return False
+        if inset_x >= 0 and redraw_inset:
+            for k in range(kp_mm.shape[0]):
+                for j in range(3):
+                    if not np.isfinite(kp_mm[k, j]):
+                        return False
+    if out.shape[2] == 4:
+        _bgr_rows_to_bgrx(frame_rows, out_rows)
+    else:
+        out_rows[:, :] = frame_rows
+    if skeleton:
+        if crop:
+            _paint_outline(out, box_x0, box_y0, box_x1, box_y1, _CROP_COLOR)
+        _paint_skeleton(out, kp_px, _SEG_A, _SEG_B, _SEG_COLOR, _SEG_WIDTH, _DOT_COLOR, float(DOT_RADIUS),
+                        float(DOT_RADIUS + 1), _WHITE)
+        if inset_x >= 0:
+            if redraw_inset:
+                flat, empty = inset.reshape(-1), inset_empty.reshape(-1)
+                for i in range(flat.shape[0]):
+                    flat[i] = empty[i]
+                pts = np.empty((kp_mm.shape[0], 2))
+                _side_view_points(kp_mm, inset.shape[0] / SIDE_VIEW_SPAN_MM, inset.shape[0] / 2, pts)
+                _paint_skeleton(inset, pts, _SEG_A, _SEG_B, _SEG_COLOR, _INSET_SEG_WIDTH, _DOT_COLOR,
+                                float(_INSET_RADIUS), 0.0, _WHITE)
+            _paste(out_rows, out.shape[2], inset, inset_x, inset_y)
+    _paste(out_rows, out.shape[2], strip, 0, 0)
+    return True
 
 
 def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms: float | None = None,
@@ -374,40 +521,35 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
     (the live window does so between its redraws, at ``INSET_FPS``).
     """
     if out is None or out.shape[:2] != frame.shape[:2] or out.dtype != frame.dtype \
-            or out.ndim != 3 or out.shape[2] not in (3, 4) or np.shares_memory(out, frame):
-        out = frame.copy()
-    elif out.shape[2] == 4:
-        cv2.cvtColor(frame, cv2.COLOR_BGR2BGRA, dst=out)
-    else:
-        np.copyto(out, frame)
+            or out.ndim != 3 or out.shape[2] not in (3, 4) or np.may_share_memory(out, frame):
+        out = np.empty_like(frame)
     cache = cache or LiveDrawCache()
     h, w, channels = out.shape
     found = bool(result.found)
-    if found and result.keypoints_px is not None:
-        c = result.crop
-        if c is not None:
-            cv2.rectangle(out, (int(c.cx - c.half_size), int(c.cy - c.half_size)),
-                          (int(c.cx + c.half_size), int(c.cy + c.half_size)), (200, 200, 200), 1)
-        draw_skeleton(out, result.keypoints_px, antialiased=antialiased)
-        if result.keypoints_mm is not None and h > SIDE_VIEW_PX + 8 and w > SIDE_VIEW_PX + 8:
-            draw_side_view(out, None if reuse_inset else result.keypoints_mm,
-                           (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4), antialiased=antialiased, cache=cache)
-    parts = [f"{fps:4.1f} fps" if fps is not None and np.isfinite(fps) else "-- fps"]
-    if latency_ms is not None and np.isfinite(latency_ms):
-        parts.append(f"{latency_ms:3.0f} ms")
-    if found:
-        parts.append("found" + (f" {confidence:.2f}" if confidence is not None and np.isfinite(confidence) else ""))
-    else:
-        parts.append("no hand")
-    status = "  ".join(parts)
-
-    def status_strip() -> np.ndarray:
-        (tw, _), _ = cv2.getTextSize(status, _FONT, 0.55, 1)
-        return _text_strip(status, 27, min(w, tw + 13), 18, 0.55, (255, 255, 255) if found else (80, 80, 255),
-                           channels)
-
-    strip = cache.strip(("status", status, found, w, channels), status_strip)
-    out[:strip.shape[0], :strip.shape[1]] = strip
+    skeleton = found and result.keypoints_px is not None
+    inset_at = (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4) \
+        if skeleton and result.keypoints_mm is not None and h > SIDE_VIEW_PX + 8 and w > SIDE_VIEW_PX + 8 else None
+    status = _status_text(fps, latency_ms, confidence, found)
+    strip = cache.strip(("status", status, found, w, channels), lambda: _text_strip(
+        status, 27, min(w, cv2.getTextSize(status, _FONT, 0.55, 1)[0][0] + 13), 18, 0.55,
+        (255, 255, 255) if found else (80, 80, 255), channels))
+    # Usually one compiled call; the general way (OpenCV's calls, draw_skeleton's partial drawing) when
+    # antialiased or when a keypoint is not finite: the same picture (tests/apps/test_show.py).
+    if antialiased or not _paint_live_compiled(frame, out, result, skeleton, inset_at, reuse_inset, strip, cache):
+        if channels == 4:
+            bgr_to_bgrx(frame, out)
+        else:
+            np.copyto(out, frame)
+        if skeleton:
+            c = result.crop
+            if c is not None:
+                cv2.rectangle(out, (int(c.cx - c.half_size), int(c.cy - c.half_size)),
+                              (int(c.cx + c.half_size), int(c.cy + c.half_size)), _CROP_BGR, 1)
+            draw_skeleton(out, result.keypoints_px, antialiased=antialiased)
+            if inset_at is not None:
+                draw_side_view(out, None if reuse_inset else result.keypoints_mm, inset_at, antialiased=antialiased,
+                               cache=cache)
+        out[:strip.shape[0], :strip.shape[1]] = strip
     if letter:
         cv2.putText(out, letter, (10, 80), _FONT, 2.0, (0, 0, 0), 6, cv2.LINE_AA)
         cv2.putText(out, letter, (10, 80), _FONT, 2.0, (255, 255, 255), 2, cv2.LINE_AA)
@@ -421,3 +563,52 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
         strip = cache.strip(("text", shown, w, channels), text_strip)
         out[h - strip.shape[0]:, :strip.shape[1]] = strip
     return out
+
+
+def _status_text(fps, latency_ms, confidence, found: bool) -> str:
+    """The status line: fps, latency ms, found and the confidence, or no hand.  (``math.isfinite``: on a
+    picture drawn with cold caches each ``np.isfinite`` of a number costs ~10 us.)"""
+    parts = [f"{fps:4.1f} fps" if fps is not None and math.isfinite(fps) else "-- fps"]
+    if latency_ms is not None and math.isfinite(latency_ms):
+        parts.append(f"{latency_ms:3.0f} ms")
+    if found:
+        parts.append("found" + (f" {confidence:.2f}" if confidence is not None and math.isfinite(confidence) else ""))
+    else:
+        parts.append("no hand")
+    return "  ".join(parts)
+
+
+#: Stand-ins for what a picture without a skeleton (or without a side view) does not draw.
+_NO_KEYPOINTS_PX, _NO_KEYPOINTS_MM = np.zeros((21, 2)), np.zeros((21, 3))
+_NO_INSET = {channels: np.zeros((1, 1, channels), np.uint8) for channels in (3, 4)}
+
+
+def _paint_live_compiled(frame, out, result, skeleton: bool, inset_at, reuse_inset: bool, strip, cache) -> bool:
+    """``draw_live``'s picture (but the letter and text) by ``_paint_live``; False, nothing drawn, when it
+    cannot (keypoints that are not (21, 2) / (21, 3) or not finite)."""
+    h, w, channels = out.shape
+    kp_px, kp_mm, box = _NO_KEYPOINTS_PX, _NO_KEYPOINTS_MM, (0, 0, 0, 0)
+    inset = empty = _NO_INSET[channels]
+    redraw = False
+    if skeleton:
+        kp_px = np.ascontiguousarray(result.keypoints_px, dtype=np.float64)
+        if kp_px.shape != (21, 2):
+            return False
+        c = result.crop
+        if c is not None:
+            box = (int(c.cx - c.half_size), int(c.cy - c.half_size), int(c.cx + c.half_size), int(c.cy + c.half_size))
+        if inset_at is not None:
+            key = (SIDE_VIEW_PX, channels)
+            empty = cache.strip(("side", SIDE_VIEW_PX, channels), lambda: _side_box(SIDE_VIEW_PX, channels))
+            inset = cache.inset.get(key)
+            if inset is None:  # the first side view: drawn now, or (reuse_inset) the empty box
+                inset = cache.inset[key] = empty.copy()
+            redraw = not reuse_inset
+            if redraw:
+                kp_mm = np.ascontiguousarray(result.keypoints_mm, dtype=np.float64)
+                if kp_mm.shape != (21, 3):
+                    return False
+    crop = skeleton and result.crop is not None
+    return _paint_live(frame.reshape(h, 3 * w), out.reshape(h, channels * w, copy=False), out, skeleton, kp_px, crop,
+                       *box, -1 if inset_at is None else inset_at[0], 0 if inset_at is None else inset_at[1], redraw,
+                       inset, empty, kp_mm, strip)

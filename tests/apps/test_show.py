@@ -318,6 +318,58 @@ def test_keypoints_far_outside_or_not_finite_are_drawn_safely():
     np.testing.assert_array_equal(image[ty, tx], (90, 90, 90))
 
 
+def random_hands(n: int, seed: int) -> list[TrackResult]:
+    """Seeded random hands in front of the default camera, some crops partly or wholly off the frame, some none."""
+    from colorglove.apps.sdk.live_bench import _results
+
+    rng = np.random.default_rng(seed)
+    hands = _results(n, seed=seed)
+    for i, r in enumerate(hands):
+        if i % 5 == 1:
+            r.crop = Crop(cx=float(rng.uniform(-150, 790)), cy=float(rng.uniform(-150, 630)),
+                          half_size=float(rng.uniform(0, 300)))
+        elif i % 5 == 3:
+            r.crop = None
+    return hands
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_the_one_compiled_call_draws_the_picture_of_the_general_drawing(monkeypatch, channels):
+    """draw_live's picture by ``_paint_live`` (one compiled call) against the same picture drawn the
+    general way (OpenCV's rectangle, draw_skeleton, draw_side_view, the strip pasted by NumPy), pixel for
+    pixel and channel for channel, the side view drawn anew and reused."""
+    frame = np.random.default_rng(1).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    hands = random_hands(24, seed=2) + [TrackResult(found=False, timings_ms={"total": 4.0})]
+    compiled, general = draw.LiveDrawCache(), draw.LiveDrawCache()
+    paint, painted = draw._paint_live_compiled, []
+
+    def counted(*args):
+        painted.append(paint(*args))
+        return painted[-1]
+
+    for i, r in enumerate(hands):
+        kw = dict(fps=29.0 + i, latency_ms=33.0, confidence=0.5, reuse_inset=i % 3 == 2)
+        monkeypatch.setattr(draw, "_paint_live_compiled", counted)
+        ours = draw.draw_live(frame, r, out=np.zeros((480, 640, channels), np.uint8), cache=compiled, **kw)
+        monkeypatch.setattr(draw, "_paint_live_compiled", lambda *a: False)
+        theirs = draw.draw_live(frame, r, out=np.full((480, 640, channels), 7, np.uint8), cache=general, **kw)
+        np.testing.assert_array_equal(ours, theirs, err_msg=f"hand {i}")
+    assert painted == [True] * len(hands)  # every picture was the compiled call's
+
+
+def test_bgr_to_bgrx_is_opencvs_conversion_into_padded_rows_too():
+    import cv2
+
+    frame = np.random.default_rng(3).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    want = cv2.cvtColor(frame, cv2.COLOR_BGR2BGRA)
+    padded = np.zeros((48, 64 * 4 + 12), np.uint8)  # a window surface's pitch: 12 bytes past each row
+    out = draw.bgr_to_bgrx(frame, padded[:, :256].reshape(48, 64, 4))
+    np.testing.assert_array_equal(out, want)
+    assert np.all(padded[:, 256:] == 0)  # nothing written past the rows
+    np.testing.assert_array_equal(draw.bgr_to_bgrx(frame[:, ::-1], np.zeros((48, 64, 4), np.uint8)),
+                                  cv2.cvtColor(np.ascontiguousarray(frame[:, ::-1]), cv2.COLOR_BGR2BGRA))
+
+
 def test_the_cache_gives_the_same_picture_and_reuse_inset_pastes_the_last_side_view():
     frame = np.full((480, 640, 3), 90, np.uint8)
     r1 = open_hand()
