@@ -529,10 +529,16 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
     skeleton = found and result.keypoints_px is not None
     inset_at = (w - SIDE_VIEW_PX - 4, h - SIDE_VIEW_PX - 4) \
         if skeleton and result.keypoints_mm is not None and h > SIDE_VIEW_PX + 8 and w > SIDE_VIEW_PX + 8 else None
-    status = _status_text(fps, latency_ms, confidence, found)
-    strip = cache.strip(("status", status, found, w, channels), lambda: _text_strip(
-        status, 27, min(w, cv2.getTextSize(status, _FONT, 0.55, 1)[0][0] + 13), 18, 0.55,
-        (255, 255, 255) if found else (80, 80, 255), channels))
+
+    def status_strip() -> np.ndarray:  # by its text (figures that differ can read the same)
+        status = _status_text(fps, latency_ms, confidence, found)
+        return cache.strip(("status", status, found, w, channels), lambda: _text_strip(
+            status, 27, min(w, cv2.getTextSize(status, _FONT, 0.55, 1)[0][0] + 13), 18, 0.55,
+            (255, 255, 255) if found else (80, 80, 255), channels))
+
+    # By the figures first: the text is not even formatted again while they stay (the window changes
+    # them a few times a second; formatting costs ~30 us on a picture drawn with cold caches).
+    strip = cache.strip(("status of", fps, latency_ms, confidence, found, w, channels), status_strip)
     # Usually one compiled call; the general way (OpenCV's calls, draw_skeleton's partial drawing) when
     # antialiased or when a keypoint is not finite: the same picture (tests/apps/test_show.py).
     if antialiased or not _paint_live_compiled(frame, out, result, skeleton, inset_at, reuse_inset, strip, cache):

@@ -35,6 +35,7 @@ from collections import deque
 
 import numpy as np
 
+from colorglove.runtime.draw import INSET_FPS, LiveDrawCache, draw_live, warm_up
 from colorglove.runtime.errors import ConfigError
 
 log = logging.getLogger("colorglove")
@@ -192,19 +193,24 @@ class LiveWindow:
         self.max_fps = float(max_fps)
         self._gui = gui
         self._times: deque[float] = deque(maxlen=FPS_WINDOW)  # when show() was called: the tracked rate
-        self._cond = threading.Condition()
-        self._pending: tuple | None = None  # the newest frame not drawn yet: (frame, result, spelled, fps)
+        # The hand-over, in C-level calls only (the tracking thread pays for it on every frame): the newest
+        # frame not drawn yet, (frame, result, spelled), replaces an older one in the slot, and the window
+        # thread sleeps on _wake, a lock used as an event (released: "look at the slot"), held otherwise.
+        self._slot: deque[tuple] = deque(maxlen=1)
+        self._wake = threading.Lock()
+        self._wake.acquire()
         self._stopping = False
-        self._quit = threading.Event()  # q, Esc or the window closed
+        self._quit = False  # q, Esc or the window closed (set by the window thread)
         self._opened = threading.Event()
         self._error: BaseException | None = None
-        self.submitted = self.shown = self.skipped = 0
+        self.submitted = self.shown = 0
         self.thread_cpu_s = 0.0
         self._picture: np.ndarray | None = None  # drawn into again for each frame (see draw_live's out)
         self._status: tuple = (None, None, None)  # the fps, latency and confidence the status line shows
         self._status_due = 0.0  # monotonic time after which they are updated
         self._inset_due = 0.0  # monotonic time after which the side view is drawn anew
         self._cache = None  # draw_live's LiveDrawCache (made in the window thread)
+        self._canvas = None  # the backend's canvas(shape) method, when it has one (made in the window thread)
         self._thread = threading.Thread(target=self._run, name="colorglove-window", daemon=True)
         self._thread.start()
         if not self._opened.wait(OPEN_TIMEOUT_S):
@@ -219,9 +225,10 @@ class LiveWindow:
     def fps(self) -> float | None:
         """Frames per second handed to the window (the tracked rate) over the last ``FPS_WINDOW``
         (None before two)."""
-        if len(self._times) < 2 or self._times[-1] <= self._times[0]:
+        times = tuple(self._times)  # one snapshot: the tracking thread appends meanwhile
+        if len(times) < 2 or times[-1] <= times[0]:
             return None
-        return (len(self._times) - 1) / (self._times[-1] - self._times[0])
+        return (len(times) - 1) / (times[-1] - times[0])
 
     def show(self, frame: np.ndarray, result, *, spelled: dict | None = None) -> bool:
         """Hand one frame (H, W, 3) uint8 BGR with its ``TrackResult`` to the window thread (it is
@@ -229,25 +236,33 @@ class LiveWindow:
         ``spelled``: ``{"letter", "text"}`` of finger spelling.  Never waits for the window.
         Returns False once the user asked to quit (q, Esc, or closing the window)."""
         self._times.append(time.monotonic())
-        item = (frame, result, spelled, self.fps())
-        with self._cond:
-            if self._pending is not None:
-                self.skipped += 1
-            self._pending = item
-            self.submitted += 1
-            self._cond.notify()
-        return not self._quit.is_set()
+        self.submitted += 1
+        self._slot.append((frame, result, spelled))
+        self._signal()
+        return not self._quit
+
+    def _signal(self) -> None:
+        """Wake the window thread (if it has not been woken since it last looked)."""
+        if self._wake.locked():
+            try:
+                self._wake.release()
+            except RuntimeError:  # released meanwhile by close() from another thread: woken all the same
+                pass
+
+    @property
+    def skipped(self) -> int:
+        """Frames replaced by a newer one before they were drawn (exact once the window is closed)."""
+        return self.submitted - self.shown - len(self._slot)
 
     @property
     def quit_requested(self) -> bool:
         """Whether the user pressed q or Esc or closed the window."""
-        return self._quit.is_set()
+        return self._quit
 
     def close(self) -> None:
         """Stop the window thread and close the window (idempotent; the frame not yet shown is dropped)."""
-        with self._cond:
-            self._stopping = True
-            self._cond.notify()
+        self._stopping = True
+        self._signal()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(CLOSE_TIMEOUT_S)
         atexit.unregister(self.close)
@@ -255,28 +270,23 @@ class LiveWindow:
     # -- the window thread -------------------------------------------------------------------------
 
     def _draw(self, item: tuple) -> np.ndarray:
-        from colorglove.runtime.draw import INSET_FPS, LiveDrawCache, draw_live  # (imported once: a lookup)
-
-        frame, result, spelled, fps = item
+        """The picture of ``item`` (``draw_live``), into the window's own pixels when the backend has
+        them (SDL), else into the window's BGR buffer."""
+        frame, result, spelled = item
         now = time.monotonic()
-        if now >= self._status_due:
+        if now >= self._status_due:  # the figures change a few times a second (read at a glance)
             t = result.timings_ms
-            self._status = (fps, t.get("latency", t.get("total")), getattr(result, "confidence", None))
+            self._status = (self.fps(), t.get("latency", t.get("total")), getattr(result, "confidence", None))
             self._status_due = now + STATUS_PERIOD_S
-        if self._cache is None:
-            self._cache = LiveDrawCache()
-        canvas = getattr(self._gui, "canvas", None)
-        if canvas is not None:
-            out = canvas(frame.shape)  # the window's own pixels (SDL): drawn there, no copy after
-        else:
-            out = self._picture
+        canvas = self._canvas
+        out = canvas(frame.shape) if canvas is not None else self._picture
         fps, latency, confidence = self._status
         reuse_inset = now < self._inset_due
         if not reuse_inset and result.found:
             self._inset_due = now + 1.0 / INSET_FPS
-        picture = draw_live(frame, result, fps=fps, latency_ms=latency, confidence=confidence,
-                            letter=(spelled or {}).get("letter"), text=(spelled or {}).get("text"),
-                            out=out, cache=self._cache, reuse_inset=reuse_inset)
+        letter, text = (spelled.get("letter"), spelled.get("text")) if spelled else (None, None)
+        picture = draw_live(frame, result, fps=fps, latency_ms=latency, confidence=confidence, letter=letter,
+                            text=text, out=out, cache=self._cache, reuse_inset=reuse_inset)
         if canvas is None:
             self._picture = picture
         return picture
@@ -291,46 +301,39 @@ class LiveWindow:
             self._opened.set()
             return
         self._opened.set()
-        from colorglove.runtime.draw import warm_up
-
         # The compiled drawing (numba: seconds the first time on a machine, then its cache), after the
         # window opened: the tracking goes on meanwhile, and the first frames are skipped, not late.
         warm_up()
+        self._cache = LiveDrawCache()
+        self._canvas = getattr(gui, "canvas", None)  # the backend's own pixels to draw into, if it has them
         period = 1.0 / self.max_fps
         next_show = 0.0  # monotonic time before which no new picture is shown (the pace)
         next_poll = 0.0  # when the keys are read next if no picture is shown before
+        slot, wake = self._slot, self._wake
         try:
-            while True:
-                with self._cond:
-                    # Sleep on the condition, not in waitKey: OpenCV's Qt waitKey(ms) polls the event
-                    # queue every millisecond it waits, which costs CPU for nothing.
-                    while not self._stopping:
-                        now = time.monotonic()
-                        if self._pending is not None and now >= next_show or now >= next_poll:
-                            break
-                        until = min(next_poll, next_show) if self._pending is not None else next_poll
-                        self._cond.wait(until - now)
-                    if self._stopping:
-                        break
-                    item = None
-                    if self._pending is not None and time.monotonic() >= next_show:
-                        item, self._pending = self._pending, None
-                if item is not None:
-                    started = time.monotonic()
-                    gui.show(title, self._draw(item))
+            while not self._stopping:
+                now = time.monotonic()
+                if slot and now >= next_show:
+                    gui.show(title, self._draw(slot.popleft()))  # (only this thread takes from the slot)
                     self.shown += 1
-                    next_show = started + period - PACE_SLACK_S
+                    next_show = now + period - PACE_SLACK_S
+                elif now < next_poll:
+                    # Sleep on the lock, not in waitKey: OpenCV's Qt waitKey(ms) polls the event queue
+                    # every millisecond it waits, which costs CPU for nothing.  Woken by a new frame (or
+                    # close), or at the pace's next picture, or to read the keys.
+                    wake.acquire(timeout=(min(next_show, next_poll) if slot else next_poll) - now)
+                    continue
                 # OpenCV: Qt paints the picture and delivers the keys while waitKey processes window
                 # events; SDL: the pending events are read (the picture was sent by show).
                 key, visible = gui.wait_key(title, 1)
                 next_poll = time.monotonic() + KEY_POLL_MS / 1e3
                 # The window's close button: it is no longer visible once a first frame was shown.
                 if key in QUIT_KEYS or (self.shown and not visible):
-                    self._quit.set()
+                    self._quit = True
                     break
         except Exception as exc:  # noqa: BLE001 - the tracking must not die with the window
             log.warning("the live window failed and closed: %s", exc)
-            self._quit.set()
+            self._quit = True
         finally:
             gui.close(title)
             self.thread_cpu_s = time.thread_time() - cpu0
