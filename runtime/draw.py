@@ -411,8 +411,8 @@ def draw_side_view(image: np.ndarray, keypoints_mm: np.ndarray | None, origin: t
             np.copyto(box, empty)
         if keypoints_mm is not None:
             # Dots without the white rings: at this size they would hide the bones.
-            draw_skeleton(box, side_view_points(keypoints_mm, size_px), radius=_INSET_RADIUS, scale=_INSET_SCALE, ringed=False,
-                          antialiased=antialiased)
+            draw_skeleton(box, side_view_points(keypoints_mm, size_px), radius=_INSET_RADIUS, scale=_INSET_SCALE,
+                          ringed=False, antialiased=antialiased)
     image[y0:y1, x0:x1] = box[: y1 - y0, : x1 - x0]
 
 
@@ -464,8 +464,8 @@ def _paint_live(frame_rows, out_rows, out, skeleton, kp_px, crop, box_x0, box_y0
     """``draw_live``'s picture but the letter and text, in one compiled call (a window's picture is drawn
     with every cache cold, where each of the ~20 NumPy and OpenCV calls it replaces costs 5-50 us):
     the frame into ``out`` (``frame_rows`` (H, 3W) into ``out_rows``, the same memory as ``out``
-    (H, W, 3 or 4)); with ``skeleton``, the crop square (if ``crop``: corners (box_x0, box_y0) and (box_x1, box_y1)), the
-    skeleton at ``kp_px`` (21, 2) and, with ``inset_x`` >= 0, the side view ``inset`` pasted at
+    (H, W, 3 or 4)); with ``skeleton``, the crop square (if ``crop``: corners (box_x0, box_y0) and
+    (box_x1, box_y1)), the skeleton at ``kp_px`` (21, 2) and, with ``inset_x`` >= 0, the side view ``inset`` pasted at
     (inset_x, inset_y), first drawn anew from ``inset_empty`` and ``kp_mm`` (21, 3) if
     ``redraw_inset``; then the status ``strip`` at the top left.  Returns False, having painted
     nothing, when a keypoint it would draw is not finite (``draw_live`` then draws it the general way)."""
@@ -522,7 +522,7 @@ def draw_live(frame: np.ndarray, result, *, fps: float | None = None, latency_ms
     """
     if out is None or out.shape[:2] != frame.shape[:2] or out.dtype != frame.dtype \
             or out.ndim != 3 or out.shape[2] not in (3, 4) or np.may_share_memory(out, frame):
-        out = np.empty_like(frame)
+        out = np.empty(frame.shape, frame.dtype)  # (C order: its rows are what _paint_live writes)
     cache = cache or LiveDrawCache()
     h, w, channels = out.shape
     found = bool(result.found)

@@ -18,8 +18,10 @@ for line in open(sys.argv[1]):
 print("side " + " ".join(f"{k.removesuffix('_cpu_ms'):>8s}" for k in KEYS))
 for side, entries in runs.items():
     for e in entries:
-        print(f"{side:4s} " + " ".join(f"{e[k]:8.3f}" if isinstance(e[k], float) else f"{e[k]!s:>8s}" for k in KEYS))
+        cells = (f"{e[k]:8.3f}" if isinstance(e[k], float) else f"{e[k]!s:>8s}" for k in KEYS)
+        print(f"{side:4s} " + " ".join(cells))
 for side, entries in runs.items():
     print(f"median {side}: " + ", ".join(f"{k} {np.median([e[k] for e in entries]):.3f}" for k in KEYS[:-1]))
 ratios = [b["added_cpu_ms"] / a["added_cpu_ms"] for a, b in zip(runs["A"], runs["B"], strict=False)]
-print("B / A, added_cpu_ms, per round:", [round(r, 2) for r in ratios], "median", round(float(np.median(ratios)), 2))
+print("B / A, added_cpu_ms, per round:", [round(r, 2) for r in ratios],
+      "median", round(float(np.median(ratios)), 2))

@@ -314,8 +314,8 @@ def press_q_until_it_quits(run: Cli, search: list[str], xenv: dict, attempts: in
         if run.proc.poll() is not None:
             return run.proc.returncode
         try:
-            focus = subprocess.run(["xdotool", "search", "--sync", "--onlyvisible", *search, "windowfocus", "--sync"],
-                                   env=xenv, timeout=30, capture_output=True, text=True)
+            focus = subprocess.run(["xdotool", "search", "--sync", "--onlyvisible", *search, "windowfocus",
+                                    "--sync"], env=xenv, timeout=30, capture_output=True, text=True)
         except subprocess.TimeoutExpired:  # no viewable window (it closed, or the display is very slow)
             continue
         if focus.returncode == 0:
@@ -372,8 +372,8 @@ def test_show_window_draws_the_tracked_skeleton_and_quits_on_q(tiny_artifacts, t
             if streaming and streaming[0].read_text().count("\n") >= 21:  # header + 20 frames
                 # The window shows its first picture once its drawing is compiled (or loaded): wait for it,
                 # mapped and viewable (--onlyvisible).
-                geometry = subprocess.run(["xdotool", "search", "--onlyvisible", *search, "getwindowgeometry", "--shell"],
-                                          env=xenv, timeout=30, capture_output=True, text=True)
+                geometry = subprocess.run(["xdotool", "search", "--onlyvisible", *search, "getwindowgeometry",
+                                           "--shell"], env=xenv, timeout=30, capture_output=True, text=True)
                 if geometry.returncode == 0:
                     time.sleep(1.0)  # a few pictures shown
                     shot = np.asarray(ImageGrab.grab(xdisplay=display))  # RGB

@@ -319,7 +319,8 @@ def test_keypoints_far_outside_or_not_finite_are_drawn_safely():
 
 
 def random_hands(n: int, seed: int) -> list[TrackResult]:
-    """Seeded random hands in front of the default camera, some crops partly or wholly off the frame, some none."""
+    """Seeded random hands in front of the default camera; some crops partly or wholly off the frame, some
+    none."""
     from colorglove.apps.sdk.live_bench import _results
 
     rng = np.random.default_rng(seed)
