@@ -28,7 +28,10 @@ BGRX conversion on SDL), ``present_cpu_ms`` (``imshow``; SDL's flip), ``events_c
 with Qt's painting; SDL's event queue) and the rest (the thread's loop); ``cpu_ms`` the window and
 tracking threads together: all that ``--show`` adds per tracked frame; ``process_cpu_ms`` every
 thread of the process, the feeding loop's own ``loop_cpu_ms`` (measured alone first) included, and
-``added_cpu_ms`` the difference; ``xvfb_cpu_ms`` the X server's share (another process, on the
+``added_cpu_ms`` the difference (what ``--show`` adds, every thread: the figure to read);
+``other_cpu_ms`` the part of it in neither the window nor the tracking thread (libraries' own threads:
+OpenCV's pool worker, busy-waiting after each parallel call, was 0.5-0.9 ms of it before the window
+stopped using ``cvtColor``; about 0 now on SDL, noise can make it a little negative); ``xvfb_cpu_ms`` the X server's share (another process, on the
 same cores); ``shown`` the pictures drawn and shown, ``display_fps`` their rate.
 
     python -m colorglove.apps.sdk.live_bench            # every entry, the window under its own Xvfb
@@ -259,6 +262,7 @@ def _window_run(results: list, frame: np.ndarray, fps: float, xvfb_pid: int | No
                  present_cpu_ms=per_frame(spent["present"]), events_cpu_ms=per_frame(spent["events"]),
                  cpu_ms=per_frame(window_cpu + in_show), process_cpu_ms=per_frame(process_cpu),
                  loop_cpu_ms=per_frame(loop_cpu), added_cpu_ms=per_frame(process_cpu - loop_cpu),
+                 other_cpu_ms=per_frame(process_cpu - loop_cpu - window_cpu - in_show),
                  xvfb_cpu_ms=_per_frame_ms(state["xvfb"], xvfb1, n), shown=shown,
                  display_fps=round(shown / wall, 2) if wall > 0 else None)
     return entry

@@ -361,7 +361,8 @@ def _app_sections(r: dict) -> list[str]:
     if sdk:
         L += ["## Live outputs: cost per frame", "",
               "Tracking thread: median wall and CPU ms per frame; process: CPU ms per frame of every thread "
-              "the output adds (the window's thread, the WebSocket server); X server: Xvfb's CPU ms per frame.", "",
+              "the output adds (the window's thread, the WebSocket server, libraries' own threads: a window's "
+              "`added_cpu_ms`); X server: Xvfb's CPU ms per frame.", "",
               "| output | median ms | thread CPU ms | process CPU ms | X server CPU ms | note |", "|---|---|---|---|---|---|"]
         def cell(v: dict, key: str) -> str:  # blank where an entry has no such figure
             return "" if v.get(key) is None else format(v[key], ".2f")
@@ -370,10 +371,12 @@ def _app_sections(r: dict) -> list[str]:
             v = v if isinstance(v, dict) else {}
             note = v.get("skipped") or (f"{v['shown']} of {v['frames']} frames shown" if "shown" in v else "")
             if "backend" in v and not v.get("skipped"):  # the window entries: which window, its per-part CPU
-                note = (f"{v['backend']}: {note}, {_f(v.get('display_fps'), '.1f')} pictures/s; draw "
-                        f"{_f(v.get('draw_cpu_ms'), '.2f')}, present {_f(v.get('present_cpu_ms'), '.2f')}, "
-                        f"events {_f(v.get('events_cpu_ms'), '.2f')} ms")
-            L.append(f"| {k} | {cell(v, 'median_ms')} | {cell(v, 'thread_cpu_ms')} | {cell(v, 'cpu_ms')} | "
+                note = (f"{v['backend']}: {note}, {_f(v.get('display_fps'), '.1f')} pictures/s; window thread "
+                        f"{_f(v.get('window_cpu_ms'), '.2f')} (draw {_f(v.get('draw_cpu_ms'), '.2f')}, present "
+                        f"{_f(v.get('present_cpu_ms'), '.2f')}, events {_f(v.get('events_cpu_ms'), '.2f')}), "
+                        f"other threads {_f(v.get('other_cpu_ms'), '.2f')} ms")
+            process = "added_cpu_ms" if v.get("added_cpu_ms") is not None else "cpu_ms"  # a window: every thread
+            L.append(f"| {k} | {cell(v, 'median_ms')} | {cell(v, 'thread_cpu_ms')} | {cell(v, process)} | "
                      f"{cell(v, 'xvfb_cpu_ms')} | {note} |")
         L.append("")
     return L

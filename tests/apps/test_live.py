@@ -425,6 +425,7 @@ def test_live_bench_measures_the_window_under_its_own_xvfb():
         assert e["window_cpu_ms"] >= e["draw_cpu_ms"] > 0 and e["present_cpu_ms"] > 0, e
         assert e["display_fps"] > 0 and e["added_cpu_ms"] == pytest.approx(e["process_cpu_ms"] - e["loop_cpu_ms"],
                                                                          abs=1e-3), e
+        assert e["other_cpu_ms"] == pytest.approx(e["added_cpu_ms"] - e["cpu_ms"], abs=1e-3), e
     assert r["show_window_opencv_30fps"]["backend"] == "opencv"
     assert r["show_window_30fps"]["backend"] == ("sdl" if _has_pygame() else "opencv")
 
