@@ -480,8 +480,12 @@ def _paint_live(frame_rows, out_rows, out, skeleton, kp_px, crop, box_x0, box_y0
                         return False
     if out.shape[2] == 4:
         _bgr_rows_to_bgrx(frame_rows, out_rows)
-    else:
-        out_rows[:, :] = frame_rows
+    else:  # row by row through views (a 2-D slice assignment compiles to a loop several times slower)
+        n = frame_rows.shape[1]
+        for y in range(frame_rows.shape[0]):
+            d, s = out_rows[y, :n], frame_rows[y]
+            for i in range(n):
+                d[i] = s[i]
     if skeleton:
         if crop:
             _paint_outline(out, box_x0, box_y0, box_x1, box_y1, _CROP_COLOR)
