@@ -15,8 +15,10 @@ classifier with scikit-learn and exports it to arrays in ``letter_model.h5`` (sc
   The real data has no forearm, so "orientation relative to the forearm" is taken
   relative to the camera, which faces the signer in both the real recordings and ours.
 * ``LetterModel``: standardise, one hidden ReLU layer, softmax with a temperature fitted
-  on held-out data (calibrated probabilities: ``probabilities``).  Classes are the 26
-  letters and ``rest`` (the relaxed hand between letters: no letter).
+  on held-out data (calibrated probabilities: ``probabilities``); optionally an ensemble of
+  ``members`` such networks (differently seeded and resampled) whose probabilities are
+  averaged, stored as one wide hidden layer.  Classes are the 26 letters and ``rest`` (the
+  relaxed hand between letters: no letter).
 * ``correct_word``: the raw letter stream -> the nearest lexicon word by a weighted edit
   distance whose substitution cost is lower between letters the model confuses (its
   ``confusion`` table), kept only when it is close enough; ``LEXICON`` is the committed
@@ -86,7 +88,10 @@ def hand_features(keypoints: np.ndarray) -> np.ndarray:
 class LetterModel:
     """An exported classifier: ``classes`` (C,) labels (letters A-Z and ``rest``); ``mean``,
     ``scale`` (N_FEATURES,) standardisation; ``w1`` (N_FEATURES, H), ``b1`` (H,), ``w2`` (H, C),
-    ``b2`` (C,) the MLP; ``temperature`` (> 0) divides the logits (fitted on held-out data);
+    ``b2`` (C,) the MLP; with ``members`` M > 1 an ensemble: the hidden layer holds the M
+    networks' H / M units one after another, ``w2`` (H, C) maps each block to its own logits,
+    ``b2`` is (M, C), and the probabilities are the mean of the M softmaxes;
+    ``temperature`` (> 0) divides the logits (fitted on held-out data);
     ``vote_probability``: a frame votes for its most probable letter when its probability is
     at least this; ``confusion`` (C, C) row-normalised confusion of held-out data (what the
     lexicon's substitution costs use); ``motion``: learnt J / Z traces, letter ->
@@ -106,10 +111,16 @@ class LetterModel:
     confusion: np.ndarray | None = None
     motion: dict = field(default_factory=dict)
     info: str = "{}"
+    members: int = 1
 
     def __post_init__(self) -> None:
         c = len(self.classes)
-        shapes = {"mean": (N_FEATURES,), "scale": (N_FEATURES,), "b2": (c,), "b1": (np.shape(self.w1)[-1],)}
+        if not (int(self.members) >= 1 and np.shape(self.w1)[-1] % int(self.members) == 0):
+            raise InputError(f"letter model members must be >= 1 and divide the {np.shape(self.w1)[-1]} hidden units, "
+                             f"got {self.members!r}")
+        object.__setattr__(self, "members", int(self.members))
+        b2_shape = (c,) if self.members == 1 else (self.members, c)
+        shapes = {"mean": (N_FEATURES,), "scale": (N_FEATURES,), "b2": b2_shape, "b1": (np.shape(self.w1)[-1],)}
         for name, shape in shapes.items():
             if np.shape(getattr(self, name)) != shape:
                 raise InputError(f"letter model {name} must have shape {shape}, got {np.shape(getattr(self, name))}")
@@ -121,11 +132,25 @@ class LetterModel:
         object.__setattr__(self, "confusion", conf)
         object.__setattr__(self, "classes", tuple(str(x) for x in self.classes))
 
-    def logits(self, features: np.ndarray) -> np.ndarray:
-        """Features (T, N_FEATURES) -> logits (T, C), divided by the temperature."""
+    def member_logits(self, features: np.ndarray, temperature: float | None = None) -> np.ndarray:
+        """Features (T, N_FEATURES) -> each member's logits (T, M, C) divided by ``temperature``
+        (default: the model's)."""
         x = (np.atleast_2d(features) - self.mean) / self.scale
         h = np.maximum(x @ self.w1 + self.b1, 0.0)
-        return (h @ self.w2 + self.b2) / self.temperature
+        m, c = self.members, len(self.classes)
+        if m == 1:
+            z = (h @ self.w2 + self.b2)[:, None]
+        else:
+            z = np.einsum("tmh,mhc->tmc", h.reshape(len(h), m, -1), self.w2.reshape(m, -1, c)) + self.b2
+        return z / (self.temperature if temperature is None else temperature)
+
+    def logits(self, features: np.ndarray) -> np.ndarray:
+        """Features (T, N_FEATURES) -> logits (T, C), divided by the temperature (an ensemble's:
+        the log of its mean probabilities, so that ``softmax`` of them is its probabilities)."""
+        z = self.member_logits(features)
+        if self.members == 1:
+            return z[:, 0]
+        return np.log(np.maximum(np.mean([softmax(z[:, k]) for k in range(self.members)], axis=0), 1e-300))
 
     def probabilities(self, keypoints: np.ndarray) -> np.ndarray:
         """Keypoints (T, 21, 3) or (21, 3) mm camera frame -> class probabilities (T, C)."""
@@ -141,7 +166,7 @@ class LetterModel:
             return cls(classes=tuple(str(x) for x in a["classes"]), mean=a["mean"], scale=a["scale"],
                        w1=a["w1"], b1=a["b1"], w2=a["w2"], b2=a["b2"], temperature=float(a["temperature"]),
                        vote_probability=float(a["vote_probability"]), confusion=a["confusion"],
-                       motion=motion, info=str(a["info"]))
+                       motion=motion, info=str(a["info"]), members=int(a["members"]) if "members" in a else 1)
 
     @classmethod
     def from_artifacts(cls, folder: Path | str) -> LetterModel | None:
@@ -160,7 +185,7 @@ class LetterModel:
                                      else np.zeros((0, 32, 2))),
                 "motion_max_mismatch": np.array([self.motion[x]["max_mismatch"] for x in letters], dtype=np.float64),
                 "motion_min_path_mm": np.array([self.motion[x]["min_path_mm"] for x in letters], dtype=np.float64),
-                "info": self.info}
+                "info": self.info, "members": np.int64(self.members)}
 
     def with_(self, **changes: Any) -> LetterModel:
         """A copy with some fields changed."""

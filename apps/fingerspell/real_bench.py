@@ -138,7 +138,7 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
     # splits: the same people as in training, recordings never seen; not cross-signer.
     X, labels, groups, blocks = rs.assemble([authored, *source_parts["csci218"], *source_parts["realtime"], motion_part])
     pooled_model, pooled_stats = rs.train_model(X, labels, groups, blocks, seed=seed_for(cfg, "real-bench:pooled"),
-                                                hidden=int(cfg["fingerspell_real"]["hidden"]))
+                                                **rs.model_options(cfg))
     pooled: dict[str, Any] = {"calibration": pooled_stats, "true_keypoints": {}, "tracked": {}}
     pooled_holds_truth, pooled_holds_pred = [], []
     for train, test in DIRECTIONS:
@@ -146,7 +146,7 @@ def run_real_bench(artifacts: Path | str, out_dir: Path | str, cfg: Config, *, q
         parts = [authored, *source_parts[train]] + ([motion_part] if train == "csci218" else [])
         X, labels, groups, blocks = rs.assemble(parts)
         model, stats = rs.train_model(X, labels, groups, blocks, seed=seed_for(cfg, f"real-bench:{name}"),
-                                      hidden=int(cfg["fingerspell_real"]["hidden"]))
+                                      **rs.model_options(cfg))
         model = model.with_(vote_probability=float(cfg["fingerspell_real"]["vote_probability"]),
                             motion=rs.learn_motion(mot, true_kp["motion"]) if train == "csci218" else {})
         fs = src[test]
@@ -268,7 +268,7 @@ def signer_groups(cfg: Config, src: dict, true_kp: dict, authored: tuple, root: 
                                   for g in train]
             X, labels, grp, blocks = rs.assemble(parts)
             model, _ = rs.train_model(X, labels, grp, blocks, seed=seed_for(cfg, f"real-bench:groups:{'+'.join(train)}"),
-                                      hidden=int(cfg["fingerspell_real"]["hidden"]))
+                                      **rs.model_options(cfg))
             acc = float((_predict(model, true_kp[tname][te]) == fs.labels[te]).mean())
             res["+".join(train)] = round(acc, 4)
             by_count.setdefault(len(train), []).append(acc)
@@ -286,7 +286,7 @@ def _motion_check(cfg, artifacts, library, src, true_kp, authored, fps) -> dict[
              rs.real_part("motion", mot, true_kp["motion"])]
     X, labels, groups, blocks = rs.assemble(parts)
     model, _ = rs.train_model(X, labels, groups, blocks, seed=seed_for(cfg, "real-bench:motion"),
-                              hidden=int(cfg["fingerspell_real"]["hidden"]))
+                              **rs.model_options(cfg))
     model = model.with_(vote_probability=float(cfg["fingerspell_real"]["vote_probability"]),
                         motion=rs.learn_motion(mot, true_kp["motion"]))
     out: dict[str, Any] = {}

@@ -219,13 +219,21 @@ def expected_calibration_error(p: np.ndarray, y: np.ndarray, bins: int = 10) -> 
     return float(e)
 
 
+def model_options(cfg: Config) -> dict[str, int]:
+    """``train_model``'s size options from the ``fingerspell_real`` config section."""
+    return {"hidden": int(cfg["fingerspell_real"]["hidden"]), "members": int(cfg["fingerspell_real"]["members"])}
+
+
 def train_model(X: np.ndarray, labels: np.ndarray, groups: np.ndarray, blocks: np.ndarray, *,
-                seed: int, hidden: int = 64, per_group: int = 300, alpha: float = 1e-2) -> tuple[LetterModel, dict]:
+                seed: int, hidden: int = 64, per_group: int = 300, alpha: float = 1e-2,
+                members: int = 1) -> tuple[LetterModel, dict]:
     """Train, calibrate and export the letter classifier.
 
     X (N, N_FEATURES) features; labels (N,) classes of ``CLASSES``; groups (N,) the
     (source, class) strings balanced by resampling; blocks (N,) recording blocks: a fifth of
-    them (seeded) is held out for the temperature and the vote threshold.
+    them (seeded) is held out for the temperature and the vote threshold.  members > 1: an
+    ensemble of that many MLPs of ``hidden`` units, each on its own seed and its own balanced
+    resample, their probabilities averaged (``LetterModel.members``).
     Returns (model, {"ece_before", "ece_after", "temperature", "heldout_accuracy"}).
     """
     from sklearn.neural_network import MLPClassifier
@@ -240,34 +248,45 @@ def train_model(X: np.ndarray, labels: np.ndarray, groups: np.ndarray, blocks: n
         if len(ub) >= 2:
             held_blocks |= set(rng.choice(ub, size=max(1, len(ub) // 5), replace=False).tolist())
     held = np.isin(blocks, list(held_blocks))
-    fit_idx = _balanced(groups[~held], rng, per_group)
-    fit_idx = np.flatnonzero(~held)[fit_idx]
     mean = X[~held].mean(axis=0)
     scale = np.maximum(X[~held].std(axis=0), 1e-6)
-    clf = MLPClassifier(hidden_layer_sizes=(hidden,), alpha=alpha, max_iter=300, random_state=seed,
-                        early_stopping=False)
-    # Every class must be seen by the classifier for the exported layer to have 27 columns.
-    clf.fit((X[fit_idx] - mean) / scale, y[fit_idx])
-    w2 = np.zeros((hidden, len(CLASSES)))
-    b2 = np.full(len(CLASSES), -30.0)  # a class never seen is never predicted
-    w2[:, clf.classes_] = clf.coefs_[1]
-    b2[clf.classes_] = clf.intercepts_[1]
-    model = LetterModel(CLASSES, mean, scale, clf.coefs_[0], clf.intercepts_[0], w2, b2)
+    w1, b1, w2, b2 = [], [], [], []
+    for k in range(int(members)):
+        fit_idx = np.flatnonzero(~held)[_balanced(groups[~held], rng, per_group)]
+        clf = MLPClassifier(hidden_layer_sizes=(hidden,), alpha=alpha, max_iter=300, random_state=seed + k,
+                            early_stopping=False)
+        clf.fit((X[fit_idx] - mean) / scale, y[fit_idx])
+        # Every class must have a column in the exported layer, seen by this member or not.
+        w2k = np.zeros((hidden, len(CLASSES)))
+        b2k = np.full(len(CLASSES), -30.0)  # a class never seen is never predicted
+        w2k[:, clf.classes_] = clf.coefs_[1]
+        b2k[clf.classes_] = clf.intercepts_[1]
+        w1.append(clf.coefs_[0])
+        b1.append(clf.intercepts_[0])
+        w2.append(w2k)
+        b2.append(b2k)
+    exported = {"w1": np.hstack(w1), "b1": np.concatenate(b1), "w2": np.vstack(w2),
+                "b2": b2[0] if members == 1 else np.stack(b2), "members": int(members)}
+    model = LetterModel(CLASSES, mean, scale, **exported)
     stats: dict[str, Any] = {}
     if held.any():
-        z = model.logits(X[held])
+        z = model.member_logits(X[held], temperature=1.0)
         yh = y[held]
+
+        def probs(t: float) -> np.ndarray:
+            return np.mean([softmax(z[:, k] / t) for k in range(z.shape[1])], axis=0)
+
         temps = np.exp(np.linspace(np.log(0.3), np.log(5.0), 60))
-        nll = [-np.log(softmax(z / t)[np.arange(len(yh)), yh] + 1e-12).mean() for t in temps]
+        nll = [-np.log(probs(t)[np.arange(len(yh)), yh] + 1e-12).mean() for t in temps]
         t = float(temps[int(np.argmin(nll))])
-        p = softmax(z / t)
+        p = probs(t)
         conf = np.zeros((len(CLASSES), len(CLASSES)))
         np.add.at(conf, (yh, p.argmax(axis=1)), 1.0)
         conf /= np.maximum(conf.sum(axis=1, keepdims=True), 1.0)
-        stats = {"ece_before": round(expected_calibration_error(softmax(z), yh), 4),
+        stats = {"ece_before": round(expected_calibration_error(probs(1.0), yh), 4),
                  "ece_after": round(expected_calibration_error(p, yh), 4), "temperature": round(t, 4),
                  "heldout_accuracy": round(float((p.argmax(1) == yh).mean()), 4), "heldout_frames": int(held.sum())}
-        model = LetterModel(CLASSES, mean, scale, model.w1, model.b1, w2, b2, temperature=t, confusion=conf)
+        model = model.with_(temperature=t, confusion=conf)
     return model, stats
 
 
@@ -376,7 +395,7 @@ def write_letter_model(cfg: Config, artifacts: Path | str, *, overwrite: bool = 
         motion = {}
     X, labels, groups, blocks = assemble(parts)
     model, stats = train_model(X, labels, groups, blocks, seed=seed_for(cfg, "letter-model"),
-                               hidden=int(cfg["fingerspell_real"]["hidden"]))
+                               **model_options(cfg))
     info.update(stats, frames=int(len(labels)), parts={name: int(len(lab)) for name, _, lab, _ in parts})
     model = model.with_(vote_probability=float(cfg["fingerspell_real"]["vote_probability"]),
                         motion={c: {k: d[k] for k in ("template", "max_mismatch", "min_path_mm")} for c, d in motion.items()},

@@ -125,6 +125,64 @@ def test_model_rejects_mismatched_arrays(model):
         m.with_(temperature=0.0)
 
 
+def _random_ensemble(members: int, hidden_each: int = 5, seed: int = 0) -> LetterModel:
+    rng = np.random.default_rng(seed)
+    c = len(rs.CLASSES)
+    h = members * hidden_each
+    return LetterModel(rs.CLASSES, rng.normal(size=N_FEATURES), rng.uniform(0.5, 2.0, N_FEATURES),
+                       rng.normal(size=(N_FEATURES, h)), rng.normal(size=h), rng.normal(size=(h, c)),
+                       rng.normal(size=(c,) if members == 1 else (members, c)), temperature=1.7, members=members)
+
+
+def test_an_ensemble_averages_its_members_probabilities(skeleton, tmp_path):
+    """Three networks in one wide layer: the probabilities are the mean of each network's own
+    softmax, and they survive the artifact round trip (an old file without ``members`` reads as 1)."""
+    from colorglove.apps.fingerspell.letter_model import softmax
+    from colorglove.runtime.config import resolve
+
+    ens = _random_ensemble(3)
+    kp = np.stack([forward_kinematics(np.r_[0, 0, 550, 0, 0, 0, lib.ASL_LETTERS[x]], skeleton) for x in "ABLY"])
+    f = hand_features(kp)
+    x = (f - ens.mean) / ens.scale
+    by_hand = []
+    for k in range(3):
+        cols = slice(5 * k, 5 * (k + 1))
+        hk = np.maximum(x @ ens.w1[:, cols] + ens.b1[cols], 0.0)
+        by_hand.append(softmax((hk @ ens.w2[cols] + ens.b2[k]) / 1.7))
+    np.testing.assert_allclose(ens.probabilities(kp), np.mean(by_hand, axis=0), rtol=1e-9, atol=1e-12)
+    path = tmp_path / "letter_model.h5"
+    art.write_artifact(path, "colorglove.letter_model", config=resolve("small"), depends={}, datasets=ens.datasets())
+    back = LetterModel.load(path)
+    assert back.members == 3
+    np.testing.assert_allclose(back.probabilities(kp), ens.probabilities(kp))
+    single = _random_ensemble(1)
+    data = single.datasets()
+    del data["members"]  # a letter_model.h5 written before ensembles
+    art.write_artifact(path, "colorglove.letter_model", config=resolve("small"), depends={}, datasets=data)
+    np.testing.assert_allclose(LetterModel.load(path).probabilities(kp), single.probabilities(kp))
+
+
+def test_an_ensemble_rejects_inconsistent_shapes():
+    ens = _random_ensemble(3)
+    with pytest.raises(InputError):
+        ens.with_(members=4)  # 15 hidden units are not four equal networks
+    with pytest.raises(InputError):
+        ens.with_(b2=np.zeros(len(rs.CLASSES)))  # one bias row for three networks
+
+
+@pytest.mark.slow  # trains three small networks: seconds
+def test_train_model_ensemble_reads_held_out_authored_letters(skeleton):
+    kp, labels = _authored_training(skeleton)
+    blocks = np.char.add(labels.astype(str), (np.arange(len(labels)) // 4).astype(str))
+    X, lab, groups, blocks = rs.assemble([("authored", kp, labels, blocks)])
+    m, stats = rs.train_model(X, lab, groups, blocks, seed=3, hidden=16, per_group=60, members=3)
+    assert m.members == 3 and m.w1.shape[1] == 48 and stats["temperature"] > 0
+    kp2, labels2 = _authored_training(skeleton, n_words=3, seed=7)
+    p = m.probabilities(kp2)
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-9)
+    assert (np.array(m.classes)[p.argmax(axis=1)] == labels2).mean() > 0.9
+
+
 def test_speller_with_the_model_spells_authored_words(model, skeleton):
     """The streaming recognizer voting with the model (majority of ten) on words it never saw."""
     m, _ = model
