@@ -173,10 +173,6 @@ SCHEMA: dict[str, dict[str, Option]] = {
         ),
         "tracked_per_letter": Option(3, "of those, frames per letter and source rendered and tracked for the letter model (0: none)", 0, 1000),
         "hidden": Option(64, "hidden units of the letter model's MLP", 4, 1024),
-        "members": Option(
-            3, "MLPs of the letter model (each seeded and resampled apart, their probabilities averaged): "
-            "an ensemble reads people it never saw better and is better calibrated than one", 1, 16,
-        ),
         "vote_probability": Option(0.6, "a frame votes for its most probable letter when the letter model gives it at least this", 0.0, 1.0),
     },
 }

@@ -219,9 +219,18 @@ def expected_calibration_error(p: np.ndarray, y: np.ndarray, bins: int = 10) -> 
     return float(e)
 
 
+#: MLPs of the letter model (each seeded and resampled apart, their probabilities averaged).
+#: Chosen on csci218's recording-session swap (true keypoints, neither source's final split):
+#: three read the unseen session 0.847 -> 0.870 and 0.763 -> 0.792 against one, ECE 0.074 ->
+#: 0.061 and 0.108 -> 0.084 (docs/fingerspelling-real-signers.md, "Ensemble").  A constant, not a
+#: config key: a key in ``runtime.config`` changes the code hash of every stage that reads the
+#: config, so every clip and database artifact would turn stale for it.
+MODEL_MEMBERS = 3
+
+
 def model_options(cfg: Config) -> dict[str, int]:
-    """``train_model``'s size options from the ``fingerspell_real`` config section."""
-    return {"hidden": int(cfg["fingerspell_real"]["hidden"]), "members": int(cfg["fingerspell_real"]["members"])}
+    """``train_model``'s size options: ``fingerspell_real.hidden`` units in each of ``MODEL_MEMBERS`` MLPs."""
+    return {"hidden": int(cfg["fingerspell_real"]["hidden"]), "members": MODEL_MEMBERS}
 
 
 def train_model(X: np.ndarray, labels: np.ndarray, groups: np.ndarray, blocks: np.ndarray, *,
@@ -366,7 +375,7 @@ def write_letter_model(cfg: Config, artifacts: Path | str, *, overwrite: bool = 
     have_real = rd.available(root) and int(cfg["fingerspell_real"]["fit_per_letter"]) > 0
     p = stages.plan(cfg, artifacts, SCHEMA, inputs={"glove": "colorglove.glove", "letters": "colorglove.letters"},
                     sections=("fingerspell", "fingerspell_real", "synth", "track"), overwrite=overwrite,
-                    extra={"real_data": have_real, "code": 3})  # 3: per-frame handedness
+                    extra={"real_data": have_real, "code": 4})  # 3: per-frame handedness; 4: an ensemble
     if p.current:
         return p.out
     glove = Glove.load(p.inputs["glove"])
