@@ -16,8 +16,9 @@ Training data (``training_set``), each frame labelled with its letter (or ``rest
   between) on both backgrounds and tracked, so that tracking error is part of what the
   model expects.
 
-The classifier (``train_model``): scikit-learn's MLP (one hidden layer of ``hidden``
-ReLUs) on standardised ``hand_features``, each (source, class) balanced by resampling;
+The classifier (``train_model``): an ensemble of ``MODEL_MEMBERS`` scikit-learn MLPs (one
+hidden layer of ``hidden`` ReLUs each, their probabilities averaged) on standardised
+``hand_features``, each (source, class) balanced by resampling (each member its own resample);
 a temperature fitted on a held-out fifth (by recording block) makes the probabilities
 calibrated (expected calibration error reported); exported to numpy arrays
 (``LetterModel``).  J and Z: the static model has J and Z classes (the frames of the
