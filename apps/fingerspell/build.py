@@ -424,6 +424,19 @@ def tracked_stamp(artifacts: Path | str, clip: Path | str, tracker) -> Stamp:
     return Stamp(depends={"tracker": tracker.settings.to_dict()}, inputs=inputs, code=code_hash(*TRACKING_MODULES))
 
 
+def save_poses(path: Path, poses: np.ndarray) -> None:
+    """Write a clip's pose file ``path`` (.npy) only when its poses changed, and then by replacing
+    the file, never writing into it: an artifacts folder copied with hard links (``cp -al``)
+    must not write through to the original's files."""
+    if path.exists():
+        old = np.load(path)
+        if old.shape == np.shape(poses) and np.array_equal(old, poses):
+            return
+    tmp = path.with_name(path.stem + ".partial.npy")
+    np.save(tmp, poses)
+    os.replace(tmp, path)
+
+
 def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overwrite, seed_name=None) -> list:
     """Render (``colorglove.pipeline.stages.synth``) and track one signed word; returns per frame the tracked
     keypoints (21, 3) mm or None.  The tracked keypoints are kept in the clip folder
@@ -434,7 +447,7 @@ def _track_word(cfg, artifacts, out_dir, word, background, poses, tracker, overw
     clips = out_dir / "clips"
     clips.mkdir(parents=True, exist_ok=True)
     npy = clips / f"{word.lower()}.npy"
-    np.save(npy, poses)
+    save_poses(npy, poses)
     clip = synth.run(cfg, artifacts, clips / f"{word.lower()}-{background}", background=background,
                      poses_file=npy, seed_name=seed_name, overwrite=overwrite)
     cache = clip / "tracked.npz"

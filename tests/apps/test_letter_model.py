@@ -467,3 +467,20 @@ def test_recording_sessions_split_at_the_jump():
     assert rd.session_of(s, np.array(["A", "A"]), np.array([29, 30])).tolist() == [0, 1]
     with pytest.raises(InputError, match="not in"):
         rd.session_of(s, np.array(["C"]), np.array([0]))
+
+
+def test_pose_files_are_replaced_not_written_into(tmp_path):
+    """A clip's pose file in a hard-linked copy of an artifacts folder: unchanged poses leave it
+    alone, changed ones replace the copy's file and never the original's."""
+    original = tmp_path / "original.npy"
+    np.save(original, np.zeros((3, 26)))
+    linked = tmp_path / "copy.npy"
+    linked.hardlink_to(original)
+    fb.save_poses(linked, np.zeros((3, 26)))
+    assert linked.stat().st_ino == original.stat().st_ino  # the same poses: nothing written
+    fb.save_poses(linked, np.ones((3, 26)))
+    np.testing.assert_array_equal(np.load(original), np.zeros((3, 26)))
+    np.testing.assert_array_equal(np.load(linked), np.ones((3, 26)))
+    fresh = tmp_path / "new.npy"
+    fb.save_poses(fresh, np.ones((2, 26)))
+    assert np.load(fresh).shape == (2, 26) and not list(tmp_path.glob("*.partial.npy"))
