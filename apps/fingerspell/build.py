@@ -429,8 +429,11 @@ def save_poses(path: Path, poses: np.ndarray) -> None:
     the file, never writing into it: an artifacts folder copied with hard links (``cp -al``)
     must not write through to the original's files."""
     if path.exists():
-        old = np.load(path)
-        if old.shape == np.shape(poses) and np.array_equal(old, poses):
+        try:
+            old = np.load(path)
+        except (OSError, ValueError):  # a truncated file from an older, interrupted write: rewritten
+            old = None
+        if old is not None and old.shape == np.shape(poses) and np.array_equal(old, poses):
             return
     tmp = path.with_name(path.stem + ".partial.npy")
     np.save(tmp, poses)
