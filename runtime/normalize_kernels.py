@@ -199,6 +199,36 @@ def _find_root(parent: np.ndarray, p: int) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
+def _union_8_connected(region: np.ndarray, max_label: int, parent: np.ndarray) -> None:
+    """Union-find forest of the 8-connected one-label components of ``region``'s pixels labelled 1..max_label.
+
+    region: (R, C) uint8; parent: (R * C,) int64, written (pixel r * C + c).  Each such pixel is
+    joined to its earlier neighbours W, NW, N, NE of the same label, the smaller root kept; other
+    pixels stay their own roots.  The one labelling loop of ``label_components`` and
+    ``large_regions`` (read roots with ``_find_root``).
+    """
+    rows, cols = region.shape
+    for r in range(rows):
+        for c in range(cols):
+            p = r * cols + c
+            parent[p] = p
+            label = region[r, c]
+            if label == 0 or label > max_label:
+                continue
+            if c > 0 and region[r, c - 1] == label:
+                a, b = _find_root(parent, p), _find_root(parent, p - 1)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+            if r > 0:
+                for dc in (-1, 0, 1):
+                    cc = c + dc
+                    if 0 <= cc < cols and region[r - 1, cc] == label:
+                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
+                        if a != b:
+                            parent[max(a, b)] = min(a, b)
+
+
+@numba.njit(cache=True, nogil=True)
 def label_components(region: np.ndarray, min_pixels: int):
     """8-connected components of every glove colour at once, with their statistics.
 
@@ -221,24 +251,7 @@ def label_components(region: np.ndarray, min_pixels: int):
     rows, cols = region.shape
     n = rows * cols
     parent = np.empty(n, np.int64)
-    for r in range(rows):
-        for c in range(cols):
-            p = r * cols + c
-            parent[p] = p
-            label = region[r, c]
-            if label == 0:
-                continue
-            if c > 0 and region[r, c - 1] == label:
-                a, b = _find_root(parent, p), _find_root(parent, p - 1)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
-            if r > 0:
-                for dc in (-1, 0, 1):
-                    cc = c + dc
-                    if 0 <= cc < cols and region[r - 1, cc] == label:
-                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
-                        if a != b:
-                            parent[max(a, b)] = min(a, b)
+    _union_8_connected(region, 255, parent)
     index = np.full(n, -1, np.int64)  # root pixel -> component number
     color = np.empty(n, np.int64)
     area = np.empty(n, np.int64)
@@ -633,24 +646,7 @@ def large_regions(small: np.ndarray, max_area: float, out: np.ndarray) -> None:
     rows, cols = small.shape
     n = rows * cols
     parent = np.empty(n, np.int64)
-    for r in range(rows):
-        for c in range(cols):
-            p = r * cols + c
-            parent[p] = p
-            label = small[r, c]
-            if label == 0 or label >= _N_LABELS:
-                continue
-            if c > 0 and small[r, c - 1] == label:
-                a, b = _find_root(parent, p), _find_root(parent, p - 1)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
-            if r > 0:
-                for dc in (-1, 0, 1):
-                    cc = c + dc
-                    if 0 <= cc < cols and small[r - 1, cc] == label:
-                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
-                        if a != b:
-                            parent[max(a, b)] = min(a, b)
+    _union_8_connected(small, _N_LABELS - 1, parent)
     area = np.zeros(n, np.int64)
     for r in range(rows):
         for c in range(cols):
