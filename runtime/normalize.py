@@ -74,6 +74,17 @@ BILATERAL_DIAMETER = 5  # pixels
 BILATERAL_SIGMA_COLOR = 30.0  # 8-bit code units
 BILATERAL_SIGMA_SPACE = 3.0  # pixels
 
+#: ``bilateral_classify``: the frame is cut into FILTER_BLOCK-pixel square blocks (8: the kernel's
+#: fixed window less the filter's reach each side), and only blocks
+#: whose filtered pixels can be glove are filtered, in bands of FILTER_BAND block rows, runs of such
+#: blocks closer than FILTER_GAP blocks joined (each piece costs a call of ~5 us and a border of
+#: the filter's reach).  Above FILTER_WHOLE_FRACTION of the frame to filter, one whole-frame call is
+#: cheaper.  Speed only: the labels are the whole-frame filter's whatever these are.
+FILTER_BLOCK = _kernels.FILTER_WINDOW - 2 * (BILATERAL_DIAMETER // 2)  # pixels
+FILTER_BAND = 8  # block rows
+FILTER_GAP = 2  # blocks
+FILTER_WHOLE_FRACTION = 0.6
+
 #: Default number of quantization levels per BGR channel of ``ColorTable``.
 TABLE_BINS = 64
 #: Supported table sizes: powers of two (quantization is a bit shift).
@@ -206,6 +217,15 @@ class ColorTable:
         self.bins = int(table.shape[0])
         self._flat = self.table.ravel()
         self._k = int(self.bins).bit_length() - 1  # bits per channel kept
+        self._glove_prefix: np.ndarray | None = None
+
+    @property
+    def glove_prefix(self) -> np.ndarray:
+        """Prefix counts of the table's glove cells (``normalize_kernels.glove_cell_prefix``; made on
+        first use: 1.1 MB at 64 bins), for ``bilateral_classify``'s test of a box of colours."""
+        if self._glove_prefix is None:
+            self._glove_prefix = _kernels.glove_cell_prefix(self.table)
+        return self._glove_prefix
 
     def __repr__(self) -> str:
         return f"ColorTable(bins={self.bins})"
@@ -255,6 +275,38 @@ class ColorTable:
         # Contiguous input keeps to the one compiled signature (a view is copied).
         glove = _kernels.classify_pixels(np.ascontiguousarray(frame_bgr), self._flat, self._k, labels)
         return labels, int(glove)
+
+
+def bilateral_classify(frame_bgr: np.ndarray, table: ColorTable) -> tuple[np.ndarray, int]:
+    """``table.classify_counting(bilateral(frame_bgr))`` (the default filter), bit for bit, filtering
+    only the blocks of the frame whose pixels can come out glove.
+
+    A block is left out when the colour table holds no glove cell in the box of the per-channel
+    minima and maxima of the pixels the filter reads for it (``normalize_kernels.undecided_blocks``
+    says why its pixels are then background); the rest are filtered by OpenCV in rectangles grown by
+    the filter's reach (each pixel's output depends only on the pixels within it, and at the image's
+    edges the rectangle has the image's border), and classified.  On a plain background 5-10% of
+    the frame is filtered; with glove-coloured clutter about 40%.
+    Returns: ((H, W) uint8 labels, how many are glove).
+    """
+    _check_frame(frame_bgr)
+    frame = np.ascontiguousarray(frame_bgr)
+    height, width = frame.shape[:2]
+    reach = BILATERAL_DIAMETER // 2
+    undecided = np.empty((-(-height // FILTER_BLOCK), -(-width // FILTER_BLOCK)), np.uint8)
+    _kernels.undecided_blocks(frame, table.glove_prefix, table._k, reach, undecided)
+    rects = _kernels.undecided_rectangles(undecided, FILTER_BLOCK, FILTER_BAND, FILTER_GAP, height, width).tolist()
+    if sum((r1 - r0) * (c1 - c0) for r0, r1, c0, c1 in rects) > FILTER_WHOLE_FRACTION * height * width:
+        return table.classify_counting(
+            cv2.bilateralFilter(frame, BILATERAL_DIAMETER, BILATERAL_SIGMA_COLOR, BILATERAL_SIGMA_SPACE))
+    labels = np.zeros((height, width), np.uint8)
+    glove = 0
+    for r0, r1, c0, c1 in rects:
+        top, left = max(r0 - reach, 0), max(c0 - reach, 0)
+        filtered = cv2.bilateralFilter(frame[top : min(r1 + reach, height), left : min(c1 + reach, width)],
+                                       BILATERAL_DIAMETER, BILATERAL_SIGMA_COLOR, BILATERAL_SIGMA_SPACE)
+        glove += _kernels.classify_window(filtered, r0 - top, c0 - left, table._flat, table._k, labels, r0, r1, c0, c1)
+    return labels, int(glove)
 
 
 # ---------------------------------------------------------------------------
@@ -728,10 +780,12 @@ def frame_to_tiny_counted(
     work = frame_bgr
     if half_resolution:
         work = cv2.resize(frame_bgr, (max(1, width // 2), max(1, height // 2)), interpolation=cv2.INTER_AREA)
-    if filter:
-        sigma_space = BILATERAL_SIGMA_SPACE / 2.0 if half_resolution else BILATERAL_SIGMA_SPACE
-        work = cv2.bilateralFilter(work, BILATERAL_DIAMETER, BILATERAL_SIGMA_COLOR, sigma_space)
-    labels, glove = table.classify_counting(work)
+    if filter and not half_resolution:
+        labels, glove = bilateral_classify(frame_bgr, table)  # the whole-frame filter's labels, filtering less
+    else:
+        if filter:
+            work = cv2.bilateralFilter(work, BILATERAL_DIAMETER, BILATERAL_SIGMA_COLOR, BILATERAL_SIGMA_SPACE / 2.0)
+        labels, glove = table.classify_counting(work)
     if half_resolution:
         labels = cv2.resize(labels, (width, height), interpolation=cv2.INTER_NEAREST)
         glove = int(np.count_nonzero(labels))

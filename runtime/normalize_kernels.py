@@ -43,18 +43,167 @@ def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray
     computed, one pixel at a time (no temporaries, no gather over the image).  Returns how many
     pixels got a non-zero label (``np.count_nonzero(out)``, counted on the way).
     """
-    s = 8 - k
     height, width = out.shape
+    return classify_window(frame, 0, 0, flat, k, out, 0, height, 0, width)
+
+
+@numba.njit(cache=True, nogil=True)
+def classify_window(frame: np.ndarray, top: int, left: int, flat: np.ndarray, k: int, out: np.ndarray,
+                    row0: int, row1: int, col0: int, col1: int) -> int:
+    """``classify_pixels`` of one rectangle: out[row0:row1, col0:col1] = the labels of
+    frame[top:top + row1 - row0, left:left + col1 - col0] (the same lookup); returns its glove count."""
+    s = 8 - k
     glove = 0
-    for row in range(height):
-        for col in range(width):
-            b = np.int64(frame[row, col, 0]) >> s
-            g = np.int64(frame[row, col, 1]) >> s
-            r = np.int64(frame[row, col, 2]) >> s
+    for row in range(row0, row1):
+        fr = top + row - row0
+        for col in range(col0, col1):
+            fc = left + col - col0
+            b = np.int64(frame[fr, fc, 0]) >> s
+            g = np.int64(frame[fr, fc, 1]) >> s
+            r = np.int64(frame[fr, fc, 2]) >> s
             label = flat[(b << (2 * k)) | (g << k) | r]
             out[row, col] = label
             glove += label != 0
     return glove
+
+
+def glove_cell_prefix(table: np.ndarray) -> np.ndarray:
+    """(bins + 1,) * 3 int32 inclusive prefix counts of the table's glove (non-zero) cells:
+    ``prefix[b, g, r]`` = how many cells ``[< b, < g, < r]`` are glove (``undecided_blocks``'s box test)."""
+    bins = table.shape[0]
+    prefix = np.zeros((bins + 1,) * 3, np.int32)
+    prefix[1:, 1:, 1:] = (table > 0).astype(np.int32).cumsum(0).cumsum(1).cumsum(2)
+    return prefix
+
+
+#: Pixels along a row over which ``undecided_blocks`` takes each block's extremes: a block of
+#: FILTER_WINDOW - 2 reach pixels grown by the filter's reach each side (8 + 2 + 2 for the 5-pixel
+#: bilateral).  Fixed, so that the shifts of ``_extremes_of_12`` are constants: with a shift known
+#: only at run time the compiler leaves those loops scalar (measured 12x slower).
+FILTER_WINDOW = 12
+
+
+@numba.njit(cache=True, nogil=True)
+def _extremes_of_12(low: np.ndarray, high: np.ndarray, low_2: np.ndarray, high_2: np.ndarray) -> None:
+    """In place: low[j] = min(low[j], low[j + 3], ..., low[j + 33]), the minimum of a channel over 12
+    pixels of interleaved BGR bytes starting at byte j, and high[j] the maximum, for every j whose
+    12 pixels fit.  By doubling (2, 4, 8 pixels, then two windows of 8 four pixels apart), each pass
+    a straight loop between two buffers (low_2, high_2: scratch of the same length)."""
+    n = low.shape[0]
+    for j in range(n - 3):
+        x, y = low[j], low[j + 3]
+        low_2[j] = x if x < y else y
+        x, y = high[j], high[j + 3]
+        high_2[j] = x if x > y else y
+    for j in range(n - 9):
+        x, y = low_2[j], low_2[j + 6]
+        low[j] = x if x < y else y
+        x, y = high_2[j], high_2[j + 6]
+        high[j] = x if x > y else y
+    for j in range(n - 21):
+        x, y = low[j], low[j + 12]
+        low_2[j] = x if x < y else y
+        x, y = high[j], high[j + 12]
+        high_2[j] = x if x > y else y
+    for j in range(n - 33):
+        x, y = low_2[j], low_2[j + 12]
+        low[j] = x if x < y else y
+        x, y = high_2[j], high_2[j + 12]
+        high[j] = x if x > y else y
+
+
+@numba.njit(cache=True, nogil=True)
+def undecided_blocks(frame: np.ndarray, prefix: np.ndarray, k: int, reach: int, out: np.ndarray) -> int:
+    """Mark the blocks of ``frame`` whose filtered pixels may be glove: out[i, j] = 0 where every pixel
+    of block (i, j) (block = FILTER_WINDOW - 2 reach pixels square: rows i * block .. + block, columns
+    alike) is background after any filter that makes each output channel a weighted mean of the
+    input within ``reach`` pixels, else 1.
+
+    frame: (H, W, 3) uint8 BGR; prefix: ``glove_cell_prefix`` of the colour table (2**k bins); out:
+    (ceil(H / block), ceil(W / block)) uint8, written.  Returns how many blocks are marked.
+
+    Why 0 is exact: a weighted mean with positive weights (OpenCV's bilateral filter: the centre
+    weighs 1, every weight is > 0, the result is rounded to the nearest integer) lies within the
+    per-channel min and max of the pixels it weighs, all within the block grown by ``reach`` and
+    clipped to the image (the border OpenCV reflects repeats those pixels); so the filtered colour
+    of every pixel of the block lies in that box, and the table's lookup of it is one of the cells
+    of the quantized box.  When the prefix counts no glove cell there, each pixel's label is 0.
+    """
+    height, width, _ = frame.shape
+    block = FILTER_WINDOW - 2 * reach
+    s = 8 - k
+    n_rows, n_cols = out.shape
+    padded = (n_cols * block + 2 * reach) * 3  # a neutral border of ``reach`` pixels each side
+    low = np.empty(padded, np.uint8)
+    high = np.empty(padded, np.uint8)
+    low_2 = np.empty(padded, np.uint8)
+    high_2 = np.empty(padded, np.uint8)
+    rows = frame.reshape(height, width * 3)
+    n = width * 3
+    low_row = low[reach * 3 : reach * 3 + n]
+    high_row = high[reach * 3 : reach * 3 + n]
+    marked = 0
+    for i in range(n_rows):
+        # The block row's column extremes over its rows grown by reach (vectorized along the row)...
+        low[:] = 255
+        high[:] = 0
+        for row in range(max(i * block - reach, 0), min((i + 1) * block + reach, height)):
+            line = rows[row]
+            for j in range(n):
+                v = line[j]
+                low_row[j] = min(v, low_row[j])
+                high_row[j] = max(v, high_row[j])
+        # ...then along the row over each block's columns grown by reach.
+        _extremes_of_12(low, high, low_2, high_2)
+        for j in range(n_cols):
+            p = j * block * 3  # block j's window starts reach pixels left of it: padded pixel j * block
+            b0, b1 = np.int64(low[p]) >> s, (np.int64(high[p]) >> s) + 1
+            g0, g1 = np.int64(low[p + 1]) >> s, (np.int64(high[p + 1]) >> s) + 1
+            r0, r1 = np.int64(low[p + 2]) >> s, (np.int64(high[p + 2]) >> s) + 1
+            glove = (prefix[b1, g1, r1] - prefix[b0, g1, r1] - prefix[b1, g0, r1] - prefix[b1, g1, r0]
+                     + prefix[b0, g0, r1] + prefix[b0, g1, r0] + prefix[b1, g0, r0] - prefix[b0, g0, r0])
+            out[i, j] = 1 if glove > 0 else 0
+            marked += glove > 0
+    return marked
+
+
+@numba.njit(cache=True, nogil=True)
+def undecided_rectangles(undecided: np.ndarray, block: int, band: int, gap: int, height: int, width: int):
+    """Disjoint pixel rectangles covering every marked block of ``undecided`` (``undecided_blocks``):
+    (n, 4) int64 rows (row0, row1, col0, col1), end exclusive, clipped to height x width.
+
+    Bands of ``band`` block rows; in each, the runs of block columns holding a marked block, two
+    runs closer than ``gap`` unmarked columns joined (each rectangle costs a call and a border).
+    """
+    n_rows, n_cols = undecided.shape
+    out = np.empty((n_rows * n_cols, 4), np.int64)
+    n = 0
+    any_col = np.zeros(n_cols, np.bool_)
+    for i0 in range(0, n_rows, band):
+        i1 = min(i0 + band, n_rows)
+        any_col[:] = False
+        for i in range(i0, i1):
+            for j in range(n_cols):
+                if undecided[i, j]:
+                    any_col[j] = True
+        j = 0
+        while j < n_cols:
+            if not any_col[j]:
+                j += 1
+                continue
+            j0 = j
+            last = j
+            while j < n_cols and j - last <= gap + 1:
+                if any_col[j]:
+                    last = j
+                j += 1
+            out[n, 0] = i0 * block
+            out[n, 1] = min(i1 * block, height)
+            out[n, 2] = j0 * block
+            out[n, 3] = min((last + 1) * block, width)
+            n += 1
+            j = last + 1
+    return out[:n]
 
 
 # ---------------------------------------------------------------------------
@@ -719,6 +868,9 @@ def warm_up() -> None:
     labels = np.zeros((8, 8), np.uint8)
     labels[2:6, 2:6] = 1
     classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
+    blocks = np.empty((1, 1), np.uint8)
+    undecided_blocks(np.zeros((2, 2, 3), np.uint8), np.zeros((3, 3, 3), np.int32), 1, 2, blocks)
+    undecided_rectangles(blocks, 8, 4, 1, 2, 2)
     tiny_majority(labels, 0, 8, 0, 8, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
     label_components(labels, 1)
     label_runs(labels, 1)

@@ -192,3 +192,95 @@ def test_classify_counts_the_glove_pixels_it_labels():
         np.testing.assert_array_equal(labels2, labels_ref)
         assert glove2 == np.count_nonzero(labels_ref)
         assert (norm is None) == (norm_ref is None)
+
+
+# ---------------------------------------------------------------------------
+# Filtering only the blocks that can hold glove (normalize.bilateral_classify, speed18d)
+# ---------------------------------------------------------------------------
+
+
+def _structured_table(bins=64):
+    """A table with glove and background cells in broad regions, as a calibrated one has."""
+    values = np.arange(bins) * (256 // bins) + (256 // bins) // 2
+    b, g, r = np.meshgrid(values, values, values, indexing="ij")
+    table = np.zeros((bins,) * 3, np.uint8)
+    table[(r > 150) & (g < 110) & (b < 110)] = 1
+    table[(g > 150) & (r < 110)] = 2
+    table[(b > 160) & (r < 120) & (g < 160)] = 3
+    table[(r > 170) & (g > 170) & (b < 90)] = 4
+    return fast.ColorTable(table)
+
+
+def _camera_frame(rng, shape):
+    """A noisy grey-ish background (background cells), a few glove-coloured patches, and a
+    textured stripe: blocks far from the patches can be decided, blocks near them cannot."""
+    h, w = shape
+    frame = np.clip(rng.normal(90, 6, (h, w, 3)), 0, 255).astype(np.uint8)
+    colours = ((40, 40, 200), (60, 200, 60), (220, 80, 60), (40, 200, 210), (250, 250, 250), (0, 0, 0))
+    for _ in range(int(rng.integers(0, 8))):
+        y, x = int(rng.integers(0, h)), int(rng.integers(0, w))
+        frame[y : y + int(rng.integers(1, 25)), x : x + int(rng.integers(1, 25))] = colours[rng.integers(len(colours))]
+    if rng.random() < 0.5:
+        y = int(rng.integers(0, h))
+        frame[y : y + 3] = rng.integers(0, 256, frame[y : y + 3].shape)
+    return frame
+
+
+def test_extremes_of_12_equal_numpy_sliding_min_max():
+    rng = np.random.default_rng(20)
+    for n in (36, 37, 100, 1932):
+        low = rng.integers(0, 256, n, dtype=np.uint8)
+        high = low.copy()
+        want_low = np.array([low[j : j + 34 : 3].min() for j in range(n - 33)])
+        want_high = np.array([high[j : j + 34 : 3].max() for j in range(n - 33)])
+        K._extremes_of_12(low, high, np.empty_like(low), np.empty_like(high))
+        np.testing.assert_array_equal(low[: n - 33], want_low)
+        np.testing.assert_array_equal(high[: n - 33], want_high)
+
+
+def test_undecided_rectangles_are_disjoint_and_cover_every_marked_block():
+    rng = np.random.default_rng(21)
+    block = fast.FILTER_BLOCK
+    for _ in range(60):
+        rows, cols = int(rng.integers(1, 40)), int(rng.integers(1, 50))
+        marked = (rng.random((rows, cols)) < rng.uniform(0, 0.4)).astype(np.uint8)
+        height, width = rows * block - int(rng.integers(0, block)), cols * block - int(rng.integers(0, block))
+        for band, gap in ((1, 0), (4, 1), (8, 2)):
+            rects = K.undecided_rectangles(marked, block, band, gap, height, width)
+            cover = np.zeros((height, width), np.int64)
+            for r0, r1, c0, c1 in rects:
+                assert 0 <= r0 < r1 <= height and 0 <= c0 < c1 <= width
+                cover[r0:r1, c0:c1] += 1
+            assert cover.max(initial=0) <= 1  # disjoint: the glove counts add up
+            need = np.kron(marked, np.ones((block, block), np.int64))[:height, :width]
+            assert not np.any((need > 0) & (cover == 0))
+
+
+def test_bilateral_classify_equals_the_whole_frame_filter():
+    """Labels and glove count identical to classify_counting of the whole-frame bilateral, on frames of
+    odd sizes, with the block path taken (not only the whole-frame fallback) and blocks left out."""
+    rng = np.random.default_rng(22)
+    table = _structured_table()
+    partial = 0
+    shapes = [(480, 640), (481, 639)] + [(int(rng.integers(1, 90)), int(rng.integers(1, 120))) for _ in range(40)]
+    for shape in shapes:
+        frame = _camera_frame(rng, shape)
+        want_labels, want_glove = table.classify_counting(
+            cv2.bilateralFilter(frame, fast.BILATERAL_DIAMETER, fast.BILATERAL_SIGMA_COLOR, fast.BILATERAL_SIGMA_SPACE))
+        got_labels, got_glove = fast.bilateral_classify(frame, table)
+        np.testing.assert_array_equal(got_labels, want_labels)
+        assert got_glove == want_glove
+        marked = np.empty((-(-shape[0] // fast.FILTER_BLOCK), -(-shape[1] // fast.FILTER_BLOCK)), np.uint8)
+        n = K.undecided_blocks(frame, table.glove_prefix, table._k, fast.BILATERAL_DIAMETER // 2, marked)
+        assert n == int(marked.sum())
+        # every block holding a glove pixel is marked (the bound the exactness rests on)
+        glove_blocks = np.zeros_like(marked)
+        ys, xs = np.nonzero(want_labels)
+        glove_blocks[ys // fast.FILTER_BLOCK, xs // fast.FILTER_BLOCK] = 1
+        assert not np.any(glove_blocks & (marked == 0))
+        partial += n < 0.5 * marked.size
+    assert partial >= 10  # the block path ran, with most blocks left out, on many frames
+    # a view (not contiguous) gives the same labels
+    frame = _camera_frame(rng, (300, 400))
+    np.testing.assert_array_equal(fast.bilateral_classify(frame[10:250, 7:333], table)[0],
+                                  fast.bilateral_classify(np.ascontiguousarray(frame[10:250, 7:333]), table)[0])
