@@ -6,17 +6,18 @@ Usage:
   (PYTHONPATH unset and a working folder that is not a source tree: main's editable install)
   python exact_bench.py --compare A.npz B.npz
 
-Per frame: the tiny image, the crop's floats, every blob (colour, centroid), the neighbours and their
+Per frame: a CRC-32 of the whole frame's labels, the tiny image, the crop's floats, every blob (colour, centroid), the neighbours and their
 distances, the blend, the pose, the keypoints (mm and px), the confidence, its features and found.
 """
 
 import argparse
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
 
-KEYS = ("tiny", "crop", "blobs", "neighbours", "distances", "pose_nn", "pose", "keypoints", "keypoints_px",
+KEYS = ("labels_crc32", "tiny", "crop", "blobs", "neighbours", "distances", "pose_nn", "pose", "keypoints", "keypoints_px",
         "confidence", "features", "found")
 
 
@@ -51,6 +52,7 @@ def dump(out: str, artifacts: str, clip_dir: str, clips: list[str]) -> None:
         for f in read_video(Path(clip_dir) / clip / "video.avi"):
             p = t.prepare(f)
             r = t.estimate(p)
+            rows["labels_crc32"].append(zlib.crc32(np.ascontiguousarray(p.labels).tobytes()))
             rows["tiny"].append(p.tiny if p.tiny is not None else np.full((40, 40), 255, np.uint8))
             rows["crop"].append(p.crop.as_array() if p.crop is not None else np.full(4, np.nan))
             blobs = np.full((20, 3), np.nan)
