@@ -435,30 +435,33 @@ def label_components(region: np.ndarray, min_pixels: int):
 
 
 @numba.njit(cache=True, nogil=True)
-def label_runs(region: np.ndarray, min_pixels: int):
-    """``label_components`` by horizontal runs: the same components with the same statistics (and the
-    same ``order`` keys), in another sequence (``color_blobs`` sorts them by key anyway).
+def _runs(region: np.ndarray):
+    """The horizontal runs of ``region`` (maximal stretches of one non-zero label in a row), in raster
+    order: (run_row, run_x0, run_x1, run_label, row_start), each run's row, first and last column
+    and label, and row_start (rows + 1,), where row r's runs begin.
 
-    A component is a set of runs (maximal horizontal stretches of one label in a row); two runs of
-    one label in consecutive rows are 8-connected when their column ranges overlap once widened by
-    one.  Union-find over runs instead of pixels (a tenth as many nodes on glove images), with each
-    run's area, column sum (an arithmetic series), row sum and smallest 2x2-block key (its first
-    pixel's) accumulated per component: integers, so equal to the pixel sums.
-    """
+    One pass into arrays of a usual size (8 runs a row); an image with more (adjacent pixels of two
+    colours are two runs: up to one run per pixel) is passed again with room for one per pixel.
+    (Growing the arrays inside the pass instead made every pixel's step 10x slower.)"""
     rows, cols = region.shape
-    n_max = 0  # the runs, counted first (adjacent pixels of two colours are two runs: up to one per pixel)
-    for r in range(rows):
-        prev = 0
-        for c in range(cols):
-            label = region[r, c]
-            if label != 0 and label != prev:
-                n_max += 1
-            prev = label
-    run_row = np.empty(n_max, np.int64)
-    run_x0 = np.empty(n_max, np.int64)
-    run_x1 = np.empty(n_max, np.int64)
-    run_label = np.empty(n_max, np.int64)
     row_start = np.empty(rows + 1, np.int64)
+    capacity = 8 * rows + 64
+    while True:
+        run_row = np.empty(capacity, np.int64)
+        run_x0 = np.empty(capacity, np.int64)
+        run_x1 = np.empty(capacity, np.int64)
+        run_label = np.empty(capacity, np.int64)
+        n = _fill_runs(region, run_row, run_x0, run_x1, run_label, row_start)
+        if n >= 0:
+            return run_row[:n], run_x0[:n], run_x1[:n], run_label[:n], row_start
+        capacity = rows * cols
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_runs(region, run_row, run_x0, run_x1, run_label, row_start) -> int:
+    """``_runs``'s pass: writes the runs and row_start, returns how many, or -1 when they do not fit."""
+    rows, cols = region.shape
+    capacity = run_row.shape[0]
     n = 0
     for r in range(rows):
         row_start[r] = n
@@ -471,6 +474,8 @@ def label_runs(region: np.ndarray, min_pixels: int):
             x0 = c
             while c + 1 < cols and region[r, c + 1] == label:
                 c += 1
+            if n == capacity:
+                return -1
             run_row[n] = r
             run_x0[n] = x0
             run_x1[n] = c
@@ -478,6 +483,16 @@ def label_runs(region: np.ndarray, min_pixels: int):
             n += 1
             c += 1
     row_start[rows] = n
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _run_components(run_row, run_x0, run_x1, run_label, row_start, row0: int, col0: int, block_cols: int,
+                    min_pixels: int):
+    """``label_runs``'s components of the runs ``_runs`` found, with rows, columns and 2x2-block keys
+    counted from (row0, col0) (the corner of the box they are reported in; ``block_cols`` blocks a row)."""
+    n = run_row.shape[0]
+    rows = row_start.shape[0] - 1
     parent = np.empty(n, np.int64)
     for i in range(n):
         parent[i] = i
@@ -507,15 +522,15 @@ def label_runs(region: np.ndarray, min_pixels: int):
     sum_col = np.zeros(count, np.int64)
     sum_row = np.zeros(count, np.int64)
     order = np.full(count, np.iinfo(np.int64).max, np.int64)
-    block_cols = (cols + 1) // 2
     for i in range(n):
         k = index[_find_root(parent, i)]
         length = run_x1[i] - run_x0[i] + 1
+        x0, x1, row = run_x0[i] - col0, run_x1[i] - col0, run_row[i] - row0
         color[k] = run_label[i]
         area[k] += length
-        sum_col[k] += (run_x0[i] + run_x1[i]) * length // 2
-        sum_row[k] += run_row[i] * length
-        key = (run_row[i] // 2) * block_cols + run_x0[i] // 2
+        sum_col[k] += (x0 + x1) * length // 2
+        sum_row[k] += row * length
+        key = (row // 2) * block_cols + x0 // 2
         if key < order[k]:
             order[k] = key
     keep = area >= min_pixels
@@ -523,23 +538,37 @@ def label_runs(region: np.ndarray, min_pixels: int):
 
 
 @numba.njit(cache=True, nogil=True)
+def label_runs(region: np.ndarray, min_pixels: int):
+    """``label_components`` by horizontal runs: the same components with the same statistics (and the
+    same ``order`` keys), in another sequence (``color_blobs`` sorts them by key anyway).
+
+    A component is a set of runs (maximal horizontal stretches of one label in a row); two runs of
+    one label in consecutive rows are 8-connected when their column ranges overlap once widened by
+    one.  Union-find over runs instead of pixels (a tenth as many nodes on glove images), with each
+    run's area, column sum (an arithmetic series), row sum and smallest 2x2-block key (its first
+    pixel's) accumulated per component: integers, so equal to the pixel sums.
+    """
+    run_row, run_x0, run_x1, run_label, row_start = _runs(region)
+    return _run_components(run_row, run_x0, run_x1, run_label, row_start, 0, 0, (region.shape[1] + 1) // 2,
+                           min_pixels)
+
+
+@numba.njit(cache=True, nogil=True)
 def glove_box_runs(labels: np.ndarray, min_pixels: int):
     """``label_runs`` of the bounding box of ``labels``'s non-zero pixels: (row0, col0, color, area,
     sum_col, sum_row, order), the box's top-left corner first (-1, -1 and empty arrays when every
-    pixel is 0); sums and keys in box coordinates, as when the box is cut out and labelled."""
-    rows, cols = labels.shape
-    row0, row1, col0, col1 = rows, -1, cols, -1
-    for r in range(rows):
-        for c in range(cols):
-            if labels[r, c] != 0:
-                row0 = min(row0, r)
-                row1 = max(row1, r)
-                col0 = min(col0, c)
-                col1 = max(col1, c)
-    if row1 < 0:
+    pixel is 0); sums and keys in box coordinates, as when the box is cut out and labelled.
+
+    The runs of the whole of ``labels`` are the box's (no non-zero pixel lies outside it), found in
+    one pass; the box is read off them, and the statistics counted from its corner."""
+    run_row, run_x0, run_x1, run_label, row_start = _runs(labels)
+    if run_row.shape[0] == 0:
         empty = np.zeros(0, np.int64)
         return -1, -1, empty, empty, empty, empty, empty
-    color, area, sum_col, sum_row, order = label_runs(labels[row0:row1 + 1, col0:col1 + 1], min_pixels)
+    row0 = run_row[0]
+    col0, col1 = run_x0.min(), run_x1.max()
+    color, area, sum_col, sum_row, order = _run_components(run_row, run_x0, run_x1, run_label, row_start, row0, col0,
+                                                           (col1 - col0 + 2) // 2, min_pixels)
     return row0, col0, color, area, sum_col, sum_row, order
 
 
