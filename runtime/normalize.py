@@ -222,7 +222,7 @@ class ColorTable:
     @property
     def glove_prefix(self) -> np.ndarray:
         """Prefix counts of the table's glove cells (``normalize_kernels.glove_cell_prefix``; made on
-        first use: 1.1 MB at 64 bins), for ``bilateral_classify``'s test of a box of colours."""
+        first use: 0.55 MB at 64 bins), for ``bilateral_classify``'s test of a box of colours."""
         if self._glove_prefix is None:
             self._glove_prefix = _kernels.glove_cell_prefix(self.table)
         return self._glove_prefix

@@ -67,13 +67,20 @@ def classify_window(frame: np.ndarray, top: int, left: int, flat: np.ndarray, k:
     return glove
 
 
+#: ``undecided_blocks`` counts glove cells in a box of the colour table modulo 2**16 (the prefix
+#: counts are uint16: half the memory of int32, 0.55 MB at 64 bins); a count below the box's
+#: volume is exact when the volume is below this, and larger boxes are simply kept (none of the
+#: bench clips' background blocks has one: their boxes hold at most 4,096 cells).
+_PREFIX_MODULUS = 1 << 16
+
+
 def glove_cell_prefix(table: np.ndarray) -> np.ndarray:
-    """(bins + 1,) * 3 int32 inclusive prefix counts of the table's glove (non-zero) cells:
+    """(bins + 1,) * 3 uint16 prefix counts, modulo 2**16, of the table's glove (non-zero) cells:
     ``prefix[b, g, r]`` = how many cells ``[< b, < g, < r]`` are glove (``undecided_blocks``'s box test)."""
     bins = table.shape[0]
-    prefix = np.zeros((bins + 1,) * 3, np.int32)
-    prefix[1:, 1:, 1:] = (table > 0).astype(np.int32).cumsum(0).cumsum(1).cumsum(2)
-    return prefix
+    counts = np.zeros((bins + 1,) * 3, np.int64)
+    counts[1:, 1:, 1:] = (table > 0).astype(np.int64).cumsum(0).cumsum(1).cumsum(2)
+    return (counts % _PREFIX_MODULUS).astype(np.uint16)
 
 
 #: Pixels along a row over which ``undecided_blocks`` takes each block's extremes: a block of
@@ -128,6 +135,7 @@ def undecided_blocks(frame: np.ndarray, prefix: np.ndarray, k: int, reach: int, 
     clipped to the image (the border OpenCV reflects repeats those pixels); so the filtered colour
     of every pixel of the block lies in that box, and the table's lookup of it is one of the cells
     of the quantized box.  When the prefix counts no glove cell there, each pixel's label is 0.
+    Boxes of _PREFIX_MODULUS cells or more are kept without counting.
     """
     height, width, _ = frame.shape
     block = FILTER_WINDOW - 2 * reach
@@ -160,10 +168,14 @@ def undecided_blocks(frame: np.ndarray, prefix: np.ndarray, k: int, reach: int, 
             b0, b1 = np.int64(low[p]) >> s, (np.int64(high[p]) >> s) + 1
             g0, g1 = np.int64(low[p + 1]) >> s, (np.int64(high[p + 1]) >> s) + 1
             r0, r1 = np.int64(low[p + 2]) >> s, (np.int64(high[p + 2]) >> s) + 1
-            glove = (prefix[b1, g1, r1] - prefix[b0, g1, r1] - prefix[b1, g0, r1] - prefix[b1, g1, r0]
-                     + prefix[b0, g0, r1] + prefix[b0, g1, r0] + prefix[b1, g0, r0] - prefix[b0, g0, r0])
-            out[i, j] = 1 if glove > 0 else 0
-            marked += glove > 0
+            keep = (b1 - b0) * (g1 - g0) * (r1 - r0) >= _PREFIX_MODULUS  # the count below may wrap
+            if not keep:
+                glove = (np.int64(prefix[b1, g1, r1]) - np.int64(prefix[b0, g1, r1]) - np.int64(prefix[b1, g0, r1])
+                         - np.int64(prefix[b1, g1, r0]) + np.int64(prefix[b0, g0, r1]) + np.int64(prefix[b0, g1, r0])
+                         + np.int64(prefix[b1, g0, r0]) - np.int64(prefix[b0, g0, r0]))
+                keep = glove % _PREFIX_MODULUS > 0  # exact: the true count is below the modulus
+            out[i, j] = 1 if keep else 0
+            marked += keep
     return marked
 
 
@@ -898,7 +910,7 @@ def warm_up() -> None:
     labels[2:6, 2:6] = 1
     classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
     blocks = np.empty((1, 1), np.uint8)
-    undecided_blocks(np.zeros((2, 2, 3), np.uint8), np.zeros((3, 3, 3), np.int32), 1, 2, blocks)
+    undecided_blocks(np.zeros((2, 2, 3), np.uint8), np.zeros((3, 3, 3), np.uint16), 1, 2, blocks)
     undecided_rectangles(blocks, 8, 4, 1, 2, 2)
     tiny_majority(labels, 0, 8, 0, 8, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
     label_components(labels, 1)

@@ -284,3 +284,16 @@ def test_bilateral_classify_equals_the_whole_frame_filter():
     frame = _camera_frame(rng, (300, 400))
     np.testing.assert_array_equal(fast.bilateral_classify(frame[10:250, 7:333], table)[0],
                                   fast.bilateral_classify(np.ascontiguousarray(frame[10:250, 7:333]), table)[0])
+
+
+def test_glove_cell_prefix_counts_boxes_modulo_two_to_the_16():
+    """The uint16 prefix gives every box's glove-cell count modulo 2**16 (so exactly, below that volume)."""
+    rng = np.random.default_rng(23)
+    table = (rng.random((64, 64, 64)) < 0.8).astype(np.uint8)
+    prefix = K.glove_cell_prefix(table).astype(np.int64)
+    for _ in range(300):
+        (b0, b1), (g0, g1), (r0, r1) = (np.sort(rng.integers(0, 65, 2)) for _ in range(3))
+        want = int(table[b0:b1, g0:g1, r0:r1].sum())
+        got = (prefix[b1, g1, r1] - prefix[b0, g1, r1] - prefix[b1, g0, r1] - prefix[b1, g1, r0]
+               + prefix[b0, g0, r1] + prefix[b0, g1, r0] + prefix[b1, g0, r0] - prefix[b0, g0, r0]) % (1 << 16)
+        assert got == want % (1 << 16)
