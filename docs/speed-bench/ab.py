@@ -40,15 +40,16 @@ for line in sys.stdin:
         for f in clip[i0:i1]:
             c0 = tt(); r = t.process(f); c1 = tt()
             ms = dict(r.timings_ms); ms["process"] = 1e3 * (c1 - c0)
-            # sub-steps through public functions
+            # sub-steps through public functions (the block filter first, so that the steps after the
+            # whole-frame classify find its labels in cache as in tree A)
+            ms["clip"] = ci
+            if hasattr(nz, "bilateral_classify"):  # trees that filter only the blocks that can be glove
+                b0 = tt(); nz.bilateral_classify(f, t.table); filter_classify = 1e3 * (tt() - b0)
             a0 = tt(); g = cv2.bilateralFilter(f, 5, 30.0, 3.0); a1 = tt(); lab = t.table.classify(g); a2 = tt()
             crop = nz.robust_crop(lab); a3 = tt()
             ms["sub.bilateral"] = 1e3 * (a1 - a0); ms["sub.classify"] = 1e3 * (a2 - a1); ms["sub.crop"] = 1e3 * (a3 - a2)
-            ms["sub.filter_classify"] = 1e3 * (a2 - a0)  # the whole-frame filter, then the table
-            if hasattr(nz, "bilateral_classify"):  # trees that filter only the blocks that can be glove
-                b0 = tt(); nz.bilateral_classify(f, t.table); ms["sub.filter_classify"] = 1e3 * (tt() - b0)
-            ms["clip"] = ci
-            a3 = tt()
+            # the whole-frame filter, then the table (A), or the block filter (B)
+            ms["sub.filter_classify"] = filter_classify if hasattr(nz, "bilateral_classify") else 1e3 * (a2 - a0)
             if crop is not None:
                 nz.tiny_image(lab, crop); a4 = tt(); trk.find_blobs(lab, crop); a5 = tt()
                 ms["sub.tiny"] = 1e3 * (a4 - a3); ms["sub.blobs"] = 1e3 * (a5 - a4)
