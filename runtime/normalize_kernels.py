@@ -85,9 +85,21 @@ def glove_cell_prefix(table: np.ndarray) -> np.ndarray:
 
 #: Pixels along a row over which ``undecided_blocks`` takes each block's extremes: a block of
 #: FILTER_WINDOW - 2 reach pixels grown by the filter's reach each side (8 + 2 + 2 for the 5-pixel
-#: bilateral).  Fixed, so that the shifts of ``_extremes_of_12`` are constants: with a shift known
-#: only at run time the compiler leaves those loops scalar (measured 12x slower).
+#: bilateral).  Fixed, so that the shifts of ``_extremes_of_12`` are constants (its step is inlined
+#: with literal shifts): with a shift known only at run time the compiler leaves those loops scalar
+#: (measured 12x slower).
 FILTER_WINDOW = 12
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _extremes_step(low: np.ndarray, high: np.ndarray, low_out: np.ndarray, high_out: np.ndarray, shift: int) -> None:
+    """low_out[j] = min(low[j], low[j + shift]), high_out[j] = max(high[j], high[j + shift]) for every j
+    that fits.  Inlined (numba IR), so that a literal ``shift`` is a constant the compiler vectorizes with."""
+    for j in range(low.shape[0] - shift):
+        x, y = low[j], low[j + shift]
+        low_out[j] = x if x < y else y
+        x, y = high[j], high[j + shift]
+        high_out[j] = x if x > y else y
 
 
 @numba.njit(cache=True, nogil=True)
@@ -96,27 +108,10 @@ def _extremes_of_12(low: np.ndarray, high: np.ndarray, low_2: np.ndarray, high_2
     pixels of interleaved BGR bytes starting at byte j, and high[j] the maximum, for every j whose
     12 pixels fit.  By doubling (2, 4, 8 pixels, then two windows of 8 four pixels apart), each pass
     a straight loop between two buffers (low_2, high_2: scratch of the same length)."""
-    n = low.shape[0]
-    for j in range(n - 3):
-        x, y = low[j], low[j + 3]
-        low_2[j] = x if x < y else y
-        x, y = high[j], high[j + 3]
-        high_2[j] = x if x > y else y
-    for j in range(n - 9):
-        x, y = low_2[j], low_2[j + 6]
-        low[j] = x if x < y else y
-        x, y = high_2[j], high_2[j + 6]
-        high[j] = x if x > y else y
-    for j in range(n - 21):
-        x, y = low[j], low[j + 12]
-        low_2[j] = x if x < y else y
-        x, y = high[j], high[j + 12]
-        high_2[j] = x if x > y else y
-    for j in range(n - 33):
-        x, y = low_2[j], low_2[j + 12]
-        low[j] = x if x < y else y
-        x, y = high_2[j], high_2[j + 12]
-        high[j] = x if x > y else y
+    _extremes_step(low, high, low_2, high_2, 3)
+    _extremes_step(low_2, high_2, low, high, 6)
+    _extremes_step(low, high, low_2, high_2, 12)
+    _extremes_step(low_2, high_2, low, high, 12)
 
 
 @numba.njit(cache=True, nogil=True)
