@@ -78,9 +78,13 @@ def glove_cell_prefix(table: np.ndarray) -> np.ndarray:
     """(bins + 1,) * 3 uint16 prefix counts, modulo 2**16, of the table's glove (non-zero) cells:
     ``prefix[b, g, r]`` = how many cells ``[< b, < g, < r]`` are glove (``undecided_blocks``'s box test)."""
     bins = table.shape[0]
-    counts = np.zeros((bins + 1,) * 3, np.int64)
-    counts[1:, 1:, 1:] = (table > 0).astype(np.int64).cumsum(0).cumsum(1).cumsum(2)
-    return (counts % _PREFIX_MODULUS).astype(np.uint16)
+    prefix = np.zeros((bins + 1,) * 3, np.uint16)
+    prefix[1:, 1:, 1:] = table > 0
+    # Summed in uint16 itself, which wraps modulo 2**16 as the counts should (int64 temporaries of
+    # 2.2 MB each stayed resident in the heap: +2 MB after 1,000 frames at 100k).
+    for axis in range(3):
+        np.cumsum(prefix, axis=axis, dtype=np.uint16, out=prefix)
+    return prefix
 
 
 #: Pixels along a row over which ``undecided_blocks`` takes each block's extremes: a block of
@@ -896,7 +900,9 @@ def keep_mask(regions: np.ndarray, hand: int, near: np.ndarray, large: np.ndarra
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel here with tiny inputs: call once at start-up.
+    """Compile (or load from numba's cache) every kernel a frame uses, with tiny inputs: call once at
+    start-up.  ``label_components`` and ``label_runs``, which only the tests use (as references), are
+    left to load when called: each kernel loaded costs resident memory (issue 18's 300 MB).
 
     ``colorglove.runtime.normalize`` passes C-contiguous arrays and the same
     scalar types every time, so each kernel has the one signature compiled here.
@@ -904,12 +910,11 @@ def warm_up() -> None:
     labels = np.zeros((8, 8), np.uint8)
     labels[2:6, 2:6] = 1
     classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
+    classify_window(np.zeros((2, 2, 3), np.uint8), 0, 0, np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8), 0, 2, 0, 2)
     blocks = np.empty((1, 1), np.uint8)
     undecided_blocks(np.zeros((2, 2, 3), np.uint8), np.zeros((3, 3, 3), np.uint16), 1, 2, blocks)
     undecided_rectangles(blocks, 8, 4, 1, 2, 2)
     tiny_majority(labels, 0, 8, 0, 8, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
-    label_components(labels, 1)
-    label_runs(labels, 1)
     glove_box_runs(labels, 1)
     mask = np.ones((2, 2), np.uint8)
     mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
