@@ -28,9 +28,11 @@ blobs (~2.6 kB a frame) or the labels inside the crop (see ``split``), never
 the whole labels (307 kB at 640x480) and, unless ``with_frames=True``, not the
 frame either.
 
-Balance (measured 2026-12-15 at 100k, docs/speed-notes.md, last section): the image half is
-the slower one, not the database half: decode (~1.2 ms of MJPG) + prepare ~3.9 ms of CPU against
-estimate ~2.3 ms per frame, so A sets the pace, by about 2x.  The stage boundary that can
+Balance (measured 2026-12-15 at 100k, docs/speed-notes.md): the image half is the slower one,
+not the database half: decode (~1.2 ms of MJPG) + prepare ~3.9 ms of CPU against estimate ~2.3 ms
+per frame, so A sets the pace, by about 2x.  Since the filter runs only on the blocks that can
+hold glove (2026-12-25), prepare is about half that on a plain background (A ~3.1 ms against
+B ~1.7 ms on the loaded machine's ratios, still A-bound) and unchanged with clutter behind the hand.  The stage boundary that can
 move without reaching into normalization is the patch blobs (~0.25 ms): ``split`` says who
 finds them.  "auto" (the default) decides per frame from the measured times: B does
 when A is the busier stage (A's decode + prepare without the blobs against B's
