@@ -43,18 +43,178 @@ def classify_pixels(frame: np.ndarray, flat: np.ndarray, k: int, out: np.ndarray
     computed, one pixel at a time (no temporaries, no gather over the image).  Returns how many
     pixels got a non-zero label (``np.count_nonzero(out)``, counted on the way).
     """
-    s = 8 - k
     height, width = out.shape
+    return classify_window(frame, 0, 0, flat, k, out, 0, height, 0, width)
+
+
+@numba.njit(cache=True, nogil=True)
+def classify_window(frame: np.ndarray, top: int, left: int, flat: np.ndarray, k: int, out: np.ndarray,
+                    row0: int, row1: int, col0: int, col1: int) -> int:
+    """``classify_pixels`` of one rectangle: out[row0:row1, col0:col1] = the labels of
+    frame[top:top + row1 - row0, left:left + col1 - col0] (the same lookup); returns its glove count."""
+    s = 8 - k
     glove = 0
-    for row in range(height):
-        for col in range(width):
-            b = np.int64(frame[row, col, 0]) >> s
-            g = np.int64(frame[row, col, 1]) >> s
-            r = np.int64(frame[row, col, 2]) >> s
+    for row in range(row0, row1):
+        fr = top + row - row0
+        for col in range(col0, col1):
+            fc = left + col - col0
+            b = np.int64(frame[fr, fc, 0]) >> s
+            g = np.int64(frame[fr, fc, 1]) >> s
+            r = np.int64(frame[fr, fc, 2]) >> s
             label = flat[(b << (2 * k)) | (g << k) | r]
             out[row, col] = label
             glove += label != 0
     return glove
+
+
+#: ``undecided_blocks`` counts glove cells in a box of the colour table modulo 2**16 (the prefix
+#: counts are uint16: half the memory of int32, 0.55 MB at 64 bins); a count below the box's
+#: volume is exact when the volume is below this, and larger boxes are simply kept (none of the
+#: bench clips' background blocks has one: their boxes hold at most 4,096 cells).
+_PREFIX_MODULUS = 1 << 16
+
+
+def glove_cell_prefix(table: np.ndarray) -> np.ndarray:
+    """(bins + 1,) * 3 uint16 prefix counts, modulo 2**16, of the table's glove (non-zero) cells:
+    ``prefix[b, g, r]`` = how many cells ``[< b, < g, < r]`` are glove (``undecided_blocks``'s box test)."""
+    bins = table.shape[0]
+    prefix = np.zeros((bins + 1,) * 3, np.uint16)
+    prefix[1:, 1:, 1:] = table > 0
+    # Summed in uint16 itself, which wraps modulo 2**16 as the counts should (int64 temporaries of
+    # 2.2 MB each stayed resident in the heap: +2 MB after 1,000 frames at 100k).
+    for axis in range(3):
+        np.cumsum(prefix, axis=axis, dtype=np.uint16, out=prefix)
+    return prefix
+
+
+#: Pixels along a row over which ``undecided_blocks`` takes each block's extremes: a block of
+#: FILTER_WINDOW - 2 reach pixels grown by the filter's reach each side (8 + 2 + 2 for the 5-pixel
+#: bilateral).  Fixed, so that the shifts of ``_extremes_of_12`` are constants (its step is inlined
+#: with literal shifts): with a shift known only at run time the compiler leaves those loops scalar
+#: (measured 12x slower).
+FILTER_WINDOW = 12
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _extremes_step(low: np.ndarray, high: np.ndarray, low_out: np.ndarray, high_out: np.ndarray, shift: int) -> None:
+    """low_out[j] = min(low[j], low[j + shift]), high_out[j] = max(high[j], high[j + shift]) for every j
+    that fits.  Inlined (numba IR), so that a literal ``shift`` is a constant the compiler vectorizes with."""
+    for j in range(low.shape[0] - shift):
+        x, y = low[j], low[j + shift]
+        low_out[j] = x if x < y else y
+        x, y = high[j], high[j + shift]
+        high_out[j] = x if x > y else y
+
+
+@numba.njit(cache=True, nogil=True)
+def _extremes_of_12(low: np.ndarray, high: np.ndarray, low_2: np.ndarray, high_2: np.ndarray) -> None:
+    """In place: low[j] = min(low[j], low[j + 3], ..., low[j + 33]), the minimum of a channel over 12
+    pixels of interleaved BGR bytes starting at byte j, and high[j] the maximum, for every j whose
+    12 pixels fit.  By doubling (2, 4, 8 pixels, then two windows of 8 four pixels apart), each pass
+    a straight loop between two buffers (low_2, high_2: scratch of the same length)."""
+    _extremes_step(low, high, low_2, high_2, 3)
+    _extremes_step(low_2, high_2, low, high, 6)
+    _extremes_step(low, high, low_2, high_2, 12)
+    _extremes_step(low_2, high_2, low, high, 12)
+
+
+@numba.njit(cache=True, nogil=True)
+def undecided_blocks(frame: np.ndarray, prefix: np.ndarray, k: int, reach: int, out: np.ndarray) -> int:
+    """Mark the blocks of ``frame`` whose filtered pixels may be glove: out[i, j] = 0 where every pixel
+    of block (i, j) (block = FILTER_WINDOW - 2 reach pixels square: rows i * block .. + block, columns
+    alike) is background after any filter that makes each output channel a weighted mean of the
+    input within ``reach`` pixels, else 1.
+
+    frame: (H, W, 3) uint8 BGR; prefix: ``glove_cell_prefix`` of the colour table (2**k bins); out:
+    (ceil(H / block), ceil(W / block)) uint8, written.  Returns how many blocks are marked.
+
+    Why 0 is exact: a weighted mean with positive weights (OpenCV's bilateral filter: the centre
+    weighs 1, every weight is > 0, the result is rounded to the nearest integer) lies within the
+    per-channel min and max of the pixels it weighs, all within the block grown by ``reach`` and
+    clipped to the image (the border OpenCV reflects repeats those pixels); so the filtered colour
+    of every pixel of the block lies in that box, and the table's lookup of it is one of the cells
+    of the quantized box.  When the prefix counts no glove cell there, each pixel's label is 0.
+    Boxes of _PREFIX_MODULUS cells or more are kept without counting.
+    """
+    height, width, _ = frame.shape
+    block = FILTER_WINDOW - 2 * reach
+    s = 8 - k
+    n_rows, n_cols = out.shape
+    padded = (n_cols * block + 2 * reach) * 3  # a neutral border of ``reach`` pixels each side
+    low = np.empty(padded, np.uint8)
+    high = np.empty(padded, np.uint8)
+    low_2 = np.empty(padded, np.uint8)
+    high_2 = np.empty(padded, np.uint8)
+    rows = frame.reshape(height, width * 3)
+    n = width * 3
+    low_row = low[reach * 3 : reach * 3 + n]
+    high_row = high[reach * 3 : reach * 3 + n]
+    marked = 0
+    for i in range(n_rows):
+        # The block row's column extremes over its rows grown by reach (vectorized along the row)...
+        low[:] = 255
+        high[:] = 0
+        for row in range(max(i * block - reach, 0), min((i + 1) * block + reach, height)):
+            line = rows[row]
+            for j in range(n):
+                v = line[j]
+                low_row[j] = min(v, low_row[j])
+                high_row[j] = max(v, high_row[j])
+        # ...then along the row over each block's columns grown by reach.
+        _extremes_of_12(low, high, low_2, high_2)
+        for j in range(n_cols):
+            p = j * block * 3  # block j's window starts reach pixels left of it: padded pixel j * block
+            b0, b1 = np.int64(low[p]) >> s, (np.int64(high[p]) >> s) + 1
+            g0, g1 = np.int64(low[p + 1]) >> s, (np.int64(high[p + 1]) >> s) + 1
+            r0, r1 = np.int64(low[p + 2]) >> s, (np.int64(high[p + 2]) >> s) + 1
+            keep = (b1 - b0) * (g1 - g0) * (r1 - r0) >= _PREFIX_MODULUS  # the count below may wrap
+            if not keep:
+                glove = (np.int64(prefix[b1, g1, r1]) - np.int64(prefix[b0, g1, r1]) - np.int64(prefix[b1, g0, r1])
+                         - np.int64(prefix[b1, g1, r0]) + np.int64(prefix[b0, g0, r1]) + np.int64(prefix[b0, g1, r0])
+                         + np.int64(prefix[b1, g0, r0]) - np.int64(prefix[b0, g0, r0]))
+                keep = glove % _PREFIX_MODULUS > 0  # exact: the true count is below the modulus
+            out[i, j] = 1 if keep else 0
+            marked += keep
+    return marked
+
+
+@numba.njit(cache=True, nogil=True)
+def undecided_rectangles(undecided: np.ndarray, block: int, band: int, gap: int, height: int, width: int):
+    """Disjoint pixel rectangles covering every marked block of ``undecided`` (``undecided_blocks``):
+    (n, 4) int64 rows (row0, row1, col0, col1), end exclusive, clipped to height x width.
+
+    Bands of ``band`` block rows; in each, the runs of block columns holding a marked block, two
+    runs closer than ``gap`` unmarked columns joined (each rectangle costs a call and a border).
+    """
+    n_rows, n_cols = undecided.shape
+    out = np.empty((n_rows * n_cols, 4), np.int64)
+    n = 0
+    any_col = np.zeros(n_cols, np.bool_)
+    for i0 in range(0, n_rows, band):
+        i1 = min(i0 + band, n_rows)
+        any_col[:] = False
+        for i in range(i0, i1):
+            for j in range(n_cols):
+                if undecided[i, j]:
+                    any_col[j] = True
+        j = 0
+        while j < n_cols:
+            if not any_col[j]:
+                j += 1
+                continue
+            j0 = j
+            last = j
+            while j < n_cols and j - last <= gap + 1:
+                if any_col[j]:
+                    last = j
+                j += 1
+            out[n, 0] = i0 * block
+            out[n, 1] = min(i1 * block, height)
+            out[n, 2] = j0 * block
+            out[n, 3] = min((last + 1) * block, width)
+            n += 1
+            j = last + 1
+    return out[:n]
 
 
 # ---------------------------------------------------------------------------
@@ -199,6 +359,36 @@ def _find_root(parent: np.ndarray, p: int) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
+def _union_8_connected(region: np.ndarray, max_label: int, parent: np.ndarray) -> None:
+    """Union-find forest of the 8-connected one-label components of ``region``'s pixels labelled 1..max_label.
+
+    region: (R, C) uint8; parent: (R * C,) int64, written (pixel r * C + c).  Each such pixel is
+    joined to its earlier neighbours W, NW, N, NE of the same label, the smaller root kept; other
+    pixels stay their own roots.  The one labelling loop of ``label_components`` and
+    ``large_regions`` (read roots with ``_find_root``).
+    """
+    rows, cols = region.shape
+    for r in range(rows):
+        for c in range(cols):
+            p = r * cols + c
+            parent[p] = p
+            label = region[r, c]
+            if label == 0 or label > max_label:
+                continue
+            if c > 0 and region[r, c - 1] == label:
+                a, b = _find_root(parent, p), _find_root(parent, p - 1)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+            if r > 0:
+                for dc in (-1, 0, 1):
+                    cc = c + dc
+                    if 0 <= cc < cols and region[r - 1, cc] == label:
+                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
+                        if a != b:
+                            parent[max(a, b)] = min(a, b)
+
+
+@numba.njit(cache=True, nogil=True)
 def label_components(region: np.ndarray, min_pixels: int):
     """8-connected components of every glove colour at once, with their statistics.
 
@@ -221,24 +411,7 @@ def label_components(region: np.ndarray, min_pixels: int):
     rows, cols = region.shape
     n = rows * cols
     parent = np.empty(n, np.int64)
-    for r in range(rows):
-        for c in range(cols):
-            p = r * cols + c
-            parent[p] = p
-            label = region[r, c]
-            if label == 0:
-                continue
-            if c > 0 and region[r, c - 1] == label:
-                a, b = _find_root(parent, p), _find_root(parent, p - 1)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
-            if r > 0:
-                for dc in (-1, 0, 1):
-                    cc = c + dc
-                    if 0 <= cc < cols and region[r - 1, cc] == label:
-                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
-                        if a != b:
-                            parent[max(a, b)] = min(a, b)
+    _union_8_connected(region, 255, parent)
     index = np.full(n, -1, np.int64)  # root pixel -> component number
     color = np.empty(n, np.int64)
     area = np.empty(n, np.int64)
@@ -273,30 +446,33 @@ def label_components(region: np.ndarray, min_pixels: int):
 
 
 @numba.njit(cache=True, nogil=True)
-def label_runs(region: np.ndarray, min_pixels: int):
-    """``label_components`` by horizontal runs: the same components with the same statistics (and the
-    same ``order`` keys), in another sequence (``color_blobs`` sorts them by key anyway).
+def _runs(region: np.ndarray):
+    """The horizontal runs of ``region`` (maximal stretches of one non-zero label in a row), in raster
+    order: (run_row, run_x0, run_x1, run_label, row_start), each run's row, first and last column
+    and label, and row_start (rows + 1,), where row r's runs begin.
 
-    A component is a set of runs (maximal horizontal stretches of one label in a row); two runs of
-    one label in consecutive rows are 8-connected when their column ranges overlap once widened by
-    one.  Union-find over runs instead of pixels (a tenth as many nodes on glove images), with each
-    run's area, column sum (an arithmetic series), row sum and smallest 2x2-block key (its first
-    pixel's) accumulated per component: integers, so equal to the pixel sums.
-    """
+    One pass into arrays of a usual size (8 runs a row); an image with more (adjacent pixels of two
+    colours are two runs: up to one run per pixel) is passed again with room for one per pixel.
+    (Growing the arrays inside the pass instead made every pixel's step 10x slower.)"""
     rows, cols = region.shape
-    n_max = 0  # the runs, counted first (adjacent pixels of two colours are two runs: up to one per pixel)
-    for r in range(rows):
-        prev = 0
-        for c in range(cols):
-            label = region[r, c]
-            if label != 0 and label != prev:
-                n_max += 1
-            prev = label
-    run_row = np.empty(n_max, np.int64)
-    run_x0 = np.empty(n_max, np.int64)
-    run_x1 = np.empty(n_max, np.int64)
-    run_label = np.empty(n_max, np.int64)
     row_start = np.empty(rows + 1, np.int64)
+    capacity = 8 * rows + 64
+    while True:
+        run_row = np.empty(capacity, np.int64)
+        run_x0 = np.empty(capacity, np.int64)
+        run_x1 = np.empty(capacity, np.int64)
+        run_label = np.empty(capacity, np.int64)
+        n = _fill_runs(region, run_row, run_x0, run_x1, run_label, row_start)
+        if n >= 0:
+            return run_row[:n], run_x0[:n], run_x1[:n], run_label[:n], row_start
+        capacity = rows * cols
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_runs(region, run_row, run_x0, run_x1, run_label, row_start) -> int:
+    """``_runs``'s pass: writes the runs and row_start, returns how many, or -1 when they do not fit."""
+    rows, cols = region.shape
+    capacity = run_row.shape[0]
     n = 0
     for r in range(rows):
         row_start[r] = n
@@ -309,6 +485,8 @@ def label_runs(region: np.ndarray, min_pixels: int):
             x0 = c
             while c + 1 < cols and region[r, c + 1] == label:
                 c += 1
+            if n == capacity:
+                return -1
             run_row[n] = r
             run_x0[n] = x0
             run_x1[n] = c
@@ -316,6 +494,16 @@ def label_runs(region: np.ndarray, min_pixels: int):
             n += 1
             c += 1
     row_start[rows] = n
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _run_components(run_row, run_x0, run_x1, run_label, row_start, row0: int, col0: int, block_cols: int,
+                    min_pixels: int):
+    """``label_runs``'s components of the runs ``_runs`` found, with rows, columns and 2x2-block keys
+    counted from (row0, col0) (the corner of the box they are reported in; ``block_cols`` blocks a row)."""
+    n = run_row.shape[0]
+    rows = row_start.shape[0] - 1
     parent = np.empty(n, np.int64)
     for i in range(n):
         parent[i] = i
@@ -345,15 +533,15 @@ def label_runs(region: np.ndarray, min_pixels: int):
     sum_col = np.zeros(count, np.int64)
     sum_row = np.zeros(count, np.int64)
     order = np.full(count, np.iinfo(np.int64).max, np.int64)
-    block_cols = (cols + 1) // 2
     for i in range(n):
         k = index[_find_root(parent, i)]
         length = run_x1[i] - run_x0[i] + 1
+        x0, x1, row = run_x0[i] - col0, run_x1[i] - col0, run_row[i] - row0
         color[k] = run_label[i]
         area[k] += length
-        sum_col[k] += (run_x0[i] + run_x1[i]) * length // 2
-        sum_row[k] += run_row[i] * length
-        key = (run_row[i] // 2) * block_cols + run_x0[i] // 2
+        sum_col[k] += (x0 + x1) * length // 2
+        sum_row[k] += row * length
+        key = (row // 2) * block_cols + x0 // 2
         if key < order[k]:
             order[k] = key
     keep = area >= min_pixels
@@ -361,23 +549,37 @@ def label_runs(region: np.ndarray, min_pixels: int):
 
 
 @numba.njit(cache=True, nogil=True)
+def label_runs(region: np.ndarray, min_pixels: int):
+    """``label_components`` by horizontal runs: the same components with the same statistics (and the
+    same ``order`` keys), in another sequence (``color_blobs`` sorts them by key anyway).
+
+    A component is a set of runs (maximal horizontal stretches of one label in a row); two runs of
+    one label in consecutive rows are 8-connected when their column ranges overlap once widened by
+    one.  Union-find over runs instead of pixels (a tenth as many nodes on glove images), with each
+    run's area, column sum (an arithmetic series), row sum and smallest 2x2-block key (its first
+    pixel's) accumulated per component: integers, so equal to the pixel sums.
+    """
+    run_row, run_x0, run_x1, run_label, row_start = _runs(region)
+    return _run_components(run_row, run_x0, run_x1, run_label, row_start, 0, 0, (region.shape[1] + 1) // 2,
+                           min_pixels)
+
+
+@numba.njit(cache=True, nogil=True)
 def glove_box_runs(labels: np.ndarray, min_pixels: int):
     """``label_runs`` of the bounding box of ``labels``'s non-zero pixels: (row0, col0, color, area,
     sum_col, sum_row, order), the box's top-left corner first (-1, -1 and empty arrays when every
-    pixel is 0); sums and keys in box coordinates, as when the box is cut out and labelled."""
-    rows, cols = labels.shape
-    row0, row1, col0, col1 = rows, -1, cols, -1
-    for r in range(rows):
-        for c in range(cols):
-            if labels[r, c] != 0:
-                row0 = min(row0, r)
-                row1 = max(row1, r)
-                col0 = min(col0, c)
-                col1 = max(col1, c)
-    if row1 < 0:
+    pixel is 0); sums and keys in box coordinates, as when the box is cut out and labelled.
+
+    The runs of the whole of ``labels`` are the box's (no non-zero pixel lies outside it), found in
+    one pass; the box is read off them, and the statistics counted from its corner."""
+    run_row, run_x0, run_x1, run_label, row_start = _runs(labels)
+    if run_row.shape[0] == 0:
         empty = np.zeros(0, np.int64)
         return -1, -1, empty, empty, empty, empty, empty
-    color, area, sum_col, sum_row, order = label_runs(labels[row0:row1 + 1, col0:col1 + 1], min_pixels)
+    row0 = run_row[0]
+    col0, col1 = run_x0.min(), run_x1.max()
+    color, area, sum_col, sum_row, order = _run_components(run_row, run_x0, run_x1, run_label, row_start, row0, col0,
+                                                           (col1 - col0 + 2) // 2, min_pixels)
     return row0, col0, color, area, sum_col, sum_row, order
 
 
@@ -633,24 +835,7 @@ def large_regions(small: np.ndarray, max_area: float, out: np.ndarray) -> None:
     rows, cols = small.shape
     n = rows * cols
     parent = np.empty(n, np.int64)
-    for r in range(rows):
-        for c in range(cols):
-            p = r * cols + c
-            parent[p] = p
-            label = small[r, c]
-            if label == 0 or label >= _N_LABELS:
-                continue
-            if c > 0 and small[r, c - 1] == label:
-                a, b = _find_root(parent, p), _find_root(parent, p - 1)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
-            if r > 0:
-                for dc in (-1, 0, 1):
-                    cc = c + dc
-                    if 0 <= cc < cols and small[r - 1, cc] == label:
-                        a, b = _find_root(parent, p), _find_root(parent, p - cols + dc)
-                        if a != b:
-                            parent[max(a, b)] = min(a, b)
+    _union_8_connected(small, _N_LABELS - 1, parent)
     area = np.zeros(n, np.int64)
     for r in range(rows):
         for c in range(cols):
@@ -715,7 +900,9 @@ def keep_mask(regions: np.ndarray, hand: int, near: np.ndarray, large: np.ndarra
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel here with tiny inputs: call once at start-up.
+    """Compile (or load from numba's cache) every kernel a frame uses, with tiny inputs: call once at
+    start-up.  ``label_components`` and ``label_runs``, which only the tests use (as references), are
+    left to load when called: each kernel loaded costs resident memory (issue 18's 300 MB).
 
     ``colorglove.runtime.normalize`` passes C-contiguous arrays and the same
     scalar types every time, so each kernel has the one signature compiled here.
@@ -723,9 +910,11 @@ def warm_up() -> None:
     labels = np.zeros((8, 8), np.uint8)
     labels[2:6, 2:6] = 1
     classify_pixels(np.zeros((2, 2, 3), np.uint8), np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8))
+    classify_window(np.zeros((2, 2, 3), np.uint8), 0, 0, np.zeros(8, np.uint8), 1, np.empty((2, 2), np.uint8), 0, 2, 0, 2)
+    blocks = np.empty((1, 1), np.uint8)
+    undecided_blocks(np.zeros((2, 2, 3), np.uint8), np.zeros((3, 3, 3), np.uint16), 1, 2, blocks)
+    undecided_rectangles(blocks, 8, 4, 1, 2, 2)
     tiny_majority(labels, 0, 8, 0, 8, np.linspace(0.0, 8.0, 3), np.linspace(0.0, 8.0, 3), 16.0, np.empty((2, 2), np.uint8))
-    label_components(labels, 1)
-    label_runs(labels, 1)
     glove_box_runs(labels, 1)
     mask = np.ones((2, 2), np.uint8)
     mean_shift(labels, mask, True, 4, 4.0, 4.0, 4.0, 1, 2.75, 5, 1e-3, 10.0, True, 1.0)
