@@ -115,7 +115,8 @@ def run_clip(mp, model: int, video: str, mirror: bool) -> dict:
                 kp, hand = to_colorglove([(p.x, p.y, p.z) for p in lm], cls.label, mirrored=mirror)
                 row.update(found=True, keypoints_mm=kp.tolist(), handedness=hand, score=float(cls.score))
             rows.append(row)
-    return {"frames": rows, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
+    return {"frames": rows, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM"),
+            "rss_anon_mb": status_mb("RssAnon"), "rss_file_mb": status_mb("RssFile")}
 
 
 def run_loop(mp, model: int, videos: list[str], n: int, mirror: bool) -> dict:
@@ -133,7 +134,8 @@ def run_loop(mp, model: int, videos: list[str], n: int, mirror: bool) -> dict:
                     break
             if done == before:
                 raise ValueError(f"{videos} have no frames")
-    return {"frames": done, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
+    return {"frames": done, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM"),
+            "rss_anon_mb": status_mb("RssAnon"), "rss_file_mb": status_mb("RssFile")}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -273,6 +273,7 @@ def section_peer(ctx: Context) -> None:
                      "frame_ms_p95": float(np.percentile(ms[name], 95)) if ms[name] else None,
                      "frames_timed": len(ms[name]),
                      "rss_mb": mem["rss_mb"], "hwm_mb": mem["hwm_mb"], "memory_frames": mem["frames"],
+                     "rss_anon_mb": mem.get("rss_anon_mb"), "rss_file_mb": mem.get("rss_file_mb"),
                      "rss_mb_after_clip": after[name]["rss_mb"], "rss_mb_loaded": workers[name].hello.get("rss_mb"),
                      **acc}
             if name != "colorglove":
@@ -310,6 +311,9 @@ def section_memory(ctx: Context) -> None:
     mem = ctx.report["memory"]
     mem.update(tracking_rss_mb=ans["rss_mb"], tracking_hwm_mb=ans["hwm_mb"], tracking_frames=ans["frames"],
                tracking_rss_mb_loaded=w.hello.get("rss_mb"),
+               # VmRSS's two parts: the process's own memory, and the pages of mapped files (shared
+               # libraries, the memory-mapped artifacts), which kernels fault in by different amounts
+               tracking_rss_anon_mb=ans.get("rss_anon_mb"), tracking_rss_file_mb=ans.get("rss_file_mb"),
                tracking_clips=list(motions),
                tracking_note=(f"VmRSS / VmHWM of a process that loaded {ctx.artifacts.name} and tracked "
                               f"{ans['frames']} frames of the {' and '.join(motions)} clips (replayed), IK and "
@@ -344,5 +348,7 @@ def markdown(r: dict) -> list[str]:
     if mem.get("tracking_rss_mb") is not None:
         L += [f"Tracking memory: {_f(mem.get('tracking_rss_mb'), '.0f')} MB resident (peak "
               f"{_f(mem.get('tracking_hwm_mb'), '.0f')} MB) after {mem.get('tracking_frames')} frames; "
-              f"{_f(mem.get('tracking_rss_mb_loaded'), '.0f')} MB after loading.", ""]
+              f"{_f(mem.get('tracking_rss_mb_loaded'), '.0f')} MB after loading; of the resident memory after the "
+              f"frames, {_f(mem.get('tracking_rss_anon_mb'), '.0f')} MB is the process's own (RssAnon) and "
+              f"{_f(mem.get('tracking_rss_file_mb'), '.0f')} MB mapped files (RssFile: libraries, artifacts).", ""]
     return L

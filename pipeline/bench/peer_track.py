@@ -66,7 +66,8 @@ def run_clip(tracker, video: str) -> dict:
         ok = r.found and r.keypoints_mm is not None and bool(np.isfinite(r.keypoints_mm).all())
         kp = r.keypoints_mm.tolist() if ok else None  # JSON has no NaN: a non-finite answer is no answer
         rows.append({"ms": ms, "found": kp is not None, "keypoints_mm": kp})
-    return {"frames": rows, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
+    return {"frames": rows, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM"),
+            "rss_anon_mb": status_mb("RssAnon"), "rss_file_mb": status_mb("RssFile")}
 
 
 def run_loop(tracker, videos: list[str], n: int) -> dict:
@@ -86,7 +87,8 @@ def run_loop(tracker, videos: list[str], n: int) -> dict:
                 break
         if done == before:
             raise InputError(f"{videos} have no frames")
-    return {"frames": done, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM")}
+    return {"frames": done, "rss_mb": status_mb("VmRSS"), "hwm_mb": status_mb("VmHWM"),
+            "rss_anon_mb": status_mb("RssAnon"), "rss_file_mb": status_mb("RssFile")}
 
 
 def main(argv: list[str] | None = None) -> int:
