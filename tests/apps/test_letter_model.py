@@ -402,10 +402,14 @@ def test_real_bench_with_no_fitted_frames_says_so(tmp_path, tiny_overrides):
 
 
 @needs_data
-def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_overrides):
+def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_overrides, monkeypatch):
     """Both directions, true keypoints, tracked holds and words, on a handful of real frames;
     the tiny database is too coarse for accuracy: only the report's shape is checked."""
     import shutil
+
+    # One network per model instead of the ensemble: the bench trains a dozen models, and three
+    # networks each made this the suite's slowest test (200 s); the ensemble has its own tests.
+    monkeypatch.setattr(rs, "MODEL_MEMBERS", 1)
 
     from colorglove.apps.fingerspell.real_bench import run_real_bench
     from colorglove.runtime.config import resolve
