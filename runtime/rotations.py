@@ -8,12 +8,25 @@ own left elsewhere is what scipy cannot do: the numba kernels of
 forward kinematics, and the conversions that sampled the database
 (``colorglove.pipeline.geometry.database_rotations``, frozen so that the database does
 not change by a bit).
+
+scipy is imported on first use, not with this module: the tracker's per-frame path runs on
+those numba kernels and never calls in here, and ``scipy.spatial.transform`` costs a tracking
+process 24 MB of resident memory (issue 18's limit is 300 MB).
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+
+@functools.cache
+def _rotation():
+    """scipy's ``Rotation`` class, imported on first use (see the module's docstring)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def _batched(values: np.ndarray, width: int) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -24,45 +37,45 @@ def _batched(values: np.ndarray, width: int) -> tuple[np.ndarray, tuple[int, ...
 def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
     """(..., 3) axis-angle (radians) -> (..., 3, 3) rotation matrices."""
     flat, lead = _batched(rv, 3)
-    return Rotation.from_rotvec(flat).as_matrix().reshape(lead + (3, 3))
+    return _rotation().from_rotvec(flat).as_matrix().reshape(lead + (3, 3))
 
 
 def matrix_to_rotvec(m: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 3) axis-angle, angle in [0, pi]."""
     a = np.asarray(m, dtype=np.float64)
-    return Rotation.from_matrix(a.reshape(-1, 3, 3)).as_rotvec().reshape(a.shape[:-2] + (3,))
+    return _rotation().from_matrix(a.reshape(-1, 3, 3)).as_rotvec().reshape(a.shape[:-2] + (3,))
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions (w, x, y, z) with w >= 0."""
     a = np.asarray(m, dtype=np.float64)
-    q = Rotation.from_matrix(a.reshape(-1, 3, 3)).as_quat(canonical=True, scalar_first=True)
+    q = _rotation().from_matrix(a.reshape(-1, 3, 3)).as_quat(canonical=True, scalar_first=True)
     return q.reshape(a.shape[:-2] + (4,))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (w, x, y, z), not necessarily unit -> (..., 3, 3)."""
     flat, lead = _batched(q, 4)
-    return Rotation.from_quat(flat, scalar_first=True).as_matrix().reshape(lead + (3, 3))
+    return _rotation().from_quat(flat, scalar_first=True).as_matrix().reshape(lead + (3, 3))
 
 
 def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) axis-angle with angle in [0, pi]."""
     flat, lead = _batched(q, 4)
-    return Rotation.from_quat(flat, scalar_first=True).as_rotvec().reshape(lead + (3,))
+    return _rotation().from_quat(flat, scalar_first=True).as_rotvec().reshape(lead + (3,))
 
 
 def rotvec_to_quat(rv: np.ndarray) -> np.ndarray:
     """(..., 3) axis-angle -> (..., 4) unit quaternions (w, x, y, z), w >= 0 (angles up to pi)."""
     flat, lead = _batched(rv, 3)
-    return Rotation.from_rotvec(flat).as_quat(scalar_first=True).reshape(lead + (4,))
+    return _rotation().from_rotvec(flat).as_quat(scalar_first=True).reshape(lead + (4,))
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Product a * b of (..., 4) unit quaternions (rotation b first, then a), broadcast like numpy."""
     a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
     fa, lead = _batched(a, 4)
-    ra, rb = Rotation.from_quat(fa, scalar_first=True), Rotation.from_quat(b.reshape(-1, 4), scalar_first=True)
+    ra, rb = _rotation().from_quat(fa, scalar_first=True), _rotation().from_quat(b.reshape(-1, 4), scalar_first=True)
     return (ra * rb).as_quat(scalar_first=True).reshape(lead + (4,))
 
 
@@ -88,5 +101,5 @@ def average_quaternions(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
     q: (N, 4) unit quaternions (w, x, y, z), weights: (N,) non-negative.  Sign-invariant,
     so q and -q (the same rotation) count the same.  Returns (4,) with w >= 0.
     """
-    r = Rotation.from_quat(np.asarray(q, dtype=np.float64), scalar_first=True)
+    r = _rotation().from_quat(np.asarray(q, dtype=np.float64), scalar_first=True)
     return r.mean(weights=np.asarray(weights, dtype=np.float64)).as_quat(canonical=True, scalar_first=True)

@@ -33,6 +33,7 @@ from colorglove.runtime import confidence as conf_model
 from colorglove.runtime import frontal, normalize_kernels, tilt_search
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.code_index import load_index
+from colorglove.runtime.compiler_pages import release_compiler_pages
 from colorglove.runtime.config import SCHEMA
 from colorglove.runtime.database import Database
 from colorglove.runtime.errors import ConfigError, InputError
@@ -427,7 +428,7 @@ class Tracker:
     @classmethod
     def from_artifacts(
         cls, folder: Path | str, *, priors: Priors | None = None, settings: TrackerSettings | None = None,
-        colors: str = "auto", **options: Any,
+        colors: str = "auto", keep_compiler_pages: bool = False, **options: Any,
     ) -> Tracker:
         """Load glove, database, codes, colour table, camera (default webcam if absent) and priors
         (``priors`` given: use those; else priors.h5 if present; else ``Priors.default()``).
@@ -435,7 +436,9 @@ class Tracker:
         Settings: ``settings`` if given, else those stored with the artifacts
         (``stored_settings``); keyword ``options`` (``k=5``, ``ik=False``, ...) override either.
         colors: "auto" (the user's colors_user.h5 if present, else the build's colors.h5) or
-        "synthetic" (colors.h5: what the build's own stages, trained on synthetic clips, use)."""
+        "synthetic" (colors.h5: what the build's own stages, trained on synthetic clips, use).
+        keep_compiler_pages: keep the JIT compiler's code pages resident after the kernels are
+        loaded (``colorglove.runtime.compiler_pages``; by default they are given back, 70-90 MB)."""
         folder = Path(folder)
         from colorglove.runtime.verify import warn_missing_optional
 
@@ -472,6 +475,8 @@ class Tracker:
                       priors=priors, settings=settings)
         tracker._artifact_paths = sorted(folder.glob("*.h5"))
         tracker.colors_source = colors_source
+        if not keep_compiler_pages:
+            release_compiler_pages()  # the kernels are loaded (the warm-ups above): LLVM is not run again
         return tracker
 
     def set_hand_length(self, length_mm: float | None) -> None:

@@ -141,12 +141,13 @@ def start_mediapipe(model: int, core: int, log_path: Path, python: Path | None =
                                                "--core", str(core)], env, log_path)
 
 
-def start_colorglove(artifacts: Path, core: int, log_path: Path) -> Worker:
+def start_colorglove(artifacts: Path, core: int, log_path: Path, *, keep_compiler_pages: bool = False) -> Worker:
     """colorglove's tracker worker, importing this very tree (its parent folder first on PYTHONPATH)."""
     env = _thread_env(dict(os.environ))
     env["PYTHONPATH"] = os.pathsep.join([str(REPO.parent), *filter(None, [os.environ.get("PYTHONPATH")])])
     return Worker("colorglove", [sys.executable, "-m", "colorglove.pipeline.bench.peer_track", "--artifacts",
-                                 str(artifacts), "--core", str(core)], env, log_path)
+                                 str(artifacts), "--core", str(core),
+                                 *(["--keep-compiler-pages"] if keep_compiler_pages else [])], env, log_path)
 
 
 def peer_unavailable(python: Path | None = None) -> str | None:
@@ -297,27 +298,40 @@ def section_peer(ctx: Context) -> None:
             w.close()
 
 
-def section_memory(ctx: Context) -> None:
-    """``memory.tracking_rss_mb``: colorglove's VmRSS after ``MEMORY_FRAMES`` tracked frames (own process)."""
-    motions = MOTIONS_QUICK if ctx.quick else MOTIONS
-    videos = [str(clip_of(ctx, m) / "video.avi") for m in motions]
-    w = start_colorglove(ctx.artifacts, bench_core(), ctx.out / "peer" / "memory.log")
+def _tracked_memory(ctx: Context, videos: list[str], *, keep_compiler_pages: bool) -> tuple[dict, dict]:
+    """(the worker's hello, its answer to ``loop``) for one tracking process of ``MEMORY_FRAMES`` frames."""
+    name = "memory-compiler-kept" if keep_compiler_pages else "memory"
+    w = start_colorglove(ctx.artifacts, bench_core(), ctx.out / "peer" / f"{name}.log",
+                         keep_compiler_pages=keep_compiler_pages)
     try:
         if not w.hello.get("ready"):
             raise PeerError(f"colorglove's worker did not start: {w.hello.get('reason')}")
-        ans = w.request(cmd="loop", videos=videos, frames=MEMORY_FRAMES)
+        return w.hello, w.request(cmd="loop", videos=videos, frames=MEMORY_FRAMES)
     finally:
         w.close()
+
+
+def section_memory(ctx: Context) -> None:
+    """``memory.tracking_rss_mb``: colorglove's VmRSS after ``MEMORY_FRAMES`` tracked frames (own process),
+    as a user's tracker runs (the compiler's code pages given back after loading), and the same with
+    them kept (``tracking_rss_mb_compiler_kept``), so that what the release buys stays visible."""
+    motions = MOTIONS_QUICK if ctx.quick else MOTIONS
+    videos = [str(clip_of(ctx, m) / "video.avi") for m in motions]
+    hello, ans = _tracked_memory(ctx, videos, keep_compiler_pages=False)
+    _, kept = _tracked_memory(ctx, videos, keep_compiler_pages=True)
     mem = ctx.report["memory"]
     mem.update(tracking_rss_mb=ans["rss_mb"], tracking_hwm_mb=ans["hwm_mb"], tracking_frames=ans["frames"],
-               tracking_rss_mb_loaded=w.hello.get("rss_mb"),
+               tracking_rss_mb_loaded=hello.get("rss_mb"),
                # VmRSS's two parts: the process's own memory, and the pages of mapped files (shared
                # libraries, the memory-mapped artifacts), which kernels fault in by different amounts
                tracking_rss_anon_mb=ans.get("rss_anon_mb"), tracking_rss_file_mb=ans.get("rss_file_mb"),
+               tracking_rss_mb_compiler_kept=kept["rss_mb"], tracking_rss_file_mb_compiler_kept=kept.get("rss_file_mb"),
                tracking_clips=list(motions),
                tracking_note=(f"VmRSS / VmHWM of a process that loaded {ctx.artifacts.name} and tracked "
                               f"{ans['frames']} frames of the {' and '.join(motions)} clips (replayed), IK and "
-                              "smoothing on"))
+                              "smoothing on; LLVM's code pages given back after loading as Tracker.from_artifacts "
+                              "does (colorglove.runtime.compiler_pages); tracking_rss_mb_compiler_kept: a second "
+                              "process with them kept"))
 
 
 def markdown(r: dict) -> list[str]:
@@ -350,5 +364,7 @@ def markdown(r: dict) -> list[str]:
               f"{_f(mem.get('tracking_hwm_mb'), '.0f')} MB) after {mem.get('tracking_frames')} frames; "
               f"{_f(mem.get('tracking_rss_mb_loaded'), '.0f')} MB after loading; of the resident memory after the "
               f"frames, {_f(mem.get('tracking_rss_anon_mb'), '.0f')} MB is the process's own (RssAnon) and "
-              f"{_f(mem.get('tracking_rss_file_mb'), '.0f')} MB mapped files (RssFile: libraries, artifacts).", ""]
+              f"{_f(mem.get('tracking_rss_file_mb'), '.0f')} MB mapped files (RssFile: libraries, artifacts).  "
+              f"With the compiler's code pages kept resident (not given back after loading): "
+              f"{_f(mem.get('tracking_rss_mb_compiler_kept'), '.0f')} MB.", ""]
     return L

@@ -95,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--artifacts", required=True, help="the built artifacts folder to track with")
     ap.add_argument("--core", type=int, default=None, help="pin this process (and its threads) to this core")
+    ap.add_argument("--keep-compiler-pages", action="store_true",
+                    help="keep LLVM's code pages resident after loading (the tracker gives them back by default)")
     args = ap.parse_args(argv)
     if args.core is not None:
         os.sched_setaffinity(0, {args.core})
@@ -108,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from colorglove.runtime.tracker import Tracker
 
-        tracker = Tracker.from_artifacts(args.artifacts).with_options(ik=True, smooth=True)
+        tracker = Tracker.from_artifacts(args.artifacts, keep_compiler_pages=args.keep_compiler_pages).with_options(
+            ik=True, smooth=True)
     except Exception as exc:  # the bench records why colorglove could not start
         say({"ready": False, "reason": f"{type(exc).__name__}: {exc}"})
         return 3

@@ -199,5 +199,7 @@ def test_peer_section_without_the_environment_says_so_and_the_bench_goes_on(
     assert r["memory"]["tracking_frames"] == peer.MEMORY_FRAMES
     assert r["memory"]["tracking_rss_mb"] > 50
     assert r["memory"]["tracking_hwm_mb"] >= r["memory"]["tracking_rss_mb"]
+    # the second process, which keeps LLVM's code pages, holds more than the tracker as users run it
+    assert r["memory"]["tracking_rss_mb_compiler_kept"] > r["memory"]["tracking_rss_mb"]
     md = (tmp_path / "out" / "report.md").read_text()
     assert "Not measured: no peer environment" in md and "Tracking memory:" in md

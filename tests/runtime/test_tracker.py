@@ -175,3 +175,42 @@ def test_every_result_has_per_stage_timings(tracker, replay):
         assert all(np.isfinite(v) and v >= 0 for v in result.timings_ms.values())
         parts = sum(v for k, v in result.timings_ms.items() if k != "total")
         assert result.timings_ms["total"] >= 0.99 * parts - 1e-3  # the stages add up to no more than the total
+
+
+def test_a_loaded_tracker_gives_back_the_compiler_and_imports_no_scipy_rotation(replay, tiny_artifacts, tmp_path):
+    """Tracker.from_artifacts gives LLVM's code pages back after loading (issue 18's memory), and
+    tracking is bit for bit the same as with them kept; nothing it runs per frame imports
+    ``scipy.spatial.transform`` (24 MB resident)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    frames, _, _ = replay
+    np.save(tmp_path / "frames.npy", np.stack(frames))
+    script = textwrap.dedent(f"""
+        import sys, numpy as np
+        from colorglove.runtime.tracker import Tracker
+        frames = np.load({str(tmp_path / "frames.npy")!r})
+
+        def track(tracker):
+            tracker.reset()
+            return [tracker.process(f) for f in frames]
+
+        def equal(u, v):
+            return (u is None and v is None) or (u is not None and v is not None and np.array_equal(u, v, equal_nan=True))
+
+        def same(a, b):
+            return all(x.found == y.found and equal(x.pose, y.pose) and equal(x.keypoints_mm, y.keypoints_mm)
+                       for x, y in zip(a, b))
+
+        kept = Tracker.from_artifacts({str(tiny_artifacts)!r}, keep_compiler_pages=True)
+        released = Tracker.from_artifacts({str(tiny_artifacts)!r})
+        a, b = track(kept), track(released)
+        assert sum(r.found for r in a) > 0
+        assert same(a, b), "tracking changed with the compiler's pages released"
+        assert "scipy.spatial.transform" not in sys.modules, "tracking imported scipy's Rotation"
+        print("ok")
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip().endswith("ok")
