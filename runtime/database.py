@@ -24,7 +24,6 @@ from colorglove.runtime import artifacts as art
 from colorglove.runtime import pose_fast
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.errors import InputError
-from colorglove.runtime.kinematics import global_rotation_matrix
 from colorglove.runtime.normalize import PIXEL_CENTRE_OFFSET, Crop
 from colorglove.runtime.rotations import matrix_to_rotvec, rotvec_to_matrix
 
@@ -156,11 +155,8 @@ class Database:
 
 
 def _palm_centre_of(pose: np.ndarray, distance_mm: float) -> np.ndarray:
-    """Recover the hand-frame point that the sampler put at (0, 0, distance_mm).
-
-    Through forward kinematics' closed-form Rodrigues, not scipy's ``Rotation``: loading a
-    database for tracking then imports no scipy (``colorglove.runtime.rotations``)."""
-    r = global_rotation_matrix(np.asarray(pose[3:6], dtype=np.float64))
+    """Recover the hand-frame point that the sampler put at (0, 0, distance_mm)."""
+    r = rotvec_to_matrix(np.asarray(pose[3:6], dtype=np.float64))
     return r.T @ (np.array([0.0, 0.0, distance_mm]) - np.asarray(pose[0:3], dtype=np.float64))
 
 

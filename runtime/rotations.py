@@ -35,9 +35,26 @@ def _batched(values: np.ndarray, width: int) -> tuple[np.ndarray, tuple[int, ...
 
 
 def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    """(..., 3) axis-angle (radians) -> (..., 3, 3) rotation matrices."""
+    """(..., 3) axis-angle (radians) -> (..., 3, 3) rotation matrices.
+
+    scipy's ``Rotation.from_rotvec(rv).as_matrix()`` in numpy, operation for operation, so bit
+    for bit the same (tests/runtime/test_rotations.py checks it): the tracker calls it when it
+    loads a database, and that need not import scipy (see the module's docstring)."""
     flat, lead = _batched(rv, 3)
-    return _rotation().from_rotvec(flat).as_matrix().reshape(lead + (3, 3))
+    x, y, z = flat[:, 0], flat[:, 1], flat[:, 2]
+    angle = np.sqrt(x * x + y * y + z * z)
+    small = angle <= 1e-3  # sin(angle / 2) / angle by its Taylor series there, as scipy
+    a2 = angle * angle
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(small, 0.5 - a2 / 48 + a2 * a2 / 3840, np.sin(angle / 2) / angle)
+    qx, qy, qz, qw = scale * x, scale * y, scale * z, np.cos(angle / 2)
+    x2, y2, z2, w2 = qx * qx, qy * qy, qz * qz, qw * qw
+    xy, zw, xz, yw, yz, xw = qx * qy, qz * qw, qx * qz, qy * qw, qy * qz, qx * qw
+    m = np.empty((len(flat), 3, 3))
+    m[:, 0, 0], m[:, 0, 1], m[:, 0, 2] = x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)
+    m[:, 1, 0], m[:, 1, 1], m[:, 1, 2] = 2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)
+    m[:, 2, 0], m[:, 2, 1], m[:, 2, 2] = 2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2
+    return m.reshape(lead + (3, 3))
 
 
 def matrix_to_rotvec(m: np.ndarray) -> np.ndarray:

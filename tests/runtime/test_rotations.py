@@ -92,3 +92,16 @@ def test_numba_rodrigues_kernel_matches_scipy():
         angle = rng.uniform(-np.pi, np.pi)
         _rot_about(axis[0], axis[1], axis[2], angle, out)
         np.testing.assert_allclose(out, Rotation.from_rotvec(axis * angle).as_matrix(), atol=1e-12)
+
+
+def test_rotvec_to_matrix_is_scipys_bit_for_bit():
+    """The numpy rotvec_to_matrix (which spares the tracker scipy's import) repeats scipy's
+    arithmetic exactly: databases load to the same floats as with scipy, to the last bit."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    rv = rng.normal(size=(20000, 3)) * rng.uniform(0.0, np.pi, size=(20000, 1))
+    rv[:200] *= 1e-4  # angles under 1e-3: scipy's series branch
+    rv[200] = 0.0
+    assert np.array_equal(r.rotvec_to_matrix(rv), Rotation.from_rotvec(rv).as_matrix())
+    assert r.rotvec_to_matrix(rv[:6].reshape(2, 3, 3)).shape == (2, 3, 3, 3)
