@@ -159,6 +159,17 @@ SCHEMA: dict[str, dict[str, Option]] = {
             True, "tilt the blend's own fit (one full IK first) instead of the blend, each tilt then runs "
             "tilt_fit_iterations more (tilt_keep unused)",
         ),
+        "label_refine_rounds": Option(
+            0, "after the IK, refine the pose against the observed labels themselves: rounds of an ICP per "
+            "colour between label pixels and the visible mesh (colorglove.runtime.refine_labels; 0: off)", 0, 20,
+        ),
+        "label_refine_iterations": Option(
+            2, "Gauss-Newton iterations of the label refinement per round (the pairs are re-found between rounds)",
+            1, 100,
+        ),
+        "label_refine_weight": Option(
+            1.0, "the label refinement's dense term weighs this many times the patch-centroid term", 0.01, 100.0,
+        ),
     },
     "fingerspell": {
         "training_repeats": Option(

@@ -473,7 +473,38 @@ def _gauss_newton(
     iterations: int,
     huber_k: float,
 ) -> tuple[np.ndarray, int, float]:
+    """``_gauss_newton_weighted`` with every correspondence at weight 1 (the paper's R term): the tracker's IK."""
+    return _gauss_newton_weighted(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv,
+                                  q_prior, qh, iterations, huber_k, np.ones(rv.shape[0]))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gauss_newton_weighted(
+    q: np.ndarray,
+    c: np.ndarray,
+    rest: np.ndarray,
+    axes: np.ndarray,
+    rv: np.ndarray,
+    w: np.ndarray,
+    cam: np.ndarray,
+    distort: bool,
+    step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    r_px2: float,
+    q_inv: np.ndarray,
+    p_inv: np.ndarray,
+    q_prior: np.ndarray,
+    qh: np.ndarray,
+    iterations: int,
+    huber_k: float,
+    pair_weight: np.ndarray,
+) -> tuple[np.ndarray, int, float]:
     """The loop of colorglove.runtime.ik.solve; q (26,) is updated in place.  Returns (q, iterations run, RMS px).
+
+    pair_weight: (M,) multiplies each correspondence's 1 / r_px2 (its Huber test stays in units of
+    sqrt(r_px2)); all ones is the reference, bit for bit (x * 1.0 is x).  The label refinement
+    (colorglove.runtime.refine_labels) weighs its dense pairs this way against the centroids.
 
     The numeric Jacobian is the reference's (a full re-skinning per step, in effect), computed
     with less work but the same floats (issue 19: the tilt search runs this nine times a frame):
@@ -585,6 +616,7 @@ def _gauss_newton(
             r[2 * v + 1] = dy
             e = np.sqrt(dx * dx + dy * dy) / sigma
             hub = 1.0 if e <= huber_k else huber_k / max(e, _HUBER_EPS)
+            hub = hub * pair_weight[v]
             wr[2 * v] = hub / r_px2
             wr[2 * v + 1] = hub / r_px2
         for a in range(nd):

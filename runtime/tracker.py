@@ -30,7 +30,7 @@ import numpy as np
 
 from colorglove.runtime import artifacts as art
 from colorglove.runtime import confidence as conf_model
-from colorglove.runtime import frontal, normalize_kernels, tilt_search
+from colorglove.runtime import frontal, normalize_kernels, refine_labels, tilt_search
 from colorglove.runtime.camera import Camera
 from colorglove.runtime.code_index import load_index
 from colorglove.runtime.config import SCHEMA
@@ -40,7 +40,13 @@ from colorglove.runtime.glove import Glove
 from colorglove.runtime.glove_design import check_glove
 from colorglove.runtime.hand import Keypoint
 from colorglove.runtime.ik import Priors
-from colorglove.runtime.ik_fast import forward_kinematics_fast, project_points_fast, solve_fast, warm_up
+from colorglove.runtime.ik_fast import (
+    forward_kinematics_fast,
+    project_points_fast,
+    project_vertices_fast,
+    solve_fast,
+    warm_up,
+)
 from colorglove.runtime.live_setup import camera_for_size, color_table_file
 from colorglove.runtime.normalize import (
     PIXEL_CENTRE_OFFSET,
@@ -82,7 +88,10 @@ MAX_NEAREST_DISTANCE = 20.0
 #: The [track] keys of issue 19's levers: checked against the schema's range, read only when
 #: present (an artifact built before them keeps the defaults).
 TUNING_KEYS = ("frontal_cone_deg", "frontal_rotation_factor", "tilt_search_deg", "tilt_cone_deg",
-               "tilt_temporal_weight", "tilt_start_iterations", "tilt_fit_iterations", "tilt_keep", "tilt_from_fit")
+               "tilt_temporal_weight", "tilt_start_iterations", "tilt_fit_iterations", "tilt_keep", "tilt_from_fit",
+               "label_refine_rounds", "label_refine_iterations", "label_refine_weight")
+#: Integer options that may be 0 (off); every other integer option is at least 1.
+ZERO_ALLOWED = ("ik_iterations", "label_refine_rounds")
 
 
 @dataclass(frozen=True)
@@ -97,7 +106,9 @@ class TrackerSettings:
     (``track.frontal_*``, ``colorglove.runtime.frontal``; cone 0: off).  tilt_search_deg,
     tilt_cone_deg, tilt_temporal_weight, tilt_start_iterations, tilt_fit_iterations, tilt_keep, tilt_from_fit: IK from nine
     tilts of the blend (``track.tilt_*``,
-    ``colorglove.runtime.tilt_search``; 0: off).  bilateral: the bilateral
+    ``colorglove.runtime.tilt_search``; 0: off).  label_refine_rounds, label_refine_iterations,
+    label_refine_weight: after the IK, an ICP of the mesh against the label image
+    (``track.label_refine_*``, ``colorglove.runtime.refine_labels``; 0 rounds: off).  bilateral: the bilateral
     filter before colour classification (no configuration key: off only for comparisons).
     min_confidence: a glove seen with a lower confidence is reported as not found
     (``colorglove.runtime.confidence``; no configuration key).
@@ -117,6 +128,9 @@ class TrackerSettings:
     tilt_fit_iterations: int = SCHEMA["track"]["tilt_fit_iterations"].default
     tilt_keep: int = SCHEMA["track"]["tilt_keep"].default
     tilt_from_fit: bool = SCHEMA["track"]["tilt_from_fit"].default
+    label_refine_rounds: int = SCHEMA["track"]["label_refine_rounds"].default
+    label_refine_iterations: int = SCHEMA["track"]["label_refine_iterations"].default
+    label_refine_weight: float = SCHEMA["track"]["label_refine_weight"].default
     bilateral: bool = True
     min_confidence: float = conf_model.FOUND_MIN_CONFIDENCE
 
@@ -154,8 +168,8 @@ class TrackerSettings:
                 value = changes[name] = float(value)
             if isinstance(value, bool) != (want is bool) or not isinstance(value, want):
                 raise ConfigError(f"tracker option {name} must be {want.__name__}, got {value!r}")
-            if want is int and value < (0 if name == "ik_iterations" else 1):
-                raise ConfigError(f"tracker option {name} must be >= {0 if name == 'ik_iterations' else 1}, "
+            if want is int and value < (0 if name in ZERO_ALLOWED else 1):
+                raise ConfigError(f"tracker option {name} must be >= {0 if name in ZERO_ALLOWED else 1}, "
                                   f"got {value}")
             if name in TUNING_KEYS and SCHEMA["track"][name].low is not None:  # a bool key has no range
                 opt = SCHEMA["track"][name]
@@ -393,6 +407,7 @@ class Tracker:
         self._skeleton = glove.skeleton
         self._frontal_cache: tuple[tuple[int, float], Priors] | None = None  # see _ik_priors
         self._patch_colors: tuple[np.ndarray, list[int]] | None = None  # the glove's, as a list (correspondences)
+        self._label_models: tuple[Glove, refine_labels.LabelModel] | None = None  # see _label_model
         self._verified = False
         self._artifact_paths: list[Path] = []  # set by from_artifacts: what _wait_verified waits for
         #: which colour table is in use: "user" (colors_user.h5), "synthetic" (colors.h5) or "given"
@@ -591,6 +606,17 @@ class Tracker:
             pose, reproj = res.pose, res.residual_px
         t4 = time.perf_counter()
         timings["ik"] = (t4 - t3) * 1e3
+        if self.ik and self.settings.label_refine_rounds > 0 and prep.labels is not None and n_corr:
+            pose = refine_labels.refine_against_labels(
+                pose, prep.labels, prep.crop, vids, targets, model=self._label_model(), skeleton=self._skeleton,
+                camera=camera, priors=mesh["priors"], q_prior=pose_nn, q_previous=previous,
+                rounds=self.settings.label_refine_rounds, iterations=self.settings.label_refine_iterations,
+                weight=self.settings.label_refine_weight)
+            # the centroid residual of the refined pose: what the confidence and the plausibility check expect
+            reproj = centroid_residual_px(pose, vids, targets, self.glove, self._skeleton, camera)
+            t5 = time.perf_counter()
+            timings["refine"] = (t5 - t4) * 1e3
+            t4 = t5
         # One batched FK for the neighbours, the blend and the result (the confidence needs all three;
         # per call the cost is mostly fixed overhead).
         kps = forward_kinematics_fast(np.vstack([carried, pose_nn[None], pose[None]]), self._skeleton)
@@ -626,6 +652,12 @@ class Tracker:
         if s.tilt_search_deg <= 0.0 or n_corr == 0:
             return False
         return s.tilt_cone_deg >= 90.0 or frontal.is_frontal(pose_nn, self.database.palm_centre, s.tilt_cone_deg)
+
+    def _label_model(self) -> refine_labels.LabelModel:
+        """The label refinement's view of ``self.glove`` (built on first use; set_hand_length may swap the glove)."""
+        if self._label_models is None or self._label_models[0] is not self.glove:
+            self._label_models = (self.glove, refine_labels.LabelModel.of(self.glove))
+        return self._label_models[1]
 
     def _ik_priors(self, pose_nn: np.ndarray) -> Priors:
         """The IK's priors for a frame whose blend is ``pose_nn`` (26,): ``self.priors``, with the rotation
@@ -676,6 +708,13 @@ class Tracker:
         vids = np.array([db.patch_vertex[neighbour][p] for _, p in pairs], dtype=np.int64)
         targets = np.array([image_xy[b] - PIXEL_CENTRE_OFFSET for b, _ in pairs]).reshape(-1, 2)
         return vids, targets
+
+
+def centroid_residual_px(pose: np.ndarray, vertex_ids: np.ndarray, targets_px: np.ndarray, glove: Glove,
+                         skeleton, camera: Camera) -> float:
+    """RMS px between the centroid correspondences' targets (M, 2) and their vertices (M,) projected at ``pose``."""
+    f = project_vertices_fast(pose, glove.rest_vertices[vertex_ids], glove.weights[vertex_ids], skeleton, camera)[0]
+    return float(np.sqrt(np.mean(np.sum((targets_px - f) ** 2, axis=1))))
 
 
 def find_blobs(labels: np.ndarray, crop: Crop) -> list[tuple[int, np.ndarray]]:
