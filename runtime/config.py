@@ -168,7 +168,8 @@ SCHEMA: dict[str, dict[str, Option]] = {
             1, 100,
         ),
         "label_refine_weight": Option(
-            1.0, "the label refinement's dense term weighs this many times the patch-centroid term", 0.01, 100.0,
+            24.0, "the label refinement's dense term, were every glove sample mismatched, weighs this many times "
+            "the patch-centroid term (colorglove.runtime.refine_labels)", 0.01, 1000.0,
         ),
     },
     "fingerspell": {

@@ -117,12 +117,12 @@ def _errors(result, record) -> tuple[float, float]:
     return float(e2), float(e3)
 
 
-def _track_all(tiny_artifacts, inputs, *, ik: bool, exact: bool):
+def _track_all(tiny_artifacts, inputs, *, ik: bool, exact: bool, **options):
     from colorglove.runtime.normalize import normalize_labels
     from colorglove.runtime.tracker import Prepared, Tracker, find_blobs
 
     # min_confidence 0: the confidence model is calibrated on the small preset, not the tiny test one.
-    tr = Tracker.from_artifacts(tiny_artifacts, ik=ik, smooth=False, min_confidence=0.0)
+    tr = Tracker.from_artifacts(tiny_artifacts, ik=ik, smooth=False, min_confidence=0.0, **options)
     frames, truth, labels = inputs
     out = []
     for frame, rec, lab in zip(frames, truth, labels, strict=True):
@@ -164,6 +164,28 @@ def test_ik_beats_the_blended_neighbours_on_camera_frames(tiny_artifacts, replay
     assert ik[:, 0].mean() < 0.8 * nn[:, 0].mean()
     assert np.median(ik[:, 0]) < np.median(nn[:, 0])
     assert ik[:, 1].mean() < nn[:, 1].mean()
+
+
+def test_label_refinement_lowers_the_error_and_sees_no_hand_where_there_is_none(tiny_artifacts, replay_between):
+    """track.label_refine_rounds (colorglove.runtime.refine_labels) on the exact labels of poses between
+    database entries: better than the IK alone, the same result twice, and no hand on a glove-free frame."""
+    from colorglove.pipeline.rendering.camera_effects import make_background
+    from colorglove.runtime.tracker import Tracker
+
+    refine = dict(label_refine_rounds=2, label_refine_weight=12.0)
+    ik = _track_all(tiny_artifacts, replay_between, ik=True, exact=True)
+    refined = _track_all(tiny_artifacts, replay_between, ik=True, exact=True, **refine)
+    again = _track_all(tiny_artifacts, replay_between, ik=True, exact=True, **refine)
+    print(f"exact labels: 2-D px IK {ik[:, 0].mean():.2f} refined {refined[:, 0].mean():.2f}; "
+          f"3-D mm IK {ik[:, 1].mean():.2f} refined {refined[:, 1].mean():.2f}")
+    np.testing.assert_array_equal(refined, again)
+    assert refined[:, 0].mean() < ik[:, 0].mean()
+    assert refined[:, 1].mean() < ik[:, 1].mean()
+    tr = Tracker.from_artifacts(tiny_artifacts, **refine)
+    frames = replay_between[0]
+    assert "refine" in tr.process(frames[0]).timings_ms
+    assert tr.process(make_background("plain", np.random.default_rng(3), 640, 480)).found is False
+    assert tr.process(np.random.default_rng(4).integers(0, 256, (480, 640, 3), dtype=np.uint8)).found is False
 
 
 def test_every_result_has_per_stage_timings(tracker, replay):
