@@ -253,6 +253,52 @@ def _dense_pairs(
     return ids, targets, counts
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _refine_rounds(
+    q: np.ndarray, c_centroid: np.ndarray, centroid_ids: np.ndarray, rest: np.ndarray, axes: np.ndarray,
+    mesh_rv: np.ndarray, mesh_w: np.ndarray, faces: np.ndarray, vertex_color: np.ndarray, model_points: np.ndarray,
+    observed: np.ndarray, xs: np.ndarray, ys: np.ndarray, cam: np.ndarray, distort: bool, step: np.ndarray,
+    lo: np.ndarray, hi: np.ndarray, r_px2: float, q_inv: np.ndarray, p_inv: np.ndarray, q_prior: np.ndarray,
+    qh: np.ndarray, rounds: int, iterations: int, huber_k: float, sample_weight: float, gate: float,
+    z_tol: float, model_to_data: float, n_colors: int,
+) -> np.ndarray:
+    """``rounds`` of (skin and render the mesh, pair, Gauss-Newton): q (26,) updated in place and returned.
+
+    One compiled call per frame (the Python loop between the kernels cost about 0.3 ms a frame).
+    """
+    V = mesh_rv.shape[0]
+    P = np.empty((V, 3))
+    f = np.empty((V, 2))
+    T = np.empty((N_PARTS, 3, 4))
+    scratch = np.empty((8, 3, 3))
+    n = c_centroid.shape[0]
+    for _ in range(rounds):
+        _pixels(q, rest, axes, mesh_rv, mesh_w, cam, distort, T, scratch, P, f)
+        rendered, visible = _render(P, f, faces, vertex_color, xs, ys, z_tol)
+        ids, targets, counts = _dense_pairs(f, visible, rendered, observed, xs, ys, vertex_color, model_points,
+                                            n_colors, gate, model_to_data)
+        m = ids.shape[0]
+        if m == 0:  # the model's labels agree with the observed ones
+            break
+        c = np.empty((n + m, 2))
+        rv = np.empty((n + m, 3))
+        w = np.empty((n + m, N_PARTS))
+        pw = np.empty(n + m)
+        for j in range(n + m):
+            v = centroid_ids[j] if j < n else ids[j - n]
+            rv[j] = mesh_rv[v]
+            w[j] = mesh_w[v]
+            if j < n:
+                c[j] = c_centroid[j]
+                pw[j] = 1.0
+            else:
+                c[j] = targets[j - n]
+                pw[j] = counts[j - n] * sample_weight
+        q, _, _ = _gauss_newton_weighted(q, c, rest, axes, rv, w, cam, distort, step, lo, hi, r_px2, q_inv, p_inv,
+                                         q_prior, qh, iterations, huber_k, pw)
+    return q
+
+
 def label_grid(labels: np.ndarray, crop: Crop, grid: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(observed (H, W) int64 labels at the sample pixels, columns xs (W,) px, rows ys (H,) px).
 
@@ -309,7 +355,7 @@ def refine_against_labels(
     pose: (26,) the IK's fit (the start).  labels: (H, W) uint8 frame labels; crop: the frame's crop.
     vertex_ids (N,), targets_px (N, 2): the IK's centroid correspondences (kept, at weight 1).
     q_prior: the blend (Q term); q_previous: the previous frame's pose or None (P term off).
-    weight: the dense term's total weight in units of the centroid term.  Returns a new array;
+    weight: the dense term's weight, were every glove sample mismatched, in units of the centroid term.  Returns a new array;
     ``pose`` itself when there is nothing to fit (no centroid pairs, no glove samples).
     """
     n_centroids = len(vertex_ids)
@@ -324,24 +370,15 @@ def refine_against_labels(
     sample_weight = weight * n_centroids / n_samples
     rest, axes = _skeleton_arrays(skeleton)
     cam, distort = _camera_params(camera)
-    q_inv = _inverse_variances(priors.q_var, "q_var")
     q = np.array(pose, dtype=np.float64)
     if q_previous is not None:
         qh, p_inv = np.ascontiguousarray(q_previous, dtype=np.float64), _inverse_variances(priors.p_var, "p_var")
     else:
         qh, p_inv = q.copy(), np.zeros(N_DOF)
-    qp = np.ascontiguousarray(q_prior, dtype=np.float64)
-    centroid_ids = np.asarray(vertex_ids, dtype=np.int64)
-    centroid_targets = np.asarray(targets_px, dtype=np.float64).reshape(-1, 2)
-    for _ in range(rounds):
-        ids, targets, counts = dense_pairs(model, q, skeleton, camera, observed, xs, ys)
-        if len(ids) == 0:  # the model's labels agree with the observed ones
-            break
-        all_ids = np.concatenate([centroid_ids, ids])
-        c = np.ascontiguousarray(np.vstack([centroid_targets, targets]))
-        pw = np.concatenate([np.ones(n_centroids), counts * sample_weight])
-        q, _, _ = _gauss_newton_weighted(
-            q, c, rest, axes, np.ascontiguousarray(model.rest_vertices[all_ids]),
-            np.ascontiguousarray(model.weights[all_ids]), cam, distort, _STEP, LOWER_LIMITS, UPPER_LIMITS,
-            float(priors.r_px2), q_inv, p_inv, qp, qh, int(iterations), HUBER_K, pw)
-    return q
+    return _refine_rounds(
+        q, np.ascontiguousarray(targets_px, dtype=np.float64).reshape(-1, 2),
+        np.ascontiguousarray(vertex_ids, dtype=np.int64), rest, axes, model.rest_vertices, model.weights,
+        model.faces, model.vertex_color, model.model_points, observed, xs, ys, cam, distort, _STEP, LOWER_LIMITS,
+        UPPER_LIMITS, float(priors.r_px2), _inverse_variances(priors.q_var, "q_var"), p_inv,
+        np.ascontiguousarray(q_prior, dtype=np.float64), qh, int(rounds), int(iterations), HUBER_K, sample_weight,
+        GATE_PX, Z_TOLERANCE_MM, MODEL_TO_DATA, N_COLORS)
