@@ -10,7 +10,8 @@ tilts one ``solve_fast`` call at a time: the same poses, the old cost).  Prints 
 and variant: root-relative MPJPE, fingertip, joint-angle and depth errors (the bench's
 definitions), the medians per frame of the IK (``timings_ms["ik"]``), of the whole frame
 (``normalize`` + ``estimate``, the bench's ``total``) and of the IK on the frames the tilt search
-ran on, and that share of frames; writes nothing.  Run it under ``taskset -c 1`` with the
+ran on, and that share of frames, and with the label refinement on (``label_refine_rounds``) its own
+median (``timings_ms["refine"]``, wall); writes nothing.  Run it under ``taskset -c 1`` with the
 variants side by side: only timings from one run compare.
 """
 import argparse
@@ -87,7 +88,7 @@ for clip in map(Path, a.clips):
         opts = dict(opts)
         plain = bool(opts.pop("plain", 0))
         runs[name] = dict(plain=plain, t=base.with_options(ik=True, smooth=True, **opts), found=[], kps=[], poses=[],
-                          ms=[], cpu=[], ik=[], ik_cpu=[], frame=[], searched=[], searched_cpu=[])
+                          ms=[], cpu=[], ik=[], ik_cpu=[], frame=[], searched=[], searched_cpu=[], refine=[])
     for p in preps:
         for v in runs.values():
             t = v["t"]
@@ -99,6 +100,8 @@ for clip in map(Path, a.clips):
                 v["cpu"].append((time.thread_time() - c0) * 1e3)
             v["frame"].append(p.normalize_ms + v["ms"][-1])
             v["ik"].append(r.timings_ms.get("ik", np.nan))
+            if "refine" in r.timings_ms:
+                v["refine"].append(r.timings_ms["refine"])
             v["ik_cpu"].append(ik_cpu[0] * 1e3)
             if r.pose_nn is not None and r.n_correspondences and t._tilt_search(r.pose_nn, r.n_correspondences):
                 v["searched"].append(v["ik"][-1])
@@ -121,4 +124,5 @@ for clip in map(Path, a.clips):
         print(f"{clip.name:20s} {name:10s} {acc}estimate {med(v['ms']):.2f} ms (cpu {med(v['cpu']):.2f})  "
               f"frame {med(v['frame']):.2f} ms  ik {np.nanmedian(v['ik']):.3f} ms (cpu {med(v['ik_cpu']):.3f}, "
               f"mean {np.mean(v['ik_cpu']):.3f})  searched {len(v['searched']) / len(preps):.2f} at ik "
-              f"{med(v['searched']):.3f} ms (cpu {med(v['searched_cpu']):.3f})", flush=True)
+              f"{med(v['searched']):.3f} ms (cpu {med(v['searched_cpu']):.3f})"
+              + (f"  refine {med(v['refine']):.3f} ms" if v["refine"] else ""), flush=True)

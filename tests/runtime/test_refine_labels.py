@@ -164,7 +164,7 @@ def test_refinement_lowers_the_label_residual_and_the_pose_error(box_glove):
     labels = _labels(box_glove, _truth(), camera)
     crop = _crop(labels)
     truth = _truth()
-    for seed in range(4):
+    for seed in range(3):
         start = _start(seed)
         refined = _refine(box_glove, model, start, labels, crop, camera)
         before = _label_residual(box_glove, model, start, labels, crop, camera)

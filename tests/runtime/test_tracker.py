@@ -168,7 +168,8 @@ def test_ik_beats_the_blended_neighbours_on_camera_frames(tiny_artifacts, replay
 
 def test_label_refinement_lowers_the_error_and_sees_no_hand_where_there_is_none(tiny_artifacts, replay_between):
     """track.label_refine_rounds (colorglove.runtime.refine_labels) on the exact labels of poses between
-    database entries: better than the IK alone, the same result twice, and no hand on a glove-free frame."""
+    database entries: better than the IK alone, the same result twice, and no hand on a glove-free frame.
+    Measured (tiny fixture, rounds 2, weight 12): 2-D 7.15 px (IK) -> 4.37 px, 3-D 37.1 mm -> 32.9 mm."""
     from colorglove.pipeline.rendering.camera_effects import make_background
     from colorglove.runtime.tracker import Tracker
 
