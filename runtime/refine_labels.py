@@ -97,12 +97,36 @@ class LabelModel:
 @numba.njit(cache=True, error_model="numpy")
 def _nearest_index(values: np.ndarray, x: float) -> int:
     """Index of the entry of the ascending ``values`` nearest to x."""
-    i = np.searchsorted(values, x)
+    i = _sorted_index(values, x, False)
     if i <= 0:
         return 0
     if i >= values.shape[0]:
         return values.shape[0] - 1
     return i if values[i] - x < x - values[i - 1] else i - 1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sorted_index(values: np.ndarray, x: float, right: bool) -> int:
+    """``np.searchsorted(values, x, side="right" if right else "left")`` for the evenly spread ascending
+    samples of ``label_grid``: a guess from the mean spacing, then a step or two (binary search cost
+    about 0.1 ms a round on 8,000 calls)."""
+    n = values.shape[0]
+    if not x == x:  # NaN sorts last, as in numpy
+        return n
+    span = values[n - 1] - values[0]
+    g = (x - values[0]) * ((n - 1) / span) if span > 0.0 else 0.0
+    i = 0 if g <= 0.0 else (n if g >= n else int(g))
+    if right:
+        while i > 0 and values[i - 1] > x:
+            i -= 1
+        while i < n and values[i] <= x:
+            i += 1
+    else:
+        while i > 0 and values[i - 1] >= x:
+            i -= 1
+        while i < n and values[i] < x:
+            i += 1
+    return i
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -137,10 +161,10 @@ def _render(P: np.ndarray, f: np.ndarray, faces: np.ndarray, vertex_color: np.nd
         area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         if area == 0.0 or not np.isfinite(area):
             continue
-        i0 = np.searchsorted(xs, min(ax, bx, cx))
-        i1 = np.searchsorted(xs, max(ax, bx, cx), side="right")
-        j0 = np.searchsorted(ys, min(ay, by, cy))
-        j1 = np.searchsorted(ys, max(ay, by, cy), side="right")
+        i0 = _sorted_index(xs, min(ax, bx, cx), False)
+        i1 = _sorted_index(xs, max(ax, bx, cx), True)
+        j0 = _sorted_index(ys, min(ay, by, cy), False)
+        j1 = _sorted_index(ys, max(ay, by, cy), True)
         for j in range(j0, j1):
             y = ys[j]
             for i in range(i0, i1):
@@ -183,20 +207,38 @@ def _dense_pairs(
     sx = np.zeros(K)
     sy = np.zeros(K)
     gate2 = gate * gate
-    pts = np.empty(K, np.int64)
-    smp = np.empty(H * W, np.int64)
+    # the samples and the visible model points of each colour, in ascending order (counting sorts)
+    smp_start = np.zeros(n_colors + 2, np.int64)
+    pts_start = np.zeros(n_colors + 2, np.int64)
+    for s in range(H * W):
+        c = observed[s // W, s % W]
+        if 1 <= c <= n_colors:
+            smp_start[c + 1] += 1
+    for k in range(K):
+        v = model_points[k]
+        if visible[v] and 1 <= vertex_color[v] <= n_colors:
+            pts_start[vertex_color[v] + 1] += 1
     for c in range(1, n_colors + 1):
-        n_pts = 0
-        for k in range(K):
-            v = model_points[k]
-            if vertex_color[v] == c and visible[v]:
-                pts[n_pts] = k
-                n_pts += 1
-        n_smp = 0
-        for s in range(H * W):
-            if observed[s // W, s % W] == c:
-                smp[n_smp] = s
-                n_smp += 1
+        smp_start[c + 1] += smp_start[c]
+        pts_start[c + 1] += pts_start[c]
+    smp_all = np.empty(smp_start[n_colors + 1], np.int64)
+    pts_all = np.empty(pts_start[n_colors + 1], np.int64)
+    fill = smp_start.copy()
+    for s in range(H * W):
+        c = observed[s // W, s % W]
+        if 1 <= c <= n_colors:
+            smp_all[fill[c]] = s
+            fill[c] += 1
+    fill = pts_start.copy()
+    for k in range(K):
+        v = model_points[k]
+        if visible[v] and 1 <= vertex_color[v] <= n_colors:
+            pts_all[fill[vertex_color[v]]] = k
+            fill[vertex_color[v]] += 1
+    for c in range(1, n_colors + 1):
+        smp = smp_all[smp_start[c]:smp_start[c + 1]]
+        pts = pts_all[pts_start[c]:pts_start[c + 1]]
+        n_smp, n_pts = smp.shape[0], pts.shape[0]
         if n_pts == 0 or n_smp == 0:
             continue
         for a in range(n_smp):  # data -> model
@@ -299,24 +341,44 @@ def _refine_rounds(
     return q
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _label_grid(labels: np.ndarray, x_start: float, y_start: float, step: float, grid: int,
+                n_colors: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``label_grid``'s arrays (one compiled call: the numpy version cost 0.12 ms a frame)."""
+    h, w = labels.shape
+    xs = np.empty(grid)
+    ys = np.empty(grid)
+    nx = ny = 0
+    for i in range(grid):
+        offset = step * (i + 0.5)
+        x = np.floor(x_start + offset)
+        y = np.floor(y_start + offset)
+        if 0 <= x < w:
+            xs[nx] = x
+            nx += 1
+        if 0 <= y < h:
+            ys[ny] = y
+            ny += 1
+    observed = np.empty((ny, nx), np.int64)
+    for j in range(ny):
+        for i in range(nx):
+            c = labels[int(ys[j]), int(xs[i])]
+            observed[j, i] = c if c <= n_colors else 0
+    return observed, xs[:nx].copy(), ys[:ny].copy()
+
+
 def label_grid(labels: np.ndarray, crop: Crop, grid: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(observed (H, W) int64 labels at the sample pixels, columns xs (W,) px, rows ys (H,) px).
 
     labels: (H, W) uint8 GloveColor labels of the whole frame.  The grid has ``grid`` (default
-    ``GRID``) points across the crop's side, at least one pixel apart, clipped to the frame;
-    positions are OpenCV pixels (continuous coordinates have pixel centres at +0.5, so pixel
-    index i is OpenCV's i).  Labels above N_COLORS count as background.
+    ``GRID``) points across the crop's side, at least one pixel apart (so ascending and distinct),
+    clipped to the frame; positions are OpenCV pixels (continuous coordinates have pixel centres
+    at +0.5, so pixel index i is OpenCV's i).  Labels above N_COLORS count as background.
     """
     grid = GRID if grid is None else grid
-    h, w = labels.shape
     step = max(1.0, 2.0 * crop.half_size / grid)
-    offsets = step * (np.arange(grid) + 0.5)
-    xs = np.floor(crop.cx - crop.half_size + offsets).astype(np.int64)
-    ys = np.floor(crop.cy - crop.half_size + offsets).astype(np.int64)
-    xs, ys = xs[(xs >= 0) & (xs < w)], ys[(ys >= 0) & (ys < h)]  # ascending and distinct: step >= 1
-    observed = labels[np.ix_(ys, xs)].astype(np.int64)
-    observed[observed > N_COLORS] = 0
-    return observed, xs.astype(np.float64), ys.astype(np.float64)
+    return _label_grid(np.ascontiguousarray(labels), float(crop.cx - crop.half_size),
+                       float(crop.cy - crop.half_size), float(step), int(grid), N_COLORS)
 
 
 def dense_pairs(model: LabelModel, pose: np.ndarray, skeleton: Skeleton, camera: Camera,
