@@ -11,7 +11,9 @@ exact re-rank of the database; Gaussian-kernel blend of the 10 nearest
 entries' poses (``search.k``; the shortlist is ``search.shortlist``), each first carried into the query camera (``Database.
 pose_for_query``), rotations averaged as quaternions; then inverse
 kinematics on patch-centroid correspondences with the blended pose as prior
-and, with smoothing on, the previous frame's pose as the temporal term.
+and, with smoothing on, the previous frame's pose as the temporal term; optionally
+(``track.label_refine_rounds``, off by default) a refinement of that fit against the frame's
+labels themselves (``colorglove.runtime.refine_labels``).
 """
 
 from __future__ import annotations
