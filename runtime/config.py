@@ -161,7 +161,8 @@ SCHEMA: dict[str, dict[str, Option]] = {
         ),
         "label_refine_rounds": Option(
             0, "after the IK, refine the pose against the observed labels themselves: rounds of an ICP per "
-            "colour between label pixels and the visible mesh (colorglove.runtime.refine_labels; 0: off)", 0, 20,
+            "colour between the mesh's rendered labels and the frame's (colorglove.runtime.refine_labels; 0: off)",
+            0, 20,
         ),
         "label_refine_iterations": Option(
             2, "Gauss-Newton iterations of the label refinement per round (the pairs are re-found between rounds)",
