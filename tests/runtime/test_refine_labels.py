@@ -216,3 +216,38 @@ def test_the_model_render_matches_the_painters_render_and_hides_back_faces(box_g
     z = pts[palm, 2]
     assert not visible[palm[z > z.max() - 1.0]].any()  # the palm box's far face, 20 mm behind
     assert visible.sum() < 0.6 * len(visible)
+
+
+def test_a_pair_at_weight_zero_is_a_pair_left_out():
+    """``ik_fast._gauss_newton_weighted``, the kernel the refinement fits with: weights scale a pair's
+    information, so weight 0 removes it, and weight 1 everywhere is the IK's ``_gauss_newton``."""
+    from colorglove.runtime import ik_fast
+    from colorglove.runtime.ik import _STEP, HUBER_K
+    from tests.runtime.bone_points import bone_points
+
+    sk, camera, priors = default_skeleton(), Camera.default(), Priors.default()
+    rv, w = bone_points(24, seed=3)
+    truth, start = _truth(), _start(1)
+    targets = project_vertices_fast(truth, rv, w, sk, camera)[0]
+    targets[5] += 40.0  # one wrong correspondence
+    rest, axes = ik_fast._skeleton_arrays(sk)
+    cam, distort = ik_fast._camera_params(camera)
+    q_inv, p_inv = 1.0 / priors.q_var, np.zeros(N_DOF)
+
+    def fit(keep, weights):
+        rv64, w64 = ik_fast._mesh_arrays(rv[keep], w[keep])
+        return ik_fast._gauss_newton_weighted(
+            start.copy(), np.ascontiguousarray(targets[keep]), rest, axes, rv64, w64, cam, distort, _STEP,
+            LOWER_LIMITS, UPPER_LIMITS, priors.r_px2, q_inv, p_inv, start, start, 10, HUBER_K, weights)[0]
+
+    every = np.arange(24)
+    others = np.delete(every, 5)
+    weights = np.ones(24)
+    weights[5] = 0.0
+    np.testing.assert_allclose(fit(every, weights), fit(others, np.ones(23)), rtol=0, atol=1e-9)
+    rv64, w64 = ik_fast._mesh_arrays(rv, w)
+    plain = ik_fast._gauss_newton(start.copy(), np.ascontiguousarray(targets), rest, axes, rv64, w64, cam, distort,
+                                  _STEP, LOWER_LIMITS, UPPER_LIMITS, priors.r_px2, q_inv, p_inv, start, start, 10,
+                                  HUBER_K)[0]
+    np.testing.assert_array_equal(fit(every, np.ones(24)), plain)
+    assert not np.allclose(fit(every, np.ones(24)), fit(others, np.ones(23)))  # the wrong pair does matter
