@@ -24,7 +24,8 @@ Why B in the main process: it holds the database (the large part: the codes,
 the re-rank store of glove-pixel runs and the memory-mapped poses) and the
 previous pose, and its results are what the caller consumes, so nothing big
 crosses the process boundary: A sends the tiny image, the crop and the
-blobs (~2.6 kB a frame) or the labels inside the crop (see ``split``), never
+blobs (~2.6 kB a frame) or the labels inside the crop (see ``split``; always, with the
+label refinement on: ``track.label_refine_rounds``), never
 the whole labels (307 kB at 640x480) and, unless ``with_frames=True``, not the
 frame either.
 
@@ -247,13 +248,15 @@ def _running_mean(old: float, new: float) -> float:
 
 
 def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | None, max_frames: int | None,
-             drop: bool, with_frames: bool, out: mp.Queue, stop, counts, split: str, balance) -> None:
+             drop: bool, with_frames: bool, out: mp.Queue, stop, counts, split: str, balance,
+             send_labels: bool = False) -> None:
     """Child process body: read, prepare, hand over; finish with one ``_END`` or ``_ERROR`` message.
 
     counts: shared int64 [captured, dropped], updated live so the parent knows them even when it
     stops the child before the final message.  split: who finds the blobs (``SPLITS``).
     balance: shared float64 [A's ms, B's ms] per frame without the blobs, running means (A writes
-    its slot, B its own).
+    its slot, B its own).  send_labels: hand over the crop's window of labels on every frame with a
+    hand, wherever the blobs are found (B's label refinement reads them).
     """
     from colorglove.runtime import normalize_kernels
 
@@ -331,9 +334,10 @@ def _stage_a(source: str | int, preparer: _Preparer, pace: bool, fps: float | No
             blobs, window, origin, blobs_ms = prep.blobs, None, None, None
             if blobs is None:  # a hand was cropped: its blobs are still to find
                 x0, y0, x1, y1 = blob_window(prep.crop, prep.labels.shape)
-                if split == "normalize" or (split == "auto" and balance[_A_MS] > balance[_B_MS]):
+                blobs_in_b = split == "normalize" or (split == "auto" and balance[_A_MS] > balance[_B_MS])
+                if blobs_in_b or send_labels:
                     window, origin = np.ascontiguousarray(prep.labels[y0:y1, x0:x1]), (x0, y0)
-                else:
+                if not blobs_in_b:
                     blobs = blobs_in_window(prep.labels[y0:y1, x0:x1], (x0, y0), prep.crop)
                     blobs_ms = (time.monotonic() - t1) * 1e3
             t_sent = time.monotonic()
@@ -454,7 +458,7 @@ class PipelinedTracker:
         self._proc = ctx.Process(
             target=_stage_a, name="colorglove-stage-a", daemon=True,
             args=(source, preparer, pace, fps, max_frames, drop, with_frames, self._queue, self._stop, counts,
-                  self.split, balance),
+                  self.split, balance, tracker.settings.label_refine_rounds > 0),
         )
         rec = _Recorder()
         final: tuple[int, int] | None = None
@@ -480,10 +484,16 @@ class PipelinedTracker:
                     blobs = blobs_in_window(window, origin, crop)
                     blobs_ms = (time.monotonic() - t_received) * 1e3
                     normalize_ms += blobs_ms
+                labels = None
+                if window is not None and tracker.settings.label_refine_rounds > 0:
+                    # the label refinement samples only inside the crop, all of which the window holds
+                    labels = np.zeros((size[1], size[0]), np.uint8)
+                    labels[origin[1]:origin[1] + window.shape[0], origin[0]:origin[0] + window.shape[1]] = window
                 t_estimate = time.monotonic()
                 result = tracker.estimate(Prepared(tiny=tiny, crop=crop, blobs=blobs if blobs is not None else [],
-                                                   labels=None, normalize_ms=normalize_ms, crop_fill=crop_fill,
+                                                   labels=labels, normalize_ms=normalize_ms, crop_fill=crop_fill,
                                                    size=size))
+                result.labels = None  # results never carry labels (only the crop's window crossed)
                 if self._test_delay_s:
                     time.sleep(self._test_delay_s)
                 t_done = time.monotonic()

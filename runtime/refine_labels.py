@@ -29,8 +29,8 @@ and the labels observed:
 
 Only a subset of the mesh takes part as model points (every ``VERTEX_STRIDE``-th vertex of each
 patch; the render uses the whole mesh): the kernel's numeric Jacobian costs per correspondence.
-Without labels (pipelined mode sends only the blobs), or without centroid pairs, the pose is
-returned unchanged.
+Without labels or without centroid pairs the pose is returned unchanged (pipelined mode hands
+the crop's labels across when the refinement is on).
 """
 
 from __future__ import annotations
@@ -371,14 +371,17 @@ def label_grid(labels: np.ndarray, crop: Crop, grid: int | None = None) -> tuple
     """(observed (H, W) int64 labels at the sample pixels, columns xs (W,) px, rows ys (H,) px).
 
     labels: (H, W) uint8 GloveColor labels of the whole frame.  The grid has ``grid`` (default
-    ``GRID``) points across the crop's side, at least one pixel apart (so ascending and distinct),
-    clipped to the frame; positions are OpenCV pixels (continuous coordinates have pixel centres
+    ``GRID``) points across the crop's side (fewer on a crop under ``grid`` pixels across), at
+    least one pixel apart (so ascending and distinct), inside the crop, clipped to the frame; positions are OpenCV pixels (continuous coordinates have pixel centres
     at +0.5, so pixel index i is OpenCV's i).  Labels above N_COLORS count as background.
     """
     grid = GRID if grid is None else grid
-    step = max(1.0, 2.0 * crop.half_size / grid)
+    # a crop under ``grid`` pixels across gets one sample per pixel, all inside the crop (what
+    # pipelined mode hands over: colorglove.runtime.pipelined)
+    n = min(grid, max(1, int(2.0 * crop.half_size)))
+    step = 2.0 * crop.half_size / n
     return _label_grid(np.ascontiguousarray(labels), float(crop.cx - crop.half_size),
-                       float(crop.cy - crop.half_size), float(step), int(grid), N_COLORS)
+                       float(crop.cy - crop.half_size), float(step), int(n), N_COLORS)
 
 
 def dense_pairs(model: LabelModel, pose: np.ndarray, skeleton: Skeleton, camera: Camera,

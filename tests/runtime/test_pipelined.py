@@ -76,6 +76,28 @@ def test_every_frame_mode_equals_the_single_process_tracker(tiny_artifacts, clip
         assert stats.blobs_in_b == with_hand > 0
 
 
+@pytest.mark.parametrize("split", ["prepare", "normalize"])
+def test_the_label_refinement_gets_the_labels_across(tiny_artifacts, clip, split):
+    """With track.label_refine_rounds on, stage A hands over the crop's labels whoever finds the blobs,
+    and the poses equal the single-process tracker's (which refines from the whole frame's labels)."""
+    refine = dict(label_refine_rounds=2)
+    reference = Tracker.from_artifacts(tiny_artifacts, **refine)
+    expected = [reference.process(f) for _, _, f in open_source(str(clip))]
+    unrefined = Tracker.from_artifacts(tiny_artifacts)
+    plain = [unrefined.process(f) for _, _, f in open_source(str(clip))]
+    found = [i for i, r in enumerate(expected) if r.found]
+    assert found, "the clip should show the hand"
+    assert any(not np.array_equal(expected[i].pose, plain[i].pose) for i in found if plain[i].found)
+    with PipelinedTracker(tiny_artifacts, split=split, **refine) as pt:
+        got = [r for _, _, r in pt.track(str(clip), drop=False)]
+    assert len(got) == len(expected)
+    for r, er in zip(got, expected, strict=True):
+        assert r.found == er.found and r.labels is None
+        if er.found:
+            np.testing.assert_allclose(r.pose, er.pose, rtol=0, atol=1e-9)
+            assert "refine" in r.timings_ms
+
+
 def test_max_frames_and_run_pipelined(tiny_artifacts, clip):
     seen = []
     stats = run_pipelined(str(clip), tiny_artifacts, max_frames=5, drop=False,
