@@ -159,6 +159,19 @@ SCHEMA: dict[str, dict[str, Option]] = {
             True, "tilt the blend's own fit (one full IK first) instead of the blend, each tilt then runs "
             "tilt_fit_iterations more (tilt_keep unused)",
         ),
+        "label_refine_rounds": Option(
+            0, "after the IK, refine the pose against the observed labels themselves: rounds of an ICP per "
+            "colour between the mesh's rendered labels and the frame's (colorglove.runtime.refine_labels; 0: off)",
+            0, 20,
+        ),
+        "label_refine_iterations": Option(
+            2, "Gauss-Newton iterations of the label refinement per round (the pairs are re-found between rounds)",
+            1, 100,
+        ),
+        "label_refine_weight": Option(
+            24.0, "the label refinement's dense term, were every glove sample mismatched, weighs this many times "
+            "the patch-centroid term (colorglove.runtime.refine_labels)", 0.01, 1000.0,
+        ),
     },
     "fingerspell": {
         "training_repeats": Option(
