@@ -141,7 +141,6 @@ def tracked_frames(source: str, artifacts: Path | str | None, *, max_frames: int
     ``tracker``: one already loaded (else ``Tracker.from_artifacts(artifacts)``);
     ``record``: also write the results as ``colorglove track`` does (JSONL), to replay later.
     """
-    import cv2
 
     from colorglove.runtime.tracker import Tracker
     from colorglove.runtime.video import JsonlWriter, open_source, result_record
@@ -155,15 +154,12 @@ def tracked_frames(source: str, artifacts: Path | str | None, *, max_frames: int
     if record is not None:
         record = Path(record)
         writer = JsonlWriter(record.with_name(record.name + ".partial"))
-    cam = tracker.camera
     complete = False
     try:
         for n, (index, t, frame) in enumerate(open_source(source)):
             if max_frames is not None and n >= max_frames:
                 break
-            if frame.shape[:2] != (cam.height, cam.width):
-                frame = cv2.resize(frame, (cam.width, cam.height))
-            res = tracker.process(frame)
+            res = tracker.process(frame)  # any frame size, never stretched (Tracker.camera_for)
             if writer is not None:
                 writer.write(result_record(index, t, res))
             kp = np.asarray(res.keypoints_mm, dtype=np.float64) if res.found else None

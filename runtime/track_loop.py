@@ -83,9 +83,11 @@ def track_source(
 
     def emit(index, t, frame, result, tracker):
         nonlocal video, n, found
-        if n == 0:  # the schema's header (colorglove.runtime.output), once the camera is known
+        if n == 0:  # the schema's header (colorglove.runtime.output), once the frame's size gives its camera
             extra = {"handedness": "Left", "mirrored": True} if left else {}
-            writer.write_line(dumps(header_record(tracker.camera, source=source, **extra)))
+            size = result.image_size or (None if frame is None else (frame.shape[1], frame.shape[0]))
+            camera = tracker.camera if size is None else tracker.camera_for(*size)
+            writer.write_line(dumps(header_record(camera, source=source, **extra)))
         writer.write_line(dumps(frame_record(index, t, result)))
         n += 1
         found += int(result.found)

@@ -231,6 +231,9 @@ class TrackResult:
     timings_ms: dict[str, float] = field(default_factory=dict)
     #: Why a frame whose search found a hand is reported as not found ("" otherwise; see ``implausible``).
     rejected: str = ""
+    #: (width, height) of the frame, pixels (``Prepared.size``): ``Tracker.camera_for`` of it is the camera
+    #: the pixels and millimetres refer to (None: the calibrated camera's size).
+    image_size: tuple[int, int] | None = None
 
 
 def implausible(pose: np.ndarray, keypoints_mm: np.ndarray, reprojection_px: float,
@@ -557,7 +560,7 @@ class Tracker:
         if prep.tiny is None:
             self._previous = None
             timings["total"] = prep.normalize_ms
-            return TrackResult(found=False, labels=prep.labels, timings_ms=timings)
+            return TrackResult(found=False, labels=prep.labels, timings_ms=timings, image_size=prep.size)
         if prep.blobs is None:
             raise InputError("estimate needs the patch blobs: prepare(frame, blobs=False) left them out")
         t1 = time.perf_counter()
@@ -609,14 +612,14 @@ class Tracker:
         if why:  # never confidently wrong: a pose that cannot be right is "no hand", and not smoothed from
             self._previous = None
             return TrackResult(found=False, labels=prep.labels, timings_ms=timings, rejected=why, tiny=prep.tiny,
-                               crop=prep.crop, confidence_features=features)
+                               crop=prep.crop, confidence_features=features, image_size=prep.size)
         # A rejected frame is a lost frame: the next one starts without the temporal term.
         self._previous = pose if found else None
         return TrackResult(
             found=found, pose=pose, pose_nn=pose_nn, keypoints_mm=kp, keypoints_px=project_points_fast(kp, camera),
             reprojection_px=reproj, n_correspondences=n_corr, confidence=confidence,
             confidence_features=features, neighbours=idx, neighbour_distances=dist,
-            tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings,
+            tiny=prep.tiny, crop=prep.crop, labels=prep.labels, timings_ms=timings, image_size=prep.size,
         )
 
     def _tilt_search(self, pose_nn: np.ndarray, n_corr: int) -> bool:

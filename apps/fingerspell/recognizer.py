@@ -979,6 +979,17 @@ def fingerspell_source(
         if writer is not None:
             writer.write_line(dumps(record))
 
+    header_written = False
+
+    def write_header(size: tuple[int, int] | None) -> None:
+        """The schema's header, once: the camera of the first frame's size (``Tracker.camera_for``;
+        a 1280x720 clip is tracked with a 1280x720 camera), the calibrated one for a source without frames."""
+        nonlocal header_written
+        if not header_written:
+            camera = tracker.camera if size is None else tracker.camera_for(*size)
+            write(header_record(camera, fmt="colorglove.fingerspell", source=source))
+            header_written = True
+
     confidences: deque[tuple[int, float]] = deque(maxlen=600)  # (frame, confidence): ~20 s at 30 fps
     text: list[str] = []
     word = 0
@@ -996,8 +1007,8 @@ def fingerspell_source(
 
     n = 0
     try:
-        write(header_record(tracker.camera, fmt="colorglove.fingerspell", source=source))
         for index, t, frame in open_source(source):
+            write_header((frame.shape[1], frame.shape[0]))
             if speller is None:
                 speller = FingerSpeller(library, fps=30.0, model=model)
             result = tracker.process(frame)
@@ -1026,6 +1037,7 @@ def fingerspell_source(
         if writer is not None:
             writer.abort()
         raise
+    write_header(None)
     if speller is not None:
         for ev in speller.finish():
             register(ev)

@@ -203,10 +203,9 @@ class Hands:
             dtype = getattr(image, "dtype", type(image).__name__)
             raise InputError(f"expected an HxWx3 uint8 RGB image, got shape {shape} and dtype {dtype}")
         tr = self._tracker
-        cam = tr.camera
+        # any image size is tracked as it is, never stretched: its own camera (Tracker.camera_for)
+        cam = tr.camera_for(image.shape[1], image.shape[0])
         bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-        if bgr.shape[:2] != (cam.height, cam.width):
-            bgr = cv2.resize(bgr, (cam.width, cam.height))
         if self.static_image_mode:
             tr.reset()
         # "Found" at the threshold of this API (detection or tracking), on top of the tracker's own

@@ -245,8 +245,6 @@ def iter_tracked(source: str | int, artifacts: Path | str, *, pipelined: bool | 
                     return
                 offset_index, offset_t = offset_index + last_index + 1, offset_t + last_t + 1.0 / 30.0
     else:
-        import cv2
-
         from colorglove.runtime.tracker import Tracker
         from colorglove.runtime.video import open_source
 
@@ -259,8 +257,6 @@ def iter_tracked(source: str | int, artifacts: Path | str, *, pipelined: bool | 
                     wait = start + offset_t + t - time.monotonic()
                     if wait > 0:
                         time.sleep(wait)
-                if frame.shape[:2] != (tracker.camera.height, tracker.camera.width):
-                    frame = cv2.resize(frame, (tracker.camera.width, tracker.camera.height))
                 t_capture = time.monotonic()
                 result = tracker.process(frame)
                 result.timings_ms["latency"] = (time.monotonic() - t_capture) * 1e3

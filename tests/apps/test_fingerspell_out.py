@@ -41,6 +41,11 @@ class _Tracker:
     def __init__(self, seq):
         self.seq, self.i = seq, 0
 
+    def camera_for(self, width, height):
+        from colorglove.runtime.live_setup import camera_for_size
+
+        return camera_for_size(self.camera, width, height)
+
     def process(self, frame):
         kp = self.seq[self.i]
         self.i += 1
@@ -64,6 +69,17 @@ def stubbed(monkeypatch):
 
 def _records(path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_the_header_gives_the_camera_of_the_frames_own_size(stubbed, monkeypatch, tmp_path):
+    from colorglove.runtime import video
+
+    hd = np.zeros((720, 1280, 3), np.uint8)
+    monkeypatch.setattr(video, "open_source", lambda source: ((i, i / 30.0, hd) for i in range(len(_sequence()))))
+    fingerspell_source("clip", "unused", library=stubbed, out=tmp_path / "l.jsonl", echo=lambda s: None)
+    header = _records(tmp_path / "l.jsonl")[0]
+    assert header["image_size"] == [1280, 720] and header["camera"]["cx"] == 639.5
+    assert header["camera"]["fx"] == pytest.approx(2 * Camera.default().fx)
 
 
 def test_letters_and_word_breaks_in_the_schema(stubbed, tmp_path):

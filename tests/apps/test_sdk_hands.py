@@ -54,13 +54,19 @@ class StubTracker:
     def reset(self):
         self.resets += 1
 
+    def camera_for(self, width, height):
+        from colorglove.runtime.live_setup import camera_for_size
+
+        return camera_for_size(self.camera, width, height)
+
     def process(self, bgr):
         self.seen.append((bgr.copy(), self.min_confidence))
         ok = bgr[0, 0, 0] == 255 and self.confidence >= self.min_confidence
         if not ok:
             return TrackResult(found=False, confidence=self.confidence)
-        return TrackResult(found=True, pose=np.zeros(26), keypoints_mm=self.kp, keypoints_px=self.camera.project(self.kp),
-                           confidence=self.confidence)
+        cam = self.camera_for(bgr.shape[1], bgr.shape[0])  # as Tracker.process: the frame's own camera
+        return TrackResult(found=True, pose=np.zeros(26), keypoints_mm=self.kp, keypoints_px=cam.project(self.kp),
+                           confidence=self.confidence, image_size=(bgr.shape[1], bgr.shape[0]))
 
 
 def _rgb_with_blue_corner(w=640, h=480) -> np.ndarray:
@@ -90,6 +96,16 @@ def test_process_takes_rgb_and_gives_mediapipe_landmarks():
     c = handed.classification[0]
     assert (c.label, c.index, c.score) == ("Right", 1, 0.8)
     assert res.to_record(0, 0.0)["found"] is True
+
+
+def test_a_1280x720_image_is_tracked_as_it_is_and_normalized_by_its_own_size():
+    stub = StubTracker()
+    with mp_hands.Hands(tracker=stub) as hands:
+        res = hands.process(_rgb_with_blue_corner(1280, 720))
+    assert stub.seen[0][0].shape == (720, 1280, 3)  # never stretched to the calibrated 640x480
+    hd = stub.camera_for(1280, 720)
+    xy = np.array([(lm.x, lm.y) for lm in res.multi_hand_landmarks[0].landmark])
+    np.testing.assert_allclose(xy * [1280, 720] - 0.5, hd.project(stub.kp), atol=1e-9)
 
 
 def test_no_hand_gives_none_and_thresholds_switch_with_tracking():

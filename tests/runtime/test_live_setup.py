@@ -42,7 +42,10 @@ def test_a_user_calibration_is_preferred_to_the_synthetic_one(tmp_path):
     assert color_table_file(tmp_path) == (tmp_path / USER_COLORS_FILENAME, "user")
 
 
-def test_a_frame_size_without_calibration_gets_the_default_webcam_scaled_with_a_warning(caplog):
+def test_a_frame_size_without_calibration_gets_the_default_webcam_scaled_with_a_warning(caplog, monkeypatch):
+    from colorglove.runtime import live_setup
+
+    monkeypatch.setattr(live_setup, "_warned", set())  # warned once per size and process: another test may have
     calibrated = Camera(640, 480, 600.0, 601.0, 320.0, 240.0)
     assert camera_for_size(calibrated, 640, 480) is calibrated
     with caplog.at_level(logging.WARNING, logger="colorglove"):
@@ -123,6 +126,48 @@ def test_a_1280x720_clip_tracks_as_well_as_the_same_motion_at_640x480(tiny_artif
     assert m_hd["wrist_mm"] <= m_vga["wrist_mm"] * 1.25 + 5.0, (m_hd, m_vga)  # depth: the right focal length
     r = Tracker.from_artifacts(tiny_artifacts).process(frame)
     assert r.found and np.all(r.keypoints_px.max(axis=0) <= (1280 * 1.2, 720 * 1.2))
+    assert r.image_size == (1280, 720)  # what track's header takes its camera from
+
+
+class _SizeTracker:
+    """Stands in for Tracker in track_source: no hand, and the frame's size, as Tracker.process reports it."""
+
+    camera = Camera.default()
+    colors_source = "user"
+
+    def camera_for(self, width, height):
+        return camera_for_size(self.camera, width, height)
+
+    def set_hand_length(self, mm):
+        pass
+
+    def process(self, frame):
+        from colorglove.runtime.tracker import TrackResult
+
+        return TrackResult(found=False, image_size=(frame.shape[1], frame.shape[0]))
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_the_track_header_gives_the_camera_of_the_frames_own_size(monkeypatch, tmp_path, hand):
+    """A 1280x720 clip's JSONL says 1280x720 and the scaled webcam's intrinsics, not the 640x480
+    calibration's: its keypoints_px are pixels of the 1280x720 frame."""
+    import json
+
+    import cv2
+
+    from colorglove.runtime import track_loop
+
+    clip = tmp_path / "hd"
+    clip.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(clip / f"{i:03d}.png"), np.full((720, 1280, 3), 40 * i, np.uint8))
+    monkeypatch.setattr(track_loop.Tracker, "from_artifacts", staticmethod(lambda folder, **kw: _SizeTracker()))
+    track_loop.track_source(str(clip), tmp_path, tmp_path / "t.jsonl", pipelined=False, hand=hand)
+    header = json.loads((tmp_path / "t.jsonl").read_text().splitlines()[0])
+    assert header["image_size"] == [1280, 720]
+    cam = header["camera"]
+    assert (cam["width"], cam["height"], cam["cx"], cam["cy"]) == (1280, 720, 639.5, 359.5)
+    assert cam["fx"] == pytest.approx(2 * Camera.default().fx)
 
 
 
