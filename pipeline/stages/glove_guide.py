@@ -33,6 +33,8 @@ log = logging.getLogger("colorglove")
 PAPERS = {"a4": (210.0, 297.0), "letter": (215.9, 279.4), "a3": (297.0, 420.0)}
 #: Unprintable border a printer leaves, mm (the drawing stays inside it).
 MARGIN_MM = 12.0
+#: Width kept free on each side of the hand for an upright scale bar (``write_guide``), mm.
+SIDE_BAR_MM = 12.0
 #: Length of the printed scale bar, mm.
 SCALE_BAR_MM = 100.0
 #: Hand length of the design (hand.scale 1): wrist crease to middle fingertip, mm.
@@ -166,14 +168,21 @@ def _view(ax, mesh, face_patch, patch_color, palette, view: str, mirror: bool) -
                 bbox=dict(boxstyle="round,pad=0.12", fc="white", ec="none", alpha=0.75))
 
 
-def _scale_bar(ax, x0: float, y0: float) -> None:
-    """A SCALE_BAR_MM bar with 10 mm ticks, drawn in page mm."""
-    ax.plot([x0, x0 + SCALE_BAR_MM], [y0, y0], color="black", lw=1.2, solid_capstyle="butt")
+def _scale_bar(ax, x0: float, y0: float, vertical: bool = False) -> None:
+    """A SCALE_BAR_MM bar with 10 mm ticks, drawn in page mm from (x0, y0): along x, or up along y."""
+    def line(a, b, lw, **kw):  # (along, across) pairs in the bar's own frame
+        (a0, c0), (a1, c1) = a, b
+        xs, ys = ([x0 + c0, x0 + c1], [y0 + a0, y0 + a1]) if vertical else ([x0 + a0, x0 + a1], [y0 + c0, y0 + c1])
+        ax.plot(xs, ys, color="black", lw=lw, **kw)
+
+    line((0, 0), (SCALE_BAR_MM, 0), 1.2, solid_capstyle="butt")
     for t in range(0, int(SCALE_BAR_MM) + 1, 10):
-        h = 4.0 if t % 50 == 0 else 2.0
-        ax.plot([x0 + t, x0 + t], [y0, y0 + h], color="black", lw=0.6)
-    ax.text(x0 + SCALE_BAR_MM / 2, y0 - 2.5, f"this bar must measure {SCALE_BAR_MM:.0f} mm: print at 100 %, "
-            "no 'fit to page'", ha="center", va="top", fontsize=7)
+        line((t, 0), (t, 4.0 if t % 50 == 0 else 2.0), 0.6)
+    note = f"this bar must measure {SCALE_BAR_MM:.0f} mm: print at 100 %, no 'fit to page'"
+    if vertical:
+        ax.text(x0 - 2.5, y0 + SCALE_BAR_MM / 2, note, ha="right", va="center", rotation=90, fontsize=7)
+    else:
+        ax.text(x0 + SCALE_BAR_MM / 2, y0 - 2.5, note, ha="center", va="top", fontsize=7)
 
 
 def _page(paper: tuple[float, float]):
@@ -211,8 +220,12 @@ def write_guide(out: Path | str, *, size_mm: float = 190.0, hand: str = "right",
     w, h = PAPERS[paper]
     v = np.asarray(mesh.rest_vertices)
     extent = v[:, :2].max(axis=0) - v[:, :2].min(axis=0)
-    room = np.array([w, h]) - 2 * MARGIN_MM - np.array([0.0, 30.0])  # title and scale bar
-    if np.any(extent > room):
+    # The scale bar goes below the hand (title and bar: 30 mm), or, where the hand is too long for
+    # that (a 190 mm hand on US letter), upright beside it (title: 16 mm; the bar and its note take
+    # SIDE_BAR_MM of the width on each side, so the hand stays centred).
+    room = np.array([w, h]) - 2 * MARGIN_MM
+    bar_below = bool(np.all(extent <= room - (0.0, 30.0)))
+    if not bar_below and np.any(extent > room - (2 * SIDE_BAR_MM, 16.0)):
         raise InputError(f"a {size_mm:.0f} mm hand ({extent[0]:.0f} x {extent[1]:.0f} mm with the cuff) does not "
                          f"fit on {paper} at 1:1; use --paper a3")
     gid = design_id(design)
@@ -226,7 +239,7 @@ def write_guide(out: Path | str, *, size_mm: float = 190.0, hand: str = "right",
             sx = (1.0 if view == "palm" else -1.0) * (-1.0 if mirror else 1.0)
             xs = sx * v[:, 0]
             ox = w / 2 - (xs.max() + xs.min()) / 2
-            oy = MARGIN_MM + 22.0 - v[:, 1].min()
+            oy = (MARGIN_MM + 22.0 if bar_below else MARGIN_MM) - v[:, 1].min()
             sub = fig.add_axes((0, 0, 1, 1))
             sub.set_xlim(-ox, w - ox)
             sub.set_ylim(-oy, h - oy)
@@ -239,7 +252,10 @@ def write_guide(out: Path | str, *, size_mm: float = 190.0, hand: str = "right",
             ax.text(MARGIN_MM, h - MARGIN_MM - 6, f"{gid}; hand length {size_mm:.0f} mm (wrist crease to middle "
                     "fingertip).\nLay the glove on the print, trace the black seams onto it, paint each patch in "
                     "its colour (names and sRGB values on page 3).", fontsize=6.5, va="top")
-            _scale_bar(ax, (w - SCALE_BAR_MM) / 2, MARGIN_MM + 8.0)
+            if bar_below:
+                _scale_bar(ax, (w - SCALE_BAR_MM) / 2, MARGIN_MM + 8.0)
+            else:
+                _scale_bar(ax, MARGIN_MM + SIDE_BAR_MM - 4.0, MARGIN_MM, vertical=True)
             pdf.savefig(fig)
             plt.close(fig)
         _legend_page(pdf, (w, h), design, patch_color, finger_boundaries(mesh, face_patch, patch_color, skeleton),

@@ -43,6 +43,35 @@ def test_the_printed_scale_bar_measures_100_mm(guide, tmp_path):
     assert longest / dpi * 25.4 == pytest.approx(SCALE_BAR_MM, abs=0.5)
 
 
+def _longest_run(dark: np.ndarray) -> int:
+    """Length of the longest run of True in a 1-D boolean array."""
+    edges = np.flatnonzero(np.diff(np.r_[0, dark.astype(np.int8), 0]))
+    return int((edges[1::2] - edges[::2]).max()) if len(edges) else 0
+
+
+@pytest.mark.slow  # a second or more: keeps make test-fast under a minute
+@pytest.mark.skipif(shutil.which("pdftoppm") is None, reason="needs pdftoppm (Debian poppler-utils)")
+def test_a_190_mm_hand_fits_us_letter_with_the_scale_bar_upright_beside_it(tmp_path):
+    import cv2
+
+    pdf = write_guide(tmp_path / "letter.pdf", size_mm=190, hand="right", paper="letter")
+    boxes = {tuple(round(float(x)) for x in m) for m in re.findall(rb"/MediaBox\s*\[\s*0 0 ([\d.]+) ([\d.]+)",
+                                                                   pdf.read_bytes())}
+    assert boxes == {(612, 792)}  # US letter in points
+    dpi = 300
+    for page in (1, 2):  # palm and back: the thumb is on either side
+        subprocess.run(["pdftoppm", "-r", str(dpi), "-f", str(page), "-l", str(page), "-gray", "-png", str(pdf),
+                        str(tmp_path / f"p{page}")], check=True)
+        img = cv2.imread(str(next(tmp_path.glob(f"p{page}*.png"))), cv2.IMREAD_GRAYSCALE)
+        # the bar is the longest unbroken dark vertical run in the page's leftmost 30 mm (the title's
+        # letters cross those columns too, above it)
+        left = img[:, : int(30 / 25.4 * dpi)] < 100
+        longest = max(_longest_run(col) for col in left.T)
+        assert longest / dpi * 25.4 == pytest.approx(SCALE_BAR_MM, abs=0.5), page
+    with pytest.raises(InputError, match="does not fit on letter at 1:1; use --paper a3"):
+        write_guide(tmp_path / "big.pdf", size_mm=200, paper="letter")
+
+
 @pytest.mark.slow  # a second or more: keeps make test-fast under a minute
 def test_finger_seams_run_from_the_tip_in_order_between_the_creases():
     from colorglove.pipeline.stages.glove_guide import _hand
