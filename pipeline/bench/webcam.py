@@ -54,7 +54,13 @@ EMPTY_SECONDS = 2.0
 AWAY_MM = 4000.0
 
 
-def calibration_poses(cfg, artifacts: Path, path: Path, n_hand: int, n_empty: int) -> Path:
+def draw_seed_name(name: str, draw: int) -> str:
+    """The seed name of one of ``measure``'s independent draws: draw 0 is the bench's one draw of
+    the committed tables (``name`` itself); draw k > 0 another scene, motion, lighting and webcam noise."""
+    return name if draw == 0 else f"{name}:draw{draw}"
+
+
+def calibration_poses(cfg, artifacts: Path, path: Path, n_hand: int, n_empty: int, draw: int = 0) -> Path:
     """(n_hand + n_empty, 26) poses as .npy: a medley, then its last pose ``AWAY_MM`` aside (out
     of view), so the calibration clip ends with the empty scene ``calibrate-colors --video`` asks for."""
     from colorglove.pipeline.authoring.motions import make_motion
@@ -63,7 +69,7 @@ def calibration_poses(cfg, artifacts: Path, path: Path, n_hand: int, n_empty: in
     from colorglove.runtime.glove import Glove
 
     glove = Glove.load(art.default_path(artifacts, "colorglove.glove"))
-    rng = np.random.default_rng(seed_for(cfg, "webcam-bench:calibration-motion"))
+    rng = np.random.default_rng(seed_for(cfg, draw_seed_name("webcam-bench:calibration-motion", draw)))
     poses = make_motion("medley", n_hand, float(cfg["synth"]["fps"]), rng, glove.rest_keypoints)
     away = np.repeat(poses[-1:], n_empty, axis=0).copy()
     away[:, 0] += AWAY_MM
@@ -210,74 +216,137 @@ def measure_condition(cfg, artifacts: Path, test: Path, calib: Path, calib_hand:
 
 
 def calibration_clips(cfg, artifacts: Path | str, work: Path | str,
-                      calibration_seconds: float = CALIBRATION_SECONDS) -> tuple[Path, Path, int]:
+                      calibration_seconds: float = CALIBRATION_SECONDS, draw: int = 0) -> tuple[Path, Path, int]:
     """(scene.png, the default calibration clip, its number of hand frames), rendered under ``work``
-    once (``synth`` keeps a current clip)."""
+    once (``synth`` keeps a current clip); ``draw``: see ``draw_seed_name``."""
     from colorglove.pipeline.stages import synth
     from colorglove.runtime.config import seed_for
 
     artifacts, work = Path(artifacts), Path(work)
-    scene = scene_image(work / "scene.png", seed_for(cfg, "webcam-bench:scene"))
+    scene = scene_image(work / "scene.png", seed_for(cfg, draw_seed_name("webcam-bench:scene", draw)))
     fps = float(cfg["synth"]["fps"])
     n_hand = int(round(calibration_seconds * fps))
     base_calib = synth.run(cfg, artifacts, work / "base-calibration", background="image", background_image=scene,
                            poses_file=calibration_poses(cfg, artifacts, work / "calibration_poses.npy", n_hand,
-                                                        int(round(EMPTY_SECONDS * fps))),
-                           seed_name="webcam-bench:calibration")
+                                                        int(round(EMPTY_SECONDS * fps)), draw),
+                           seed_name=draw_seed_name("webcam-bench:calibration", draw))
     return scene, base_calib, n_hand
 
 
-def condition_calibration(cfg, base_calib: Path, work: Path, cond: str, n_hand: int) -> tuple[Path, Path]:
+def condition_calibration(cfg, base_calib: Path, work: Path, cond: str, n_hand: int,
+                          draw: int = 0) -> tuple[Path, Path]:
     """(calibration clip, its hand-only part) of condition ``cond`` (``default``: no webcam) under ``work/cond``."""
     from colorglove.runtime.config import seed_for
 
     webcam = None if cond == "default" else cond
-    seed = seed_for(cfg, f"webcam-bench:{cond}:calibration")
+    seed = seed_for(cfg, draw_seed_name(f"webcam-bench:{cond}:calibration", draw))
     calib = derive_clip(base_calib, work / cond / "calibration", webcam, seed)
     # the masks' frames are drawn from the hand part only (the empty scene has no glove to label)
     calib_hand = derive_clip(base_calib, work / cond / "calibration-hand", webcam, seed, max_frames=n_hand)
     return calib, calib_hand
 
 
-def measure(cfg, artifacts: Path | str, work: Path | str, *, conditions: list[str] | None = None,
-            test_seconds: float = TEST_SECONDS, calibration_seconds: float = CALIBRATION_SECONDS) -> dict:
-    """The Must-show table (module doc) for ``conditions`` (default: every one, and ``default``)."""
-    from colorglove.pipeline.rendering.camera_effects import WEBCAM_CONDITIONS
+def measure_draw(cfg, artifacts: Path, work: Path, conditions: list[str], test_seconds: float,
+                 calibration_seconds: float, draw: int = 0) -> dict:
+    """{condition: {table: metrics}} of one draw (``draw_seed_name``): its own scene, clips and calibrations."""
     from colorglove.pipeline.stages import synth
     from colorglove.runtime.config import seed_for
 
-    artifacts, work = Path(artifacts), Path(work)
-    conditions = conditions or ["default", *WEBCAM_CONDITIONS]
-    scene, base_calib, n_hand = calibration_clips(cfg, artifacts, work, calibration_seconds)
+    scene, base_calib, n_hand = calibration_clips(cfg, artifacts, work, calibration_seconds, draw)
     base_test = synth.run(cfg, artifacts, work / "base-test", motion="medley", seconds=test_seconds,
-                          seed_name="webcam-bench:test", background="image", background_image=scene)
+                          seed_name=draw_seed_name("webcam-bench:test", draw), background="image",
+                          background_image=scene)
     rows = {}
     for cond in conditions:
         webcam = None if cond == "default" else cond
         d = work / cond
-        test = derive_clip(base_test, d / "test", webcam, seed_for(cfg, f"webcam-bench:{cond}:test"))
-        calib, calib_hand = condition_calibration(cfg, base_calib, work, cond, n_hand)
+        test = derive_clip(base_test, d / "test", webcam, seed_for(cfg, draw_seed_name(f"webcam-bench:{cond}:test", draw)))
+        calib, calib_hand = condition_calibration(cfg, base_calib, work, cond, n_hand, draw)
         rows[cond] = measure_condition(cfg, artifacts, test, calib, calib_hand, d)
-    return {"conditions": rows, "test_seconds": test_seconds, "calibration_seconds": calibration_seconds,
-            "mask_frames": MASK_TRAIN_FRAMES, "metric": "root-relative MPJPE over found frames, mm (bench.evaluate)",
+    return rows
+
+
+def _mean_over_draws(per_draw: list[dict]) -> dict:
+    """One table's metrics over draws: the mean of each over the draws it calibrated in, each draw's
+    MPJPE, and how many draws refused (a refusal has no MPJPE to average)."""
+    ok = [m for m in per_draw if "error" not in m and m.get("mpjpe_mm") is not None and np.isfinite(m["mpjpe_mm"])]
+    out = {k: float(np.mean([m[k] for m in ok])) if ok else None
+           for k in ("mpjpe_mm", "found_rate", "glove_pixel_accuracy")}
+    out["per_draw_mpjpe_mm"] = [m.get("mpjpe_mm") if "error" not in m else None for m in per_draw]
+    out["refused_draws"] = sum("error" in m for m in per_draw)
+    if out["refused_draws"]:
+        out["errors"] = [m["error"] for m in per_draw if "error" in m]
+    if not ok:
+        out.update(error=out["errors"][0], found_rate=0.0)
+    return out
+
+
+def gap_over_draws(per_draw: list[dict]) -> dict:
+    """(c) - (b) over draws in which both calibrated: each draw's, their mean and its standard error
+    (the spread of the draws' gaps / sqrt(n)), mm."""
+    gaps = [row["video"]["mpjpe_mm"] - row["masks"]["mpjpe_mm"] for row in per_draw
+            if all("error" not in row[t] and row[t].get("mpjpe_mm") is not None for t in ("masks", "video"))]
+    gaps = [float(g) for g in gaps if np.isfinite(g)]
+    sem = float(np.std(gaps, ddof=1) / np.sqrt(len(gaps))) if len(gaps) > 1 else None
+    return {"per_draw_mm": gaps, "mean_mm": float(np.mean(gaps)) if gaps else None, "standard_error_mm": sem}
+
+
+def measure(cfg, artifacts: Path | str, work: Path | str, *, conditions: list[str] | None = None,
+            test_seconds: float = TEST_SECONDS, calibration_seconds: float = CALIBRATION_SECONDS,
+            draws: int = 1) -> dict:
+    """The Must-show table (module doc) for ``conditions`` (default: every one, and ``default``).
+
+    ``draws`` > 1 repeats it on independent draws (``draw_seed_name``: another scene, calibration
+    and test clip, so another 8 masked frames and another video; draw k under ``WORK/drawK``, draw 0
+    in WORK itself, where the letter twin finds its tables) and reports each table's mean over the
+    draws, every draw's MPJPE, and the (c) - (b) gap per draw with its standard error: one 90-frame
+    clip and one draw of 8 frames move a table by 1-2 mm (docs/webcam.md), more than the goal's 1 mm.
+    """
+    from colorglove.pipeline.rendering.camera_effects import WEBCAM_CONDITIONS
+
+    if int(draws) < 1:
+        raise ValueError(f"draws must be at least 1, got {draws}")
+    artifacts, work = Path(artifacts), Path(work)
+    conditions = conditions or ["default", *WEBCAM_CONDITIONS]
+    per_draw = [measure_draw(cfg, artifacts, work if k == 0 else work / f"draw{k}", conditions, test_seconds,
+                             calibration_seconds, k) for k in range(int(draws))]
+    if draws == 1:
+        rows = per_draw[0]
+    else:
+        rows = {c: {t: _mean_over_draws([d[c][t] for d in per_draw]) for t in TABLES} for c in conditions}
+    return {"conditions": rows, "draws": int(draws),
+            "gap_video_minus_masks": {c: gap_over_draws([d[c] for d in per_draw]) for c in conditions},
+            "test_seconds": test_seconds, "calibration_seconds": calibration_seconds,
+            "mask_frames": MASK_TRAIN_FRAMES, "metric": "root-relative MPJPE over found frames, mm (bench.evaluate)"
+            + ("" if draws == 1 else f"; each table's mean over {draws} independent draws"),
             "description": {c: WEBCAM_CONDITIONS[c].description for c in conditions if c in WEBCAM_CONDITIONS}}
 
 
 def markdown(result: dict) -> str:
-    """The table as Markdown: one row per condition, MPJPE / found rate per colour table."""
+    """The table as Markdown: one row per condition, MPJPE / found rate per colour table, and with
+    several draws the gap's standard error and each draw's gap."""
+    draws = int(result.get("draws", 1))
     head = "| condition | " + " | ".join(f"({k}) {t} MPJPE mm (found, glove px acc.)" for k, t in zip("abc", TABLES, strict=True))
-    lines = [head + " | (c) - (b) mm |", "|---" * (len(TABLES) + 2) + "|"]
+    extra = " +- s.e. | (c) - (b) per draw |" if draws > 1 else " |"
+    lines = [head + " | (c) - (b) mm" + extra, "|---" * (len(TABLES) + (4 if draws > 1 else 2)) + "|"]
 
     def cell(m: dict) -> str:
         if "error" in m:
             return "refused"
         mp = m.get("mpjpe_mm")
         mp = "n/a" if mp is None or not np.isfinite(mp) else f"{mp:.1f}"
-        return f"{mp} ({m['found_rate']:.2f}, {m['glove_pixel_accuracy']:.3f})"
+        refused = f", {m['refused_draws']} refused" if m.get("refused_draws") else ""
+        return f"{mp} ({m['found_rate']:.2f}, {m['glove_pixel_accuracy']:.3f}{refused})"
 
     for cond, row in result["conditions"].items():
-        b, c = row["masks"].get("mpjpe_mm"), row["video"].get("mpjpe_mm")
-        diff = f"{c - b:+.1f}" if b is not None and c is not None and np.isfinite(b) and np.isfinite(c) else "n/a"
+        gap = result.get("gap_video_minus_masks", {}).get(cond)
+        if draws > 1 and gap is not None:
+            mean, sem = gap["mean_mm"], gap["standard_error_mm"]
+            diff = "n/a" if mean is None else f"{mean:+.1f}" + ("" if sem is None else f" +- {sem:.1f}")
+            diff += " | " + ", ".join(f"{g:+.1f}" for g in gap["per_draw_mm"])
+        else:
+            b, c = row["masks"].get("mpjpe_mm"), row["video"].get("mpjpe_mm")
+            diff = f"{c - b:+.1f}" if b is not None and c is not None and np.isfinite(b) and np.isfinite(c) else "n/a"
         lines.append(f"| {cond} | " + " | ".join(cell(row[t]) for t in TABLES) + f" | {diff} |")
     return "\n".join(lines)
 
@@ -290,6 +359,24 @@ DISABLED_REASON = (f"not run: set {ENABLE_ENV}=1 to run it (docs/webcam.md: abou
                    "preset, 7 simulated webcams x 3 colour tables)")
 #: A quick bench's conditions (1 s test clips, 2 s calibration clips).
 QUICK_CONDITIONS = ("default", "warm", "matrix")
+#: Independent draws the full section averages (``measure``'s ``draws``; a quick bench: 1), unless
+#: ``DRAWS_ENV`` says otherwise.  Why 4: between draws (another scene, clips and 8 masked frames)
+#: the (c) - (b) gap of one condition moved by 2-3 mm (sd; docs/webcam.md, 2026-12-25), so one draw
+#: cannot tell a 1 mm gap from none; 4 halve that, at 4 times the section's time.
+DRAWS = 4
+DRAWS_ENV = "COLORGLOVE_BENCH_WEBCAM_DRAWS"
+
+
+def bench_draws(quick: bool) -> int:
+    """The section's draws: ``DRAWS_ENV`` when set (a positive integer), else 1 quick and ``DRAWS`` full."""
+    from colorglove.runtime.errors import ConfigError
+
+    value = os.environ.get(DRAWS_ENV, "").strip()
+    if not value:
+        return 1 if quick else DRAWS
+    if not value.isdigit() or int(value) < 1:
+        raise ConfigError(f"{DRAWS_ENV} must be a positive whole number of draws, got {value!r}")
+    return int(value)
 
 
 def enabled() -> bool:
@@ -300,13 +387,14 @@ def enabled() -> bool:
 def section(ctx) -> None:
     """The bench report's ``webcam`` section: the Must-show table of issue 15 (``measure``), when
     ``ENABLE_ENV`` is 1 (else ``available: False`` and why); a quick run measures
-    ``QUICK_CONDITIONS`` on 1 s clips."""
+    ``QUICK_CONDITIONS`` on 1 s clips, one draw; a full one averages ``bench_draws`` draws."""
     from colorglove.pipeline.bench.context import clean
 
     if not enabled():
         ctx.report["webcam"] = {"available": False, "reason": DISABLED_REASON}
         return
     kw = {"conditions": list(QUICK_CONDITIONS), "test_seconds": 1.0, "calibration_seconds": 2.0} if ctx.quick else {}
+    kw["draws"] = bench_draws(ctx.quick)
     ctx.report["webcam"] = {"available": True, **clean(measure(ctx.cfg, ctx.artifacts, ctx.out / "webcam", **kw))}
 
 
@@ -323,10 +411,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--conditions", nargs="*", default=None)
     ap.add_argument("--seconds", type=float, default=TEST_SECONDS, help="test clip length, s")
     ap.add_argument("--calibration-seconds", type=float, default=CALIBRATION_SECONDS)
+    ap.add_argument("--draws", type=int, default=1, help="independent draws (scene, clips, calibrations) to average")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     result = measure(resolve(a.config, []), a.artifacts, a.work, conditions=a.conditions, test_seconds=a.seconds,
-                     calibration_seconds=a.calibration_seconds)
+                     calibration_seconds=a.calibration_seconds, draws=a.draws)
     (a.work / "webcam.json").write_text(json.dumps(clean(result), indent=1, allow_nan=False))
     print(json.dumps(clean(result), indent=1, allow_nan=False))
     print(markdown(result))

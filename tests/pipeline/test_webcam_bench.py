@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from colorglove.pipeline.bench.webcam import derive_clip, linked_artifacts, markdown
 from colorglove.pipeline.rendering.camera_effects import encode_video
@@ -57,6 +58,44 @@ def test_the_markdown_table_says_when_a_calibration_refused():
     text = markdown({"conditions": {"warm": row, "cool": ok}})
     assert "| warm | 30.0 (0.50, 0.700) | 12.0 (1.00, 0.900) | refused | n/a |" in text
     assert "| cool |" in text and "+0.5 |" in text
+
+
+def _metrics(mpjpe):
+    return {"mpjpe_mm": mpjpe, "found_rate": 1.0, "glove_pixel_accuracy": 0.8}
+
+
+def test_several_draws_are_averaged_and_the_gap_gets_its_standard_error():
+    from colorglove.pipeline.bench.webcam import _mean_over_draws, draw_seed_name, gap_over_draws
+
+    assert draw_seed_name("webcam-bench:test", 0) == "webcam-bench:test"  # draw 0: the one-draw bench's clips
+    assert draw_seed_name("webcam-bench:test", 2) == "webcam-bench:test:draw2"
+    draws = [{"synthetic": _metrics(30.0), "masks": _metrics(m), "video": v}
+             for m, v in ((14.0, _metrics(17.0)), (20.0, _metrics(21.0)), (16.0, {"error": "refused"}))]
+    video = _mean_over_draws([d["video"] for d in draws])
+    assert video["mpjpe_mm"] == 19.0 and video["refused_draws"] == 1 and video["per_draw_mpjpe_mm"] == [17.0, 21.0, None]
+    assert "error" not in video  # calibrated in two of three draws: a result, with its refusal counted
+    gap = gap_over_draws(draws)
+    assert gap["per_draw_mm"] == [3.0, 1.0] and gap["mean_mm"] == 2.0  # only draws where both calibrated
+    assert gap["standard_error_mm"] == pytest.approx(1.0)  # sd sqrt(2) / sqrt(2)
+    refused_everywhere = _mean_over_draws([{"error": "no blue"}, {"error": "no blue"}])
+    assert refused_everywhere["error"] == "no blue" and refused_everywhere["mpjpe_mm"] is None
+    result = {"draws": 3, "conditions": {"cool": {t: _mean_over_draws([d[t] for d in draws]) for t in draws[0]}},
+              "gap_video_minus_masks": {"cool": gap}}
+    text = markdown(result)
+    assert "| cool | 30.0 (1.00, 0.800) | 16.7 (1.00, 0.800) | 19.0 (1.00, 0.800, 1 refused) | +2.0 +- 1.0 | +3.0, +1.0 |" in text
+
+
+def test_the_bench_averages_four_draws_unless_told(monkeypatch):
+    from colorglove.pipeline.bench import webcam
+    from colorglove.runtime.errors import ConfigError
+
+    monkeypatch.delenv(webcam.DRAWS_ENV, raising=False)
+    assert (webcam.bench_draws(quick=True), webcam.bench_draws(quick=False)) == (1, webcam.DRAWS)
+    monkeypatch.setenv(webcam.DRAWS_ENV, "2")
+    assert webcam.bench_draws(quick=False) == 2
+    monkeypatch.setenv(webcam.DRAWS_ENV, "0")
+    with pytest.raises(ConfigError, match="COLORGLOVE_BENCH_WEBCAM_DRAWS must be a positive whole number"):
+        webcam.bench_draws(quick=False)
 
 
 def test_the_synthetic_table_never_trains_on_a_webcam_clip(tmp_path):
