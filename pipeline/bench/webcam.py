@@ -267,16 +267,18 @@ def measure_draw(cfg, artifacts: Path, work: Path, conditions: list[str], test_s
 
 
 def _mean_over_draws(per_draw: list[dict]) -> dict:
-    """One table's metrics over draws: the mean of each over the draws it calibrated in, each draw's
-    MPJPE, and how many draws refused (a refusal has no MPJPE to average)."""
-    ok = [m for m in per_draw if "error" not in m and m.get("mpjpe_mm") is not None and np.isfinite(m["mpjpe_mm"])]
-    out = {k: float(np.mean([m[k] for m in ok])) if ok else None
-           for k in ("mpjpe_mm", "found_rate", "glove_pixel_accuracy")}
+    """One table's metrics over draws: the means over the draws it calibrated in (MPJPE over those
+    in which it found a hand at all), each draw's MPJPE, and how many draws refused (a refusal has
+    no MPJPE to average).  The (c) - (b) gap is compared draw by draw: ``gap_over_draws``."""
+    calibrated = [m for m in per_draw if "error" not in m]
+    tracked = [m for m in calibrated if m.get("mpjpe_mm") is not None and np.isfinite(m["mpjpe_mm"])]
+    out = {k: float(np.mean([m[k] for m in group])) if group else None
+           for k, group in (("mpjpe_mm", tracked), ("found_rate", calibrated), ("glove_pixel_accuracy", calibrated))}
     out["per_draw_mpjpe_mm"] = [m.get("mpjpe_mm") if "error" not in m else None for m in per_draw]
     out["refused_draws"] = sum("error" in m for m in per_draw)
     if out["refused_draws"]:
         out["errors"] = [m["error"] for m in per_draw if "error" in m]
-    if not ok:
+    if not calibrated:
         out.update(error=out["errors"][0], found_rate=0.0)
     return out
 
