@@ -116,13 +116,23 @@ class TrackRefusedError(VideoCalibrationError):
     """The provisional table tracks too few frames well to refine on (``_refine``'s first round)."""
 
 
-def _read(source: str, max_frames: int) -> tuple[list[np.ndarray], float]:
+def _read(source: str, max_frames: int, empty_frames: int = 0) -> tuple[list[np.ndarray], float]:
+    """The first ``max_frames`` frames of ``source`` and its frame rate.  From a camera, which records
+    exactly that long, the user is told when to show the hand and when to take it out of view
+    (the last ``empty_frames``)."""
     from colorglove.runtime.video import open_source
 
+    live = str(source).isdigit()
+    if live:
+        log.info("recording %.3g s from camera %s: show the gloved hand, turning it, for %.3g s%s", max_frames / 30.0,
+                 source, (max_frames - empty_frames) / 30.0,
+                 f", then take it out of view for the last {empty_frames / 30.0:.3g} s" if empty_frames else "")
     frames, ts = [], []
     for i, t, frame in open_source(source):
         frames.append(frame)
         ts.append(t)
+        if live and empty_frames and i + 1 == max_frames - empty_frames:
+            log.info("now take the hand out of view (%.3g s of the empty scene)", empty_frames / 30.0)
         if i + 1 >= max_frames:
             break
     fps = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else 30.0
@@ -500,7 +510,7 @@ def run(cfg, artifacts: Path | str, source: str, *, empty_seconds: float = 0.0, 
     artifacts = Path(artifacts)
     out = artifacts / USER_COLORS_FILENAME
     seed = seed_for(cfg, "calibrate-colors-video")
-    frames, fps = _read(str(source), int(max_seconds * 30))
+    frames, fps = _read(str(source), int(max_seconds * 30), int(round(empty_seconds * 30)))
     n_empty = int(round(empty_seconds * fps))
     if n_empty >= len(frames) - 4:
         raise VideoCalibrationError(f"the video has {len(frames)} frames, too few for {empty_seconds} s of empty scene")

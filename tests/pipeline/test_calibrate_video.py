@@ -289,3 +289,26 @@ def test_the_default_camera_model_is_the_palette_itself():
     white = np.ones((1, 3))
     twisted = np.r_[0.3, -0.2, 0.1, 0.2, -0.3, 0.25, 0.0, 0.0, 0.0, 0.0]
     assert np.allclose(camera_palette(twisted, white), linear_match_features(white), atol=1e-6)
+
+
+def test_from_a_camera_the_user_is_told_when_to_show_the_hand_and_when_to_leave(monkeypatch, caplog):
+    import logging
+
+    from colorglove.pipeline.stages import calibrate_video
+    from colorglove.runtime import video
+
+    said_at = []
+
+    def camera(source):
+        assert source == "0"
+        for i in range(100):
+            said_at.append(caplog.text.count("now take the hand out of view"))
+            yield i, i / 30.0, np.zeros((4, 4, 3), np.uint8)
+
+    monkeypatch.setattr(video, "open_source", camera)
+    with caplog.at_level(logging.INFO, logger="colorglove"):
+        frames, fps = calibrate_video._read("0", 60, empty_frames=15)
+    assert len(frames) == 60 and fps == pytest.approx(30.0)
+    assert ("recording 2 s from camera 0: show the gloved hand, turning it, for 1.5 s, then take it out of view "
+            "for the last 0.5 s") in caplog.text
+    assert said_at.index(1) == 45  # told after the 45 hand frames, before the 15 empty ones
