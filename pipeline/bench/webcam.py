@@ -353,12 +353,13 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-#: The bench runs the webcam sections only when this environment variable is 1: they take about
-#: 40 minutes on the small preset (7 conditions x 3 colour tables; more at the default preset's
-#: database), a third of `make bench`'s whole time.
+#: The bench runs the webcam sections only when this environment variable is 1: on the small
+#: preset the MPJPE half costs about 26 s of CPU per draw and condition (4 draws x 7 conditions:
+#: about 12 min of CPU, some 50 min of wall time on a loaded 2-core machine) and the letter half
+#: (one draw) about 20 min; more at the default preset's database.
 ENABLE_ENV = "COLORGLOVE_BENCH_WEBCAM"
-DISABLED_REASON = (f"not run: set {ENABLE_ENV}=1 to run it (docs/webcam.md: about 40 minutes on the small "
-                   "preset, 7 simulated webcams x 3 colour tables)")
+DISABLED_REASON = (f"not run: set {ENABLE_ENV}=1 to run it (docs/webcam.md: about an hour on the small "
+                   "preset, 7 simulated webcams x 3 colour tables x 4 draws, and the letters)")
 #: A quick bench's conditions (1 s test clips, 2 s calibration clips).
 QUICK_CONDITIONS = ("default", "warm", "matrix")
 #: Independent draws the full section averages (``measure``'s ``draws``; a quick bench: 1), unless
