@@ -286,3 +286,27 @@ def test_live_bench_measures_every_output():
     for key in ("show_draw", "vmc", "websocket"):
         assert r[key]["frames"] == 5 and r[key]["median_ms"] > 0 and r[key]["thread_cpu_ms"] > 0
     assert r["websocket"]["received"] == 5 + WARM_UP  # every message reached the client
+
+
+def test_frames_are_streamed_at_their_own_size_never_stretched(monkeypatch, tmp_path):
+    """A 1280x720 file reaches the tracker as 1280x720 (it resized to the calibrated 640x480 before)."""
+    from colorglove.runtime import tracker as tracker_mod
+    from colorglove.runtime import video
+    from colorglove.runtime.camera import Camera
+    from colorglove.runtime.tracker import TrackResult
+
+    seen = []
+
+    class SizeTracker:
+        camera = Camera.default()  # calibrated at 640x480
+
+        def process(self, frame):
+            seen.append(frame.shape)
+            return TrackResult(found=False, image_size=(frame.shape[1], frame.shape[0]))
+
+    monkeypatch.setattr(tracker_mod.Tracker, "from_artifacts", classmethod(lambda cls, *a, **k: SizeTracker()))
+    hd = np.zeros((720, 1280, 3), np.uint8)
+    monkeypatch.setattr(video, "open_source", lambda source: ((i, i / 1000.0, hd) for i in range(3)))
+    records = list(st.iter_tracked("clip.avi", tmp_path, pipelined=False))
+    assert len(records) == 3 and seen == [(720, 1280, 3)] * 3
+    assert records[0][2].image_size == (1280, 720)
