@@ -287,7 +287,7 @@ def _legend_page(pdf, paper, design, patch_color, fingers, size_mm, hand, gid) -
         y -= 6.5
     y -= 4
     ax.text(MARGIN_MM, y, "Seams along each finger: mm from the fingertip (and from the nearest crease, + "
-            "towards the palm); from the tip downwards.", fontsize=8, va="top", fontweight="bold")
+            "towards the palm); from the tip downwards.", fontsize=7.2, va="top", fontweight="bold")  # fits A4 and letter
     y -= 4.5
     ax.text(MARGIN_MM, y, "Measured along the middle of each side of the straight finger; the patch numbers "
             "and colours are those of pages 1 and 2.", fontsize=6.5, va="top")
