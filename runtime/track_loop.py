@@ -150,5 +150,7 @@ def track_source(
                 overlay_tmp.unlink()
             if overlay_lock is not None:
                 overlay_lock.release()
-    return (f"{n} frames, hand found in {found}, median {np.nanmedian(ms) if ms else float('nan'):.1f} ms "
-            f"per frame; results in {out}{summary_extra}")
+    timed = [t for t in ms if np.isfinite(t)]
+    # A frame rejected before the tracker ran has no time; a clip of only those says so, not "nan ms".
+    speed = f"median {np.median(timed):.1f} ms per frame" if timed else "no frame timed"
+    return f"{n} frames, hand found in {found}, {speed}; results in {out}{summary_extra}"

@@ -52,17 +52,20 @@ def random_result(rng: np.random.Generator) -> TrackResult:
 
 
 class OscReceiver:
-    """A python-osc UDP server on 127.0.0.1 (a free port) recording every VMC message in order."""
+    """A python-osc UDP server on 127.0.0.1 (a free port) recording every VMC message in order.
+
+    The blocking server handles one datagram at a time, in arrival order; the threading server ran
+    each bundle in its own thread, and two frames' messages interleaved (a CI failure)."""
 
     def __init__(self):
         from pythonosc.dispatcher import Dispatcher
-        from pythonosc.osc_server import ThreadingOSCUDPServer
+        from pythonosc.osc_server import BlockingOSCUDPServer
 
         self.messages: list[tuple] = []
         self.frames = threading.Semaphore(0)
         d = Dispatcher()
         d.set_default_handler(self._on)
-        self.server = ThreadingOSCUDPServer(("127.0.0.1", 0), d)
+        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)
         self.port = self.server.server_address[1]
         self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
         self.thread.start()
