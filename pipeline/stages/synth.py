@@ -273,7 +273,8 @@ def clip_stamp(cfg: Config, extra: dict, inputs: dict[str, str]) -> Stamp:
 
 
 #: What a clip folder holds (everything ``run`` writes); nothing else is ever deleted.
-CLIP_FILES = frozenset({"video.avi", "truth.jsonl", "labels", "meta.json", "stamp.json",
+CLIP_FILES = frozenset({"video.avi", "video.partial.avi",  # encode_video's own temporary, left by a kill
+                        "truth.jsonl", "labels", "meta.json", "stamp.json",
                         "tracked.npz", "tracked.partial.npz"})  # the letter library's cache of the tracked clip
 
 

@@ -28,6 +28,10 @@ def test_synth_refuses_a_folder_holding_user_files(tmp_path):
     (partial / "labels").mkdir(parents=True)
     (partial / "video.avi").write_text("")
     _refuse_foreign(partial, need_meta=False)
+    killed = tmp_path / "killed.partial"  # killed while encoding: the encoder's own temporary video
+    (killed / "labels").mkdir(parents=True)
+    (killed / "video.partial.avi").write_text("")
+    _refuse_foreign(killed, need_meta=False)
 
 
 def test_a_truncated_render_chunk_is_not_reused(tmp_path):
