@@ -51,6 +51,8 @@ GOAL_FINGERTIP_MM = 10.0
 GOAL_JOINT_ANGLE_DEG = 8.0
 GOAL_DEPTH_OFF_SIZE_MM = 15.0
 GOAL_VARIANT = "ik_smooth"
+#: The variant that adds the label refinement (``evaluate.VARIANTS``), judged against the same goals.
+REFINED_VARIANT = "refined"
 
 
 def root_relative(keypoints: np.ndarray) -> np.ndarray:
@@ -196,8 +198,8 @@ def stb_real_motion(fitted_poses: np.ndarray, n: int | None = None) -> np.ndarra
 # --------------------------------------------------------------------------- goals
 
 
-def _worst(tracking: dict, clips: list[str], metric: str) -> tuple[str | None, float | None]:
-    vals = [(c, (tracking.get(c) or {}).get(GOAL_VARIANT, {}).get(metric)) for c in clips]
+def _worst(tracking: dict, clips: list[str], metric: str, variant: str) -> tuple[str | None, float | None]:
+    vals = [(c, ((tracking.get(c) or {}).get(variant) or {}).get(metric)) for c in clips]
     vals = [(c, v) for c, v in vals if v is not None and np.isfinite(v)]
     if not vals:
         return None, None
@@ -211,34 +213,62 @@ def standard_clips(tracking: dict) -> list[str]:
     return [k for k, v in tracking.items() if isinstance(v, dict) and k not in size_names]
 
 
-def goals(tracking: dict) -> list[dict]:
-    """Issue 19's goals beside the measured figures (IK + smoothing): a list of rows
-    {goal, target, measured, clip, met}; ``met`` is None when the figure was not measured."""
+def goals(tracking: dict, variant: str = GOAL_VARIANT) -> list[dict]:
+    """Issue 19's goals beside the figures ``variant`` measured (default IK + smoothing): a list of
+    rows {goal, target, measured, clip, met}; ``met`` is None when the figure was not measured."""
     rows = []
 
     def row(goal: str, target: float, clip: str | None, value: float | None) -> None:
         ok = None if value is None else bool(value < target)
         rows.append({"goal": goal, "target": target, "clip": clip, "measured": value, "met": ok})
 
+    def worst(clips: list[str], metric: str) -> tuple[str | None, float | None]:
+        return _worst(tracking, clips, metric, variant)
+
     every = standard_clips(tracking)
-    row("every clip: root-relative MPJPE < 10 mm (worst clip)", GOAL_EVERY_CLIP_MM, *_worst(tracking, every, "mpjpe_mm"))
-    row("medley: MPJPE < 8 mm", GOAL_MEDLEY_MM, *_worst(tracking, ["medley"], "mpjpe_mm"))
+    row("every clip: root-relative MPJPE < 10 mm (worst clip)", GOAL_EVERY_CLIP_MM, *worst(every, "mpjpe_mm"))
+    row("medley: MPJPE < 8 mm", GOAL_MEDLEY_MM, *worst(["medley"], "mpjpe_mm"))
     for clip in ("stb-real", "stb-real-cluttered"):
-        row(f"STB real motion ({clip}): MPJPE < 10 mm", GOAL_STB_MM, *_worst(tracking, [clip], "mpjpe_mm"))
-    row("fingertip error < 10 mm (worst clip)", GOAL_FINGERTIP_MM, *_worst(tracking, every, "fingertip_mm"))
-    row("fingertip error < 10 mm (medley)", GOAL_FINGERTIP_MM, *_worst(tracking, ["medley"], "fingertip_mm"))
-    row("joint angles < 8 deg (worst clip)", GOAL_JOINT_ANGLE_DEG, *_worst(tracking, every, "joint_angle_deg"))
-    row("joint angles < 8 deg (medley)", GOAL_JOINT_ANGLE_DEG, *_worst(tracking, ["medley"], "joint_angle_deg"))
+        row(f"STB real motion ({clip}): MPJPE < 10 mm", GOAL_STB_MM, *worst([clip], "mpjpe_mm"))
+    row("fingertip error < 10 mm (worst clip)", GOAL_FINGERTIP_MM, *worst(every, "fingertip_mm"))
+    row("fingertip error < 10 mm (medley)", GOAL_FINGERTIP_MM, *worst(["medley"], "fingertip_mm"))
+    row("joint angles < 8 deg (worst clip)", GOAL_JOINT_ANGLE_DEG, *worst(every, "joint_angle_deg"))
+    row("joint angles < 8 deg (medley)", GOAL_JOINT_ANGLE_DEG, *worst(["medley"], "joint_angle_deg"))
     for suffix, scale in HAND_SIZES:
         for told in ("", "-told"):
             clip = f"{HAND_SIZE_MOTION}-{suffix}{told}"
             how = "size told" if told else "size not told"
             row(f"hand {scale:.0%} of the model, {how}: depth error < 15 mm", GOAL_DEPTH_OFF_SIZE_MM,
-                *_worst(tracking, [clip], "depth_mm"))
+                *worst([clip], "depth_mm"))
     return rows
 
 
 # --------------------------------------------------------------------------- report
+
+
+def refinement_summary(tracking: dict) -> dict:
+    """The label refinement's lever over the standard clips: mean MPJPE, fingertip and depth error of
+    IK + smoothing and of the refined variant over the clips both measured, and the refinement's
+    median ms per frame (the median of the clips' medians); empty before any refined run."""
+    clips = [c for c in standard_clips(tracking)
+             if (tracking[c].get(REFINED_VARIANT) or {}).get("mpjpe_mm") is not None
+             and (tracking[c].get(GOAL_VARIANT) or {}).get("mpjpe_mm") is not None]
+    if not clips:
+        return {}
+
+    def mean(variant: str, metric: str) -> float | None:
+        vals = [tracking[c][variant].get(metric) for c in clips]
+        vals = [v for v in vals if v is not None and np.isfinite(v)]
+        return float(np.mean(vals)) if vals else None
+
+    refine_ms = [tracking[c][REFINED_VARIANT].get("refine_ms") for c in clips]
+    refine_ms = [v for v in refine_ms if v is not None]
+    out = {"clips": clips, "refine_ms_median": float(np.median(refine_ms)) if refine_ms else None}
+    for metric in ("mpjpe_mm", "fingertip_mm", "joint_angle_deg", "depth_mm"):
+        out[metric] = {GOAL_VARIANT: mean(GOAL_VARIANT, metric), REFINED_VARIANT: mean(REFINED_VARIANT, metric)}
+    better = [c for c in clips if tracking[c][REFINED_VARIANT]["mpjpe_mm"] < tracking[c][GOAL_VARIANT]["mpjpe_mm"]]
+    out["clips_mpjpe_lower"] = better
+    return out
 
 
 def per_joint_figure(tracking: dict, path: Path) -> Path | None:
@@ -288,20 +318,35 @@ def markdown(r: dict) -> list[str]:
          "IK + smoothing.  MPJPE and fingertip error are root-relative (keypoints minus the wrist); joint "
          "angles: mean absolute error of the 20 finger DOFs, degrees; depth: the wrist's |z| error.  "
          "Hand-size clips replay the medley on a glove scaled about the wrist; *told* tracks after "
-         "`Tracker.with_hand_length` with the true length.", "",
-         "| goal | target | measured | clip | met |", "|---|---|---|---|---|"]
-    for g in acc.get("goals") or []:
-        met = "not measured" if g.get("met") is None else ("met" if g["met"] else "**not met**")
-        L.append(f"| {g['goal']} | < {g['target']:g} | {_f(g.get('measured'))} | {g.get('clip') or '-'} | {met} |")
+         "`Tracker.with_hand_length` with the true length.  *Refined*: the same clips with the label "
+         "refinement on (`track.label_refine_rounds` = 2; off by default).", "",
+         "| goal | target | measured | clip | met | refined | clip | met |", "|---|---|---|---|---|---|---|---|"]
+
+    def met(g: dict) -> str:
+        return "not measured" if g.get("met") is None else ("met" if g["met"] else "**not met**")
+
+    refined = acc.get("goals_refined") or []
+    for i, g in enumerate(acc.get("goals") or []):
+        h = refined[i] if i < len(refined) else {"met": None}
+        L.append(f"| {g['goal']} | < {g['target']:g} | {_f(g.get('measured'))} | {g.get('clip') or '-'} | {met(g)} "
+                 f"| {_f(h.get('measured'))} | {h.get('clip') or '-'} | {met(h)} |")
     L += ["", "| clip | variant | MPJPE (mm) | fingertip (mm) | joint angles (deg) | depth (mm) | found |",
           "|---|---|---|---|---|---|---|"]
     for name, res in tr.items():
         if not isinstance(res, dict):
             continue
-        for v in ("nn", "ik", "ik_smooth"):
-            x = res.get(v) or {}
+        for v in [v for v in ("nn", "ik", "ik_smooth", REFINED_VARIANT) if v in res]:
+            x = res[v]
             L.append(f"| {name} | {v} | {_f(x.get('mpjpe_mm'))} | {_f(x.get('fingertip_mm'))} | "
                      f"{_f(x.get('joint_angle_deg'))} | {_f(x.get('depth_mm'))} | {_f(x.get('found_rate'), '.2f')} |")
+    s = acc.get("refinement") or {}
+    if s:
+        L += ["", f"Label refinement over {len(s['clips'])} clips (mean; IK + smoothing -> refined): "
+              + "; ".join(f"{label} {_f(s[m][GOAL_VARIANT])} -> {_f(s[m][REFINED_VARIANT])}"
+                          for m, label in (("mpjpe_mm", "MPJPE (mm)"), ("fingertip_mm", "fingertip (mm)"),
+                                           ("joint_angle_deg", "joint angles (deg)"), ("depth_mm", "depth (mm)")))
+              + f"; MPJPE lower on {len(s['clips_mpjpe_lower'])} of {len(s['clips'])} clips; the refinement "
+              f"costs {_f(s.get('refine_ms_median'), '.2f')} ms per frame (median)."]
     letters = ((tr.get("alphabet") or {}).get(GOAL_VARIANT) or {}).get("per_letter_mm") or {}
     if letters:
         L += ["", "Alphabet clip, MPJPE per held letter (mm, IK + smoothing; n/a: not held in a found frame):", "",

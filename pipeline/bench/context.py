@@ -48,7 +48,6 @@ CODE_LENGTHS = (32, 64, 128, 192, 256)
 SHORTLIST = PAPER["shortlist"]
 POSE_VERTICES = 200  # vertices of the pose distance in coverage (colorglove.runtime.hand.select_vertex_subset)
 COVERAGE_RATIO = 4  # successive coverage database sizes differ by this factor
-VARIANTS = ("nn", "ik", "ik_smooth")
 TRACK_METRICS = ("mpjpe_mm", "wrist_mm", "depth_mm", "jitter_mm", "reprojection", "found_rate")
 TIMING_WARMUP_FRAMES = 2  # first frames compile kernels: left out of the timing statistics
 RSS_SAMPLE_S = 0.1  # sampling period of the render workers' RSS, s

@@ -30,7 +30,16 @@ import numpy as np
 
 from colorglove.runtime.video import open_source
 
-VARIANTS = {"nn": dict(ik=False, smooth=False), "ik": dict(ik=True, smooth=False), "ik_smooth": dict(ik=True, smooth=True)}
+#: Issue 19's label refinement (``colorglove.runtime.refine_labels``) measured beside the paper's
+#: variants, not yet on by default: rounds of the ICP against the label image after the IK.
+REFINE_ROUNDS = 2
+#: Tracker options of each variant the bench measures (``Tracker.with_options``); nn, ik and
+#: ik_smooth are the paper's Figure 11, ``refined`` adds the label refinement to ik_smooth.
+VARIANTS = {"nn": dict(ik=False, smooth=False), "ik": dict(ik=True, smooth=False),
+            "ik_smooth": dict(ik=True, smooth=True),
+            "refined": dict(ik=True, smooth=True, label_refine_rounds=REFINE_ROUNDS)}
+#: The paper's three (what the slower sections, such as the 1M scale runs, measure).
+PAPER_VARIANTS = ("nn", "ik", "ik_smooth")
 
 
 @dataclass
@@ -119,7 +128,7 @@ def clip_metrics(run: ClipRun, truth: np.ndarray, true_poses: np.ndarray | None 
     return out
 
 
-def evaluate_clip(artifacts: Path | str, clip: Path | str, variants=("nn", "ik", "ik_smooth"), max_frames=None) -> dict:
+def evaluate_clip(artifacts: Path | str, clip: Path | str, variants=PAPER_VARIANTS, max_frames=None) -> dict:
     """{variant: metrics} for one clip."""
     from colorglove.runtime.tracker import Tracker
 
@@ -127,7 +136,7 @@ def evaluate_clip(artifacts: Path | str, clip: Path | str, variants=("nn", "ik",
     base = Tracker.from_artifacts(artifacts)
     out = {}
     for v in variants:
-        tracker = base.with_options(ik=VARIANTS[v]["ik"], smooth=VARIANTS[v]["smooth"])
+        tracker = base.with_options(**VARIANTS[v])
         out[v] = clip_metrics(track_clip(tracker, clip, max_frames=max_frames), truth)
     return out
 

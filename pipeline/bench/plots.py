@@ -16,8 +16,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-VARIANT_LABELS = {"nn": "blended NN", "ik": "+ IK", "ik_smooth": "+ IK + smoothing"}
-VARIANT_COLOURS = {"nn": "tab:gray", "ik": "tab:blue", "ik_smooth": "tab:green"}
+VARIANT_LABELS = {"nn": "blended NN", "ik": "+ IK", "ik_smooth": "+ IK + smoothing",
+                  "refined": "+ IK + label refinement + smoothing"}
+VARIANT_COLOURS = {"nn": "tab:gray", "ik": "tab:blue", "ik_smooth": "tab:green", "refined": "tab:purple"}
 DPI = 110
 
 
@@ -109,13 +110,19 @@ def _runs(tracking: dict) -> list[str]:
     return [k for k, v in tracking.items() if isinstance(v, dict)]
 
 
+def _variants(tracking: dict, names: list[str]) -> list[str]:
+    """The variants of ``VARIANT_LABELS`` that some clip has (a report older than a variant lacks it)."""
+    return [v for v in VARIANT_LABELS if any(v in tracking[n] for n in names)]
+
+
 def figure11(tracking: dict, path: Path) -> Path:
     """Figure 11: reprojection error and jitter per clip per variant."""
     names = _runs(tracking)
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     for ax, metric, label in ((axes[0], "reprojection", "reprojection error (px)"),
                               (axes[1], "jitter_mm", "jitter (mm, keypoints)")):
-        _grouped_bars(ax, names, {v: [tracking[n][v].get(metric) for n in names] for v in VARIANT_LABELS}, label)
+        values = {v: [(tracking[n].get(v) or {}).get(metric) for n in names] for v in _variants(tracking, names)}
+        _grouped_bars(ax, names, values, label)
     axes[0].legend(fontsize=8)
     fig.suptitle("Tracking on synthetic clips (paper Figure 11; lower is better)")
     return _save(fig, path)
@@ -128,7 +135,8 @@ def truth_errors(tracking: dict, path: Path) -> Path:
     for ax, metric, label in ((axes[0], "mpjpe_mm", "root-relative MPJPE (mm)"),
                               (axes[1], "wrist_mm", "wrist position error (mm)"),
                               (axes[2], "depth_mm", "wrist depth error (mm)")):
-        _grouped_bars(ax, names, {v: [tracking[n][v].get(metric) for n in names] for v in VARIANT_LABELS}, label)
+        values = {v: [(tracking[n].get(v) or {}).get(metric) for n in names] for v in _variants(tracking, names)}
+        _grouped_bars(ax, names, values, label)
     axes[0].axhline(12.0, color="r", ls=":", lw=1, label="target on medley (12 mm)")
     axes[0].legend(fontsize=8)
     fig.suptitle("Errors against synthetic ground truth")
@@ -267,7 +275,7 @@ def write_markdown(r: dict, path: Path) -> Path:
         if not isinstance(res, dict):
             L.append(f"| {name} | - | not run | | | | | |")
             continue
-        for v in ("nn", "ik", "ik_smooth"):
+        for v in [v for v in VARIANT_LABELS if v in res]:
             x = res[v]
             L.append(f"| {name} | {VARIANT_LABELS[v]} | {_f(x.get('mpjpe_mm'))} | {_f(x.get('wrist_mm'))} | "
                      f"{_f(x.get('depth_mm'))} | {_f(x.get('jitter_mm'))} | {_f(x.get('reprojection'), '.2f')} | "
@@ -294,6 +302,11 @@ def write_markdown(r: dict, path: Path) -> Path:
     for s, v in tm.get("stage_ms", {}).items():
         L.append(f"| {s} | {_f(v, '.2f')} | {_f(tm.get('stage_ms_p95', {}).get(s), '.2f')} | "
                  f"{_f(p['stage_ms'].get(s) if s != 'total' else p['frame_ms'], '.0f')} |")
+    ref = tm.get("refined") or {}
+    if ref:
+        L += ["", f"With the label refinement on (`track.label_refine_rounds` = {ref['options'].get('label_refine_rounds')}, "
+              f"off by default), the same frames right after: {_f(ref.get('frame_ms_median'), '.2f')} ms per frame, "
+              f"of which the refinement {_f(ref.get('refine_ms_median'), '.2f')} (p95 {_f(ref.get('refine_ms_p95'), '.2f')})."]
     L += ["", f"Single thread: {_f(tm.get('fps_single'))} frames per second ({tm.get('note', '')}).  ",
           f"Pipelined: {_f(tm.get('pipelined_fps'))} fps at {_f(tm.get('pipelined_latency_ms'))} ms latency "
           f"(paper: {p['pipelined_fps']:.0f} Hz at {p['pipelined_latency_ms']:.0f} ms on four cores).", "",

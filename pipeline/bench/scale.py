@@ -276,13 +276,14 @@ def tracking_clips(ctx) -> list[tuple[str, str]]:
 
 def tracking_at(ctx, tracker) -> dict:
     """{clip: {variant: metric: value}} of ``tracker`` on the tracking section's clips (scalar metrics)."""
+    from colorglove.pipeline.bench.evaluate import PAPER_VARIANTS
     from colorglove.pipeline.bench.inputs import clip_of
     from colorglove.pipeline.bench.tracking import evaluate_clip_all
 
     out = {}
     for motion, bg in tracking_clips(ctx):
         name = motion if bg == "plain" else f"{motion}-{bg}"
-        runs = evaluate_clip_all(ctx, clip_of(ctx, motion, bg), tracker=tracker)
+        runs = evaluate_clip_all(ctx, clip_of(ctx, motion, bg), tracker=tracker, variants=PAPER_VARIANTS)
         out[name] = {v: {k: x for k, x in m.items() if isinstance(x, (int, float)) or x is None}
                      for v, m in runs.items()}
     return out

@@ -50,6 +50,19 @@ def section_timing(ctx: Context) -> None:
     tm["frames"] = len(rows)
     tm["note"] = (f"one process, one thread, {ctx.cfg['synth']['width']}x{ctx.cfg['synth']['height']}, "
                   f"{len(database_of(ctx)['tiny'])} entries, ik + smoothing; frame decode not included")
+    # The label refinement (issue 19, off by default) on the same frames, right after: its own cost.
+    from colorglove.pipeline.bench.evaluate import VARIANTS
+
+    refined = shared_tracker(ctx).with_options(**VARIANTS["refined"])
+    rows = []
+    for i, _, frame in open_source(str(clip / "video.avi")):
+        r = refined.process(frame)
+        if i >= TIMING_WARMUP_FRAMES and r.found and "refine" in r.timings_ms:
+            rows.append(r.timings_ms)
+    tm["refined"] = ({"frame_ms_median": float(np.median([r["total"] for r in rows])),
+                      "refine_ms_median": float(np.median([r["refine"] for r in rows])),
+                      "refine_ms_p95": float(np.percentile([r["refine"] for r in rows], 95)),
+                      "frames": len(rows), "options": VARIANTS["refined"]} if rows else None)
     if importlib.util.find_spec("colorglove.runtime.pipelined") is None:
         ctx.report["notes"]["pipelined"] = "colorglove.runtime.pipelined does not exist yet: pipelined fps and latency are null"
     else:

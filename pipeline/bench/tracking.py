@@ -21,9 +21,9 @@ import numpy as np
 
 from colorglove.pipeline.bench.context import (
     STB_FILE,
-    VARIANTS,
     Context,
 )
+from colorglove.pipeline.bench.evaluate import VARIANTS
 from colorglove.pipeline.bench.inputs import (
     clip_of,
     shared_tracker,
@@ -38,11 +38,10 @@ def track_variant(tracker, clip: Path, variant: str):
     same correspondences IK would fit), so all three variants of Figure 11
     have a value.
     """
-    from colorglove.pipeline.bench.evaluate import VARIANTS as EV
     from colorglove.pipeline.bench.evaluate import ClipRun
     from colorglove.runtime.video import open_source
 
-    tracker = tracker.with_options(ik=EV[variant]["ik"], smooth=EV[variant]["smooth"])
+    tracker = tracker.with_options(**VARIANTS[variant])
     found, kps, rep, tim, poses = [], [], [], [], []
     for _, _, frame in open_source(str(Path(clip) / "video.avi")):
         prep = tracker.prepare(frame)
@@ -62,21 +61,26 @@ def track_variant(tracker, clip: Path, variant: str):
                    poses=np.array(poses, float).reshape(-1, 26))
 
 
-def evaluate_clip_all(ctx: Context, clip: Path, tracker=None, letters: list | None = None) -> dict:
+def evaluate_clip_all(ctx: Context, clip: Path, tracker=None, letters: list | None = None,
+                      variants=tuple(VARIANTS)) -> dict:
     """{variant: metrics} for one clip (``evaluate.clip_metrics`` with the true poses + ``reprojection``).
 
     tracker: the one to use (default ``shared_tracker``).  letters: (T,) the letter held at each
-    frame (``accuracy.alphabet_letter_frames``): adds ``per_letter_mm``.
+    frame (``accuracy.alphabet_letter_frames``): adds ``per_letter_mm``.  variants: names of
+    ``evaluate.VARIANTS`` (default all); the frame's refinement time is kept as ``refine_ms``.
     """
     from colorglove.pipeline.bench.accuracy import per_letter_errors
     from colorglove.pipeline.bench.evaluate import clip_metrics, read_truth_keypoints, read_truth_poses
 
     truth, true_poses = read_truth_keypoints(clip), read_truth_poses(clip)
     out = {}
-    for v in VARIANTS:
+    for v in variants:
         run = track_variant(tracker or shared_tracker(ctx), clip, v)
         m = clip_metrics(run, truth, true_poses)
         m["reprojection"] = m.get("reprojection_px")
+        refine = [t["refine"] for t in run.timings if "refine" in t]
+        if refine:
+            m["refine_ms"] = float(np.median(refine))
         if letters is not None:
             m["per_letter_mm"] = per_letter_errors(run.found, run.keypoints, truth, letters)
         out[v] = m
@@ -186,6 +190,8 @@ def section_tracking(ctx: Context) -> None:
         ctx.report["notes"]["stb_real"] = f"{STB_FILE} is absent: no STB real-motion runs"
     tr.update(hand_size_runs(ctx))
     ctx.report["accuracy"] = {"goals": accuracy.goals(tr), "variant": accuracy.GOAL_VARIANT,
+                              "goals_refined": accuracy.goals(tr, accuracy.REFINED_VARIANT),
+                              "refinement": accuracy.refinement_summary(tr),
                               "joint_angle_dofs": list(accuracy.ANGLE_DOFS),
                               "fingertips": [int(k) for k in accuracy.FINGERTIPS]}
     ctx.plots.append(accuracy.per_joint_figure(tr, ctx.out / "tracking_per_joint.png"))

@@ -58,7 +58,7 @@ def test_tracking_has_every_motion_variant_and_metric(quick_report):
     stb = ["stb", "stb-real", "stb-real-cluttered"] if tracking.STB_FILE.is_file() else []
     runs = list(MOTIONS) + ["medley-cluttered"] + SIZE_RUNS + stb
     for run in runs:
-        for variant in ("nn", "ik", "ik_smooth"):
+        for variant in ("nn", "ik", "ik_smooth", "refined"):
             m = report["tracking"][run][variant]
             for key in TRACK_KEYS:
                 assert key in m, (run, variant, key)
@@ -88,6 +88,23 @@ def test_the_accuracy_goals_sit_beside_the_measured_figures(quick_report):
     assert medley["measured"] == report["tracking"]["medley"]["ik_smooth"]["mpjpe_mm"]
     told = by["hand 110% of the model, size told: depth error < 15 mm"]
     assert told["measured"] == report["tracking"]["medley-hand110-told"]["ik_smooth"]["depth_mm"]
+    # the same goals judged on the refined variant, from its own figures
+    refined = {g["goal"]: g for g in report["accuracy"]["goals_refined"]}
+    assert list(refined) == list(by)
+    assert refined["medley: MPJPE < 8 mm"]["measured"] == report["tracking"]["medley"]["refined"]["mpjpe_mm"]
+
+
+def test_the_refined_variant_runs_the_refinement_and_reports_its_cost(quick_report):
+    _, report = quick_report
+    medley = report["tracking"]["medley"]
+    assert medley["refined"]["refine_ms"] > 0.0
+    assert "refine_ms" not in medley["ik_smooth"]  # off by default: the shipped variant never refines
+    assert medley["refined"]["mpjpe_mm"] != medley["ik_smooth"]["mpjpe_mm"]
+    s = report["accuracy"]["refinement"]
+    assert "medley" in s["clips"] and s["refine_ms_median"] > 0.0
+    assert s["mpjpe_mm"]["ik_smooth"] > 0.0 and s["mpjpe_mm"]["refined"] > 0.0
+    ref = report["timing"]["refined"]
+    assert ref["refine_ms_median"] > 0.0 and ref["frame_ms_median"] > ref["refine_ms_median"]
 
 
 def test_coverage_and_retrieval_are_consistent(quick_report):

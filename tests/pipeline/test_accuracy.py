@@ -130,6 +130,28 @@ def test_goals_mark_met_unmet_and_unmeasured():
     assert "**not met**" in md and "not measured" in md
 
 
+def test_goals_and_the_refinement_summary_read_the_variant_asked_for():
+    def m(plain, refined, ms=1.0):
+        return {"ik_smooth": {"mpjpe_mm": plain, "depth_mm": 5.0},
+                "refined": {"mpjpe_mm": refined, "depth_mm": 7.0, "refine_ms": ms}}
+
+    tracking = {"medley": m(12.0, 7.0, 1.0), "rigid": m(9.0, 9.5, 3.0), "stb": None,
+                "medley-hand90": m(30.0, 20.0, 50.0)}
+    plain = {g["goal"]: g for g in accuracy.goals(tracking)}
+    refined = {g["goal"]: g for g in accuracy.goals(tracking, "refined")}
+    assert plain["medley: MPJPE < 8 mm"]["met"] is False and refined["medley: MPJPE < 8 mm"]["met"] is True
+    assert refined["every clip: root-relative MPJPE < 10 mm (worst clip)"]["clip"] == "rigid"
+    s = accuracy.refinement_summary(tracking)
+    assert s["clips"] == ["medley", "rigid"]  # hand-size clips left out, as in the goals
+    assert s["mpjpe_mm"] == {"ik_smooth": 10.5, "refined": 8.25}
+    assert s["depth_mm"] == {"ik_smooth": 5.0, "refined": 7.0}
+    assert s["clips_mpjpe_lower"] == ["medley"] and s["refine_ms_median"] == 2.0
+    assert accuracy.refinement_summary({"medley": {"ik_smooth": {"mpjpe_mm": 1.0}}}) == {}
+    md = "\n".join(accuracy.markdown({"tracking": tracking, "accuracy": {
+        "goals": list(plain.values()), "goals_refined": list(refined.values()), "refinement": s}}))
+    assert "MPJPE (mm) 10.5 -> 8.2" in md and "lower on 1 of 2 clips" in md
+
+
 def test_stb_real_motion_keeps_the_global_motion():
     q = _poses(6, seed=5)
     out = accuracy.stb_real_motion(q, 4)
