@@ -76,15 +76,19 @@ class WebSocketStream:
     host: interface to bind (127.0.0.1: this machine only; 0.0.0.0 to let the network in).
     serve_viewer: also answer plain HTTP GETs of ``/`` with the browser viewer (same port).
     header: sent to each client when it connects (``stream_header``).
+    header_later: the header is not known yet (the first frame's size gives its camera): a client
+    that connects before ``set_header`` waits for it, and never gets a frame before it.
     """
 
     def __init__(self, port: int, *, host: str = "127.0.0.1", serve_viewer: bool = False,
-                 header: dict | None = None):
+                 header: dict | None = None, header_later: bool = False):
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port < 65536:
             raise ConfigError(f"port must be an integer in 0..65535, got {port!r}")
         self.host, self.port = host, port
         self.serve_viewer = serve_viewer
         self.header = header
+        self._header_later = header_later
+        self._header_known: asyncio.Event | None = None  # set once the header is (made in the loop's thread)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._server = None
@@ -121,6 +125,9 @@ class WebSocketStream:
         from websockets.asyncio.server import serve
 
         self._stopped = asyncio.Event()
+        self._header_known = asyncio.Event()
+        if not self._header_later:
+            self._header_known.set()
         async with serve(self._handler, self.host, self.port, process_request=self._process_request,
                          compression=None, logger=_ws_log) as server:
             self._server = server
@@ -149,6 +156,7 @@ class WebSocketStream:
     # -- connections ------------------------------------------------------
     async def _handler(self, connection) -> None:
         # A client joins the broadcast only once its header is out, so no frame can come before it.
+        await self._header_known.wait()
         if self.header is not None:
             await connection.send(json.dumps(self.header))
         self._clients.add(connection)
@@ -175,6 +183,20 @@ class WebSocketStream:
                                   + (", the viewer at /" if self.serve_viewer else "") + "\n")
 
     # -- frames -----------------------------------------------------------
+    def set_header(self, header: dict) -> None:
+        """Give the header (with ``header_later``): sent to every client waiting for it and to later ones.
+        Frames sent after this call reach a waiting client only once it has the header."""
+        loop = self._loop
+        if loop is None or self._server is None:
+            raise ConfigError("WebSocketStream.set_header before start()")
+        json.dumps(header, allow_nan=False)  # refused here, not in the loop's thread
+
+        def known() -> None:
+            self.header = header
+            self._header_known.set()
+
+        loop.call_soon_threadsafe(known)
+
     def send(self, record: dict) -> None:
         """Broadcast one record (JSON-serialisable, no NaN) to every client; returns at once."""
         message = json.dumps(record, allow_nan=False)
@@ -316,12 +338,9 @@ def stream_source(
     if serve and websocket is None:
         raise ConfigError("--serve serves the viewer on the WebSocket's port: give --websocket PORT too")
     from colorglove.runtime import artifacts as art
-    from colorglove.runtime.camera import Camera
     from colorglove.runtime.glove import Glove
 
     folder = Path(artifacts)
-    cam_path = art.default_path(folder, "colorglove.camera")
-    camera = Camera.load(cam_path) if cam_path.exists() else Camera.default()
     skeleton = Glove.load(art.default_path(folder, "colorglove.glove")).skeleton
     spelling = Spelling(folder) if fingerspell else None
     window = None
@@ -338,7 +357,8 @@ def stream_source(
 
             sender = VmcSender(*parse_host_port(vmc), skeleton)
         if websocket is not None:
-            ws = WebSocketStream(websocket, host=host, serve_viewer=serve, header=stream_header(camera, source)).start()
+            # the header's camera is the first frame's size's (Tracker.camera_for): known at the first frame
+            ws = WebSocketStream(websocket, host=host, serve_viewer=serve, header_later=True).start()
         parts = []
         if sender is not None:
             parts.append(f"VMC to {sender.host}:{sender.port}")
@@ -347,9 +367,12 @@ def stream_source(
             if serve:
                 parts.append(f"viewer at {ws.url}")
         (on_ready or log.info)("streaming: " + ", ".join(parts) if parts else "showing")
-        for index, t, result, frame, _tracker in iter_tracked(source, folder, pipelined=pipelined,
-                                                              max_frames=max_frames, loop=loop,
-                                                              with_frames=show):
+        for index, t, result, frame, tracker in iter_tracked(source, folder, pipelined=pipelined,
+                                                             max_frames=max_frames, loop=loop,
+                                                             with_frames=show):
+            if ws is not None and n == 0:
+                size = result.image_size
+                ws.set_header(stream_header(tracker.camera if size is None else tracker.camera_for(*size), source))
             n += 1
             found += int(result.found)
             spelled = spelling.update(index, t, result) if spelling is not None else None

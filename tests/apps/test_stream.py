@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 import urllib.error
 import urllib.request
 
@@ -313,3 +314,66 @@ def test_frames_are_streamed_at_their_own_size_never_stretched(monkeypatch, tmp_
     records = list(st.iter_tracked("clip.avi", tmp_path, pipelined=False))
     assert len(records) == 3 and seen == [(720, 1280, 3)] * 3
     assert records[0][2].image_size == (1280, 720)
+
+
+def test_a_client_that_connects_before_the_first_frame_waits_for_its_header():
+    from websockets.sync.client import connect
+
+    from colorglove.runtime.camera import Camera
+
+    header = st.stream_header(Camera.default(), "clip.avi")
+    with st.WebSocketStream(0, header_later=True) as ws, connect(f"ws://127.0.0.1:{ws.port}{st.STREAM_PATH}") as client:
+        ws.send(st.frame_record(0, 0.0, TrackResult(found=False)))  # before the header: nobody has it
+        with pytest.raises(TimeoutError):
+            client.recv(timeout=0.3)
+        ws.set_header(header)
+        assert json.loads(client.recv(timeout=10)) == header
+        assert ws.wait_for_clients(1)
+        ws.send(st.frame_record(1, 1 / 30, TrackResult(found=False)))
+        assert json.loads(client.recv(timeout=10))["index"] == 1
+        with pytest.raises(ValueError):
+            ws.set_header({"x": float("nan")})
+
+
+def test_the_stream_header_gives_the_camera_of_the_frames_own_size(tiny_artifacts, monkeypatch):
+    """A 1280x720 source's WebSocket header says 1280x720 and the scaled camera (as track's JSONL does)."""
+    from websockets.sync.client import connect
+
+    from colorglove.runtime.live_setup import camera_for_size
+    from colorglove.runtime.tracker import Tracker
+
+    tracker = Tracker.from_artifacts(tiny_artifacts)
+    connected = threading.Event()
+
+    def fake_iter_tracked(source, artifacts, **kw):
+        assert connected.wait(10)
+        for i in range(3):
+            yield i, i / 30.0, TrackResult(found=False, image_size=(1280, 720)), None, tracker
+
+    monkeypatch.setattr(st, "iter_tracked", fake_iter_tracked)
+    got: list[dict] = []
+
+    def on_ready(message):
+        port = int(message.split("ws://127.0.0.1:", 1)[1].split("/", 1)[0])
+        client = connect(f"ws://127.0.0.1:{port}{st.STREAM_PATH}")
+
+        def listen():
+            with client:
+                try:
+                    while True:
+                        got.append(json.loads(client.recv(timeout=10)))
+                except Exception:  # noqa: BLE001 - the server closing ends the listening
+                    pass
+
+        threading.Thread(target=listen, daemon=True).start()
+        connected.set()
+
+    summary = st.stream_source("hd.avi", tiny_artifacts, websocket=0, on_ready=on_ready)
+    assert summary.startswith("3 frames streamed")
+    deadline = time.monotonic() + 10
+    while (not got or got[-1].get("index") != 2) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert got[0]["type"] == "header" and got[0]["image_size"] == [1280, 720]
+    want = camera_for_size(tracker.camera, 1280, 720)
+    assert (got[0]["camera"]["width"], got[0]["camera"]["fx"]) == (1280, pytest.approx(want.fx))
+    assert [g["type"] for g in got[1:]] == ["frame"] * (len(got) - 1) and got[-1]["index"] == 2
