@@ -36,7 +36,9 @@ from colorglove.runtime.hand import Keypoint, hand_frames
 
 log = logging.getLogger("colorglove")
 
-N_CLIPS = {"full": 10, "quick": 2}
+N_CLIPS = {"full": 10, "quick": 1}
+#: Frames the render cost is measured on (all of the first clip's in a full run).
+RENDER_COST_FRAMES = {"full": None, "quick": 60}
 CLIP_SECONDS = 9.0
 EXPECTED = (("start", 0), ("end", 0), ("start", 1), ("end", 1), ("start", 2), ("end", 2))
 HYBRIDS = ("depth", "thumb", "articulation", "global", "dropouts")  # of colorglove.apps.hybrids
@@ -228,6 +230,7 @@ def section(ctx) -> None:
                        background="plain", seconds=CLIP_SECONDS, seed_name=seed_name(i)) for i in range(n)]
     res = run_bench(clips, tracker=shared_tracker(ctx))
     res["tolerance"] = tolerance([read_track(c / "truth.jsonl") for c in clips[:3]])
-    res["render_ms_per_frame"] = render_cost(read_track(clips[0] / "truth.jsonl"), ctx.out / "blocks" / "stack-00.avi",
+    frames = read_track(clips[0] / "truth.jsonl")[: RENDER_COST_FRAMES["quick" if ctx.quick else "full"]]
+    res["render_ms_per_frame"] = render_cost(frames, ctx.out / "blocks" / "stack-00.avi",
                                              ctx.out / "blocks" / "last_frame.png")
     ctx.report.setdefault("blocks", {}).update(res)

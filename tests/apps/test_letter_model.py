@@ -416,7 +416,8 @@ def test_real_bench_on_the_tiny_database(tmp_path, tiny_artifacts, tiny_override
 
     folder = tmp_path / "artifacts"
     shutil.copytree(tiny_artifacts, folder)
-    cfg = resolve("small", [*tiny_overrides, "fingerspell_real.fit_per_letter=2", "fingerspell_real.tracked_per_letter=0"])
+    cfg = resolve("small", [*tiny_overrides, "fingerspell_real.fit_per_letter=2", "fingerspell_real.tracked_per_letter=0",
+                               "fingerspell_real.hidden=16"])  # small networks: only the shape is checked
     res = run_real_bench(folder, tmp_path / "bench", cfg, quick=True)
     assert res["available"] and set(res["directions"]) == {"csci218->realtime", "realtime->csci218"}
     assert set(res["per_letter"]) == set(rs.LETTERS) and 0.0 <= res["letter_accuracy"] <= 1.0
