@@ -95,8 +95,12 @@ demo: setup
 build-database: setup
 	$(CLI) build-database --config $(PRESET) --artifacts $(ARTIFACTS)
 
+# Test processes: one per core, at most two (each builds the tiny session database itself, so
+# more would mostly repeat that build); whole files go to one process, so a module's fixtures
+# (the quick bench) are built once. One core, or `make test TEST_WORKERS=1`: a single process.
+TEST_WORKERS ?= $(shell $(PYTHON) -c 'import os; print(min(2, len(os.sched_getaffinity(0))))')
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(if $(filter-out 0 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadfile)
 
 # Everything but the tests that build a database or render video (marked `slow`): under a minute.
 test-fast: setup
