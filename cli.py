@@ -310,11 +310,11 @@ def fingerspell_cmd(
     max_frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     show: Annotated[bool, typer.Option("--show", help="live window: skeleton, letter, text (q or Esc quits; needs the gui extra)")] = False,
     lexicon: Annotated[bool, typer.Option("--lexicon/--raw", help="correct each word to the nearest lexicon word (the raw letters still print as they register)")] = False,
-    model: Annotated[bool, typer.Option("--model/--no-model", help="also vote with the learnt letter model (letter_model.h5, real signers) when present")] = False,
+    model: Annotated[bool, typer.Option("--model/--no-model", help="also vote with the learnt letter model (letter_model.h5, real signers) when present; --no-model: the letter library alone")] = True,
 ) -> None:
     """Transcribe American Sign Language finger spelling; prints letters as they register.
 
-    Reads the tracker's artifacts, letters.h5 and, with --model, letter_model.h5 (if present)."""
+    Reads the tracker's artifacts, letters.h5 and letter_model.h5 (if present; not with --no-model)."""
     from colorglove.apps.fingerspell.letter_model import load_lexicon
     from colorglove.apps.fingerspell.recognizer import fingerspell_source
     from colorglove.runtime.live_setup import find_artifacts

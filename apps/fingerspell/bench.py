@@ -173,7 +173,7 @@ def run_bench(
     use_tracker: bool = True,
     noise_deg: float = ORACLE_NOISE_DEG[1],
     overwrite: bool = False,
-    use_model: bool = False,
+    use_model: bool = True,
 ) -> dict[str, Any]:
     """Sign, (render, track,) transcribe and score ``words``; writes ``fingerspelling.json`` and
     ``confusion.png`` in ``out_dir`` and returns the report.
@@ -182,11 +182,15 @@ def run_bench(
     ``out_dir/clips``, reused when current unless ``overwrite``) and tracked.  False: the
     oracle: the ground-truth poses with ``noise_deg`` of finger-angle noise (backgrounds are
     irrelevant and ignored).  use_model: the headline votes with the learnt letter model
-    (``letter_model.h5``) too; either way, when the artifacts have a model, the report gives
+    (``letter_model.h5``) too, when present (the default, as in ``colorglove fingerspell``: at
+    100k it read 0.959 of the tracked authored letters against the library's 0.903; False: the
+    library alone); either way, when the artifacts have a model, the report gives
     ``letter_accuracy_model`` (library and model) and ``letter_accuracy_library`` (the library
-    alone) on the same observations.  The default is the library alone: on the small preset's
-    tracked words the model was one letter in 30 worse (docs/fingerspelling-real-signers.md).
+    alone) on the same observations, and ``recognizer_ms_per_frame`` the CPU time of each per
+    observed frame.
     """
+    import time
+
     from colorglove.apps.fingerspell.letter_model import LetterModel
     from colorglove.runtime.glove import Glove
 
@@ -204,6 +208,15 @@ def run_bench(
     # The ablation: the canonical shapes alone (no tracked exemplars), on the same observations.
     canonical = letter_library(glove.skeleton) if len(library.exemplars) else None
     rows, pairs, pairs_canonical, pairs_library, pairs_model = [], [], [], [], []
+    cpu = {"library": 0.0, "model": 0.0}  # process CPU seconds of transcribing, over n_frames
+    n_frames = 0
+
+    def timed(kind: str, observations, **options):
+        t0 = time.process_time()
+        out = transcribe(observations, library, fps=fps, **options)
+        cpu[kind] += time.process_time() - t0
+        return out
+
     for bg in (backgrounds if use_tracker else ("none",)):
         for word in words:
             rng = np.random.default_rng(seed_for(cfg, f"fingerspell:{word}"))
@@ -213,12 +226,14 @@ def run_bench(
             else:
                 nrng = np.random.default_rng(seed_for(cfg, f"fingerspell-noise:{word}:{noise_deg}"))
                 observations = list(noisy_poses(poses, nrng, noise_deg))
-            text, events = transcribe(observations, library, fps=fps)
+            n_frames += len(observations)
+            text, events = timed("library", observations)
             if model is not None:
                 pairs_library.append((word, text))
-                pairs_model.append((word, transcribe(observations, library, fps=fps, model=model)[0]))
+                with_model = timed("model", observations, model=model)
+                pairs_model.append((word, with_model[0]))
                 if use_model:
-                    text, events = transcribe(observations, library, fps=fps, model=model)
+                    text, events = with_model
             pairs.append((word, text))
             if canonical is not None:
                 pairs_canonical.append((word, transcribe(observations, canonical, fps=fps)[0]))
@@ -232,6 +247,11 @@ def run_bench(
         part = score([(r["word"], r["text"]) for r in rows if r["background"] == bg])
         report["by_background"][bg] = {k: part[k] for k in ("letter_accuracy", "words_correct", "n_words", "per_letter")}
     report["letter_model"] = bool(use_model and model is not None)
+    report["recognizer_ms_per_frame"] = {
+        "library": 1e3 * cpu["library"] / max(n_frames, 1),
+        "model": 1e3 * cpu["model"] / max(n_frames, 1) if model is not None else None,
+        "frames": n_frames, "how": "process CPU time of transcribe (FingerSpeller.update per frame) over the "
+                                   "observed frames of every word, library alone and library + model"}
     report["letter_accuracy_library"] = score(pairs_library)["letter_accuracy"] if model is not None else None
     report["letter_accuracy_model"] = score(pairs_model)["letter_accuracy"] if model is not None else None
     report["letter_accuracy_canonical_only"] = (score(pairs_canonical)["letter_accuracy"] if canonical is not None

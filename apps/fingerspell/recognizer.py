@@ -932,7 +932,7 @@ def fingerspell_source(
     echo: Callable[[str], None] | None = None,
     pause_s: float = PAUSE_S,
     on_frame: Callable[..., bool] | None = None,
-    use_model: bool = False,
+    use_model: bool = True,
     lexicon: Sequence[str] | None = None,
 ) -> str:
     """Finger-spell a camera index, video file or image folder; returns the text (words separated by
@@ -950,8 +950,8 @@ def fingerspell_source(
     A letter's confidence is the mean tracking confidence over the frames it was held until it
     registered (``TrackResult.confidence``).  ``on_frame(index, t, frame, result, spelled)`` (the live
     window; spelled: ``{"letter": held letter or None, "text": spelled so far}``) is called per frame;
-    returning False stops there, as the end of the source would.  With ``use_model``, the learnt
-    letter model ``letter_model.h5`` (real signers) votes too when present; with ``lexicon``, the
+    returning False stops there, as the end of the source would.  With ``use_model`` (the default),
+    the learnt letter model ``letter_model.h5`` (real signers) votes too when present; with ``lexicon``, the
     returned text is the lexicon-corrected words (``corrected_text``), while the raw letters still
     print and are written as they register.
     """

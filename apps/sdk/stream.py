@@ -297,9 +297,12 @@ class Spelling:
     """Finger spelling alongside the stream: the letter held now and the text so far."""
 
     def __init__(self, artifacts: Path | str):
+        from colorglove.apps.fingerspell.letter_model import LetterModel
         from colorglove.apps.fingerspell.recognizer import FingerSpeller, LetterLibrary
 
-        self.speller = FingerSpeller(LetterLibrary.from_artifacts(artifacts), fps=30.0)
+        # the learnt letter model votes too when the artifacts have one, as in `colorglove fingerspell`
+        self.speller = FingerSpeller(LetterLibrary.from_artifacts(artifacts), fps=30.0,
+                                     model=LetterModel.from_artifacts(artifacts))
 
     def update(self, index: int, t: float, result) -> dict:
         """Feed one frame; returns ``{"letter": held letter or None, "text": letters so far}`` (the frame

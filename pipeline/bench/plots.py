@@ -346,6 +346,7 @@ def write_markdown(r: dict, path: Path) -> Path:
               f"shapes alone (no tracked exemplars): {_f(fs.get('letter_accuracy_canonical_only'), '.3f')}.  By background: "
               + ", ".join(f"{bg} {_f(v.get('letter_accuracy'), '.3f')} ({v.get('words_correct')}/{v.get('n_words')} words)"
                           for bg, v in sorted(fs.get("by_background", {}).items())) + ".", "",
+              _recognizer_line(fs), "",
               "| letters the paper failed on | " + " | ".join(fs.get("hard_letters", {})) + " |",
               "|---|" + "---|" * len(fs.get("hard_letters", {})),
               "| per-letter accuracy | " + " | ".join(_f(v, '.2f') for v in fs.get("hard_letters", {}).values()) + " |", "",
@@ -360,6 +361,18 @@ def write_markdown(r: dict, path: Path) -> Path:
     path = Path(path)
     path.write_text("\n".join(L) + "\n")
     return path
+
+
+def _recognizer_line(fs: dict) -> str:
+    """Which recognizer the headline used, the other's figure on the same frames, and their cost."""
+    cost = fs.get("recognizer_ms_per_frame") or {}
+    used = "the letter library and the learnt letter model" if fs.get("letter_model") else "the letter library alone"
+    line = (f"Read by {used}; on the same tracked frames the library alone reads "
+            f"{_f(fs.get('letter_accuracy_library'), '.3f')} and library + model {_f(fs.get('letter_accuracy_model'), '.3f')}.")
+    if cost:
+        line += (f"  Recognizer CPU per frame: library {_f(cost.get('library'), '.2f')} ms, library + model "
+                 f"{_f(cost.get('model'), '.2f')} ms ({cost.get('frames')} frames).")
+    return line
 
 
 def _app_sections(r: dict) -> list[str]:
