@@ -97,6 +97,29 @@ MODEL = ConfidenceModel(
 )
 
 
+#: The same model fitted on tracking with the label refinement on (``track.label_refine_rounds`` > 0):
+#: the refinement fits the labels, not the patch centroids, so its centroid reprojection is larger and
+#: ``MODEL`` under-rates its frames (expected calibration error 0.235 against 0.085 on the bench's
+#: confidence clips; docs/accuracy-levers.md).  Fitted by docs/accuracy/fit_confidence_refined.py on
+#: 2,049 frames with the glove seen, 1,640 of them under 20 mm.
+MODEL_REFINED = ConfidenceModel(
+    mean=(1.410223, 0.500501, 3.233535, 2.85266, 1.841887, 0.937258, 0.166409),
+    scale=(0.710025, 0.386058, 0.487509, 0.588166, 0.594147, 0.130356, 0.035572),
+    weights=(-0.629568, -0.160403, -0.080605, -0.482543, -0.856581, 0.683273, 0.09601),
+    intercept=2.148924,
+    made_with="preset default (100,000 entries), IK + label refinement (2 rounds) + smoothing, MPJPE < 20 mm, "
+              "C=0.1; 15 seeded synth clips: the build's training clips (medley plain and cluttered, letters "
+              "t00-t02 plain and cluttered, t03 plain) and seed names confidence:<motion>:<background> (4 s) for "
+              "alphabet/cluttered, free/cluttered, free/plain, jiggle/plain, open-close/cluttered, rigid/plain; "
+              "plus the two medleys, alphabet/cluttered and free/cluttered fed RGB-as-BGR",
+)
+
+
+def model_for(*, refined: bool) -> ConfidenceModel:
+    """The confidence model of a tracker with (``refined``) or without the label refinement."""
+    return MODEL_REFINED if refined else MODEL
+
+
 def frame_features(
     *,
     distances: np.ndarray,

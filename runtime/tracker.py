@@ -637,7 +637,7 @@ class Tracker:
             reprojection_px=reproj, n_blobs=len(prep.blobs), n_matched=n_corr,
             crop_fill=prep.crop_fill if prep.crop_fill is not None else conf_model.crop_fill(prep.labels, prep.crop),
         )
-        confidence = float(conf_model.MODEL.predict(features))
+        confidence = float(conf_model.model_for(refined=self.settings.label_refine_rounds > 0).predict(features))
         found = confidence >= self.min_confidence
         timings["confidence"] = (time.perf_counter() - t4) * 1e3
         why = implausible(pose, kp, reproj, float(dist[0]))

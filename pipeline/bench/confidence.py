@@ -211,6 +211,12 @@ def section(ctx) -> None:
     data = collect(shared_tracker(ctx), clips)
     table = reliability(data.confidence, data.good)
     table["clips"] = [Path(c).name for c in clips]
+    # The same clips with the label refinement on (the bench's ``refined`` variant), which reads
+    # ``confidence.MODEL_REFINED``: is that one calibrated too?
+    from colorglove.pipeline.bench.evaluate import VARIANTS
+
+    refined = collect(shared_tracker(ctx).with_options(**VARIANTS["refined"]), clips)
+    table["refined"] = reliability(refined.confidence, refined.good)
     table["min_confidence"] = float(shared_tracker(ctx).min_confidence)
     ctx.report["confidence"] = table
     ctx.plots.append(reliability_plot(data.confidence, data.good, ctx.out / "confidence_reliability.png",

@@ -388,6 +388,12 @@ def _app_sections(r: dict) -> list[str]:
               "| predicted | observed | frames |", "|---|---|---|"]
         L += [f"| {_f(b['predicted'], '.2f')} | {_f(b['observed'], '.2f')} | {b['count']} |"
               for b in conf.get("bins", []) if b.get("count")]
+        ref = conf.get("refined") or {}
+        if ref.get("frames"):
+            L += ["", f"With the label refinement on (the `refined` variant; `confidence.MODEL_REFINED`): "
+                  f"{ref['frames']} frames, {ref.get('frames_above_half')} above 0.5, of which "
+                  f"{_f(ref.get('good_rate_above_half'), '.2f')} under 20 mm; {_f(ref.get('good_rate'), '.2f')} of all "
+                  f"under 20 mm; expected calibration error {_f(ref.get('ece'), '.3f')}."]
         L += ["", "![reliability](confidence_reliability.png)", ""]
     from colorglove.pipeline.bench.scale import markdown as scale_markdown
 

@@ -184,7 +184,15 @@ def test_label_refinement_lowers_the_error_and_sees_no_hand_where_there_is_none(
     assert refined[:, 1].mean() < ik[:, 1].mean()
     tr = Tracker.from_artifacts(tiny_artifacts, **refine)
     frames = replay_between[0]
-    assert "refine" in tr.process(frames[0]).timings_ms
+    first = tr.process(frames[0])
+    assert "refine" in first.timings_ms
+    # the refined fit is scored by the model fitted on refined tracking, the plain one by the other
+    from colorglove.runtime import confidence as conf_model
+
+    assert conf_model.MODEL_REFINED != conf_model.MODEL
+    assert first.confidence == pytest.approx(float(conf_model.MODEL_REFINED.predict(first.confidence_features)))
+    plain = Tracker.from_artifacts(tiny_artifacts).process(frames[0])
+    assert plain.confidence == pytest.approx(float(conf_model.MODEL.predict(plain.confidence_features)))
     assert tr.process(make_background("plain", np.random.default_rng(3), 640, 480)).found is False
     assert tr.process(np.random.default_rng(4).integers(0, 256, (480, 640, 3), dtype=np.uint8)).found is False
 
