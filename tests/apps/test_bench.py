@@ -105,6 +105,9 @@ def test_the_refined_variant_runs_the_refinement_and_reports_its_cost(quick_repo
     assert s["mpjpe_mm"]["ik_smooth"] > 0.0 and s["mpjpe_mm"]["refined"] > 0.0
     ref = report["timing"]["refined"]
     assert ref["refine_ms_median"] > 0.0 and ref["frame_ms_median"] > ref["refine_ms_median"]
+    conf = report["confidence"]
+    assert conf["refined"]["frames"] == conf["frames"]  # the same clips, the same frames with a glove seen
+    assert conf["refined"]["ece"] is not None and conf["refined"]["bins"] != conf["bins"]
 
 
 def test_coverage_and_retrieval_are_consistent(quick_report):
