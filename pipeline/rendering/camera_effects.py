@@ -24,9 +24,9 @@ exposure, signal-dependent Gaussian noise, MJPG/mp4v compression.
 ``WEBCAM_CONDITIONS`` (``apply_webcam``) go further, for test footage only: a
 white-balance error from a 2,800 K to a 7,500 K cast, another colour matrix and
 gamma, auto-exposure hunting, analog gain noise, 4:2:0 chroma subsampling and
-heavy JPEG compression (docs/webcam.md).  H.264 is not among them: this
-OpenCV's FFmpeg has no H.264 encoder (``cv2.VideoWriter`` with avc1/H264
-fails to open), so per-frame JPEG at low quality stands for compression.
+heavy JPEG compression, and H.264 streaming (docs/webcam.md).  H.264 runs over
+the whole clip (motion prediction smears across frames), through PyAV's
+libx264 (``h264_roundtrip``): this OpenCV's FFmpeg has no H.264 encoder.
 """
 
 from __future__ import annotations
@@ -495,6 +495,8 @@ class WebcamModel:
         (``add_sensor_noise``): an analog gain raised in a dim room amplifies noise.
     chroma_subsampling: 4:2:0 (Cr and Cb at half resolution in both axes), as USB webcams' YUV modes.
     jpeg_quality: per-frame JPEG at this quality (1..100), what MJPG webcams send (None: none).
+    h264_crf: the clip through H.264 at this constant rate factor (0..51, higher: coarser; None: none),
+        what webcams streaming H.264 send.  Not per frame: ``h264_roundtrip`` over the clip's frames.
     """
 
     name: str
@@ -507,6 +509,7 @@ class WebcamModel:
     gain_noise: float = 1.0
     chroma_subsampling: bool = False
     jpeg_quality: int | None = None
+    h264_crf: int | None = None
     description: str = ""
 
     def __post_init__(self):
@@ -522,7 +525,13 @@ class WebcamModel:
             raise EffectInputError(f"auto_exposure_period_s must be > 0, got {self.auto_exposure_period_s}")
         if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
             raise EffectInputError(f"jpeg_quality must be 1..100, got {self.jpeg_quality}")
+        if self.h264_crf is not None and not 0 <= self.h264_crf <= 51:
+            raise EffectInputError(f"h264_crf must be 0..51, got {self.h264_crf}")
 
+
+#: The ``h264`` condition's rate factor: x264's default is 23 ("visually lossless"); 35 is what a
+#: webcam streaming 640x480 at about 0.5 Mbit/s over a busy link looks like (blocky, smeared colour).
+H264_CRF = 35
 
 #: Named test conditions (``colorglove synth --webcam NAME``; the bench's webcam section).
 #: Each also carries what every cheap webcam does (4:2:0, MJPG at quality ~85, a little
@@ -542,8 +551,47 @@ WEBCAM_CONDITIONS: dict[str, WebcamModel] = {
                     jpeg_quality=85, description="auto exposure hunting +-0.7 EV over 3 s"),
         WebcamModel("compressed", chroma_subsampling=True, jpeg_quality=12,
                     description="heavy compression: 4:2:0 and JPEG quality 12"),
+        WebcamModel("h264", auto_exposure_ev=0.15, h264_crf=H264_CRF,
+                    description=f"H.264 streaming: x264 at CRF {H264_CRF}, 4:2:0, motion prediction"),
     )
 }
+
+
+def h264_roundtrip(frames: Iterable[np.ndarray], crf: int, fps: float = 30.0) -> Iterable[np.ndarray]:
+    """Encode ``frames`` (BGR ``(H, W, 3) uint8``, one size) as H.264 and decode them again, in step:
+    one frame out per frame in, in order (x264 ``zerolatency``: no B-frames, no look-ahead; one thread,
+    so the same frames give the same bytes).  Needs PyAV (``av``, the ``build`` extra)."""
+    try:
+        import av
+    except ImportError:
+        raise EffectInputError("the h264 webcam condition needs PyAV: pip install av (the build extra)") from None
+    from fractions import Fraction
+
+    enc = dec = None
+    for n, frame in enumerate(frames):
+        frame = _check_image(frame, "frame")
+        if enc is None:
+            h, w = frame.shape[:2]
+            if w % 2 or h % 2:
+                raise EffectInputError(f"H.264 4:2:0 needs an even frame size, got {w}x{h}")
+            enc = av.CodecContext.create("libx264", "w")
+            enc.width, enc.height, enc.pix_fmt = w, h, "yuv420p"
+            enc.time_base = Fraction(1, max(1, round(fps)))
+            enc.options = {"crf": str(int(crf)), "preset": "veryfast", "tune": "zerolatency", "threads": "1"}
+            enc.thread_count = 1
+            dec = av.CodecContext.create("h264", "r")
+            dec.thread_count = 1
+        vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="bgr24").reformat(format="yuv420p")
+        vf.pts = n
+        for packet in enc.encode(vf):
+            for out in dec.decode(packet):
+                yield out.to_ndarray(format="bgr24")
+    if enc is not None:
+        for packet in enc.encode(None):
+            for out in dec.decode(packet):
+                yield out.to_ndarray(format="bgr24")
+        for out in dec.decode(None):
+            yield out.to_ndarray(format="bgr24")
 
 
 def webcam_condition(name: str) -> WebcamModel:

@@ -229,7 +229,10 @@ def run(
             truth_lines.append(truth_record(i, fps, poses[i], ids_now, face_patch, glove.n_patches, skeleton, camera))
             yield frame
 
-    fx.encode_video(frames(), tmp / "video.avi", fps=fps)
+    stream = frames()
+    if cam_model is not None and cam_model.h264_crf is not None:  # over the clip, not per frame
+        stream = fx.h264_roundtrip(stream, cam_model.h264_crf, fps=fps)
+    fx.encode_video(stream, tmp / "video.avi", fps=fps)
     renderer.close()
     with (tmp / "truth.jsonl").open("w") as f:
         f.write(output.dumps(output.header_record(camera, fmt="colorglove.truth", source=name, fps=fps,

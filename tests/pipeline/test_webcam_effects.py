@@ -16,7 +16,7 @@ def _scene(seed: int = 0) -> np.ndarray:
 
 
 def test_the_named_conditions_are_there():
-    assert {"warm", "cool", "dim", "matrix", "compressed"} <= set(WEBCAM_CONDITIONS)
+    assert {"warm", "cool", "dim", "matrix", "compressed", "h264"} <= set(WEBCAM_CONDITIONS)
     assert WEBCAM_CONDITIONS["warm"].white_balance_k == 2800.0 and WEBCAM_CONDITIONS["cool"].white_balance_k == 7500.0
     with pytest.raises(fx.EffectInputError, match="unknown webcam condition 'sepia'; known: warm, cool"):
         fx.webcam_condition("sepia")
@@ -87,6 +87,29 @@ def test_heavy_jpeg_is_worse_than_light():
     assert out.shape == img.shape and out.dtype == np.uint8
 
 
+def _moving(n: int = 12) -> list[np.ndarray]:
+    """A textured scene panning 3 px a frame: what motion prediction has to follow."""
+    big = _scene(5)
+    big = np.concatenate([big, big[:, ::-1]], axis=1)
+    return [np.ascontiguousarray(big[:, 3 * i:3 * i + 64]) for i in range(n)]
+
+
+def test_h264_gives_one_frame_per_frame_in_order_and_the_same_bytes_twice():
+    frames = _moving()
+    out = list(fx.h264_roundtrip(frames, 35))
+    again = list(fx.h264_roundtrip(frames, 35))
+    assert len(out) == len(frames) and all(o.shape == f.shape and o.dtype == np.uint8 for o, f in zip(out, frames))
+    assert all(np.array_equal(a, b) for a, b in zip(out, again, strict=True))
+    err = [np.abs(o.astype(int) - f).mean() for o, f in zip(out, frames)]
+    # lossy but the same picture, frame for frame (a shifted frame is far further than the loss)
+    assert all(0.5 < e < 20.0 for e in err), err
+    assert np.abs(out[5].astype(int) - frames[6]).mean() > max(err)
+    fine = list(fx.h264_roundtrip(frames, 18))
+    assert np.mean([np.abs(o.astype(int) - f).mean() for o, f in zip(fine, frames)]) < np.mean(err)
+    with pytest.raises(fx.EffectInputError, match="even frame size"):
+        list(fx.h264_roundtrip([np.zeros((5, 8, 3), np.uint8)], 35))
+
+
 def test_bad_parameters_are_input_errors():
     with pytest.raises(fx.EffectInputError, match="white_balance_k"):
         WebcamModel("x", white_balance_k=100.0)
@@ -94,6 +117,8 @@ def test_bad_parameters_are_input_errors():
         WebcamModel("x", gain_noise=0.5)
     with pytest.raises(fx.EffectInputError, match="jpeg_quality"):
         WebcamModel("x", jpeg_quality=0)
+    with pytest.raises(fx.EffectInputError, match="h264_crf"):
+        WebcamModel("x", h264_crf=60)
     with pytest.raises(fx.EffectInputError, match="HxWx3 uint8"):
         apply_webcam(np.zeros((4, 4), np.uint8), WEBCAM_CONDITIONS["warm"], np.random.default_rng(0))
 
@@ -113,6 +138,11 @@ def test_synth_webcam_is_the_same_clip_through_another_camera(tiny_artifacts, ti
     assert "webcam" not in (plain / "stamp.json").read_text()
     a, b = read_video(plain / "video.avi")[0], read_video(warm / "video.avi")[0]
     assert b[..., 2].mean() - b[..., 0].mean() > a[..., 2].mean() - a[..., 0].mean() + 20  # redder
+    # H.264 over the clip: every frame there, the same picture, another encoding
+    h264 = synth.run(tiny_config, tiny_artifacts, tmp_path / "h264", motion="medley", seconds=0.2, webcam="h264")
+    c = read_video(h264 / "video.avi")
+    assert len(c) == len(read_video(plain / "video.avi")) and json.loads((h264 / "meta.json").read_text())["webcam"] == "h264"
+    assert 0.5 < np.abs(c[0].astype(int) - a).mean() < 15.0
     with pytest.raises(InputError, match="unknown webcam condition"):
         synth.run(tiny_config, tiny_artifacts, tmp_path / "x", webcam="sepia")
     assert not (tmp_path / "x").exists()
