@@ -98,14 +98,14 @@ def test_h264_gives_one_frame_per_frame_in_order_and_the_same_bytes_twice():
     frames = _moving()
     out = list(fx.h264_roundtrip(frames, 35))
     again = list(fx.h264_roundtrip(frames, 35))
-    assert len(out) == len(frames) and all(o.shape == f.shape and o.dtype == np.uint8 for o, f in zip(out, frames))
+    assert len(out) == len(frames) and all(o.shape == f.shape and o.dtype == np.uint8 for o, f in zip(out, frames, strict=True))
     assert all(np.array_equal(a, b) for a, b in zip(out, again, strict=True))
-    err = [np.abs(o.astype(int) - f).mean() for o, f in zip(out, frames)]
+    err = [np.abs(o.astype(int) - f).mean() for o, f in zip(out, frames, strict=True)]
     # lossy but the same picture, frame for frame (a shifted frame is far further than the loss)
     assert all(0.5 < e < 20.0 for e in err), err
     assert np.abs(out[5].astype(int) - frames[6]).mean() > max(err)
     fine = list(fx.h264_roundtrip(frames, 18))
-    assert np.mean([np.abs(o.astype(int) - f).mean() for o, f in zip(fine, frames)]) < np.mean(err)
+    assert np.mean([np.abs(o.astype(int) - f).mean() for o, f in zip(fine, frames, strict=True)]) < np.mean(err)
     with pytest.raises(fx.EffectInputError, match="even frame size"):
         list(fx.h264_roundtrip([np.zeros((5, 8, 3), np.uint8)], 35))
 
