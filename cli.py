@@ -421,6 +421,7 @@ def track_cmd(
     hand: Annotated[str, typer.Option("--hand", help="right, or left: a left glove (the mirror image) is tracked by mirroring the frame; results are in the frame as captured and the JSONL header says Left")] = "right",
     show: Annotated[bool, typer.Option("--show", help="live window: skeleton, crop, fps, latency, side view (q or Esc quits; needs the gui extra)")] = False,
     rerun: Annotated[Path | None, typer.Option("--rerun", help="also write a Rerun recording (.rrd): frame, labelled keypoints, 3-D skeleton, timings (needs the rerun extra)")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="a tracker setting for this run, search.KEY=VALUE or track.KEY=VALUE (repeatable), e.g. track.label_refine_rounds=2")] = None,
 ) -> None:
     """Track a hand in a camera, video or image folder; writes one JSON line per frame.
 
@@ -432,13 +433,16 @@ def track_cmd(
     from colorglove.runtime.handedness import check_hand
     from colorglove.runtime.live_setup import find_artifacts
     from colorglove.runtime.track_loop import track_source
+    from colorglove.runtime.tracker import TrackerSettings
 
     hand = check_hand(hand)  # before opening anything
+    options = TrackerSettings.overrides(set_ or [])
     on_frame, close = frame_hooks(show=show, rerun=rerun, title="colorglove track")  # a missing GUI first
     try:
         folder = find_artifacts(artifacts)
         summary = track_source(source, folder, out, overlay=overlay, ik=ik, smooth=smooth, max_frames=max_frames,
-                               pipelined=pipelined, on_frame=on_frame, hand_length_mm=hand_length, hand=hand)
+                               pipelined=pipelined, on_frame=on_frame, hand_length_mm=hand_length, hand=hand,
+                               options=options)
     finally:
         close()
     typer.echo(summary + (f"; database {folder}" if artifacts is None else ""))

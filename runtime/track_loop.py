@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -36,10 +37,13 @@ def track_source(
     on_frame: Callable[..., bool] | None = None,
     hand_length_mm: float | None = None,
     hand: str = "right",
+    options: dict[str, Any] | None = None,
 ) -> str:
     """Track every frame of ``source``; returns a one-line summary.
 
-    ``ik`` / ``smooth`` given override the settings stored with the artifacts (None: keep them).
+    ``ik`` / ``smooth`` given override the settings stored with the artifacts (None: keep them);
+    ``options``: more tracker settings for this run (``TrackerSettings`` names, e.g. from
+    ``TrackerSettings.overrides`` of ``track --set``).
 
     Each line is a record of ``colorglove.runtime.output`` (a header, then one record per frame;
     docs/output.md).  Results are written and flushed as they come into a temporary file beside
@@ -106,7 +110,8 @@ def track_source(
             video.write(draw_result(frame, result, None if left else tracker.glove, matched, camera))
         return on_frame is None or frame is None or on_frame(index, t, frame, result, tracker) is not False
 
-    options = {name: value for name, value in (("ik", ik), ("smooth", smooth)) if value is not None}
+    options = {**(options or {}), **{name: value for name, value in (("ik", ik), ("smooth", smooth))
+                                     if value is not None}}
     summary_extra = ""
     ok = False
     try:

@@ -23,7 +23,7 @@ import dataclasses
 import functools
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -139,6 +139,24 @@ class TrackerSettings:
 
     #: Configuration sections ``from_config`` reads.
     SECTIONS = ("search", "track")
+
+    @classmethod
+    def overrides(cls, texts: Sequence[str]) -> dict[str, Any]:
+        """``--set`` texts of the tracker's own keys (``search.k=5``, ``track.label_refine_rounds=2``)
+        as ``with_options`` keywords, each checked against the configuration schema; any other key,
+        or a bad value, is a ``ConfigError`` naming it."""
+        from colorglove.runtime.config import _check, parse_override
+
+        names = {f.name for f in dataclasses.fields(cls)}
+        out: dict[str, Any] = {}
+        for text in texts:
+            section, key, value = parse_override(text)
+            if section not in cls.SECTIONS or key not in names:
+                known = ", ".join(f"{s}.{k}" for s in cls.SECTIONS for k in SCHEMA[s] if k in names)
+                raise ConfigError(f"--set {text!r}: a tracking run takes only the tracker's keys ({known}); "
+                                  "the others are the build's (colorglove build-database --set)")
+            out[key] = _check(section, key, value)
+        return out
 
     @classmethod
     def from_config(cls, config: Mapping[str, Mapping[str, Any]], sections: tuple[str, ...] = SECTIONS) -> TrackerSettings:

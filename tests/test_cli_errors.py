@@ -96,3 +96,12 @@ def test_calibrate_colors_on_a_wrong_folder_from_the_shell(tmp_path):
         f"colorglove: error: {tmp_path / 'wrong-folder'}: expected a synth clip (video.avi + labels/) "
         "or a folder with images/ and masks/"
     ]
+
+
+def test_track_set_of_a_build_key_is_one_line_before_anything_opens(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["track", "no-such.avi", "--set", "poses.n_database=5000", "-a", str(tmp_path)])
+    assert r.exit_code == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("colorglove: error: --set 'poses.n_database=5000'"), r.stderr
+    assert "build-database --set" in lines[0]

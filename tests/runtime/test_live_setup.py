@@ -204,3 +204,40 @@ def test_glove_scaled_keeps_the_patches():
     s = g.scaled(0.9)
     assert np.allclose(s.rest_vertices, 0.9) and np.allclose(s.rest_keypoints, 0.9)
     assert s.face_patch is g.face_patch and s.patch_color is g.patch_color
+
+
+def test_track_set_takes_the_trackers_own_keys_checked_and_refuses_the_builds():
+    from colorglove.runtime.errors import ConfigError
+    from colorglove.runtime.tracker import TrackerSettings
+
+    got = TrackerSettings.overrides(["track.label_refine_rounds=2", "search.k=5", "track.label_refine_weight=12"])
+    assert got == {"label_refine_rounds": 2, "k": 5, "label_refine_weight": 12.0}
+    assert isinstance(got["label_refine_weight"], float)  # an int where a float is wanted
+    assert TrackerSettings().replace(**got).label_refine_rounds == 2
+    with pytest.raises(ConfigError, match="the build's"):
+        TrackerSettings.overrides(["poses.n_database=5000"])
+    with pytest.raises(ConfigError, match="out of range"):
+        TrackerSettings.overrides(["track.label_refine_rounds=99"])
+    with pytest.raises(ConfigError, match="must be bool"):
+        TrackerSettings.overrides(["track.ik=3"])
+    with pytest.raises(ConfigError, match="section.key=value"):
+        TrackerSettings.overrides(["refine"])
+
+
+def test_track_set_runs_the_tracker_with_the_setting(tiny_artifacts, tmp_path):
+    """`colorglove track --set track.label_refine_rounds=2`: the run refines (other poses than without)."""
+    import json
+
+    from colorglove.runtime.track_loop import track_source
+
+    clip = str(tiny_artifacts / "training" / "medley-plain" / "video.avi")
+    track_source(clip, tiny_artifacts, tmp_path / "plain.jsonl", pipelined=False, max_frames=6)
+    track_source(clip, tiny_artifacts, tmp_path / "refined.jsonl", pipelined=False, max_frames=6,
+                 options={"label_refine_rounds": 2})
+
+    def poses(name):
+        return [json.loads(line).get("pose") for line in (tmp_path / name).read_text().splitlines()[1:]]
+
+    plain, refined = poses("plain.jsonl"), poses("refined.jsonl")
+    assert len(plain) == len(refined) == 6 and any(p is not None for p in plain)
+    assert any(p != r for p, r in zip(plain, refined, strict=True))
