@@ -104,7 +104,7 @@ test: setup
 
 # Everything but the tests that build a database or render video (marked `slow`): under a minute.
 test-fast: setup
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" $(if $(filter-out 0 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadfile)
 
 # The benchmark report of the default preset (long: builds the full database).
 bench: setup peer-setup
