@@ -90,7 +90,7 @@ def track_source(
         if n == 0:  # the schema's header (colorglove.runtime.output), once the frame's size gives its camera
             extra = {"handedness": "Left", "mirrored": True} if left else {}
             size = result.image_size or (None if frame is None else (frame.shape[1], frame.shape[0]))
-            camera = tracker.camera if size is None else tracker.camera_for(*size)
+            camera = tracker.camera_of(size)
             writer.write_line(dumps(header_record(camera, source=source, **extra)))
         writer.write_line(dumps(frame_record(index, t, result)))
         n += 1

@@ -547,6 +547,11 @@ class Tracker:
         """The camera of a width x height frame (``colorglove.runtime.live_setup.camera_for_size``)."""
         return camera_for_size(self.camera, width, height)
 
+    def camera_of(self, size: tuple[int, int] | None) -> Camera:
+        """The camera of a frame of ``size`` = (width, height) (``TrackResult.image_size``), or the
+        calibrated one when the size is not known."""
+        return self.camera if size is None else self.camera_for(*size)
+
     def reset(self) -> None:
         """Forget the previous frame (start of a new clip)."""
         self._previous = None
@@ -607,7 +612,7 @@ class Tracker:
         idx, dist = self.searcher.search(prep.tiny, k=self.k, shortlist=self.shortlist)
         t2 = time.perf_counter()
         timings["search"] = (t2 - t1) * 1e3
-        camera = self.camera if prep.size is None else self.camera_for(*prep.size)
+        camera = self.camera_of(prep.size)
         carried = self.database.poses_for_query(idx, prep.crop, camera)
         if self.hand_scale != 1.0:  # see set_hand_length
             carried[:, 0:3] *= self.hand_scale

@@ -986,7 +986,7 @@ def fingerspell_source(
         a 1280x720 clip is tracked with a 1280x720 camera), the calibrated one for a source without frames."""
         nonlocal header_written
         if not header_written:
-            camera = tracker.camera if size is None else tracker.camera_for(*size)
+            camera = tracker.camera_of(size)
             write(header_record(camera, fmt="colorglove.fingerspell", source=source))
             header_written = True
 

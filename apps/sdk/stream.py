@@ -374,8 +374,7 @@ def stream_source(
                                                              max_frames=max_frames, loop=loop,
                                                              with_frames=show):
             if ws is not None and n == 0:
-                size = result.image_size
-                ws.set_header(stream_header(tracker.camera if size is None else tracker.camera_for(*size), source))
+                ws.set_header(stream_header(tracker.camera_of(result.image_size), source))
             n += 1
             found += int(result.found)
             spelled = spelling.update(index, t, result) if spelling is not None else None

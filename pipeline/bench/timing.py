@@ -24,19 +24,26 @@ from colorglove.pipeline.bench.inputs import (
 )
 
 
-def section_timing(ctx: Context) -> None:
-    """Per-stage ms per frame on one thread; pipelined throughput and latency when available."""
-    from colorglove.pipeline.bench import plots as bench_plots
+def found_frame_timings(tracker, video: str) -> list[dict]:
+    """``TrackResult.timings_ms`` of every frame of ``video`` that found a hand, after the first
+    ``TIMING_WARMUP_FRAMES`` (they compile kernels)."""
     from colorglove.runtime.video import open_source
 
-    tm = ctx.report["timing"]
-    clip = clip_of(ctx, "medley")
-    tracker = shared_tracker(ctx).with_options(ik=True, smooth=True)
     rows = []
-    for i, _, frame in open_source(str(clip / "video.avi")):
+    for i, _, frame in open_source(video):
         r = tracker.process(frame)
         if i >= TIMING_WARMUP_FRAMES and r.found:
             rows.append(r.timings_ms)
+    return rows
+
+
+def section_timing(ctx: Context) -> None:
+    """Per-stage ms per frame on one thread; pipelined throughput and latency when available."""
+    from colorglove.pipeline.bench import plots as bench_plots
+
+    tm = ctx.report["timing"]
+    clip = clip_of(ctx, "medley")
+    rows = found_frame_timings(shared_tracker(ctx).with_options(ik=True, smooth=True), str(clip / "video.avi"))
     if not rows:
         raise RuntimeError(f"no frame of {clip} found a hand: nothing to time")
     known = ["normalize", "search", "blend", "ik", "total"]
@@ -53,12 +60,8 @@ def section_timing(ctx: Context) -> None:
     # The label refinement (issue 19, off by default) on the same frames, right after: its own cost.
     from colorglove.pipeline.bench.evaluate import VARIANTS
 
-    refined = shared_tracker(ctx).with_options(**VARIANTS["refined"])
-    rows = []
-    for i, _, frame in open_source(str(clip / "video.avi")):
-        r = refined.process(frame)
-        if i >= TIMING_WARMUP_FRAMES and r.found and "refine" in r.timings_ms:
-            rows.append(r.timings_ms)
+    rows = [r for r in found_frame_timings(shared_tracker(ctx).with_options(**VARIANTS["refined"]),
+                                           str(clip / "video.avi")) if "refine" in r]
     tm["refined"] = ({"frame_ms_median": float(np.median([r["total"] for r in rows])),
                       "refine_ms_median": float(np.median([r["refine"] for r in rows])),
                       "refine_ms_p95": float(np.percentile([r["refine"] for r in rows], 95)),

@@ -138,6 +138,9 @@ class _SizeTracker:
     def camera_for(self, width, height):
         return camera_for_size(self.camera, width, height)
 
+    def camera_of(self, size):
+        return self.camera if size is None else self.camera_for(*size)
+
     def set_hand_length(self, mm):
         pass
 
