@@ -46,6 +46,9 @@ class _Tracker:
 
         return camera_for_size(self.camera, width, height)
 
+    def camera_of(self, size):
+        return self.camera if size is None else self.camera_for(*size)
+
     def process(self, frame):
         kp = self.seq[self.i]
         self.i += 1

@@ -348,6 +348,9 @@ def test_the_stream_header_gives_the_camera_of_the_frames_own_size(tiny_artifact
     def fake_iter_tracked(source, artifacts, **kw):
         assert connected.wait(10)
         for i in range(3):
+            # paced, as iter_tracked paces a file (and a camera is): the client, waiting for the header,
+            # joins the broadcast once it has it, so frames sent in the same instant may pass it by
+            time.sleep(0.3 * (i > 0))
             yield i, i / 30.0, TrackResult(found=False, image_size=(1280, 720)), None, tracker
 
     monkeypatch.setattr(st, "iter_tracked", fake_iter_tracked)
